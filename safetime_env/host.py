@@ -1,0 +1,76 @@
+"""The host-side view of the testbed: everything the central host knows, nothing more (E7).
+
+The host sees every robot through motion capture and remembers what it sent. It does
+not know which packets arrived (UDP, no acknowledgement), so nothing here comes from
+the channel's truth. Shields, barrier filters and centralized controllers read only this.
+
+=====================  ==========  ======================================================
+field                  shape       meaning
+=====================  ==========  ======================================================
+``agents``             (N,)        agent names, ``robot_0 ... robot_{N-1}``
+``time``               scalar      stamp ``t_k`` of the packet about to be sent (s)
+``dt``                 scalar      host period (s)
+``poses``              (N, 3)      tracked ``[x, y, phi]`` at ``t_k`` (with tracking noise)
+``velocities``         (N, 2)      ``[v, omega]`` estimated from the last two tracked poses
+``last_commands``      (N, 2)      ``[v, omega]`` sent at ``t_(k-1)`` (zeros before the first)
+``last_safe_times``    (N,)        safe times sent at ``t_(k-1)`` (s)
+``radii``              (N,)        robot radii (m)
+``walls``              (M, 2, 2)   static wall segments ``[[x0, y0], [x1, y1]]``
+``bounds``             (4,)        ``xmin, ymin, xmax, ymax`` of the workspace
+``v_max, w_max``       scalars     speed limits (m/s, rad/s)
+``horizon``            scalar      L, the cap on safe times (s)
+``routes``             (N, W, 2)   each robot's waypoint loop
+``next_waypoint``      (N,)        index into ``routes`` of each robot's next waypoint
+``tracking_noise``     scalar      std of the tracked position (m), a margin for shields
+=====================  ==========  ======================================================
+
+Version history: v0 (initial).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["HostView"]
+
+
+@dataclass(frozen=True)
+class HostView:
+    agents: tuple[str, ...]
+    time: float
+    dt: float
+    poses: np.ndarray
+    velocities: np.ndarray
+    last_commands: np.ndarray
+    last_safe_times: np.ndarray
+    radii: np.ndarray
+    walls: np.ndarray
+    bounds: np.ndarray
+    v_max: float
+    w_max: float
+    horizon: float
+    routes: np.ndarray
+    next_waypoint: np.ndarray
+    tracking_noise: float = 0.0
+
+    @property
+    def n_robots(self) -> int:
+        return len(self.agents)
+
+    @property
+    def targets(self) -> np.ndarray:
+        """(N, 2) position of each robot's next waypoint."""
+        return self.routes[np.arange(self.n_robots), self.next_waypoint]
+
+    def commands_to_actions(self, commands) -> dict[str, np.ndarray]:
+        """``[v, omega]`` (N, 2) -> the env's normalized actions ``{agent: (v/v_max, omega/w_max)}``."""
+        scaled = np.asarray(commands, dtype=np.float64) / np.array([self.v_max, self.w_max])
+        scaled = np.clip(scaled, -1.0, 1.0).astype(np.float32)
+        return {agent: scaled[i] for i, agent in enumerate(self.agents)}
+
+    def actions_to_commands(self, actions: dict) -> np.ndarray:
+        """The inverse of :meth:`commands_to_actions` (clipped to the limits), (N, 2)."""
+        a = np.stack([np.asarray(actions[agent], dtype=np.float64).reshape(2) for agent in self.agents])
+        return np.clip(a, -1.0, 1.0) * np.array([self.v_max, self.w_max])

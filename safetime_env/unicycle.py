@@ -1,0 +1,117 @@
+"""Unicycle kinematics: unit normalization (thesis Appendix A) and the exact open-loop arc.
+
+The unicycle of Eq 3::
+
+    x' = v cos(phi),   y' = v sin(phi),   phi' = omega,   |v| <= v_max, |omega| <= w_max
+
+Appendix A maps it onto the normalized dynamics of Eq 8 (|v|, |omega| <= 1) with::
+
+    x_n = x * w_max / v_max,   t_n = w_max * t,   phi_n = phi
+
+so a real-unit set at horizon ``mu`` seconds is the normalized set at ``t = w_max * mu``
+scaled by ``v_max / w_max`` (DESIGN E6).
+
+Under a constant command ``(v, omega)`` the robot runs the arc of Eq 41/52. We write it in
+chord form, which is the same function but has no 0/0 at ``omega = 0`` and keeps full
+relative precision for ``|omega| ~ 1e-9``::
+
+    Z_f(mu) = z + v * mu * sinc(omega * mu / 2) * (cos(phi + omega mu / 2), sin(phi + omega mu / 2))
+
+with ``sinc(x) = sin(x) / x`` (``np.sinc`` is the normalized ``sin(pi x) / (pi x)``). The
+same chord, divided by the duration, is the constant world-frame velocity that takes a
+body from one point of the arc to another in a straight line (DESIGN E9): the physics
+engine is driven with it, so the simulated body lands on the exact arc at every sub-step.
+
+All functions are pure and broadcast with NumPy rules: a pose has a trailing axis of 3
+``[x, y, phi]``, a command a trailing axis of 2 ``[v, omega]``, and ``mu`` broadcasts
+against the leading axes.
+
+Version history: v0 (initial).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = [
+    "normalize_length",
+    "denormalize_length",
+    "normalize_time",
+    "denormalize_time",
+    "sinc",
+    "chord",
+    "arc_pose",
+    "arc_positions",
+    "chord_velocity",
+]
+
+
+def normalize_length(length, v_max: float, w_max: float):
+    """Real metres -> normalized length (Appendix A: ``x_n = x * w_max / v_max``)."""
+    return np.asarray(length, dtype=float) * (w_max / v_max)
+
+
+def denormalize_length(length, v_max: float, w_max: float):
+    """Normalized length -> metres (inverse of :func:`normalize_length`)."""
+    return np.asarray(length, dtype=float) * (v_max / w_max)
+
+
+def normalize_time(mu, w_max: float):
+    """Real seconds -> normalized time (Appendix A: ``t_n = w_max * t``)."""
+    return np.asarray(mu, dtype=float) * w_max
+
+
+def denormalize_time(t, w_max: float):
+    """Normalized time -> real seconds (inverse of :func:`normalize_time`)."""
+    return np.asarray(t, dtype=float) / w_max
+
+
+def sinc(x):
+    """Unnormalized ``sin(x) / x`` with ``sinc(0) = 1``, accurate for tiny ``x``."""
+    return np.sinc(np.asarray(x, dtype=float) / np.pi)
+
+
+def chord(phi, v, omega, mu):
+    """Displacement ``Z_f(mu) - z`` and heading change of the arc of Eq 41, in chord form.
+
+    Returns ``(dx, dy, dphi)`` broadcast over the inputs.
+    """
+    half = 0.5 * omega * mu
+    length = v * mu * sinc(half)
+    mid = phi + half
+    return length * np.cos(mid), length * np.sin(mid), omega * mu
+
+
+def arc_pose(pose, command, mu):
+    """Pose after running ``command`` open-loop for ``mu`` seconds from ``pose`` (Eq 41/52).
+
+    ``pose[..., 3]``, ``command[..., 2]``, ``mu`` broadcastable to ``pose[..., 0]``.
+    Returns ``[..., 3]``; the heading is not wrapped.
+    """
+    pose = np.asarray(pose, dtype=float)
+    command = np.asarray(command, dtype=float)
+    x, y, phi = pose[..., 0], pose[..., 1], pose[..., 2]
+    dx, dy, dphi = chord(phi, command[..., 0], command[..., 1], np.asarray(mu, dtype=float))
+    return np.stack(np.broadcast_arrays(x + dx, y + dy, phi + dphi), axis=-1)
+
+
+def arc_positions(pose, command, mu):
+    """Positions ``Z_f(mu)`` for many horizons: ``pose (N, 3)``, ``command (N, 2)``,
+    ``mu (K,)`` -> ``(N, K, 2)``."""
+    pose = np.asarray(pose, dtype=float)[:, None, :]
+    command = np.asarray(command, dtype=float)[:, None, :]
+    mu = np.asarray(mu, dtype=float)[None, :]
+    dx, dy, _ = chord(pose[..., 2], command[..., 0], command[..., 1], mu)
+    return np.stack((pose[..., 0] + dx, pose[..., 1] + dy), axis=-1)
+
+
+def chord_velocity(phi, v, omega, dt: float):
+    """World-frame velocity ``(vx, vy)`` that moves a body along the chord of one arc step.
+
+    Integrating this constant velocity for ``dt`` seconds (together with ``omega`` for the
+    heading) lands exactly on ``Z_f(dt)`` (DESIGN E9), for any sign of ``v`` and ``omega``.
+    """
+    half = 0.5 * omega * dt
+    speed = v * sinc(half)
+    mid = phi + half
+    return speed * np.cos(mid), speed * np.sin(mid)
