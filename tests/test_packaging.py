@@ -1,0 +1,59 @@
+"""The package installs as its users asked: wrappers/ and agents/ become
+safetime_env.wrappers and safetime_env.agents, never top-level packages."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PROBE = (
+    "import importlib.util, json, safetime_env, safetime_env.wrappers, safetime_env.agents, "
+    "safetime_env.safetime, safetime_env.patrol_v0;"
+    "print(json.dumps({'pkg': safetime_env.__file__, 'wrappers': importlib.util.find_spec('wrappers') is not None,"
+    " 'agents': importlib.util.find_spec('agents') is not None,"
+    " 'shield': safetime_env.wrappers.SafeTimeShield.__module__}))"
+)
+
+
+def _probe(env=None, cwd=None):
+    out = subprocess.run([sys.executable, "-c", PROBE], capture_output=True, text=True, env=env, cwd=cwd, check=True)
+    import json
+
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def test_installed_package_maps_wrappers_and_agents(tmp_path):
+    # Run outside the repository so that the working directory cannot supply the modules.
+    info = _probe(cwd=tmp_path)
+    assert info["shield"] == "safetime_env.wrappers.safety"
+    assert not info["wrappers"], "a top-level 'wrappers' package must not be installed"
+    assert not info["agents"], "a top-level 'agents' package must not be installed"
+
+
+@pytest.mark.slow
+def test_regular_wheel_install_imports(tmp_path):
+    """Build a wheel and import it from a plain directory (a regular, non-editable install)."""
+    dist = tmp_path / "dist"
+    subprocess.run(
+        [sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w", str(dist), str(ROOT)],
+        check=True, capture_output=True,
+    )
+    wheel = next(dist.glob("safetime_env-*.whl"))
+    names = zipfile.ZipFile(wheel).namelist()
+    assert "safetime_env/wrappers/safety.py" in names and "safetime_env/agents/patrol.py" in names
+    assert not any(n.startswith(("wrappers/", "agents/")) for n in names), names
+    target = tmp_path / "site"
+    subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "-q", "--target", str(target), str(wheel)],
+                   check=True, capture_output=True)
+    env = dict(os.environ, PYTHONPATH=str(target), PYTHONNOUSERSITE="1")
+    # -I would drop PYTHONPATH; instead make sure the editable finder cannot win by
+    # checking where the package was imported from.
+    info = _probe(env=env, cwd=tmp_path)
+    assert Path(info["pkg"]).resolve().is_relative_to(target.resolve()), info
+    assert not info["wrappers"] and not info["agents"]
