@@ -1,0 +1,228 @@
+"""Robot-side firmware: the motion strategy of thesis section 4.3 with the timing of DESIGN E9.
+
+Each robot keeps the last packet ``(v, omega, safe_time)`` it *received* and its stamp
+``t_k``. Every host period ``[t, t + dt)`` is split into ``substeps`` physics sub-steps of
+``h = dt / substeps``; sub-step ``s`` covers ``[t + s h, t + (s + 1) h)``. One mechanism
+serves every fallback (the host only changes the safe time it writes, DESIGN section 4):
+
+==========================  ==================================================================
+case (robot i, period t)    what it executes during sub-step s, and its mode
+==========================  ==================================================================
+packet of t received        ``c_i(t) = 1`` (Eq 42): the new command, every sub-step,
+                            ``CLOSED_LOOP``
+packet lost, last received  the last received command iff
+packet stamped t_k          ``t + (s + 1) h <= t_k + safe_time`` (``OPEN_LOOP``), else 0
+                            (``STOPPED``): it stops at the sub-step boundary at or before
+                            ``t_k + safe_time``, never after (E9)
+never received a packet     0, ``STOPPED``
+==========================  ==================================================================
+
+So in a lost period the robot moves for exactly ``clip(floor((t_k + safe_time - t) / h),
+0, substeps)`` sub-steps, then stops for the rest of the period; ``safe_time = 0`` (the
+"stop" fallback) stops at once on the first loss, ``inf`` ("hold") runs until the link
+returns. The period ``[t_k, t_k + dt)`` of the last received packet itself is ordinary
+closed-loop motion (E9); the safe time counts from ``t_k``, as in Theorem 3, so the robot
+runs its last command until ``max(t_k + dt, t_k + safe_time)`` (rounded down to a sub-step).
+The comparison allows a relative slack of ``1e-9 (|t| + h)`` seconds so that float
+rounding of ``t_k + safe_time`` (e.g. ``0.2 + 0.1`` vs ``0.3``) does not cost a sub-step.
+
+=====================  ======================================================================
+argument               meaning
+=====================  ======================================================================
+``state``              :class:`FirmwareState`: last received ``command (N, 2)`` [v, omega],
+                       ``safe_time (N,)`` seconds (>= 0, may be inf), ``stamp (N,)`` (-inf if
+                       nothing received yet)
+``packets (N, 3)``     this period's packets ``[v, omega, safe_time]`` as sent by the host
+``delivered (N,)``     bool, ``c_i(t)`` from the channel (:mod:`safetime_env.comms`)
+``t, dt, substeps``    period start ``t = k dt`` (s), period (s), physics sub-steps per period
+returns                ``(new_state, sub_commands (substeps, N, 2), sub_modes (substeps, N)
+                       int8)``; ``sub_modes[-1]`` (:func:`mode_at_end`) is the mode after the
+                       period
+=====================  ======================================================================
+
+Mode codes: ``CLOSED_LOOP = 0``, ``OPEN_LOOP = 1``, ``STOPPED = 2`` (``MODE_NAMES``).
+
+Version history: v0 (initial).
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = [
+    "CLOSED_LOOP",
+    "OPEN_LOOP",
+    "STOPPED",
+    "MODE_NAMES",
+    "TIME_RTOL",
+    "FirmwareState",
+    "initial_state",
+    "step",
+    "mode_at_end",
+    "open_loop_remaining",
+]
+
+CLOSED_LOOP = 0
+OPEN_LOOP = 1
+STOPPED = 2
+MODE_NAMES = ("closed_loop", "open_loop", "stopped")
+
+#: Relative slack (times ``|t| + h``) on the deadline comparison, for float rounding only.
+TIME_RTOL = 1e-9
+
+
+def _float_array(name: str, value, shape_desc: str, ndim: int, width: int | None = None):
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a numeric array of shape {shape_desc}") from None
+    if arr.ndim != ndim or (width is not None and arr.shape[-1] != width):
+        raise ValueError(f"{name} must have shape {shape_desc}, got {arr.shape}")
+    return arr
+
+
+def _check_safe_time(name: str, s: np.ndarray) -> None:
+    if np.isnan(s).any():
+        raise ValueError(f"{name} contains NaN (safe times may be inf, never NaN)")
+    if (s < 0).any():
+        raise ValueError(f"{name} must be >= 0 seconds, got min {s.min()!r}")
+
+
+@dataclass(frozen=True, eq=False)
+class FirmwareState:
+    """Per robot, the last *received* packet: ``command (N, 2)`` [v, omega] (finite),
+    ``safe_time (N,)`` seconds (>= 0, may be inf), ``stamp (N,)`` its time ``t_k``
+    (``-inf`` if none received yet). Arrays are copied and made read-only."""
+
+    command: np.ndarray
+    safe_time: np.ndarray
+    stamp: np.ndarray
+
+    def __post_init__(self):
+        command = _float_array("command", self.command, "(N, 2)", 2, 2)
+        n = command.shape[0]
+        safe_time = _float_array("safe_time", self.safe_time, f"({n},)", 1)
+        stamp = _float_array("stamp", self.stamp, f"({n},)", 1)
+        if safe_time.shape != (n,):
+            raise ValueError(f"safe_time must have shape ({n},), got {safe_time.shape}")
+        if stamp.shape != (n,):
+            raise ValueError(f"stamp must have shape ({n},), got {stamp.shape}")
+        if not np.isfinite(command).all():
+            raise ValueError("command must be finite")
+        _check_safe_time("safe_time", safe_time)
+        if np.isnan(stamp).any() or (stamp == np.inf).any():
+            raise ValueError("stamp must be finite, or -inf for 'nothing received'")
+        for name, arr in (("command", command), ("safe_time", safe_time), ("stamp", stamp)):
+            arr.setflags(write=False)
+            object.__setattr__(self, name, arr)
+
+    @property
+    def n_robots(self) -> int:
+        return int(self.command.shape[0])
+
+    @property
+    def received(self) -> np.ndarray:
+        """(N,) bool: the robot has received at least one packet."""
+        return np.isfinite(self.stamp)
+
+
+def initial_state(n: int) -> FirmwareState:
+    """Nothing received yet: command 0, safe time 0, stamp -inf (robots stopped)."""
+    if isinstance(n, bool) or not isinstance(n, numbers.Integral) or n < 0:
+        raise ValueError(f"n must be a non-negative integer, got {n!r}")
+    return FirmwareState(np.zeros((n, 2)), np.zeros(n), np.full(n, -np.inf))
+
+
+def _deadline_substeps(state: FirmwareState, t: float, h: float, slack: float) -> np.ndarray:
+    """(N,) float: whole sub-steps of length h from t to each robot's open-loop deadline
+    ``stamp + safe_time`` (floored, >= 0; inf for 'hold'; 0 if nothing received)."""
+    remaining = np.where(state.received, state.stamp + state.safe_time - t, -np.inf)
+    return np.maximum(np.floor((remaining + slack) / h), 0.0)
+
+
+def step(state: FirmwareState, packets, delivered, t: float, dt: float, substeps: int):
+    """Run one host period ``[t, t + dt)`` on every robot (see the module docstring).
+
+    Returns ``(new_state, sub_commands (substeps, N, 2), sub_modes (substeps, N) int8)``.
+    """
+    if not isinstance(state, FirmwareState):
+        raise ValueError(f"state must be a FirmwareState, got {type(state).__name__}")
+    n = state.n_robots
+    packets = _float_array("packets", packets, f"({n}, 3)", 2, 3)
+    if packets.shape[0] != n:
+        raise ValueError(f"packets must have shape ({n}, 3), got {packets.shape}")
+    if not np.isfinite(packets[:, :2]).all():
+        raise ValueError("packets [v, omega] must be finite")
+    _check_safe_time("packets[:, 2] (safe_time)", packets[:, 2])
+    delivered = np.asarray(delivered)
+    if delivered.dtype != bool or delivered.shape != (n,):
+        raise ValueError(f"delivered must be a bool array of shape ({n},), "
+                         f"got {delivered.dtype} {delivered.shape}")
+    if isinstance(t, bool) or not isinstance(t, numbers.Real) or not math.isfinite(t):
+        raise ValueError(f"t must be a finite number of seconds, got {t!r}")
+    if (isinstance(dt, bool) or not isinstance(dt, numbers.Real) or not math.isfinite(dt)
+            or dt <= 0):
+        raise ValueError(f"dt must be a finite number > 0, got {dt!r}")
+    if isinstance(substeps, bool) or not isinstance(substeps, numbers.Integral) or substeps < 1:
+        raise ValueError(f"substeps must be an integer >= 1, got {substeps!r}")
+    t, dt, substeps = float(t), float(dt), int(substeps)
+    if (state.stamp > t).any():
+        raise ValueError(f"state holds a packet stamped after t={t!r} "
+                         f"(max stamp {state.stamp.max()!r}); t must not go backwards")
+
+    h = dt / substeps
+    n_move = _deadline_substeps(state, t, h, TIME_RTOL * (abs(t) + h))
+    s = np.arange(substeps)[:, None]
+    open_loop = ~delivered[None, :] & (s < n_move[None, :])          # (substeps, N)
+
+    modes = np.full((substeps, n), STOPPED, dtype=np.int8)
+    modes[open_loop] = OPEN_LOOP
+    modes[:, delivered] = CLOSED_LOOP
+
+    # A delivered robot runs its new packet, an open-loop one its old command: either way
+    # the command it holds after this period.
+    new_command = np.where(delivered[:, None], packets[:, :2], state.command)
+    moving = delivered[None, :] | open_loop
+    sub_commands = np.where(moving[..., None], new_command[None], 0.0)
+
+    new_state = FirmwareState(
+        command=new_command,
+        safe_time=np.where(delivered, packets[:, 2], state.safe_time),
+        stamp=np.where(delivered, t, state.stamp),
+    )
+    return new_state, sub_commands, modes
+
+
+def mode_at_end(sub_modes) -> np.ndarray:
+    """(N,) int8: each robot's mode after the period, i.e. ``sub_modes[-1]``."""
+    sub_modes = np.asarray(sub_modes)
+    if sub_modes.ndim != 2 or sub_modes.shape[0] < 1:
+        raise ValueError(f"sub_modes must have shape (substeps, N), got {sub_modes.shape}")
+    return sub_modes[-1]
+
+
+def open_loop_remaining(state: FirmwareState, t: float, h: float | None = None) -> np.ndarray:
+    """(N,) seconds each robot would still move open-loop from time ``t`` if no further
+    packet arrives: ``max(0, stamp + safe_time - t)`` (inf for 'hold'; 0 if nothing was
+    received). With ``h`` (the sub-step) it is rounded down to whole sub-steps, exactly as
+    :func:`step` executes it. Call it with the start of the coming period, e.g.
+    ``open_loop_remaining(new_state, t + dt)`` after ``step(state, ..., t, dt, ...)``.
+    """
+    if not isinstance(state, FirmwareState):
+        raise ValueError(f"state must be a FirmwareState, got {type(state).__name__}")
+    if isinstance(t, bool) or not isinstance(t, numbers.Real) or not math.isfinite(t):
+        raise ValueError(f"t must be a finite number of seconds, got {t!r}")
+    t = float(t)
+    if h is None:
+        remaining = np.where(state.received, state.stamp + state.safe_time - t, 0.0)
+        return np.maximum(remaining, 0.0)
+    if (isinstance(h, bool) or not isinstance(h, numbers.Real) or not math.isfinite(h)
+            or h <= 0):
+        raise ValueError(f"h must be a finite number > 0, got {h!r}")
+    h = float(h)
+    n_move = _deadline_substeps(state, t, h, TIME_RTOL * (abs(t) + h))
+    return np.where(np.isinf(n_move), np.inf, n_move * h)
