@@ -1,0 +1,159 @@
+"""Episodes and their metrics: the API behind ``safetime demo``, ``ablate`` and ``evaluate``.
+
+This is the "face" layer (DESIGN section 5): it may import everything. A cell of an
+ablation is (fallback, filter, channel, policy, seed); :func:`run_episode` plays one
+episode of it and returns :class:`EpisodeMetrics`, computed from the env's infos (which
+may hold the channel's truth: metrics are allowed to read it, decisions are not, E7).
+
+=============================  ==========================================================
+metric                         meaning
+=============================  ==========================================================
+``collisions``                 robot-robot contacts (pairs, begin events)
+``wall_collisions``            robot-wall contacts
+``collisions_open_loop``       contacts in which a robot ran open-loop (Theorem 3: 0)
+``waypoints_per_robot_minute`` patrol progress
+``stops_per_robot_minute``     stop-and-go events: the firmware halted a moving robot
+``moving_outage_fraction``     of the time a robot had no link, the fraction it moved
+``open_loop_fraction``         fraction of robot-time spent open-loop
+``mean_safe_time``             mean safe time sent (s; ``inf`` for ``hold``)
+``shield_limited``             fraction of packets whose safe time was below L
+``filter_interventions``       fraction of commands the barrier filter changed
+``filter_failures``            number of commands where the QP failed (stop fallback)
+``loss_rate``                  fraction of packets lost (channel truth)
+=============================  ==========================================================
+
+Version history: v0 (initial).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+from . import patrol_v0
+
+__all__ = ["EpisodeMetrics", "make_env", "make_policy", "run_episode", "POLICIES"]
+
+POLICIES = ("patrol", "random")
+
+
+@dataclass(frozen=True)
+class EpisodeMetrics:
+    steps: int
+    robots: int
+    seconds: float
+    collisions: int
+    wall_collisions: int
+    collisions_open_loop: int
+    waypoints_per_robot_minute: float
+    stops_per_robot_minute: float
+    moving_outage_fraction: float
+    open_loop_fraction: float
+    mean_safe_time: float
+    shield_limited: float
+    filter_interventions: float
+    filter_failures: int
+    loss_rate: float
+    mean_reward: float
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @property
+    def total_collisions(self) -> int:
+        return self.collisions + self.wall_collisions
+
+
+def make_env(scenario: str = "corridor", *, fallback: str | float | None = "safe_time", filter: str | None = None,
+             margin: float | None = None, render_mode: str | None = None, **env_kwargs):
+    """A ``patrol_v0`` parallel env, wrapped in :class:`SafeTimeShield` unless ``fallback`` is None."""
+    env = patrol_v0.parallel_env(scenario=scenario, render_mode=render_mode, **env_kwargs)
+    if fallback is None:
+        if filter is not None:
+            raise ValueError("filter needs the shield: pass a fallback (e.g. 'stop') to use filter='cbf'")
+        return env
+    from .wrappers import SafeTimeShield
+
+    return SafeTimeShield(env, fallback=fallback, filter=filter, margin=margin)
+
+
+def make_policy(name: str, seed: int | None = None, model_path: str | None = None):
+    """``patrol`` (:class:`PatrolController`), ``random`` (smoothed :class:`RandomPolicy`),
+    or ``model`` (an SB3 PPO model at ``model_path``)."""
+    if name == "patrol":
+        from .agents import PatrolController
+
+        return PatrolController()
+    if name == "random":
+        from .agents import RandomPolicy
+
+        return RandomPolicy(seed=seed, smooth=0.8)
+    if name == "model":
+        if model_path is None:
+            raise ValueError("policy 'model' needs model_path")
+        from stable_baselines3 import PPO
+
+        from .agents import SB3Policy
+
+        return SB3Policy(PPO.load(model_path, device="cpu"))
+    raise ValueError(f"unknown policy {name!r}; known: {POLICIES + ('model',)}")
+
+
+def run_episode(env, policy, seed: int, steps: int | None = None, on_step=None) -> EpisodeMetrics:
+    """Play one episode (until truncation, or ``steps`` steps) and summarize it.
+
+    ``policy`` follows :class:`safetime_env.agents.Policy`: ``act(observations, host)``.
+    ``on_step(env)`` is called after every step (e.g. to render frames).
+    """
+    base = env.unwrapped
+    policy.reset(seed)
+    observations, infos = env.reset(seed=seed)
+    sc = base.scenario
+    n = sc.n_robots
+    horizon = sc.horizon
+    safe_sum = 0.0
+    limited = 0
+    filtered = 0
+    failures = 0
+    lost = 0
+    reward_sum = 0.0
+    k = 0
+    while env.agents and (steps is None or k < steps):
+        actions = policy.act(observations, base.host_view())
+        observations, rewards, _, _, infos = env.step(actions)
+        k += 1
+        st = np.array([infos[a]["safe_time"] for a in base.possible_agents])
+        safe_sum += float(np.sum(st))
+        limited += int(np.sum(st < horizon))
+        filtered += sum(bool(infos[a].get("filter_active", False)) for a in base.possible_agents)
+        failures += sum(bool(infos[a].get("filter_failed", False)) for a in base.possible_agents)
+        lost += sum(not infos[a]["link"] for a in base.possible_agents)
+        reward_sum += float(sum(rewards.values()))
+        if on_step is not None:
+            on_step(env)
+    final = infos
+    get = lambda key: np.array([final[a][key] for a in base.possible_agents], dtype=float)  # noqa: E731
+    seconds = k * sc.dt
+    robot_minutes = max(n * seconds / 60.0, 1e-12)
+    outage = get("outage_time").sum()
+    packets = max(k * n, 1)
+    return EpisodeMetrics(
+        steps=k,
+        robots=n,
+        seconds=seconds,
+        collisions=int(round(get("collisions").sum() / 2)),  # each contact is counted for both robots
+        wall_collisions=int(get("wall_collisions").sum()),
+        collisions_open_loop=int(get("collisions_open_loop").sum()),
+        waypoints_per_robot_minute=float(get("waypoints").sum() / robot_minutes),
+        stops_per_robot_minute=float(get("stops").sum() / robot_minutes),
+        moving_outage_fraction=float(get("moving_outage_time").sum() / outage) if outage > 0 else float("nan"),
+        open_loop_fraction=float(get("open_loop_time").sum() / max(n * seconds, 1e-12)),
+        mean_safe_time=safe_sum / packets,
+        shield_limited=limited / packets,
+        filter_interventions=filtered / packets,
+        filter_failures=int(failures),
+        loss_rate=lost / packets,
+        mean_reward=reward_sum / packets,
+    )

@@ -1,0 +1,180 @@
+"""SafeTimeShield: the host's safety layer around any policy (thesis chapter 4, corrected).
+
+Each step, from the host-side view only (E7: tracked poses, the commands about to be sent,
+walls, radii, limits; never whether a packet arrived), the shield optionally filters the
+commands with barrier certificates (so that the policy meets Definition 15, E8), then
+computes every robot's safe time for the command it is about to send and writes it into
+that packet. A robot that misses a later packet keeps going along its last command for
+that long, then stops (Theorem 3). The fallbacks differ only in the safe time written:
+
+==============  ====================================================================
+``fallback``    safe time in the packet
+==============  ====================================================================
+``"safe_time"`` the certified kernel (:func:`safetime_env.safetime.safe_times`): the
+                corrected ellipse intersected with the reach disc (E1, E5), inflated by
+                both radii and ``margin`` (E3), walls included (E4), never late (E2)
+``"thesis"``    the method exactly as printed (Theorem 1's ellipse, Def 17's gradient
+                descent, point robots, no walls): unsound, for ablations
+``"stop"``      0: stop as soon as a packet is missing (the strategy the thesis argues
+                against; also what the bare env does)
+``"hold"``      infinity: keep going until the link returns (naive, unsafe)
+a number        a fixed timeout in seconds (ROS 2's diff_drive controller uses 0.5 s)
+==============  ====================================================================
+
+==================  ===========  ======================================================
+argument            default      meaning
+==================  ===========  ======================================================
+``env``                          a ``patrol_v0`` parallel env (possibly wrapped)
+``fallback``        safe_time    see above
+``filter``          ``None``     ``None`` or ``"cbf"`` (barrier certificates on the
+                                 commands, :mod:`safetime_env.wrappers.cbf`)
+``margin``          derived      extra distance (m) in the safe-time sets; default
+                                 ``8 * tracking_noise`` (4 sigma on each robot's pose)
+``filter_params``   ``None``     :class:`~safetime_env.wrappers.cbf.BarrierParams`
+==================  ===========  ======================================================
+
+Per-agent info added to the env's: ``shield_fallback`` (the fallback's name),
+``filter_active`` (the filter changed this robot's command), ``filter_correction`` (norm
+of the change of the normalized action), ``filter_failed`` (the QP failed and the defined
+fallback, stop, was used), ``safe_time_limiter`` (index of the robot that limits this
+one's safe time, -1 none, -2 a wall). The env's own info already holds ``safe_time``
+(what was sent) and ``collisions_open_loop`` (the number Theorem 3 promises is zero).
+
+Version history: v0 (initial).
+"""
+
+from __future__ import annotations
+
+import numbers
+from typing import Any
+
+import numpy as np
+from pettingzoo.utils.wrappers import BaseParallelWrapper
+
+from safetime_env.safetime import safe_times, safe_times_detailed
+
+__all__ = ["SafeTimeShield", "FALLBACKS"]
+
+FALLBACKS = ("safe_time", "thesis", "stop", "hold")
+FILTERS = (None, "cbf")
+
+
+class SafeTimeShield(BaseParallelWrapper):
+    """Host-side safety layer; see the module docstring."""
+
+    def __init__(self, env, fallback: str | float = "safe_time", filter: str | None = None,
+                 margin: float | None = None, filter_params: Any = None):
+        super().__init__(env)
+        if isinstance(fallback, numbers.Real) and not isinstance(fallback, bool):
+            if not np.isfinite(fallback) or fallback < 0:
+                raise ValueError(f"fallback timeout must be a finite number of seconds >= 0, got {fallback!r}")
+            fallback = float(fallback)
+        elif fallback not in FALLBACKS:
+            raise ValueError(f"fallback must be one of {FALLBACKS} or a number of seconds, got {fallback!r}")
+        if filter not in FILTERS:
+            raise ValueError(f"filter must be one of {FILTERS}, got {filter!r}")
+        if margin is not None and (not np.isfinite(margin) or margin < 0):
+            raise ValueError(f"margin must be finite and >= 0, got {margin!r}")
+        base = env.unwrapped
+        for hook in ("host_view", "set_safe_times", "actions_to_commands"):
+            if not hasattr(base, hook):
+                raise ValueError(f"env must be a patrol_v0 environment (its unwrapped env has no {hook}())")
+        self.fallback = fallback
+        self.filter = filter
+        self.filter_params = filter_params
+        self._margin = margin
+        if filter == "cbf":
+            from .cbf import BarrierParams, barrier_filter
+
+            self._barrier_filter = barrier_filter
+            if self.filter_params is None:
+                self.filter_params = BarrierParams()
+        self.last_report = None
+        base.render_title = f"shield: {self.fallback_name}" + (f" + {filter}" if filter else "")
+
+    @property
+    def fallback_name(self) -> str:
+        return self.fallback if isinstance(self.fallback, str) else f"timeout_{self.fallback:g}s"
+
+    @property
+    def margin(self) -> float:
+        if self._margin is not None:
+            return self._margin
+        return 8.0 * float(self.env.unwrapped.scenario.tracking_noise)
+
+    def reset(self, seed=None, options=None):
+        self.last_report = None
+        observations, infos = self.env.reset(seed=seed, options=options)
+        n = len(self.env.unwrapped.possible_agents)
+        self._add_infos(infos, np.zeros(n, bool), np.zeros(n), np.zeros(n, bool), np.full(n, -1))
+        return observations, infos
+
+    def step(self, actions):
+        base = self.env.unwrapped
+        host = base.host_view()
+        commands, _ = base.actions_to_commands(actions)
+        n = len(host.agents)
+        limits = np.array([host.v_max, host.w_max])
+
+        active = np.zeros(n, dtype=bool)
+        correction = np.zeros(n)
+        failed = np.zeros(n, dtype=bool)
+        if self.filter == "cbf":
+            filtered, report = self._barrier_filter(
+                host.poses, commands, radii=host.radii, walls=host.walls, v_max=host.v_max,
+                w_max=host.w_max, dt=host.dt, params=self.filter_params,
+            )
+            active, correction, failed = report.active, report.correction, report.failed
+            # Keep the caller's action for robots the filter left alone (bit for bit).
+            new_actions = dict(actions)
+            for i in np.flatnonzero(active | failed):
+                agent = host.agents[i]
+                if agent in new_actions:
+                    new_actions[agent] = (filtered[i] / limits).astype(np.float32)
+            actions, commands = new_actions, np.where((active | failed)[:, None], filtered, commands)
+
+        limiter = np.full(n, -1)
+        ellipses = None
+        if self.fallback == "safe_time":
+            report = safe_times_detailed(
+                host.poses, commands, v_max=host.v_max, w_max=host.w_max, radius=host.radii,
+                horizon=host.horizon, walls=host.walls, margin=self.margin,
+            )
+            times, limiter = report.times, report.limiter
+            ellipses = np.full((n, 5), np.nan)
+            has = limiter >= 0
+            j = limiter[has]
+            ellipses[has, 0:2] = host.poses[j, :2]
+            ellipses[has, 2:4] = report.limiter_axes[has]
+            ellipses[has, 4] = host.poses[j, 2]
+            self.last_report = report
+        elif self.fallback == "thesis":
+            times = safe_times(
+                host.poses, commands, v_max=host.v_max, w_max=host.w_max, radius=host.radii,
+                horizon=host.horizon, walls=host.walls, margin=self.margin, method="thesis",
+            )
+        elif self.fallback == "stop":
+            times = np.zeros(n)
+        elif self.fallback == "hold":
+            times = np.full(n, np.inf)
+        else:
+            times = np.full(n, self.fallback)
+        base.set_safe_times(times, ellipses)
+
+        observations, rewards, terminations, truncations, infos = self.env.step(actions)
+        self._add_infos(infos, active, correction, failed, limiter)
+        return observations, rewards, terminations, truncations, infos
+
+    def _add_infos(self, infos, active, correction, failed, limiter):
+        index = {a: i for i, a in enumerate(self.env.unwrapped.possible_agents)}
+        name = self.fallback_name
+        for agent, info in infos.items():
+            i = index[agent]
+            info["shield_fallback"] = name
+            info["filter_active"] = bool(active[i])
+            info["filter_correction"] = float(correction[i])
+            info["filter_failed"] = bool(failed[i])
+            info["safe_time_limiter"] = int(limiter[i])
+
+    def __str__(self):
+        return f"SafeTimeShield<{self.fallback_name}, filter={self.filter}>({self.env})"
