@@ -1,9 +1,13 @@
 """The thesis's patrol controller: go to the next waypoint, avoid collisions (Definition 15).
 
 Centralized: it reads only the host's view (:class:`~safetime_env.host.HostView`, DESIGN E7).
-Each robot drives towards ``host.targets`` (its next waypoint; the env advances
-``next_waypoint``) with a unicycle position controller on its look-ahead point
-``p_i = z_i + l e(phi_i)``::
+Each robot follows its waypoint loop (the env advances ``next_waypoint``). By default
+(``steering="pursuit"``) the command is the pure-pursuit arc through a carrot 0.4 m ahead on
+the route: a robot that loses its packets keeps running its last command (Def. 13), and
+this command is then still a plan along the corridor, which is what lets safe times keep
+the patrol moving (the thesis's claim 1). A robot that the filter constrained at the
+previous step, and ``steering="point"`` for all, use a position controller on the
+look-ahead point ``p_i = z_i + l e(phi_i)``::
 
     u_i = sat_{v_max}( k (target_i - p_i) )            single integrator, |u_i| <= v_max
     v_i = u_i . e(phi_i),   omega_i = u_i . e_perp(phi_i) / l,   clipped to the limits
@@ -42,6 +46,13 @@ argument           default       meaning
                                  most pi); ``None``: ``bias`` (no growth)
 ``noise_sigmas``   3.0           margins grow by this many ``host.tracking_noise``
                                  (twice for a robot pair, once for a wall)
+``steering``       ``pursuit``   ``pursuit``: pure pursuit of a carrot on the route (the
+                                 command is the arc through it, a good open-loop plan
+                                 when packets are lost); ``point``: the look-ahead-point
+                                 controller above (sharp heading corrections, whose
+                                 open-loop continuation spins the robot off its route)
+``carrot``         0.4           pursuit: distance (m) of the carrot along the route
+``overshoot``      0.1           pursuit: how far (m) past the next waypoint it may reach
 =================  ============  ==========================================================
 
 ``act(observations, host)`` returns the env's normalized actions; ``commands(host)``
@@ -61,7 +72,9 @@ import numpy as np
 from safetime_env.host import HostView
 from safetime_env.wrappers.cbf import BarrierParams, FilterReport, barrier_filter
 
-__all__ = ["PatrolController"]
+__all__ = ["PatrolController", "STEERING"]
+
+STEERING = ("pursuit", "point")
 
 
 class PatrolController:
@@ -69,7 +82,17 @@ class PatrolController:
 
     def __init__(self, gain: float = 1.5, lookahead: float | None = None,
                  barrier: BarrierParams | None = None, avoid: bool = True, bias: float = 0.3,
-                 max_bias: float | None = None, noise_sigmas: float = 3.0):
+                 max_bias: float | None = None, noise_sigmas: float = 3.0,
+                 steering: str = "pursuit", carrot: float = 0.4, overshoot: float = 0.1):
+        if steering not in STEERING:
+            raise ValueError(f"steering must be one of {STEERING}, got {steering!r}")
+        if not (isinstance(carrot, (int, float, np.number)) and np.isfinite(carrot) and carrot > 0):
+            raise ValueError(f"carrot must be a positive distance (m), got {carrot!r}")
+        self.steering = steering
+        self.carrot = float(carrot)
+        if not (isinstance(overshoot, (int, float, np.number)) and 0 <= overshoot <= carrot):
+            raise ValueError(f"overshoot must be in [0, carrot] m, got {overshoot!r}")
+        self.overshoot = float(overshoot)
         if max_bias is None:
             max_bias = bias
         for name, value in (("gain", gain), ("bias", bias), ("max_bias", max_bias),
@@ -110,7 +133,22 @@ class PatrolController:
         self._turn = None
 
     def nominal(self, host: HostView) -> np.ndarray:
-        """The waypoint controller's ``[v, omega]`` (N, 2), before the filter."""
+        """The waypoint controller's ``[v, omega]`` (N, 2), before the filter.
+
+        With ``steering="pursuit"`` a robot that the filter constrained at the previous
+        step uses the look-ahead-point law (with the keep-right bias) instead: its sharp
+        heading corrections are what gets a robot out of a tight spot next to another one.
+        """
+        point = self._point(host)
+        if self.steering == "point":
+            return point
+        constrained = self._turn is not None and len(self._turn) == host.n_robots
+        pursuit = self._pursuit(host)
+        if not constrained:
+            return pursuit
+        return np.where((self._turn > 0)[:, None], point, pursuit)
+
+    def _point(self, host: HostView) -> np.ndarray:
         poses = np.asarray(host.poses, dtype=float)
         l = self.lookahead
         c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
@@ -125,6 +163,56 @@ class PatrolController:
         v = u[:, 0] * c + u[:, 1] * s
         w = (-u[:, 0] * s + u[:, 1] * c) / l
         return np.stack((np.clip(v, -host.v_max, host.v_max), np.clip(w, -host.w_max, host.w_max)), axis=1)
+
+    def carrots(self, host: HostView) -> np.ndarray:
+        """(N, 2) the point ``carrot`` metres ahead along each robot's route: from the
+        robot's projection on the segment (previous -> next waypoint), continued onto the
+        following segment when the next waypoint is nearer than that, but by at most
+        ``overshoot`` metres, so that the arc still passes within the env's waypoint
+        radius of the waypoint (the waypoint must be visited to count)."""
+        n = host.n_robots
+        routes = np.asarray(host.routes, dtype=float)
+        width = routes.shape[1]
+        rows = np.arange(n)
+        k = np.asarray(host.next_waypoint)
+        nxt, prev, after = routes[rows, k], routes[rows, (k - 1) % width], routes[rows, (k + 1) % width]
+        pos = np.asarray(host.poses, dtype=float)[:, :2]
+        seg = nxt - prev
+        seg_len = np.maximum(np.hypot(seg[:, 0], seg[:, 1]), 1e-12)
+        t = np.clip(np.sum((pos - prev) * seg, axis=1) / seg_len**2, 0.0, 1.0)
+        proj = prev + t[:, None] * seg
+        remaining = np.hypot(*(nxt - proj).T)
+        beyond = np.minimum(np.maximum(self.carrot - remaining, 0.0), self.overshoot)
+        nseg = after - nxt
+        nseg_len = np.maximum(np.hypot(nseg[:, 0], nseg[:, 1]), 1e-12)
+        ahead = np.minimum(self.carrot, remaining)
+        point = proj + (ahead / seg_len)[:, None] * seg
+        return np.where((beyond > 0)[:, None], nxt + (np.minimum(beyond, nseg_len) / nseg_len)[:, None] * nseg, point)
+
+    def _pursuit(self, host: HostView) -> np.ndarray:
+        """Pure pursuit: the constant-curvature arc from the robot's pose through its carrot.
+
+        A robot that misses its next packets keeps running exactly this arc (Def. 13), so
+        the command is chosen to be a good open-loop plan as well as a feedback law: on a
+        straight leg it is a straight line along the corridor, at a corner the arc that
+        turns into the next leg. Curvature ``kappa = 2 sin(alpha) / d`` (``alpha`` the
+        bearing of the carrot, ``d`` its distance); ``v = v_max cos(alpha)`` (no reverse),
+        scaled down when ``|v kappa|`` would exceed ``w_max``; a carrot behind the robot
+        (``|alpha| > pi/2``) turns it in place.
+        """
+        poses = np.asarray(host.poses, dtype=float)
+        d = self.carrots(host) - poses[:, :2]
+        bearing = np.arctan2(d[:, 1], d[:, 0]) - poses[:, 2]
+        alpha = (bearing + np.pi) % (2.0 * np.pi) - np.pi
+        dist = np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-9)
+        kappa = 2.0 * np.sin(alpha) / dist
+        v = host.v_max * np.maximum(np.cos(alpha), 0.0)
+        w = v * kappa
+        scale = np.minimum(1.0, host.w_max / np.maximum(np.abs(w), 1e-300))
+        v, w = v * scale, w * scale
+        spin = np.abs(alpha) > 0.5 * np.pi
+        w = np.where(spin, np.clip(self.gain * alpha, -host.w_max, host.w_max), w)
+        return np.stack((v, w), axis=1)
 
     def filter_params(self, host: HostView) -> BarrierParams:
         """The barrier parameters with margins grown for the host's tracking noise."""

@@ -218,10 +218,12 @@ def _swap(n, controller, steps=400):
 
 
 def test_keep_right_bias_resolves_a_head_on_deadlock():
-    gap, miss = _swap(2, PatrolController(bias=0.0))
-    assert gap >= 0 and miss > 1.0  # the plain filter stalls them face to face
-    gap, miss = _swap(2, PatrolController())
+    gap, miss = _swap(2, PatrolController(bias=0.0, steering="point"))
+    assert gap >= 0 and miss > 1.0  # the plain filter stalls the point law face to face
+    gap, miss = _swap(2, PatrolController(steering="point"))
     assert gap >= 0 and miss < 0.15  # keeping right, they pass and arrive
+    gap, miss = _swap(2, PatrolController())  # the default (pursuit, point law when constrained)
+    assert gap >= 0 and miss < 0.15
 
 
 def test_growing_bias_resolves_a_four_way_crossing():
@@ -241,7 +243,7 @@ def test_patrol_act_returns_the_envs_actions_and_the_report():
     assert set(actions) == set(obs)
     for a in actions.values():
         assert a.dtype == np.float32 and a.shape == (2,) and np.all(np.abs(a) <= 1)
-    commands = ctrl.commands(host)
+    commands = PatrolController().commands(host)  # a fresh one: act() updated ctrl's keep-right state
     np.testing.assert_allclose(np.stack([actions[a] for a in obs]) * LIMITS, commands[:4], rtol=1e-6, atol=1e-7)
     assert ctrl.last_report is not None and ctrl.last_report.active.shape == (5,)
     assert ctrl(obs, host).keys() == actions.keys()
@@ -398,3 +400,24 @@ def test_policies_meet_the_protocol():
             pass
 
     assert not isinstance(NoAct(), Policy)
+
+
+def test_pursuit_commands_are_open_loop_plans_along_the_route():
+    """On a straight leg the command is the straight line along it (so a robot that loses
+    its link keeps patrolling); near a corner the arc turns into the next leg but passes
+    within the waypoint radius of the corner."""
+    ctrl = PatrolController()
+    host = host_view(np.array([[1.2, 0.25, 0.0]]), np.array([2]))  # bottom leg, heading +x
+    v, w = ctrl.nominal(host)[0]
+    assert v == pytest.approx(V) and abs(w) < 1e-12
+    carrot = ctrl.carrots(host)[0]
+    assert carrot == pytest.approx([1.6, 0.25])
+    # Just before the bottom-right corner (waypoint 3): the carrot is at most 0.1 m up the next leg.
+    host = host_view(np.array([[2.6, 0.25, 0.0]]), np.array([3]))
+    carrot = ctrl.carrots(host)[0]
+    assert carrot == pytest.approx([2.75, 0.35])
+    v, w = ctrl.nominal(host)[0]
+    assert w > 0 and 0 < v <= V
+    # Running that arc open-loop passes within 0.15 m of the corner waypoint.
+    path = arc_positions(np.array([[2.6, 0.25, 0.0]]), np.array([[v, w]]), np.linspace(0, 2.0, 400))[0]
+    assert np.hypot(*(path - WAYPOINTS[3]).T).min() < 0.15
