@@ -161,26 +161,34 @@ def cmd_train(args) -> int:
 
 
 def cmd_evaluate(args) -> int:
-    from .training import cross_evaluate, write_records
+    from .training import cross_evaluate, summarize, write_records
 
-    models = {Path(m).stem if len(args.models) > 1 else "model": m for m in args.models}
-    records = cross_evaluate(models, seeds=range(args.seeds), scenario=args.scenario, n_robots=args.n_robots,
+    models = {}
+    for m in args.models:
+        path = Path(m)
+        if not path.exists():
+            raise SystemExit(f"safetime evaluate: no model at {m}")
+        name = path.stem if path.is_file() else path.name
+        if path.is_dir() and not (path / "model.zip").exists():
+            from .distributed import load_policy  # an RLlib checkpoint directory
+
+            models[name] = load_policy(str(path))
+        else:
+            models[name] = str(path)
+    records = cross_evaluate(models, seeds=list(range(args.seeds)), scenario=args.scenario, n_robots=args.n_robots,
                              max_cycles=args.steps)
-    paths = write_records(records, args.out)
-    keys = ["model", "evaluated_with_shield", "collisions", "wall_collisions", "collisions_open_loop",
-            "waypoints_per_robot_minute", "stops_per_robot_minute", "mean_reward"]
-    print("| " + " | ".join(keys) + " |")
-    print("|" + "---|" * len(keys))
-    groups: dict[tuple, list] = {}
-    for r in records:
-        groups.setdefault((r["model"], r["evaluated_with_shield"]), []).append(r)
-    for (name, shielded), rs in groups.items():
-        vals = [name, str(shielded)]
-        for k in keys[2:]:
-            v = [r[k] for r in rs]
-            vals.append(str(int(sum(v))) if "collisions" in k else f"{sum(v) / len(v):.3f}")
+    out = Path(args.out)
+    paths = [write_records(records, out / "evaluation.csv"), write_records(records, out / "evaluation.json")]
+    keys = ["collisions", "wall_collisions", "collisions_open_loop", "waypoints_per_robot_minute",
+            "stops_per_robot_minute", "mean_reward"]
+    print("| model | trained with shield | evaluated with shield | episodes | " + " | ".join(keys) + " |")
+    print("|" + "---|" * (4 + len(keys)))
+    trained = {r["model"]: r.get("trained_with_shield") for r in records}
+    for row in summarize(records):
+        vals = [str(row["model"]), str(trained[row["model"]]), str(row["evaluated_with_shield"]), str(row["episodes"])]
+        vals += [f"{row[k]:.3f}" for k in keys]
         print("| " + " | ".join(vals) + " |")
-    print("\nwrote " + ", ".join(str(p) for p in paths.values()))
+    print("\nwrote " + ", ".join(str(p) for p in paths))
     return 0
 
 

@@ -1,0 +1,701 @@
+"""Training and cross-evaluation of shared-parameter PPO policies (Stable-Baselines3 + SuperSuit).
+
+This is the "face" layer (DESIGN section 5): it may import everything. One PPO policy acts
+for every robot from that robot's own observation (parameter sharing, decentralized
+execution): SuperSuit turns a ``patrol_v0`` parallel env of N robots into a vector env of N
+single-agent envs (``pettingzoo_env_to_vec_env_v1``) and concatenates ``n_envs`` copies of
+it (``concat_vec_envs_v1``), so PPO sees ``n_envs * N`` environments and one PPO
+"timestep" is one robot-step.
+
+===========================================  =================================================
+function                                     what
+===========================================  =================================================
+``make_vec_env(n_envs, seed, *, shield...)`` the SB3 vector env (:class:`PatrolVecEnv`)
+``train(*, total_timesteps, seed, shield,``  PPO ("MlpPolicy", CPU), CSV (+ TensorBoard if
+``out_dir, ...) -> TrainResult``             installed) logs, ``model.zip``, ``config.json``
+``evaluate(model, *, seeds, shield...)``     one episode per seed, flat records
+``cross_evaluate(models, seeds, ...)``       every model with and without the shield
+``summarize(records, by=...)``               mean and std of every metric per group
+``write_records`` / ``read_records``         CSV or JSON (by suffix), round trip
+===========================================  =================================================
+
+Arguments of :func:`train` (those of :func:`make_vec_env` are the same env arguments):
+
+===================  =================  =====================================================
+argument             default            meaning
+===================  =================  =====================================================
+``total_timesteps``  (required)         PPO timesteps = robot-steps (``n_envs * N`` per
+                                        vector step); PPO stops at the first full rollout
+                                        that reaches it
+``seed``             (required)         seeds PPO (torch, its action space) and the envs:
+                                        env copy ``k`` is reset with ``seed + k``
+``shield``           (required)         train inside :class:`SafeTimeShield` (fallback
+                                        ``safe_time``): the certified safe times go into
+                                        the packets, so a robot that loses its link keeps
+                                        going instead of stopping; without it the bare env
+                                        stops on loss (safe time 0)
+``out_dir``          (required)         gets ``model.zip``, ``config.json``, ``logs/``
+``scenario``         ``"corridor"``     :mod:`safetime_env.scenarios` preset
+``n_robots``         4                  team size N
+``channel``          ``"default"``      packet-loss spec (GE, 20 % loss, bursts of 5)
+``max_cycles``       ``None``           episode length (scenario default: 500 steps)
+``filter``           ``None``           ``"cbf"``: the shield's barrier filter (needs
+                                        ``shield=True``)
+``n_envs``           4                  env copies (each with N robots)
+``num_cpus``         1                  SuperSuit worker processes (1 = in process)
+``progress_bar``     ``True``           SB3's tqdm/rich bar
+``log_formats``      ``None``           SB3 logger formats; ``None`` = ``("csv",
+                                        "tensorboard")`` with TensorBoard dropped (and a
+                                        note in the result) when the ``tensorboard``
+                                        package is missing
+``ppo_kwargs``       ``None``           overrides of :data:`DEFAULT_PPO_KWARGS` (any PPO
+                                        argument but ``policy env seed device verbose
+                                        tensorboard_log``)
+``torch_threads``    1                  torch intra-op threads while training (restored
+                                        after; ``None`` = leave torch's setting). One
+                                        thread: the MLP is tiny, and on a shared 2-core box
+                                        two threads made a tiny run 8x slower
+===================  =================  =====================================================
+
+``out_dir`` receives ``model.zip``, ``config.json`` (the :class:`TrainConfig`, the PPO
+arguments used, the result and package versions) and ``logs/`` (SB3's ``progress.csv``,
+TensorBoard event files, and ``notes.txt`` when a note such as "tensorboard is not
+installed" applies).
+
+Traps of SuperSuit 3.11 with SB3 2.x, handled by :class:`PatrolVecEnv` (a subclass of
+SuperSuit's ``SB3VecEnvWrapper``):
+
+* Its wrapper has no working ``seed()``: SB3's ``VecEnvWrapper.seed`` forwards to the
+  concatenated gymnasium vector env, which has none, so ``PPO(seed=...)`` and
+  ``reset(seed=...)`` raise ``AttributeError``; and its ``reset()`` never passes a seed
+  down. Here ``seed(s)`` stores ``s`` and the next ``reset()`` resets env copy ``k`` with
+  ``seed + k`` (SB3's convention: a seed applies at the next reset; ``seed(None)`` keeps
+  the envs' current streams, it never draws from the global RNG).
+* With ``num_cpus > 1`` SuperSuit's own seeding gives worker ``i`` the seed ``s + i`` and
+  its ``j``-th env ``s + i + j``, so copies in different workers share seeds; and its reset
+  infos come back unflattened. Here each worker is reset with ``seed + (index of its first
+  copy)``, so the copies get ``seed + k`` whatever ``num_cpus`` (the same data as in
+  process), and the infos are flattened.
+* SuperSuit folds truncation into ``done`` without SB3's ``TimeLimit.truncated`` flag, so
+  PPO would treat the time limit (the env's only episode end) as a terminal state and
+  never bootstrap its value; here the flag is set on truncation.
+* Worker processes keep the interpreter alive at exit unless closed: :func:`make_vec_env`'s
+  result is a context manager (``close()`` is idempotent) and :func:`train` uses it in a
+  ``with`` block, so the workers end even when training fails.
+* SB3's ``VecEnv.__init__`` (of ``VecMonitor``) asks the wrapper for ``get_attr("render_mode")``,
+  which the concatenated env cannot answer (a warning on every run); answered here.
+
+Reproducibility: with ``num_cpus=1`` the same ``seed`` gives the same trained parameters
+bit for bit (CPU torch, same ``torch_threads``; tested with ``n_envs=1``); after ``seed(s)``
+the vector env's runs are the same whatever ``num_cpus``.
+
+:data:`DEFAULT_PPO_KWARGS` are SB3's defaults with shorter rollouts; with them the
+learning check (``benchmarks/bench_learning.py``: shield, corridor, 4 robots, default
+channel, 300k timesteps, about 5 min on 2 shared cores) clearly beats random robots.
+
+Records (:func:`evaluate`, :func:`cross_evaluate`): one flat dict per (model,
+evaluated_with_shield, seed) with :data:`RECORD_KEYS` then every field of
+:class:`~safetime_env.experiments.EpisodeMetrics`. "With shield" is
+``make_env(fallback="safe_time", filter=filter)``; "without" is the bare env,
+``make_env(fallback=None)`` (stop on loss).
+
+Version history: v0 (initial).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import dataclasses
+import importlib.util
+import inspect
+import json
+import math
+import os
+import time
+import warnings
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import supersuit
+from stable_baselines3 import PPO
+from stable_baselines3.common.logger import configure
+from stable_baselines3.common.vec_env import VecMonitor
+from supersuit.vector.concat_vec_env import ConcatVecEnv
+from supersuit.vector.multiproc_vec import ProcConcatVec, decompress_info, numpy_deepcopy
+from supersuit.vector.sb3_vector_wrapper import SB3VecEnvWrapper
+
+from . import comms
+from .experiments import EpisodeMetrics, make_env, run_episode
+
+__all__ = [
+    "DEFAULT_PPO_KWARGS", "METRIC_KEYS", "RECORD_KEYS", "PatrolVecEnv", "TrainConfig", "TrainResult",
+    "cross_evaluate", "evaluate", "load_model", "make_vec_env", "read_records", "summarize", "train",
+    "tensorboard_available", "write_records",
+]
+
+#: PPO hyperparameters used unless ``ppo_kwargs`` overrides them. ``n_steps`` is per SB3 env
+#: (= per robot), so a rollout is ``n_steps * n_envs * N`` robot-steps (4096 by default).
+DEFAULT_PPO_KWARGS: dict[str, Any] = {
+    "n_steps": 256,
+    "batch_size": 256,
+    "n_epochs": 10,
+    "learning_rate": 3e-4,
+    "gamma": 0.99,
+    "gae_lambda": 0.95,
+    "clip_range": 0.2,
+    "ent_coef": 0.0,
+}
+
+#: Arguments that :func:`train` sets itself.
+_RESERVED_PPO = frozenset({"policy", "env", "seed", "device", "verbose", "tensorboard_log", "_init_setup_model"})
+_PPO_ARGS = frozenset(inspect.signature(PPO.__init__).parameters) - {"self"}
+_LOG_FORMATS = ("stdout", "csv", "log", "json", "tensorboard")
+
+#: Identifying keys of a record, before the metric fields.
+RECORD_KEYS = ("model", "trained_with_shield", "evaluated_with_shield", "fallback", "filter", "seed",
+               "scenario", "n_robots", "max_cycles", "channel")
+#: The metric fields of a record (those of :class:`EpisodeMetrics`).
+METRIC_KEYS = tuple(f.name for f in dataclasses.fields(EpisodeMetrics))
+
+
+def tensorboard_available() -> bool:
+    """True if the ``tensorboard`` package (needed by SB3's TensorBoard logger) is importable."""
+    return importlib.util.find_spec("tensorboard") is not None
+
+
+def _check_int(name, value, low):
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
+        raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
+    return int(value)
+
+
+def _channel_dict(channel) -> dict | None:
+    """The channel spec as a JSON-able dict (``None`` = perfect link)."""
+    from .patrol_v0 import DEFAULT_CHANNEL
+
+    model = comms.make_channel(DEFAULT_CHANNEL if channel == "default" else channel)
+    return model.to_dict()
+
+
+@contextlib.contextmanager
+def _torch_threads(n: int | None):
+    """Run with ``n`` torch intra-op threads (``None``: leave as is), then restore."""
+    import torch
+
+    if n is None:
+        yield
+        return
+    n = _check_int("torch_threads", n, 1)
+    before = torch.get_num_threads()
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
+# ---------------------------------------------------------------------------- vector env
+class PatrolVecEnv(SB3VecEnvWrapper):
+    """SuperSuit's SB3 wrapper with a working ``seed()``, per-copy seeds and truncation flags.
+
+    ``venv`` is what ``supersuit.concat_vec_envs_v1`` wraps (a ``ConcatVecEnv`` in process,
+    a ``ProcConcatVec`` with workers); ``n_envs`` copies of ``n_agents`` robots each. See the
+    module docstring for the traps it handles. Use it as a context manager, or ``close()``.
+    """
+
+    def __init__(self, venv, n_envs: int, n_agents: int):
+        if not isinstance(venv, (ConcatVecEnv, ProcConcatVec)):
+            raise ValueError(f"venv must be SuperSuit's ConcatVecEnv or ProcConcatVec, got {type(venv).__name__}")
+        super().__init__(venv)
+        if venv.num_envs != n_envs * n_agents:
+            raise ValueError(f"venv has {venv.num_envs} envs, expected n_envs * n_agents = {n_envs * n_agents}")
+        self.n_envs = int(n_envs)
+        self.n_agents = int(n_agents)
+        self._pending_seed: int | None = None
+        self._pending_options: dict | None = None
+        self.closed = False
+
+    # SB3 API --------------------------------------------------------------------------
+    def seed(self, seed: int | None = None) -> list[int | None]:
+        """Seed for the next reset: copy ``k`` gets ``seed + k``; ``None`` keeps the streams."""
+        if seed is None:
+            self._pending_seed = None
+            return [None] * self.num_envs
+        self._pending_seed = _check_int("seed", seed, 0)
+        return [self._pending_seed + k for k in range(self.n_envs) for _ in range(self.n_agents)]
+
+    def set_options(self, options: dict | None = None) -> None:
+        """Reset options (e.g. ``{"poses": ...}``) for every copy at the next reset."""
+        if options is not None and not isinstance(options, dict):
+            raise ValueError(f"options must be a dict or None (the same for every copy), got {type(options).__name__}")
+        self._pending_options = options
+
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        if seed is not None:
+            self.seed(seed)
+        if options is not None:
+            self.set_options(options)
+        seed, self._pending_seed = self._pending_seed, None
+        options, self._pending_options = self._pending_options, None
+        if isinstance(self.venv, ConcatVecEnv):
+            # In process, ConcatVecEnv already resets copy k with seed + k.
+            observations, infos = self.venv.reset(seed=seed, options=options)
+        else:
+            observations, infos = self._reset_workers(seed, options)
+        self.reset_infos = list(infos)
+        return observations
+
+    def _reset_workers(self, seed, options):
+        # Each worker holds a ConcatVecEnv that adds its local index j to the seed it gets,
+        # so worker i must get seed + (global index of its first copy), not seed + i.
+        v = self.venv
+        for i, pipe in enumerate(v.pipes):
+            first = v.idx_starts[i] // self.n_agents
+            pipe.send(("reset", (None if seed is None else seed + first, options)))
+        compressed = v._receive_info()
+        infos = decompress_info(v.num_envs, v.idx_starts, compressed)
+        return numpy_deepcopy(v.observations_buffers), infos
+
+    def step_wait(self):
+        observations, rewards, terminations, truncations, infos = self.venv.step_wait()
+        terminations = np.asarray(terminations, dtype=bool)
+        truncations = np.asarray(truncations, dtype=bool)
+        # Copies: SuperSuit's worker path shares one empty dict between several envs.
+        infos = [dict(info) for info in infos]
+        for i in np.flatnonzero(truncations & ~terminations):
+            infos[i]["TimeLimit.truncated"] = True
+        return observations, np.asarray(rewards, dtype=np.float32), terminations | truncations, infos
+
+    def get_attr(self, attr_name: str, indices=None) -> list[Any]:
+        # SB3's VecEnv.__init__ (e.g. of VecMonitor) asks for render_mode per env; the
+        # concatenated gymnasium vector env has no get_attr, so answer from here.
+        if attr_name == "render_mode":
+            return [self.render_mode] * len(self._get_indices(indices))
+        return super().get_attr(attr_name, indices)
+
+    def close(self) -> None:
+        if not self.closed:
+            self.closed = True
+            self.venv.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False
+
+
+def make_vec_env(n_envs: int, seed: int | None, *, shield: bool, scenario: str = "corridor", n_robots: int | None = 4,
+                 channel: Any = "default", max_cycles: int | None = None, filter: str | None = None,
+                 num_cpus: int = 1, **env_kwargs) -> PatrolVecEnv:
+    """``n_envs`` copies of the (shielded or bare) patrol env as one SB3 vector env.
+
+    ``seed`` is applied at the first ``reset()`` (copy ``k`` gets ``seed + k``; ``None``:
+    unseeded). ``env_kwargs`` go to :func:`safetime_env.patrol_v0.parallel_env`. Close the
+    result (or use it in a ``with`` block), in particular with ``num_cpus > 1``.
+    """
+    n_envs = _check_int("n_envs", n_envs, 1)
+    num_cpus = _check_int("num_cpus", num_cpus, 1)
+    if seed is not None:
+        seed = _check_int("seed", seed, 0)
+    if not isinstance(shield, (bool, np.bool_)):
+        raise ValueError(f"shield must be True or False, got {shield!r}")
+    if filter is not None and not shield:
+        raise ValueError("filter needs the shield: pass shield=True to use filter='cbf'")
+    par_env = make_env(scenario, fallback="safe_time" if shield else None, filter=filter,
+                       n_robots=n_robots, channel=channel, max_cycles=max_cycles, **env_kwargs)
+    n_agents = len(par_env.possible_agents)
+    markov = supersuit.pettingzoo_env_to_vec_env_v1(par_env)
+    concat = supersuit.concat_vec_envs_v1(markov, n_envs, num_cpus=num_cpus, base_class="stable_baselines3")
+    try:
+        vec = PatrolVecEnv(concat.venv, n_envs, n_agents)
+    except BaseException:
+        concat.venv.close()
+        raise
+    vec.seed(seed)
+    return vec
+
+
+# ---------------------------------------------------------------------------- training
+@dataclass(frozen=True)
+class TrainConfig:
+    """Everything a training run depends on (see the module docstring's table)."""
+
+    total_timesteps: int
+    seed: int
+    shield: bool
+    scenario: str = "corridor"
+    n_robots: int | None = 4
+    channel: Any = "default"
+    max_cycles: int | None = None
+    filter: str | None = None
+    n_envs: int = 4
+    num_cpus: int = 1
+    ppo_kwargs: Mapping[str, Any] = field(default_factory=dict)
+    torch_threads: int | None = 1
+
+    def __post_init__(self):
+        _check_int("total_timesteps", self.total_timesteps, 1)
+        _check_int("seed", self.seed, 0)
+        _check_int("n_envs", self.n_envs, 1)
+        _check_int("num_cpus", self.num_cpus, 1)
+        if self.n_robots is not None:
+            _check_int("n_robots", self.n_robots, 1)
+        if self.max_cycles is not None:
+            _check_int("max_cycles", self.max_cycles, 1)
+        if self.torch_threads is not None:
+            _check_int("torch_threads", self.torch_threads, 1)
+        if not isinstance(self.shield, (bool, np.bool_)):
+            raise ValueError(f"shield must be True or False, got {self.shield!r}")
+        if not isinstance(self.scenario, str):
+            raise ValueError(f"scenario must be a preset name, got {type(self.scenario).__name__}")
+        if self.filter is not None and not self.shield:
+            raise ValueError("filter needs the shield: pass shield=True to use filter='cbf'")
+        if not isinstance(self.ppo_kwargs, Mapping):
+            raise ValueError(f"ppo_kwargs must be a dict, got {type(self.ppo_kwargs).__name__}")
+        reserved = sorted(set(self.ppo_kwargs) & _RESERVED_PPO)
+        if reserved:
+            raise ValueError(f"ppo_kwargs may not set {reserved}: train() sets them")
+        unknown = sorted(set(self.ppo_kwargs) - _PPO_ARGS)
+        if unknown:
+            raise ValueError(f"ppo_kwargs has unknown PPO arguments {unknown}")
+        _channel_dict(self.channel)  # a bad channel spec fails here, naming its key
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> TrainConfig:
+        """From a dict (e.g. ``config.json``'s ``"config"``); unknown keys are a ValueError."""
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - names)
+        if unknown:
+            raise ValueError(f"unknown TrainConfig keys {unknown}; known: {sorted(names)}")
+        return cls(**data)
+
+    @property
+    def ppo_arguments(self) -> dict[str, Any]:
+        """:data:`DEFAULT_PPO_KWARGS` updated with ``ppo_kwargs``."""
+        return {**DEFAULT_PPO_KWARGS, **dict(self.ppo_kwargs)}
+
+    @property
+    def env_arguments(self) -> dict[str, Any]:
+        """The env arguments of :func:`make_vec_env` and :func:`evaluate`."""
+        return {"scenario": self.scenario, "n_robots": self.n_robots, "channel": self.channel,
+                "max_cycles": self.max_cycles}
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d["ppo_kwargs"] = dict(self.ppo_kwargs)
+        d["channel"] = _channel_dict(self.channel)
+        return d
+
+
+@dataclass(frozen=True)
+class TrainResult:
+    """What :func:`train` produced. ``notes`` says e.g. that TensorBoard was not available."""
+
+    model_path: Path
+    log_dir: Path
+    config_path: Path
+    seconds: float
+    timesteps: int
+    log_formats: tuple[str, ...]
+    notes: tuple[str, ...]
+    config: TrainConfig
+
+    @property
+    def progress_csv(self) -> Path | None:
+        """SB3's CSV log (one row per PPO iteration), if ``csv`` was among the formats."""
+        return self.log_dir / "progress.csv" if "csv" in self.log_formats else None
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"model_path": str(self.model_path), "log_dir": str(self.log_dir), "config_path": str(self.config_path),
+                "seconds": self.seconds, "timesteps": self.timesteps, "log_formats": list(self.log_formats),
+                "notes": list(self.notes)}
+
+
+def _resolve_log_formats(log_formats) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    notes = []
+    if log_formats is None:
+        formats = ["csv", "tensorboard"]
+        if not tensorboard_available():
+            formats.remove("tensorboard")
+            notes.append("tensorboard is not installed: logging CSV only (pip install tensorboard for TensorBoard logs)")
+    else:
+        if isinstance(log_formats, str):
+            log_formats = (log_formats,)
+        formats = list(dict.fromkeys(log_formats))
+        unknown = [f for f in formats if f not in _LOG_FORMATS]
+        if unknown:
+            raise ValueError(f"log_formats has unknown formats {unknown}; known: {list(_LOG_FORMATS)}")
+        if "tensorboard" in formats and not tensorboard_available():
+            raise ValueError("log_formats asks for 'tensorboard' but the tensorboard package is not installed; "
+                             "install it or pass log_formats=None (CSV, plus TensorBoard when available)")
+    return tuple(formats), tuple(notes)
+
+
+def _json_default(obj):
+    if isinstance(obj, Path):
+        return str(obj)
+    if isinstance(obj, np.generic):
+        return obj.item()
+    return repr(obj)  # e.g. a torch activation class in policy_kwargs
+
+
+def train(*, total_timesteps: int, seed: int, shield: bool, out_dir: str | os.PathLike, scenario: str = "corridor",
+          n_robots: int | None = 4, channel: Any = "default", max_cycles: int | None = None, filter: str | None = None,
+          n_envs: int = 4, num_cpus: int = 1, progress_bar: bool = True, log_formats: Iterable[str] | None = None,
+          ppo_kwargs: Mapping[str, Any] | None = None, torch_threads: int | None = 1) -> TrainResult:
+    """Train a shared-parameter PPO policy; writes ``model.zip``, ``config.json``, ``logs/``."""
+    config = TrainConfig(total_timesteps=total_timesteps, seed=seed, shield=bool(shield), scenario=scenario,
+                         n_robots=n_robots, channel=channel, max_cycles=max_cycles, filter=filter, n_envs=n_envs,
+                         num_cpus=num_cpus, ppo_kwargs=dict(ppo_kwargs or {}), torch_threads=torch_threads)
+    formats, notes = _resolve_log_formats(log_formats)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    log_dir = out / "logs"
+    model_path = out / "model.zip"
+    # The with block closes the vector env even on errors (SuperSuit's workers would outlive the run).
+    with _torch_threads(config.torch_threads), make_vec_env(
+            config.n_envs, config.seed, shield=config.shield, filter=config.filter, num_cpus=config.num_cpus,
+            **config.env_arguments) as vec:
+        # VecMonitor: per-robot episode returns and lengths in the logs (rollout/ep_rew_mean).
+        model = PPO("MlpPolicy", VecMonitor(vec), seed=config.seed, device="cpu", verbose=0, **config.ppo_arguments)
+        logger = configure(str(log_dir), list(formats))
+        model.set_logger(logger)
+        if notes:
+            (log_dir / "notes.txt").write_text("\n".join(notes) + "\n")
+        try:
+            with warnings.catch_warnings():
+                # SB3's bar is tqdm.rich, which warns that it is experimental on every run.
+                warnings.filterwarnings("ignore", message="rich is experimental")
+                start = time.perf_counter()
+                model.learn(total_timesteps=config.total_timesteps, progress_bar=bool(progress_bar))
+                seconds = time.perf_counter() - start
+        finally:
+            logger.close()
+        model.save(str(model_path))
+        timesteps = int(model.num_timesteps)
+    result = TrainResult(model_path=model_path, log_dir=log_dir, config_path=out / "config.json", seconds=seconds,
+                         timesteps=timesteps, log_formats=formats, notes=notes, config=config)
+    import stable_baselines3
+    import torch
+
+    from . import __version__
+
+    meta = {"config": config.to_dict(), "ppo_arguments": config.ppo_arguments, "result": result.to_dict(),
+            "versions": {"safetime_env": __version__, "stable_baselines3": stable_baselines3.__version__,
+                         "supersuit": getattr(supersuit, "__version__", "unknown"), "torch": torch.__version__}}
+    result.config_path.write_text(json.dumps(meta, indent=2, default=_json_default) + "\n")
+    return result
+
+
+# ---------------------------------------------------------------------------- evaluation
+def load_model(path: str | os.PathLike) -> PPO:
+    """A PPO model from ``model.zip`` (or the directory :func:`train` wrote), on the CPU."""
+    p = Path(path)
+    if p.is_dir():
+        p = p / "model.zip"
+    if not p.is_file():
+        raise ValueError(f"model_path {str(path)!r}: no such model file")
+    return PPO.load(str(p), device="cpu")
+
+
+def _trained_with_shield(path) -> bool | None:
+    """From the ``config.json`` that :func:`train` writes beside the model, if any."""
+    p = Path(path)
+    cfg = (p if p.is_dir() else p.parent) / "config.json"
+    try:
+        return bool(json.loads(cfg.read_text())["config"]["shield"])
+    except (OSError, KeyError, ValueError, TypeError):
+        return None
+
+
+def _as_policy(name, model, deterministic=True):
+    """A path, an SB3 model (``predict``) or a :class:`~safetime_env.agents.Policy` -> (policy, trained_with_shield)."""
+    from .agents import SB3Policy
+
+    if isinstance(model, (str, os.PathLike)):
+        return SB3Policy(load_model(model), deterministic=deterministic), _trained_with_shield(model)
+    if callable(getattr(model, "act", None)) and callable(getattr(model, "reset", None)):
+        return model, None
+    if callable(getattr(model, "predict", None)):
+        return SB3Policy(model, deterministic=deterministic), None
+    raise ValueError(f"model {name!r} must be a model path, an SB3 model or a Policy, got {type(model).__name__}")
+
+
+def _as_seeds(seeds) -> list[int]:
+    if isinstance(seeds, (int, np.integer)) and not isinstance(seeds, bool):
+        seeds = range(_check_int("seeds", seeds, 1))
+    try:
+        out = [_check_int("seeds", s, 0) for s in seeds]
+    except TypeError:
+        raise ValueError(f"seeds must be a count or an iterable of integers >= 0, got {seeds!r}") from None
+    if not out:
+        raise ValueError("seeds must not be empty")
+    return out
+
+
+def _evaluate_policy(name, policy, trained_with_shield, seeds, shield, scenario, n_robots, channel, max_cycles,
+                     filter, env_kwargs) -> list[dict[str, Any]]:
+    env = make_env(scenario, fallback="safe_time" if shield else None, filter=filter if shield else None,
+                   n_robots=n_robots, channel=channel, max_cycles=max_cycles, **env_kwargs)
+    base = env.unwrapped
+    channel_json = json.dumps(_channel_dict(channel), sort_keys=True)
+    records = []
+    try:
+        for seed in seeds:
+            metrics = run_episode(env, policy, seed)
+            records.append({
+                "model": name, "trained_with_shield": trained_with_shield, "evaluated_with_shield": bool(shield),
+                "fallback": "safe_time" if shield else "none", "filter": (filter if shield else None) or "none",
+                "seed": seed, "scenario": base.scenario.name, "n_robots": base.scenario.n_robots,
+                "max_cycles": base.max_cycles, "channel": channel_json, **metrics.to_dict(),
+            })
+    finally:
+        env.close()
+    return records
+
+
+def evaluate(model, *, seeds, shield: bool = True, name: str | None = None, scenario: str = "corridor",
+             n_robots: int | None = 4, channel: Any = "default", max_cycles: int | None = None,
+             filter: str | None = None, deterministic: bool = True, torch_threads: int | None = 1,
+             **env_kwargs) -> list[dict[str, Any]]:
+    """One episode per seed of ``model`` (a path, an SB3 model or a Policy), with or without the shield.
+
+    ``seeds``: an iterable of integers, or a count n for seeds ``0 .. n-1``. Returns one
+    record per seed (module docstring). ``deterministic`` picks the mean action of a model.
+    """
+    if not isinstance(shield, (bool, np.bool_)):
+        raise ValueError(f"shield must be True or False, got {shield!r}")
+    seeds = _as_seeds(seeds)
+    if name is None:
+        name = "model"
+        if isinstance(model, (str, os.PathLike)):  # the directory train() wrote
+            name = Path(model).name if Path(model).is_dir() else Path(model).parent.name
+    policy, trained = _as_policy(name, model, deterministic)
+    with _torch_threads(torch_threads):
+        return _evaluate_policy(name, policy, trained, seeds, bool(shield), scenario, n_robots, channel, max_cycles,
+                                filter, env_kwargs)
+
+
+def cross_evaluate(models: Mapping[str, Any], seeds, *, modes: Iterable[bool] = (True, False),
+                   scenario: str = "corridor", n_robots: int | None = 4, channel: Any = "default",
+                   max_cycles: int | None = None, filter: str | None = None, deterministic: bool = True,
+                   torch_threads: int | None = 1, **env_kwargs) -> list[dict[str, Any]]:
+    """Every model of ``{name: path | SB3 model | Policy}`` evaluated in every mode on the same seeds.
+
+    ``modes``: ``True`` = with the shield (``safe_time``, plus ``filter``), ``False`` = the
+    bare env (stop on loss). Records are ordered model, mode, seed. ``trained_with_shield``
+    comes from the model's ``config.json`` (``None`` if unknown).
+    """
+    if not isinstance(models, Mapping) or not models:
+        raise ValueError("models must be a non-empty dict {name: model path | SB3 model | Policy}")
+    modes = list(modes)
+    if not modes or any(not isinstance(m, (bool, np.bool_)) for m in modes):
+        raise ValueError(f"modes must be a non-empty list of True (shield) / False (bare env), got {modes!r}")
+    seeds = _as_seeds(seeds)
+    records = []
+    for name, model in models.items():
+        policy, trained = _as_policy(name, model, deterministic)
+        for shield in modes:
+            with _torch_threads(torch_threads):
+                records += _evaluate_policy(str(name), policy, trained, seeds, bool(shield), scenario, n_robots,
+                                            channel, max_cycles, filter, env_kwargs)
+    return records
+
+
+def summarize(records: Iterable[Mapping[str, Any]], by: Iterable[str] = ("model", "evaluated_with_shield"),
+              ) -> list[dict[str, Any]]:
+    """Per group of ``by`` keys (first-seen order): ``episodes``, then for every metric its
+    mean (``metric``) and sample std (``metric_std``), NaNs ignored (NaN if all are NaN)."""
+    by = tuple(by)
+    groups: dict[tuple, list[Mapping[str, Any]]] = {}
+    for r in records:
+        missing = [k for k in by if k not in r]
+        if missing:
+            raise ValueError(f"record has no keys {missing} (by={by})")
+        groups.setdefault(tuple(r[k] for k in by), []).append(r)
+    out = []
+    for key, rows in groups.items():
+        row: dict[str, Any] = dict(zip(by, key))
+        row["episodes"] = len(rows)
+        for m in METRIC_KEYS:
+            x = np.array([float(r[m]) for r in rows], dtype=float)
+            finite = x[~np.isnan(x)]
+            row[m] = float(np.mean(finite)) if finite.size else float("nan")
+            row[f"{m}_std"] = float(np.std(finite, ddof=1)) if finite.size > 1 else float("nan")
+        out.append(row)
+    return out
+
+
+def _encode(value):
+    # Strict JSON: NaN -> null, +-inf -> "inf" / "-inf" (read_records restores them).
+    if isinstance(value, (float, np.floating)):
+        v = float(value)
+        if math.isnan(v):
+            return None
+        if math.isinf(v):
+            return "inf" if v > 0 else "-inf"
+        return v
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def write_records(records: Iterable[Mapping[str, Any]], path: str | os.PathLike) -> Path:
+    """Write records as CSV (``.csv``) or JSON (``.json``, a list of objects); returns the path."""
+    p = Path(path)
+    records = [dict(r) for r in records]
+    if p.suffix not in (".csv", ".json"):
+        raise ValueError(f"path must end in .csv or .json, got {str(path)!r}")
+    p.parent.mkdir(parents=True, exist_ok=True)
+    if p.suffix == ".json":
+        p.write_text(json.dumps([{k: _encode(v) for k, v in r.items()} for r in records], indent=1,
+                                allow_nan=False) + "\n")
+        return p
+    keys = list(dict.fromkeys(k for r in records for k in r))
+    with p.open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=keys)
+        writer.writeheader()
+        for r in records:
+            writer.writerow({k: ("" if r.get(k) is None else r.get(k)) for k in keys})
+    return p
+
+
+def _decode_csv(text: str):
+    if text == "":
+        return None
+    if text in ("True", "False"):
+        return text == "True"
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return text
+
+
+def read_records(path: str | os.PathLike) -> list[dict[str, Any]]:
+    """Read what :func:`write_records` wrote (numbers, booleans, NaN and inf restored)."""
+    p = Path(path)
+    if p.suffix == ".json":
+        rows = json.loads(p.read_text())
+        out = []
+        for r in rows:
+            row = {}
+            for k, v in r.items():
+                if v is None and k in METRIC_KEYS:
+                    v = float("nan")
+                elif v in ("inf", "-inf") and k in METRIC_KEYS:
+                    v = float(v)
+                row[k] = v
+            out.append(row)
+        return out
+    if p.suffix == ".csv":
+        with p.open(newline="") as fh:
+            return [{k: _decode_csv(v) for k, v in r.items()} for r in csv.DictReader(fh)]
+    raise ValueError(f"path must end in .csv or .json, got {str(path)!r}")
