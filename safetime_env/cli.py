@@ -149,7 +149,8 @@ def cmd_train(args) -> int:
 
         result = rllib_train(total_timesteps=args.timesteps, seed=args.seed, shield=not args.no_shield,
                              out_dir=args.out, scenario=args.scenario, n_robots=args.n_robots,
-                             address=args.address, num_env_runners=args.num_env_runners)
+                             address=args.address, num_env_runners=args.num_env_runners,
+                             progress=not args.quiet)
     else:
         from .training import train
 

@@ -81,7 +81,7 @@ def make_env(scenario: str = "corridor", *, fallback: str | float | None = "safe
 
 def make_policy(name: str, seed: int | None = None, model_path: str | None = None):
     """``patrol`` (:class:`PatrolController`), ``random`` (smoothed :class:`RandomPolicy`),
-    or ``model`` (an SB3 PPO model at ``model_path``)."""
+    or ``model`` (an SB3 ``model.zip`` or an RLlib checkpoint at ``model_path``)."""
     if name == "patrol":
         from .agents import PatrolController
 
@@ -93,11 +93,9 @@ def make_policy(name: str, seed: int | None = None, model_path: str | None = Non
     if name == "model":
         if model_path is None:
             raise ValueError("policy 'model' needs model_path")
-        from stable_baselines3 import PPO
+        from .distributed import load_policy  # an SB3 model.zip or an RLlib checkpoint; Ray only for the latter
 
-        from .agents import SB3Policy
-
-        return SB3Policy(PPO.load(model_path, device="cpu"))
+        return load_policy(model_path)
     raise ValueError(f"unknown policy {name!r}; known: {POLICIES + ('model',)}")
 
 
