@@ -1,0 +1,755 @@
+"""Certified safe times for open-loop unicycle robots (thesis chapter 4, with DESIGN E1-E5).
+
+When robot ``i`` loses its link it keeps running its last command ``(v_i, omega_i)`` along
+the exact arc of Eq 41, ``p_i(mu) = z_i + chord(phi_i, v_i, omega_i, mu)``. Any other robot
+``j`` may do anything with ``|v| <= v_max``, ``|omega| <= w_max``, so its centre stays in
+
+    S_j(mu) = z_j + Rot(phi_j) (E(mu) ∩ D(v_max mu))                                (Eq 9)
+
+with ``E(mu)`` the *corrected* Theorem-1 ellipse (:func:`~safetime_env.reachability.
+reachable_ellipse`, E1) and ``D`` the reach disc (E5). With ``rho_ij = r_i + r_j + margin``
+(E3: robots have a radius, plus tracking error) the pairwise safe time ``s_ij`` is the
+first ``mu`` at which the sound superset test fails, i.e. the first root of
+
+    f_ij(mu) = max(dist(p_i(mu), E_j(mu)), dist(p_i(mu), D_j(mu))) - rho_ij
+
+(the semi-axes are never grown by rho, which would be unsound, E3). A wall segment ``w``
+(E4) gives ``s_iw``, the first ``mu`` with ``dist(p_i(mu), w) <= r_i + margin``, and
+
+    s_i = min(horizon, min_j s_ij, min_w s_iw)                                       (Eq 48)
+
+Public API
+==========
+
+====================================  =========================================================
+``safe_times(poses, commands, ...)``  ``(N,)`` safe times in seconds, in ``[0, horizon]``
+``safe_times_detailed(...)``          a :class:`SafeTimeReport` (times, limiting neighbour or
+                                      wall, the limiting set's size: Figures 15/16)
+``SafeTimeReport``                    frozen dataclass, see its docstring
+``TOL``, ``MAX_ITER``                 default stopping tolerance (m) and iteration budget
+====================================  =========================================================
+
+Arguments (keyword-only after ``commands``)
+===========================================
+
+==============  ==========================  ===================================================
+argument        shape / type                meaning
+==============  ==========================  ===================================================
+``poses``       ``(N, 3)`` float            ``[x, y, phi]`` at the packet's time stamp, world frame
+``commands``    ``(N, 2)`` float            ``[v, omega]`` sent (need not respect the limits; the
+                                            open-loop path and its speed ``|v|`` use them as sent)
+``v_max``       float > 0                   speed bound of *other* robots (m/s)
+``w_max``       float > 0                   turn-rate bound of other robots (rad/s)
+``radius``      float or ``(N,)`` >= 0      robot radii (m)
+``horizon``     finite float >= 0           the bound L on the safe time (s)
+``walls``       ``None`` or ``(M, 2, 2)``   static segments ``[[x0, y0], [x1, y1]]``
+``margin``      float >= 0                  extra clearance, e.g. tracking error (m)
+``method``      ``"certified"``/``"thesis"``  this module's kernel, or Def 17 as printed (baseline)
+``tol``         float > 0                   stop a pair when ``f < tol`` (m), default ``TOL``
+``max_iter``    int >= 1                    iteration budget per pair, default ``MAX_ITER``
+==============  ==========================  ===================================================
+
+Bad input raises ``ValueError`` naming the argument.
+
+How the certified kernel works (and why it is never late, DESIGN E2)
+====================================================================
+
+*Neighbours.* A ``scipy.spatial.cKDTree`` lists the pairs within ``(max|v| + v_max) L +
+max rho`` (Def 12 grown by the radii, E3); a pair whose disc bound ``T0 = (d0 - rho) /
+(|v_i| + v_max)`` is ``>= L`` is dropped. Cost is linear in N at fixed density.
+
+*One-sided Lipschitz bounds.* The path moves at speed ``|v_i|``; the disc radius grows at
+``v_max``; in normalized units the corrected semi-axes ``a = sqrt(2 (t^2 - alpha^2))``,
+``b = sqrt(2) alpha`` satisfy ``0 <= a', b' <= sqrt 2`` (``a'`` decreases from sqrt 2 to
+0.586 on ``[0, t*]``, ``b' = sqrt 2 sin t`` then sqrt 2; both are 1 on the disc after t*),
+and when the axes of a centred ellipse change by ``(da, db)`` its boundary moves by at most
+``max(|da|, |db|)``. So ``dist(., D)`` falls at most at ``|v_i| + v_max`` and
+``dist(., E)`` at most at ``|v_i| + sqrt(2) v_max``.
+
+*Support-function (second-order) bounds.* For any unit ``n`` and convex ``K``,
+``dist(p, K) >= n.p - h_K(n)`` with ``h_K`` the support function; ``h_D(n) = v_max mu``,
+``h_E(n) = sqrt(a^2 n_x^2 + b^2 n_y^2)`` (j's frame), and ``dh_E/dmu <= v_max sqrt(A'^2 n_x^2
++ B'^2 n_y^2)`` with ``A' = max(1, a'(t_k))`` (a' is decreasing), ``B' = sqrt 2`` the sups of
+the axis rates over ``[t_k, inf)``. Along the arc ``n.p(mu_k + s) >= n.p(mu_k) + v_i (n.e_k) s
+- |v_i omega_i| s^2 / 2``. This gives a quadratic lower bound of each distance whose first
+positive root is computed in closed form.
+
+*Conservative advancement.* Start at ``mu = 0``; at each ``mu_k`` evaluate the disc distance
+exactly and a lower bound of the ellipse distance (support function at the normal of a
+near-closest point found by a few Newton steps on the Lagrange multiplier; any normal gives
+a valid bound, the iteration only makes it tight), take for the step the largest of the four
+certified root bounds (Lipschitz and quadratic, for E and for D: ``f > 0`` wherever either
+distance exceeds rho), and advance. Each step is certified: ``f > 0`` on ``[mu_k, mu_{k+1})``,
+so the first root is never stepped over. Stop when ``f < tol`` (the returned ``mu_k`` is then
+within ``tol`` of contact), when ``mu >= horizon`` or after ``max_iter`` steps; in every case
+the returned value is the last certified ``mu`` - a lower bound of the first entry time.
+Rounding is absorbed by lowering every distance by ``1e-12 m`` (plus a relative term for far
+coordinates). Walls use the same scheme with the exact point-to-segment distance (speed
+``|v_i|``; the segment is static). Pairs run vectorized in lock-step, finished pairs are
+compacted away, and a pair whose certified ``mu`` already exceeds robot i's best finished
+value is dropped (it cannot lower the minimum of Eq 48).
+
+method="thesis" (baseline for ablations; unsound)
+=================================================
+
+Exactly as printed: Theorem 1's ellipse with lateral semi-axis ``alpha`` (no disc), point
+robots (no radius, no margin), no walls, neighbours ``||z_i - z_j|| < 2 L v_max`` (Def 12),
+and Def 17: projected gradient descent on ``J_ij(mu) = Z^T H_j(mu) Z`` from ``mu_0 = 1e-3 s``
+with Armijo steps (``s = 1, beta = 1/2, sigma = 1e-4``, central-difference gradient),
+accepting only points with ``J > 1`` (the constraint of Eq 49), until no feasible Armijo
+step is left (``J > 1`` fails) or the step is below ``1e-7 s``, iteration cap 100; the last
+feasible iterate is ``s_ij``. It is unsound: the printed ellipse excludes reachable points
+such as the quarter-turn point ``(1, alpha)`` (E1); ``J`` is not convex in mu, so an Armijo
+step can jump over the first entry into a later region with lower J (E2); robots have no
+size (E3); walls are ignored (E4).
+
+Version history: v0 (initial).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .reachability import T_STAR, reachable_ellipse, thesis_reachable_ellipse
+from .unicycle import chord
+
+__all__ = ["safe_times", "safe_times_detailed", "SafeTimeReport", "TOL", "MAX_ITER", "METHODS"]
+
+#: Default stopping tolerance on ``f`` (metres): a pair stops within this distance of contact.
+TOL = 1e-6
+#: Default iteration budget per pair; on exhaustion the last certified ``mu`` is returned.
+MAX_ITER = 64
+#: Accepted values of ``method``.
+METHODS = ("certified", "thesis")
+
+_SQRT2 = float(np.sqrt(2.0))
+_HALF_PI = 0.5 * np.pi
+#: Absolute slack (m) subtracted from every distance so that rounding cannot make a
+#: certificate wrong; a relative term (``_REL_SLACK * coordinate size``) is added per pair.
+_ABS_SLACK = 1e-12
+_REL_SLACK = 1e-14
+#: Largest arc radius |v / omega| (m) for which the circle bounds are used (rounding of
+#: |c| - R stays below 1e-13 m).
+_MAX_CIRCLE = 1e3
+#: Newton steps for the near-closest point of an ellipse (tightness only, not soundness).
+_NEWTON_STEPS = 3
+
+# Thesis (Def 17) gradient-descent parameters, see the module docstring.
+_TH_MU0 = 1e-3
+_TH_BETA = 0.5
+_TH_SIGMA = 1e-4
+_TH_HALVINGS = 48
+_TH_GRAD_H = 1e-6
+_TH_MIN_STEP = 1e-7
+_TH_MAX_ITER = 100
+
+
+@dataclass(frozen=True)
+class SafeTimeReport:
+    """Safe times with what limits them (enough to draw the thesis's Figures 15/16).
+
+    ==================  ========  ==========================================================
+    field               shape     meaning
+    ==================  ========  ==========================================================
+    ``times``           (N,)      safe times (s), in ``[0, horizon]``
+    ``limiter``         (N,) int  index j of the neighbour that limits i; -1 = the horizon
+                                  (nothing limits), -2 = a wall
+    ``wall``            (N,) int  index of the limiting wall segment, else -1
+    ``limiter_axes``    (N, 2)    semi-axes (a, b) (along j's heading, lateral) of the
+                                  limiting neighbour's ellipse at ``mu = times[i]`` (the set
+                                  that stops i, centred on ``poses[j]``, rotated by phi_j);
+                                  NaN where ``limiter < 0``
+    ``limiter_disc``    (N,)      radius ``v_max * times[i]`` of the reach disc intersected
+                                  with that ellipse (certified method; ``inf`` for the thesis
+                                  method, which has no disc); NaN where ``limiter < 0``
+    ``method``          str       ``"certified"`` or ``"thesis"``
+    ``n_pairs``         int       robot-robot and robot-wall pairs examined
+    ``n_iterations``    int       lock-step iterations used
+    ==================  ========  ==========================================================
+    """
+
+    times: np.ndarray
+    limiter: np.ndarray
+    wall: np.ndarray
+    limiter_axes: np.ndarray
+    limiter_disc: np.ndarray
+    method: str
+    n_pairs: int
+    n_iterations: int
+
+
+# ----------------------------------------------------------------------------- validation
+
+
+def _positive(name, x):
+    try:
+        x = float(x)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a real number, got {x!r}") from None
+    if not np.isfinite(x) or x <= 0.0:
+        raise ValueError(f"{name} must be finite and > 0, got {x!r}")
+    return x
+
+
+def _nonneg(name, x):
+    try:
+        x = float(x)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a real number, got {x!r}") from None
+    if not np.isfinite(x) or x < 0.0:
+        raise ValueError(f"{name} must be finite and >= 0, got {x!r}")
+    return x
+
+
+def _array(name, x, shape_tail):
+    try:
+        a = np.asarray(x, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a numeric array") from None
+    if a.size == 0 and a.ndim <= 1 + len(shape_tail):
+        a = a.reshape((0,) + shape_tail)  # [] or np.zeros((0, k)): no robots
+    if a.ndim != 1 + len(shape_tail) or a.shape[1:] != shape_tail:
+        want = "(N, " + ", ".join(map(str, shape_tail)) + ")"
+        raise ValueError(f"{name} must have shape {want}, got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} must be finite (no NaN or inf)")
+    return a
+
+
+def _validate(poses, commands, v_max, w_max, radius, horizon, walls, margin, method, tol, max_iter):
+    poses = _array("poses", poses, (3,))
+    commands = _array("commands", commands, (2,))
+    n = poses.shape[0]
+    if commands.shape[0] != n:
+        raise ValueError(f"commands must have one row per pose: {commands.shape[0]} != {n}")
+    v_max = _positive("v_max", v_max)
+    w_max = _positive("w_max", w_max)
+    horizon = _nonneg("horizon", horizon)
+    margin = _nonneg("margin", margin)
+    try:
+        r = np.asarray(radius, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError("radius must be a number or an (N,) array") from None
+    if r.ndim == 0:
+        r = np.full(n, float(r))
+    elif r.shape != (n,):
+        raise ValueError(f"radius must be a float or have shape ({n},), got {r.shape}")
+    if not np.all(np.isfinite(r)) or np.any(r < 0):
+        raise ValueError("radius must be finite and >= 0")
+    if walls is None:
+        walls = np.zeros((0, 2, 2))
+    else:
+        try:
+            walls = np.asarray(walls, dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError("walls must be None or an (M, 2, 2) array") from None
+        if walls.ndim != 3 or walls.shape[1:] != (2, 2):
+            raise ValueError(f"walls must have shape (M, 2, 2), got {walls.shape}")
+        if not np.all(np.isfinite(walls)):
+            raise ValueError("walls must be finite (no NaN or inf)")
+    if not isinstance(method, str) or method not in METHODS:
+        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    tol = _positive("tol", tol)
+    if isinstance(max_iter, bool) or not isinstance(max_iter, (int, np.integer)) or max_iter < 1:
+        raise ValueError(f"max_iter must be an int >= 1, got {max_iter!r}")
+    return poses, commands, v_max, w_max, r, horizon, walls, margin, method, tol, int(max_iter)
+
+
+# ------------------------------------------------------------------------ certified pieces
+
+
+def _taylor_root(g0, g1, g2):
+    """First ``s > 0`` with ``g0 + g1 s - g2 s^2 / 2 = 0`` (``g2 >= 0``); 0 where ``g0 <= 0``,
+    ``inf`` where the quadratic stays positive. Written without cancellation."""
+    g0 = np.maximum(g0, 0.0)
+    disc = np.sqrt(g1 * g1 + 2.0 * g2 * g0)
+    neg = 2.0 * g0 / (disc - g1)          # g1 < 0: both terms of the denominator add
+    pos = (g1 + disc) / g2                # g1 >= 0: root beyond the vertex (inf if g2 = 0)
+    s = np.where(g1 < 0.0, neg, pos)
+    return np.where(g0 > 0.0, s, 0.0)
+
+
+def _sinc(x):
+    """``sin(x) / x`` with the value 1 at 0 (no cancellation for tiny x)."""
+    return np.where(x == 0.0, 1.0, np.sin(x) / x)
+
+
+def _ellipse_axes_and_rates(mu, v_max, w_max):
+    """Corrected Theorem-1 semi-axes (metres) for ``0 <= mu < T_STAR / w_max`` (the same
+    formula as :func:`~safetime_env.reachability.reachable_ellipse`, without its input
+    checks: this is the hot loop), and the normalized axis rates ``a'(t)`` (padded upwards)
+    and ``b'(t) = sqrt 2 alpha'(t)``, with ``t = w_max mu``."""
+    t = mu * w_max
+    quarter = t <= _HALF_PI
+    tc = np.minimum(t, _HALF_PI)
+    al = np.where(quarter, 1.0 - np.cos(tc), t - _HALF_PI + 1.0)
+    dal = np.where(quarter, np.sin(tc), 1.0)
+    an = np.sqrt(np.maximum(2.0 * (t * t - al * al), 0.0))
+    unit = v_max / w_max
+    ap = 2.0 * (t - al * dal) / an
+    # a' -> sqrt 2 as t -> 0; the pad keeps the rounded value an upper bound
+    ap = np.where(an > 0.0, np.minimum(ap * (1.0 + 1e-9), _SQRT2), _SQRT2)
+    return an * unit, _SQRT2 * al * unit, ap, _SQRT2 * dal, t
+
+
+def _window_rate_sup(ap0, t1):
+    """Sups of the normalized axis rates over ``[t0, t1]`` (``t0 < T_STAR``, ``ap0 = a'(t0)``):
+    ``a'`` decreases on ``[0, T_STAR]`` and is 1 on the disc after; ``b' = sqrt 2 sin t`` on
+    ``[0, pi/2]``, sqrt 2 up to ``T_STAR``, 1 after (checked in the tests)."""
+    cross = t1 > T_STAR
+    A = np.where(cross, np.maximum(ap0, 1.0), ap0)
+    B = np.where(cross, _SQRT2,
+                 np.minimum(_SQRT2 * np.sin(np.minimum(t1, _HALF_PI)) * (1.0 + 1e-12), _SQRT2))
+    return A, B
+
+
+def _ellipse_gap(ux, uy, a, b, iters=_NEWTON_STEPS):
+    """Certified lower bound of ``dist((ux, uy), E(a, b))`` (axis-aligned, centred; negative
+    inside) and the outward unit normal ``(nx, ny)`` it uses.
+
+    The bound is ``n.p - h_E(n)``, valid for *any* unit n (support function); n is the
+    normal at a near-closest boundary point ``q = (a^2 x / (a^2 + l), b^2 y / (b^2 + l))``
+    whose multiplier l solves ``S(l) = (a x / (a^2 + l))^2 + (b y / (b^2 + l))^2 = 1``, found
+    by Newton on ``S^(-1/2) - 1`` (exact for a circle), started from the larger of a lower
+    bound of the root and the value that the radial projection of p suggests. The
+    iteration only has to be good, not exact: it sets the tightness, not the soundness
+    (3 steps: relative error below 2e-5 of the distance for axis ratios down to 1e-3).
+    """
+    px = np.abs(ux)
+    py = np.abs(uy)
+    a2 = a * a
+    b2 = b * b
+    ax = a * px
+    by = b * py
+    # radial estimate |p| (sqrt J - 1) / |(x / a^2, y / b^2)| and a lower bound of the root
+    xa = px / a2
+    yb = py / b2
+    lam = np.hypot(px, py) * (np.sqrt(xa * px + yb * py) - 1.0) / np.hypot(xa, yb)
+    lam = np.maximum(np.maximum(lam, np.hypot(ax, by) - a2),
+                     np.maximum(np.maximum(by - b2, ax - a2), 0.0))
+    floor = -0.999 * b2
+    for _ in range(iters):
+        A = a2 + lam
+        B = b2 + lam
+        tx = ax / A
+        ty = by / B
+        tx *= tx
+        ty *= ty
+        S = tx + ty
+        # Newton on phi = S^(-1/2) - 1: the step is S (sqrt S - 1) / (tx / A + ty / B)
+        lam = np.maximum(lam + S * (np.sqrt(S) - 1.0) / (tx / A + ty / B), floor)
+    # normal at q is proportional to (q_x / a^2, q_y / b^2) = (x / (a^2 + l), y / (b^2 + l))
+    nx = px / (a2 + lam)
+    ny = py / (b2 + lam)
+    nn = np.hypot(nx, ny)
+    nx /= nn
+    ny /= nn
+    bad = ~np.isfinite(nx + ny)
+    if bad.any():  # degenerate ellipse, point at the centre: the radial normal is valid
+        pn = np.hypot(px[bad], py[bad])
+        safe = pn > 0
+        nx[bad] = np.where(safe, px[bad] / np.where(safe, pn, 1.0), 1.0)
+        ny[bad] = np.where(safe, py[bad] / np.where(safe, pn, 1.0), 0.0)
+    gap = nx * px + ny * py - np.sqrt(a2 * nx * nx + b2 * ny * ny)
+    return gap, np.copysign(nx, ux), np.copysign(ny, uy)
+
+
+def _robot_pairs(xy, reach_radius):
+    """Ordered pairs (i, j), i != j, within ``reach_radius`` of each other (cKDTree)."""
+    pairs = cKDTree(xy).query_pairs(reach_radius, output_type="ndarray")
+    if pairs.size == 0:
+        e = np.zeros(0, dtype=np.intp)
+        return e, e
+    I = np.concatenate((pairs[:, 0], pairs[:, 1]))
+    J = np.concatenate((pairs[:, 1], pairs[:, 0]))
+    return I, J
+
+
+def _march(S, rows, evaluate, tol, horizon, max_iter, val, best):
+    """Lock-step conservative advancement, shared by robot pairs and robot-wall pairs.
+
+    ``S`` is the state (rows x pairs), ``rows = (MU, OWN, PID)``. ``evaluate(S)`` returns at
+    each pair's ``mu`` the certified gap ``F`` (a lower bound of ``f``) and a certified step
+    (``f > 0`` on ``[mu, mu + step)`` wherever ``F > 0``). A pair finishes when ``F < tol``
+    (value: ``mu + step``, still certified), when ``mu`` reaches the horizon, or when its
+    ``mu`` is not below its robot's best finished value (dropped: it cannot lower the
+    minimum of Eq 48; its ``val`` stays ``inf``). Finished pairs are compacted away.
+    Returns the number of iterations.
+    """
+    MU, OWN, PID = rows
+    it = 0
+    while S.shape[1] and it < max_iter:
+        it += 1
+        F, step = evaluate(S)
+        new_mu = np.minimum(S[MU] + step, horizon)
+        own = S[OWN].astype(np.intp)
+        done = (F < tol) | (new_mu >= horizon)
+        if np.any(done):
+            val[S[PID, done].astype(np.intp)] = new_mu[done]
+            np.minimum.at(best, own[done], new_mu[done])
+        S[MU] = new_mu
+        alive = ~done & (new_mu < best[own])
+        if not alive.all():
+            S = S[:, alive]
+    if S.shape[1]:  # budget exhausted: the last certified mu is a lower bound
+        val[S[PID].astype(np.intp)] = S[MU]
+        np.minimum.at(best, S[OWN].astype(np.intp), S[MU])
+    return it
+
+
+# state rows of the robot-pair loop
+_UX, _UY, _CPSI, _SPSI, _V, _W, _RHO, _SP, _KAP, _ILD, _OWN, _PID, _MU = range(13)
+
+
+def _arc_frame(S, CP, SP, V, W, MU):
+    """Position offset ``v mu sinc(w mu / 2) (cos, sin)(psi + w mu / 2)`` (Eq 41, chord form)
+    and heading ``(cos, sin)(psi + w mu)``, with two trig calls (angle addition from the
+    stored ``cos psi``, ``sin psi``)."""
+    mu = S[MU]
+    half = 0.5 * S[W] * mu
+    sh = np.sin(half)
+    ch = np.cos(half)
+    ln = S[V] * mu * np.where(half == 0.0, 1.0, sh / half)
+    cp = S[CP]
+    sp = S[SP]
+    c2 = 1.0 - 2.0 * sh * sh
+    s2 = 2.0 * sh * ch
+    return ln * (cp * ch - sp * sh), ln * (sp * ch + cp * sh), cp * c2 - sp * s2, sp * c2 + cp * s2
+
+
+def _robot_evaluator(v_max, w_max, horizon):
+    ts = T_STAR / w_max  # beyond it the corrected ellipse is the disc: E = D
+    lip_e = _SQRT2 * v_max
+
+    def evaluate(S):
+        mu = S[_MU]
+        dx, dy, ex, ey = _arc_frame(S, _CPSI, _SPSI, _V, _W, _MU)
+        ux = S[_UX] + dx
+        uy = S[_UY] + dy
+        d = np.sqrt(ux * ux + uy * uy)
+        F = d - v_max * mu - S[_RHO]
+        g1 = S[_V] * (ux * ex + uy * ey) / d - v_max      # d/dmu of the disc gap
+        step = np.maximum(np.maximum(F, 0.0) * S[_ILD], _taylor_root(F, g1, S[_KAP]))
+        idx = np.flatnonzero(mu < ts)                     # the ellipse can bind before t*
+        if idx.size:
+            me = mu[idx]
+            ke = S[_KAP, idx]
+            a, b, ap0, bp0, t0 = _ellipse_axes_and_rates(me, v_max, w_max)
+            gap, nx, ny = _ellipse_gap(ux[idx], uy[idx], a, b)
+            fE = gap - S[_RHO, idx]
+            gp = S[_V, idx] * (nx * ex[idx] + ny * ey[idx])  # d/dmu of n.u (path term)
+            nx *= nx
+            ny *= ny
+            # guess a window with the instantaneous support rate, then certify on it with
+            # the sups of the axis rates over that window
+            c0 = v_max * np.sqrt(ap0 * ap0 * nx + bp0 * bp0 * ny)
+            win = np.minimum(_taylor_root(fE, gp - c0, ke), horizon - me)
+            A1, B1 = _window_rate_sup(ap0, t0 + win * w_max)
+            c1 = v_max * np.sqrt(A1 * A1 * nx + B1 * B1 * ny)
+            sE = np.maximum(np.minimum(_taylor_root(fE, gp - c1, ke), win),
+                            np.maximum(fE, 0.0) / (S[_SP, idx] + lip_e))
+            F[idx] = np.maximum(F[idx], fE)
+            step[idx] = np.maximum(step[idx], sE)
+        return F, step
+
+    return evaluate
+
+
+def _certified_robots(poses, commands, radii, v_max, w_max, horizon, margin, tol, max_iter, best):
+    """Pairwise safe times for robots; updates ``best`` (N,) in place. Returns ``(I, J, val,
+    n_iter)``, ``val`` = final certified value per ordered pair (``inf`` where dropped)."""
+    speed = np.abs(commands[:, 0])
+    reach = (speed.max() + v_max) * horizon + 2.0 * radii.max() + margin
+    I, J = _robot_pairs(poses[:, :2], reach)
+    if I.size == 0:
+        return I, J, np.zeros(0), 0
+    dx = poses[I, 0] - poses[J, 0]
+    dy = poses[I, 1] - poses[J, 1]
+    rho = radii[I] + radii[J] + margin
+    keep = np.hypot(dx, dy) - rho < (speed[I] + v_max) * horizon  # disc bound T0 < horizon
+    I, J, dx, dy, rho = I[keep], J[keep], dx[keep], dy[keep], rho[keep]
+    P = I.size
+    val = np.full(P, np.inf)
+    if P == 0:
+        return I, J, val, 0
+    scale = np.maximum(np.abs(poses[I, :2]).max(axis=1), np.abs(poses[J, :2]).max(axis=1))
+    cj = np.cos(poses[J, 2])
+    sj = np.sin(poses[J, 2])
+    v = commands[I, 0]
+    w = commands[I, 1]
+    S = np.empty((13, P))
+    # j's frame: u(mu) = R(-phi_j) (z_i - z_j) + chord(phi_i - phi_j, v_i, omega_i, mu)
+    S[_UX] = cj * dx + sj * dy
+    S[_UY] = -sj * dx + cj * dy
+    psi = poses[I, 2] - poses[J, 2]
+    S[_CPSI] = np.cos(psi)
+    S[_SPSI] = np.sin(psi)
+    S[_V] = v
+    S[_W] = w
+    S[_RHO] = rho + (_ABS_SLACK + _REL_SLACK * scale)  # rounding slack folded into rho
+    S[_SP] = np.abs(v)
+    S[_KAP] = np.abs(v * w)                            # |p''| along the arc
+    S[_ILD] = 1.0 / (np.abs(v) + v_max)                # 1 / Lipschitz constant of dist to D
+    S[_OWN] = I
+    S[_PID] = np.arange(P)
+    # Certified starts: the disc bound T0 = (d0 - rho) / (|v| + v_max); and, since the arc
+    # stays on its circle (centre c, radius R = |v / omega|), |u(mu)| >= |c| - R, so the
+    # disc cannot reach it before (|c| - R - rho) / v_max (skipped for huge R, where |c| - R
+    # cancels and the bound is useless anyway).
+    t0 = (np.sqrt(dx * dx + dy * dy) - S[_RHO]) * S[_ILD]
+    R = v / w
+    cx = S[_UX] - R * S[_SPSI]
+    cy = S[_UY] + R * S[_CPSI]
+    t_circ = np.where(np.abs(R) <= _MAX_CIRCLE,
+                      (np.sqrt(cx * cx + cy * cy) - np.abs(R) - S[_RHO]) / v_max, 0.0)
+    S[_MU] = np.clip(np.maximum(t0, t_circ), 0.0, horizon)
+    it = _march(S, (_MU, _OWN, _PID), _robot_evaluator(v_max, w_max, horizon), tol, horizon,
+                max_iter, val, best)
+    return I, J, val, it
+
+
+# state rows of the robot-wall loop
+_RX, _RY, _DX, _DY, _L2, _CPHI, _SPHI, _WV, _WW, _CL, _WSP, _WKAP, _WOWN, _WPID, _WMU = range(15)
+
+
+def _wall_evaluate(S):
+    dx, dy, ex, ey = _arc_frame(S, _CPHI, _SPHI, _WV, _WW, _WMU)
+    px = S[_RX] + dx
+    py = S[_RY] + dy
+    Dx, Dy, l2 = S[_DX], S[_DY], S[_L2]
+    t = np.clip(np.where(l2 > 0, (px * Dx + py * Dy) / l2, 0.0), 0.0, 1.0)
+    qx = px - t * Dx      # from the closest point of the segment to the robot
+    qy = py - t * Dy
+    d = np.sqrt(qx * qx + qy * qy)
+    F = d - S[_CL]
+    g1 = S[_WV] * (qx * ex + qy * ey) / d
+    lip = np.maximum(F, 0.0) / S[_WSP]   # static segment: |v|-Lipschitz (inf if v = 0)
+    return F, np.maximum(lip, _taylor_root(F, g1, S[_WKAP]))
+
+
+def _certified_walls(poses, commands, radii, horizon, walls, margin, tol, max_iter, best):
+    """Robot-wall safe times; updates ``best`` in place. Returns ``(I, W, val, n_iter)``."""
+    n, m = poses.shape[0], walls.shape[0]
+    e = np.zeros(0, dtype=np.intp)
+    if m == 0 or n == 0:
+        return e, e, np.zeros(0), 0
+    A = walls[:, 0, :]
+    D = walls[:, 1, :] - A
+    len2 = np.einsum("ij,ij->i", D, D)
+    speed = np.abs(commands[:, 0])
+    clear = radii + margin
+    # static distance of every robot to every wall (O(N M)) to keep the reachable walls only
+    rx = poses[:, None, 0] - A[None, :, 0]
+    ry = poses[:, None, 1] - A[None, :, 1]
+    tt = np.where(len2 > 0, (rx * D[None, :, 0] + ry * D[None, :, 1]) / len2, 0.0)
+    tt = np.clip(tt, 0.0, 1.0)
+    d0 = np.hypot(rx - tt * D[None, :, 0], ry - tt * D[None, :, 1])
+    I, W = np.nonzero((d0 - clear[:, None] < speed[:, None] * horizon) | (d0 <= clear[:, None]))
+    P = I.size
+    val = np.full(P, np.inf)
+    if P == 0:
+        return I, W, val, 0
+    scale = np.maximum(np.abs(poses[I, :2]).max(axis=1), np.abs(walls[W]).reshape(P, 4).max(axis=1))
+    v = commands[I, 0]
+    w = commands[I, 1]
+    S = np.empty((15, P))
+    S[_RX] = rx[I, W]       # robot relative to the segment's first end point
+    S[_RY] = ry[I, W]
+    S[_DX] = D[W, 0]
+    S[_DY] = D[W, 1]
+    S[_L2] = len2[W]
+    S[_CPHI] = np.cos(poses[I, 2])
+    S[_SPHI] = np.sin(poses[I, 2])
+    S[_WV] = v
+    S[_WW] = w
+    S[_CL] = clear[I] + (_ABS_SLACK + _REL_SLACK * scale)
+    S[_WSP] = np.abs(v)
+    S[_WKAP] = np.abs(v * w)
+    S[_WOWN] = I
+    S[_WPID] = np.arange(P)
+    S[_WMU] = 0.0
+    it = _march(S, (_WMU, _WOWN, _WPID), _wall_evaluate, tol, horizon, max_iter, val, best)
+    return I, W, val, it
+
+
+def _argmin_index(n, owner, other, val, target):
+    """For each robot, the smallest ``other`` index among pairs with ``val == target[owner]``."""
+    out = np.full(n, np.iinfo(np.intp).max, dtype=np.intp)
+    if owner.size:
+        hit = val <= target[owner]
+        np.minimum.at(out, owner[hit], other[hit])
+    return out
+
+
+def _certified(poses, commands, radii, v_max, w_max, horizon, walls, margin, tol, max_iter,
+               detailed=True):
+    # inf / nan from 0-divisions are handled explicitly (np.where / comparisons)
+    with np.errstate(all="ignore"):
+        return _certified_impl(poses, commands, radii, v_max, w_max, horizon, walls, margin,
+                               tol, max_iter, detailed)
+
+
+def _certified_impl(poses, commands, radii, v_max, w_max, horizon, walls, margin, tol, max_iter,
+                    detailed):
+    n = poses.shape[0]
+    best = np.full(n, horizon)   # Eq 48, updated as pairs finish
+    I, J, val, it_r = _certified_robots(poses, commands, radii, v_max, w_max, horizon, margin,
+                                        tol, max_iter, best)
+    IW, W, wval, it_w = _certified_walls(poses, commands, radii, horizon, walls, margin, tol,
+                                         max_iter, best)
+    if not detailed:
+        return best
+    robot_best = np.full(n, np.inf)
+    if I.size:
+        np.minimum.at(robot_best, I, val)
+    wall_best = np.full(n, np.inf)
+    if IW.size:
+        np.minimum.at(wall_best, IW, wval)
+    times = np.minimum(horizon, np.minimum(robot_best, wall_best))
+    limiter = np.full(n, -1, dtype=np.intp)
+    wall = np.full(n, -1, dtype=np.intp)
+    by_robot = (robot_best <= wall_best) & (robot_best < horizon)
+    by_wall = (wall_best < robot_best) & (wall_best < horizon)
+    jr = _argmin_index(n, I, J, val, robot_best)
+    jw = _argmin_index(n, IW, W, wval, wall_best)
+    limiter[by_robot] = jr[by_robot]
+    limiter[by_wall] = -2
+    wall[by_wall] = jw[by_wall]
+    axes = np.full((n, 2), np.nan)
+    disc = np.full(n, np.nan)
+    if np.any(by_robot):
+        a, b = reachable_ellipse(times[by_robot], v_max, w_max)
+        axes[by_robot, 0] = a
+        axes[by_robot, 1] = b
+        disc[by_robot] = v_max * times[by_robot]
+    return SafeTimeReport(times, limiter, wall, axes, disc, "certified", int(I.size + IW.size),
+                          int(max(it_r, it_w)))
+
+
+# ---------------------------------------------------------------------------- thesis method
+
+
+def _thesis_J(ux0, uy0, psi, v, w, mu, v_max, w_max):
+    """Def 17's cost ``J = Z^T H_j(mu) Z`` with the printed ellipse; broadcasts over mu."""
+    dx, dy, _ = chord(psi, v, w, mu)
+    zx = ux0 + dx
+    zy = uy0 + dy
+    a, b = thesis_reachable_ellipse(mu, v_max, w_max)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        J = (zx / a) ** 2 + (zy / b) ** 2
+    # mu = 0: the ellipse is the point z_j; J = inf outside it, 0 on it
+    return np.where(np.isnan(J), 0.0, J)
+
+
+def _thesis(poses, commands, v_max, w_max, horizon):
+    n = poses.shape[0]
+    times = np.full(n, horizon)
+    limiter = np.full(n, -1, dtype=np.intp)
+    r_nb = 2.0 * horizon * v_max  # Def 12
+    I = J = np.zeros(0, dtype=np.intp)
+    if n > 1 and r_nb > 0:
+        pairs = cKDTree(poses[:, :2]).query_pairs(r_nb, output_type="ndarray")
+        if pairs.size:
+            I = np.concatenate((pairs[:, 0], pairs[:, 1]))
+            J = np.concatenate((pairs[:, 1], pairs[:, 0]))
+            dx = poses[I, 0] - poses[J, 0]
+            dy = poses[I, 1] - poses[J, 1]
+            keep = np.hypot(dx, dy) < r_nb  # strict, as printed
+            I, J, dx, dy = I[keep], J[keep], dx[keep], dy[keep]
+    P = I.size
+    it = 0
+    if P:
+        cj, sj = np.cos(poses[J, 2]), np.sin(poses[J, 2])
+        prm = [cj * dx + sj * dy, -sj * dx + cj * dy, poses[I, 2] - poses[J, 2],
+               commands[I, 0], commands[I, 1]]
+        s_ij = np.zeros(P)
+        mu0 = min(_TH_MU0, horizon)
+        mu = np.full(P, mu0)
+        Jmu = _thesis_J(*prm, mu, v_max, w_max)
+        act = np.flatnonzero(Jmu > 1.0)       # J(mu_0) <= 1: no feasible start, s_ij = 0
+        mu, Jmu = mu[act], Jmu[act]
+        halve = _TH_BETA ** np.arange(_TH_HALVINGS)
+        while act.size and it < _TH_MAX_ITER:
+            it += 1
+            p = [x[act] for x in prm]
+            lo = np.maximum(mu - _TH_GRAD_H, 0.0)
+            hi = np.minimum(mu + _TH_GRAD_H, horizon)
+            g = (_thesis_J(*p, hi, v_max, w_max) - _thesis_J(*p, lo, v_max, w_max)) / (hi - lo)
+            # Armijo trial steps s beta^m with s = L / |J'|: the first trial spans the horizon
+            gam = (horizon / np.maximum(np.abs(g), 1e-300))[:, None] * halve[None, :]
+            trial = np.clip(mu[:, None] - gam * g[:, None], 0.0, horizon)
+            pc = [x[:, None] for x in p]
+            Jt = _thesis_J(*pc, trial, v_max, w_max)
+            ok = (Jt > 1.0) & (Jt <= Jmu[:, None] + _TH_SIGMA * g[:, None] * (trial - mu[:, None]))
+            anyok = ok.any(axis=1)
+            first = np.argmax(ok, axis=1)
+            new = np.where(anyok, trial[np.arange(act.size), first], mu)
+            Jnew = np.where(anyok, Jt[np.arange(act.size), first], Jmu)
+            stop = ~anyok | (g >= 0.0) | (np.abs(new - mu) < _TH_MIN_STEP)
+            mu = np.where(g >= 0.0, mu, new)
+            Jmu = np.where(g >= 0.0, Jmu, Jnew)
+            s_ij[act[stop]] = mu[stop]
+            keep = ~stop
+            act, mu, Jmu = act[keep], mu[keep], Jmu[keep]
+        s_ij[act] = mu  # iteration cap
+        s_ij = np.minimum(s_ij, horizon)
+        np.minimum.at(times, I, s_ij)
+        cand = _argmin_index(n, I, J, s_ij, times)
+        lim = times < horizon
+        limiter[lim] = cand[lim]
+    axes = np.full((n, 2), np.nan)
+    disc = np.full(n, np.nan)
+    by = limiter >= 0
+    if np.any(by):
+        a, b = thesis_reachable_ellipse(times[by], v_max, w_max)
+        axes[by, 0], axes[by, 1] = a, b
+        disc[by] = np.inf
+    return SafeTimeReport(times, limiter, np.full(n, -1, dtype=np.intp), axes, disc, "thesis",
+                          int(P), int(it))
+
+
+# ------------------------------------------------------------------------------ public API
+
+
+def _run(poses, commands, v_max, w_max, radius, horizon, walls, margin, method, tol, max_iter,
+         detailed):
+    (poses, commands, v_max, w_max, radii, horizon, walls, margin, method, tol,
+     max_iter) = _validate(poses, commands, v_max, w_max, radius, horizon, walls, margin,
+                           method, tol, max_iter)
+    n = poses.shape[0]
+    if n == 0 or horizon == 0.0:
+        return SafeTimeReport(np.full(n, horizon), np.full(n, -1, dtype=np.intp),
+                              np.full(n, -1, dtype=np.intp), np.full((n, 2), np.nan),
+                              np.full(n, np.nan), method, 0, 0)
+    if method == "thesis":
+        return _thesis(poses, commands, v_max, w_max, horizon)
+    return _certified(poses, commands, radii, v_max, w_max, horizon, walls, margin, tol,
+                      max_iter, detailed)
+
+
+def safe_times_detailed(poses, commands, *, v_max, w_max, radius, horizon, walls=None,
+                        margin=0.0, method="certified", tol=TOL, max_iter=MAX_ITER):
+    """Safe times and what limits them, as a :class:`SafeTimeReport`.
+
+    Same arguments as :func:`safe_times` (see the module docstring). ``times`` equals
+    :func:`safe_times`'s result.
+    """
+    return _run(poses, commands, v_max, w_max, radius, horizon, walls, margin, method, tol,
+                max_iter, True)
+
+
+def safe_times(poses, commands, *, v_max, w_max, radius, horizon, walls=None, margin=0.0,
+               method="certified", tol=TOL, max_iter=MAX_ITER):
+    """Safe time of every robot (Eq 48), ``(N,)`` seconds in ``[0, horizon]``.
+
+    ``method="certified"`` (default) returns a certified lower bound of the first time robot
+    i's open-loop arc comes within ``r_i + r_j + margin`` of the set that robot j can reach
+    (corrected ellipse ∩ disc), or within ``r_i + margin`` of a wall. ``method="thesis"`` is
+    Def 17 as printed (unsound baseline). See the module docstring for the arguments.
+    """
+    out = _run(poses, commands, v_max, w_max, radius, horizon, walls, margin, method, tol,
+               max_iter, False)
+    return out.times if isinstance(out, SafeTimeReport) else out
