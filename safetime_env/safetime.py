@@ -56,52 +56,64 @@ How the certified kernel works (and why it is never late, DESIGN E2)
 
 *Neighbours.* A ``scipy.spatial.cKDTree`` lists the pairs within ``(max|v| + v_max) L +
 max rho`` (Def 12 grown by the radii, E3); a pair whose disc bound ``T0 = (d0 - rho) /
-(|v_i| + v_max)`` is ``>= L`` is dropped. Cost is linear in N at fixed density.
+(|v_i| + v_max)`` is ``>= L`` is dropped. Cost is linear in N at fixed density; walls are
+checked against every robot (O(N M), vectorized).
 
 *One-sided Lipschitz bounds.* The path moves at speed ``|v_i|``; the disc radius grows at
 ``v_max``; in normalized units the corrected semi-axes ``a = sqrt(2 (t^2 - alpha^2))``,
 ``b = sqrt(2) alpha`` satisfy ``0 <= a', b' <= sqrt 2`` (``a'`` decreases from sqrt 2 to
-0.586 on ``[0, t*]``, ``b' = sqrt 2 sin t`` then sqrt 2; both are 1 on the disc after t*),
-and when the axes of a centred ellipse change by ``(da, db)`` its boundary moves by at most
-``max(|da|, |db|)``. So ``dist(., D)`` falls at most at ``|v_i| + v_max`` and
-``dist(., E)`` at most at ``|v_i| + sqrt(2) v_max``.
+0.586 on ``[0, t*]``, ``b' = sqrt 2 sin t`` up to pi/2, then sqrt 2; both are 1 on the disc
+after t*; the sets are nested), and when the axes of a centred ellipse change by
+``(da, db)`` its boundary moves by at most ``max(|da|, |db|)``. So ``dist(., D)`` falls at
+most at ``|v_i| + v_max`` and ``dist(., E)`` at most at ``|v_i| + sqrt(2) v_max``: from a
+point with gap ``F > 0`` the step ``F / Lip`` is certified (sphere tracing).
 
-*Support-function (second-order) bounds.* For any unit ``n`` and convex ``K``,
-``dist(p, K) >= n.p - h_K(n)`` with ``h_K`` the support function; ``h_D(n) = v_max mu``,
-``h_E(n) = sqrt(a^2 n_x^2 + b^2 n_y^2)`` (j's frame), and ``dh_E/dmu <= v_max sqrt(A'^2 n_x^2
-+ B'^2 n_y^2)`` with ``A' = max(1, a'(t_k))`` (a' is decreasing), ``B' = sqrt 2`` the sups of
-the axis rates over ``[t_k, inf)``. Along the arc ``n.p(mu_k + s) >= n.p(mu_k) + v_i (n.e_k) s
-- |v_i omega_i| s^2 / 2``. This gives a quadratic lower bound of each distance whose first
-positive root is computed in closed form.
+*Second-order (support-function) bounds.* For any unit ``n`` and convex ``K``,
+``dist(p, K) >= n.p - h_K(n)`` (``h_K`` the support function): ``h_D(n) = v_max mu``,
+``h_E(n) = sqrt(a^2 n_x^2 + b^2 n_y^2)`` in j's frame, which grows at most at ``v_max
+sqrt(A^2 n_x^2 + B^2 n_y^2)`` over a window where ``A``, ``B`` bound the axis rates (a'
+at the window's start, as it decreases; ``sqrt 2 sin`` at its end, as b' increases; the
+disc rate 1 if the window passes t*). Along the arc ``n.p(mu + s) >= n.p(mu) + v_i (n.e(mu))
+s - |v_i omega_i| s^2 / 2``. Each gives a quadratic lower bound of the gap whose first
+positive root (closed form, no cancellation) is a certified step, Newton-like near a root.
 
-*Conservative advancement.* Start at ``mu = 0``; at each ``mu_k`` evaluate the disc distance
-exactly and a lower bound of the ellipse distance (support function at the normal of a
-near-closest point found by a few Newton steps on the Lagrange multiplier; any normal gives
-a valid bound, the iteration only makes it tight), take for the step the largest of the four
-certified root bounds (Lipschitz and quadratic, for E and for D: ``f > 0`` wherever either
-distance exceeds rho), and advance. Each step is certified: ``f > 0`` on ``[mu_k, mu_{k+1})``,
-so the first root is never stepped over. Stop when ``f < tol`` (the returned ``mu_k`` is then
-within ``tol`` of contact), when ``mu >= horizon`` or after ``max_iter`` steps; in every case
-the returned value is the last certified ``mu`` - a lower bound of the first entry time.
-Rounding is absorbed by lowering every distance by ``1e-12 m`` (plus a relative term for far
-coordinates). Walls use the same scheme with the exact point-to-segment distance (speed
-``|v_i|``; the segment is static). Pairs run vectorized in lock-step, finished pairs are
-compacted away, and a pair whose certified ``mu`` already exceeds robot i's best finished
-value is dropped (it cannot lower the minimum of Eq 48).
+*Certified starts.* ``T0`` above, and the circle bound: the arc stays on its circle
+(centre c, radius R = |v_i / omega_i|), so the disc cannot reach it before
+``(|c| - R - rho) / v_max`` (exact for a stationary robot; skipped for R > 1 km).
+
+*Conservative advancement.* At each ``mu`` the kernel evaluates the disc gap exactly and a
+lower bound of the ellipse gap (support function at the normal of a near-closest point:
+Newton on the Lagrange multiplier; any normal is valid, the iteration only makes it
+tight), and advances by the largest of the certified steps (Lipschitz and quadratic, for
+E and for D: ``f > 0`` wherever *either* distance exceeds rho). So ``f > 0`` on
+``[mu_k, mu_k+1)`` for every step and the first root is never stepped over. A pair stops
+when its gap is below ``tol`` (it then returns ``mu + step``, still certified, within
+``tol`` of contact), when it reaches the horizon, or after ``max_iter`` steps (it returns
+its last certified ``mu``): always a lower bound of the first entry time, possibly early,
+never late. Rounding is absorbed by raising every clearance by ``1e-12 m`` plus
+``1e-14 x`` the coordinates' size. Walls use the same scheme with the exact
+point-to-segment distance (the segment is static: speed ``|v_i|``). Pairs run vectorized
+in lock-step over flat arrays, finished pairs are compacted away, and a pair whose
+certified ``mu`` is not below robot i's best finished value is dropped (it cannot lower
+the minimum of Eq 48). A pair's result does not depend on the other pairs in the call.
 
 method="thesis" (baseline for ablations; unsound)
 =================================================
 
-Exactly as printed: Theorem 1's ellipse with lateral semi-axis ``alpha`` (no disc), point
-robots (no radius, no margin), no walls, neighbours ``||z_i - z_j|| < 2 L v_max`` (Def 12),
-and Def 17: projected gradient descent on ``J_ij(mu) = Z^T H_j(mu) Z`` from ``mu_0 = 1e-3 s``
-with Armijo steps (``s = 1, beta = 1/2, sigma = 1e-4``, central-difference gradient),
-accepting only points with ``J > 1`` (the constraint of Eq 49), until no feasible Armijo
-step is left (``J > 1`` fails) or the step is below ``1e-7 s``, iteration cap 100; the last
-feasible iterate is ``s_ij``. It is unsound: the printed ellipse excludes reachable points
-such as the quarter-turn point ``(1, alpha)`` (E1); ``J`` is not convex in mu, so an Armijo
-step can jump over the first entry into a later region with lower J (E2); robots have no
-size (E3); walls are ignored (E4).
+As printed: Theorem 1's ellipse with lateral semi-axis ``alpha`` (no disc), point robots
+(no radius, no margin), no walls, neighbours ``||z_i - z_j|| < 2 L v_max`` (Def 12), and
+Def 17: descent on ``J_ij(mu) = Z^T H_j(mu) Z`` from ``mu_0 = 1e-3 s`` (where ``J > 1``)
+with a central-difference gradient and Armijo steps ``s beta^m``, ``s = L / |J'|`` (the
+first trial spans the horizon), ``beta = 1/2``, ``sigma = 1e-4``, up to 48 halvings,
+``mu`` projected on ``[0, L]``; a trial is accepted only if it keeps ``J > 1`` (the
+constraint of Eq 49). The loop stops when no Armijo trial is feasible ("until J > 1"
+fails), at a stationary point (``J' >= 0``: the argmin of Eq 49), when the step is below
+``1e-7 s`` or at ``L``; cap 100 iterations; ``s_ij`` is the last feasible iterate. The
+pairs run in lock-step and each Armijo search evaluates its 48 trials at once (the same
+choice as sequential backtracking). It is unsound: the printed ellipse excludes
+reachable points such as the quarter-turn point ``(1, alpha)`` (E1); ``J`` is not convex
+in mu, so an Armijo step can jump over the first entry into a later region with lower J
+(E2); robots have no size (E3); walls are ignored (E4).
 
 Version history: v0 (initial).
 """
@@ -135,7 +147,7 @@ _REL_SLACK = 1e-14
 #: |c| - R stays below 1e-13 m).
 _MAX_CIRCLE = 1e3
 #: Newton steps for the near-closest point of an ellipse (tightness only, not soundness).
-_NEWTON_STEPS = 3
+_NEWTON_STEPS = 4
 
 # Thesis (Def 17) gradient-descent parameters, see the module docstring.
 _TH_MU0 = 1e-3
@@ -272,22 +284,20 @@ def _taylor_root(g0, g1, g2):
     return np.where(g0 > 0.0, s, 0.0)
 
 
-def _sinc(x):
-    """``sin(x) / x`` with the value 1 at 0 (no cancellation for tiny x)."""
-    return np.where(x == 0.0, 1.0, np.sin(x) / x)
-
-
 def _ellipse_axes_and_rates(mu, v_max, w_max):
-    """Corrected Theorem-1 semi-axes (metres) for ``0 <= mu < T_STAR / w_max`` (the same
-    formula as :func:`~safetime_env.reachability.reachable_ellipse`, without its input
-    checks: this is the hot loop), and the normalized axis rates ``a'(t)`` (padded upwards)
-    and ``b'(t) = sqrt 2 alpha'(t)``, with ``t = w_max mu``."""
+    """Corrected Theorem-1 semi-axes (metres) for ``0 <= mu < T_STAR / w_max`` (the formula
+    of :func:`~safetime_env.reachability.reachable_ellipse`, without its input checks since
+    this is the hot loop, and without its cancellation in ``1 - cos t`` at small t), and the
+    normalized axis rates ``a'(t)`` (padded upwards) and ``b'(t) = sqrt 2 alpha'(t)``, with
+    ``t = w_max mu``."""
     t = mu * w_max
     quarter = t <= _HALF_PI
     tc = np.minimum(t, _HALF_PI)
-    al = np.where(quarter, 1.0 - np.cos(tc), t - _HALF_PI + 1.0)
+    sq = np.sin(0.5 * tc)
+    # alpha = 1 - cos t written as 2 sin^2(t / 2): no cancellation at small t
+    al = np.where(quarter, 2.0 * sq * sq, t - _HALF_PI + 1.0)
     dal = np.where(quarter, np.sin(tc), 1.0)
-    an = np.sqrt(np.maximum(2.0 * (t * t - al * al), 0.0))
+    an = np.sqrt(np.maximum(2.0 * (t - al) * (t + al), 0.0))
     unit = v_max / w_max
     ap = 2.0 * (t - al * dal) / an
     # a' -> sqrt 2 as t -> 0; the pad keeps the rounded value an upper bound
@@ -316,7 +326,7 @@ def _ellipse_gap(ux, uy, a, b, iters=_NEWTON_STEPS):
     by Newton on ``S^(-1/2) - 1`` (exact for a circle), started from the larger of a lower
     bound of the root and the value that the radial projection of p suggests. The
     iteration only has to be good, not exact: it sets the tightness, not the soundness
-    (3 steps: relative error below 2e-5 of the distance for axis ratios down to 1e-3).
+    (4 steps: relative error of the distance ~1e-6, below 1e-3 in the worst cases seen).
     """
     px = np.abs(ux)
     py = np.abs(uy)
@@ -526,7 +536,7 @@ def _wall_evaluate(S):
     d = np.sqrt(qx * qx + qy * qy)
     F = d - S[_CL]
     g1 = S[_WV] * (qx * ex + qy * ey) / d
-    lip = np.maximum(F, 0.0) / S[_WSP]   # static segment: |v|-Lipschitz (inf if v = 0)
+    lip = np.where(F > 0.0, F / S[_WSP], 0.0)  # static segment: |v|-Lipschitz (inf if v = 0)
     return F, np.maximum(lip, _taylor_root(F, g1, S[_WKAP]))
 
 
@@ -725,7 +735,8 @@ def _run(poses, commands, v_max, w_max, radius, horizon, walls, margin, method, 
                               np.full(n, -1, dtype=np.intp), np.full((n, 2), np.nan),
                               np.full(n, np.nan), method, 0, 0)
     if method == "thesis":
-        return _thesis(poses, commands, v_max, w_max, horizon)
+        with np.errstate(all="ignore"):  # J = inf at mu -> 0 is part of the method
+            return _thesis(poses, commands, v_max, w_max, horizon)
     return _certified(poses, commands, radii, v_max, w_max, horizon, walls, margin, tol,
                       max_iter, detailed)
 

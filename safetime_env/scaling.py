@@ -1,0 +1,147 @@
+"""The safe-time scaling study (thesis section 4.5.2, Figure 13, and up to N = 10,000).
+
+Median wall time of one :func:`~safetime_env.safetime.safe_times` call of the certified
+kernel and of the thesis's method (Def 17 as printed), their ratio, and how often the
+thesis's safe time is later than the certified one ("unsafe"; with the robots' radius,
+E1 + E2 + E3, and with radius 0, E1 + E2 only). ``safetime bench`` and
+``benchmarks/bench_safetime.py`` print it.
+
+======================  ===================================================================
+scenes                  GRITSBot numbers of section 4.6: v_max 0.254 m/s, w_max 2 pi rad/s,
+                        L = 2 s, radius 0.05 m; poses uniform in a square (no two robots in
+                        contact), headings uniform, commands uniform in the limits
+Figure 13 sweep         N = 1, 6, ..., 86 in a fixed box of side sqrt(86 / 2) = 6.56 m
+fixed density           N = 100, 1,000, 10,000 at 2 robots/m^2 (side sqrt(N / 2))
+======================  ===================================================================
+
+Version history: v0 (initial).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .safetime import safe_times
+
+__all__ = ["V_MAX", "W_MAX", "HORIZON", "RADIUS", "DENSITY", "random_scene", "run_case", "run_scaling",
+           "format_scaling_table", "plot_scaling"]
+
+V_MAX = 0.254
+W_MAX = 2.0 * np.pi
+HORIZON = 2.0
+RADIUS = 0.05
+DENSITY = 2.0
+FIG13_SIDE = float(np.sqrt(86 / DENSITY))
+THESIS_MAX_N = 1000
+
+
+def random_scene(rng: np.random.Generator, n: int, side: float, radius: float = RADIUS):
+    """Poses uniform in ``[0, side]^2`` with no two centres closer than ``2 radius``
+    (conflicting robots are redrawn), headings and commands uniform."""
+    xy = rng.uniform(0.0, side, (n, 2))
+    for _ in range(1000):
+        if n < 2:
+            break
+        pairs = cKDTree(xy).query_pairs(2.0 * radius, output_type="ndarray")
+        if pairs.size == 0:
+            break
+        redo = np.unique(pairs[:, 1])
+        xy[redo] = rng.uniform(0.0, side, (redo.size, 2))
+    poses = np.column_stack((xy, rng.uniform(-np.pi, np.pi, n)))
+    commands = np.column_stack((rng.uniform(-V_MAX, V_MAX, n), rng.uniform(-W_MAX, W_MAX, n)))
+    return poses, commands
+
+
+def _time_call(fn, reps: int) -> float:
+    ts = []
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t0)
+    return float(np.median(ts))
+
+
+def run_case(rng, n: int, side: float, scenes: int, reps: int, thesis: bool) -> dict:
+    """Median times (s) of both methods and the unsafe fractions over ``scenes`` scenes."""
+    kw = dict(v_max=V_MAX, w_max=W_MAX, horizon=HORIZON)
+    t_cert, t_th, unsafe, unsafe0 = [], [], [], []
+    for _ in range(scenes):
+        poses, commands = random_scene(rng, n, side)
+        cert = safe_times(poses, commands, radius=RADIUS, **kw)
+        t_cert.append(_time_call(lambda: safe_times(poses, commands, radius=RADIUS, **kw), reps))
+        if thesis:
+            th = safe_times(poses, commands, radius=RADIUS, method="thesis", **kw)
+            cert0 = safe_times(poses, commands, radius=0.0, **kw)
+            t_th.append(_time_call(lambda: safe_times(poses, commands, radius=RADIUS, method="thesis", **kw),
+                                   max(1, reps // 4)))
+            unsafe.append(np.mean(th > cert + 1e-9))
+            unsafe0.append(np.mean(th > cert0 + 1e-9))
+    row = {"n": n, "side": side, "cert": float(np.median(t_cert))}
+    if thesis:
+        row.update(thesis=float(np.median(t_th)), unsafe=float(np.mean(unsafe)), unsafe0=float(np.mean(unsafe0)))
+    return row
+
+
+def run_scaling(quick: bool = False, max_n: int = 10_000, seed: int = 0) -> list[dict]:
+    """All cases of the study; ``quick`` is a test-sized run (its times mean little)."""
+    rng = np.random.default_rng(seed)
+    if quick:
+        fig13, dense, scenes, reps = (1, 6, 16), (100, 1000), 1, 3
+    else:
+        fig13, dense, scenes, reps = tuple(range(1, 87, 5)), (100, 1000, 10000), 3, 21
+    cases = [(n, FIG13_SIDE, f"Fig13 box {FIG13_SIDE:.2f} m") for n in fig13]
+    cases += [(n, float(np.sqrt(n / DENSITY)), f"{DENSITY:g}/m^2, {np.sqrt(n / DENSITY):.1f} m")
+              for n in dense if n <= max_n]
+    rows = []
+    for n, side, label in cases:
+        row = run_case(rng, n, side, scenes, reps if n < 10000 else max(3, reps // 4), n <= THESIS_MAX_N)
+        row["label"] = label
+        rows.append(row)
+    return rows
+
+
+def format_scaling_table(rows: list[dict]) -> str:
+    lines = ["| N | scene | certified ms | thesis ms | thesis / certified | unsafe | unsafe (r = 0) |",
+             "|---|---|---|---|---|---|---|"]
+    for r in rows:
+        if "thesis" in r:
+            lines.append(f"| {r['n']} | {r['label']} | {r['cert'] * 1e3:.3f} | {r['thesis'] * 1e3:.2f} | "
+                         f"{r['thesis'] / r['cert']:.1f} | {r['unsafe']:.1%} | {r['unsafe0']:.1%} |")
+        else:
+            lines.append(f"| {r['n']} | {r['label']} | {r['cert'] * 1e3:.3f} | skipped | | | |")
+    by_n = {r["n"]: r for r in rows if "Fig13" not in r["label"]}
+    if 100 in by_n and 1000 in by_n:
+        lines.append(f"\nt(1000) / t(100) = {by_n[1000]['cert'] / by_n[100]['cert']:.2f} (linear scaling: 10)")
+    lines.append("unsafe = fraction of robots whose thesis safe time is later than the certified one")
+    return "\n".join(lines)
+
+
+def plot_scaling(rows: list[dict], path) -> str:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4), constrained_layout=True)
+    fig13 = [r for r in rows if "Fig13" in r["label"]]
+    for ax, subset, title in ((axes[0], fig13, "Figure 13 sweep (fixed box)"),
+                              (axes[1], rows, "all cases (fixed density above N = 86)")):
+        n = [r["n"] for r in subset]
+        ax.plot(n, [r["cert"] * 1e3 for r in subset], "o-", label="certified kernel")
+        th = [(r["n"], r["thesis"] * 1e3) for r in subset if "thesis" in r]
+        if th:
+            ax.plot(*zip(*th), "s--", label="thesis method (Def 17)")
+        ax.set_xlabel("robots N")
+        ax.set_ylabel("ms per call")
+        ax.set_title(title)
+        ax.grid(alpha=0.3)
+        if subset is rows:
+            ax.set_xscale("log")
+            ax.set_yscale("log")
+        ax.legend()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return str(path)
