@@ -103,9 +103,12 @@ __all__ = [
 def _real(name: str, value, *, lo=-math.inf, hi=math.inf, lo_open=False, hi_open=False,
           finite=True) -> float:
     """A real number in the given range, as float; ValueError naming ``name`` otherwise."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+    if type(value) is float:  # the per-step case; the ABC check below costs more than this
+        x = value
+    elif isinstance(value, bool) or not isinstance(value, numbers.Real):
         raise ValueError(f"{name} must be a real number, got {value!r}")
-    x = float(value)
+    else:
+        x = float(value)
     if math.isnan(x) or (finite and not math.isfinite(x)):
         raise ValueError(f"{name} must be finite, got {value!r}")
     if x < lo or (lo_open and x == lo) or x > hi or (hi_open and x == hi):
@@ -197,10 +200,13 @@ class ChannelModel:
             raise ValueError(
                 f"state must be a {self._state_type.__name__} from {type(self).__name__}.reset, "
                 f"got {type(state).__name__}")
-        if isinstance(k, bool) or not isinstance(k, numbers.Integral) or k < 0:
+        if type(k) is not int and (isinstance(k, bool) or not isinstance(k, numbers.Integral)) \
+                or k < 0:
             raise ValueError(f"k must be a non-negative integer period index, got {k!r}")
-        t = _real("t", t)
-        dt = _real("dt", dt, lo=0.0, lo_open=True)
+        if not (type(t) is float and type(dt) is float and math.isfinite(t)
+                and 0.0 < dt < math.inf):  # else the full checks (and their messages)
+            t = _real("t", t)
+            dt = _real("dt", dt, lo=0.0, lo_open=True)
         _check_rng(rng)
         return self._sample(state, int(k), t, dt, rng)
 
@@ -334,11 +340,16 @@ class GilbertElliott(ChannelModel):
             raise ValueError(f"k={k} must follow the last sampled period {state.k} "
                              f"(the Gilbert-Elliott chain steps once per period)")
         n = state.n_robots
-        u_switch = rng.random(n)
-        u_loss = rng.random(n)
+        u_switch, u_loss = rng.random((2, n))  # the same draws as two rng.random(n) calls
         bad = np.where(state.bad, u_switch >= self.r, u_switch < self.p)
-        lost = u_loss < np.where(bad, self.loss_bad, self.loss_good)
-        return GilbertElliottState(bad=bad, k=k), ~lost
+        if self.loss_good == 0.0 and self.loss_bad == 1.0:
+            delivered = ~bad  # u_loss in [0, 1): never below 0, always below 1
+        else:
+            delivered = u_loss >= np.where(bad, self.loss_bad, self.loss_good)  # not lost
+        new_state = object.__new__(GilbertElliottState)  # bad is a fresh 1-D bool array:
+        object.__setattr__(new_state, "bad", bad)        # no need for __post_init__'s checks
+        object.__setattr__(new_state, "k", k)
+        return new_state, delivered
 
     def to_dict(self) -> dict:
         return {"kind": self.kind, "p": self.p, "r": self.r,

@@ -70,6 +70,9 @@ CLOSED_LOOP = 0
 OPEN_LOOP = 1
 STOPPED = 2
 MODE_NAMES = ("closed_loop", "open_loop", "stopped")
+# step() computes the mode codes: [not delivered, delivered] minus 1 while open-loop.
+_MODE_IF_DELIVERED = np.array([STOPPED, CLOSED_LOOP], dtype=np.int8)
+assert STOPPED - OPEN_LOOP == 1
 
 #: Relative slack (times ``|t| + h``) on the deadline comparison, for float rounding only.
 TIME_RTOL = 1e-9
@@ -120,6 +123,16 @@ class FirmwareState:
             arr.setflags(write=False)
             object.__setattr__(self, name, arr)
 
+    @classmethod
+    def _trusted(cls, command: np.ndarray, safe_time: np.ndarray, stamp: np.ndarray):
+        """A state from arrays already known valid (fresh float arrays from :func:`step`):
+        the public constructor's checks, skipped in the per-step hot path."""
+        self = object.__new__(cls)
+        for name, arr in (("command", command), ("safe_time", safe_time), ("stamp", stamp)):
+            arr.setflags(write=False)
+            object.__setattr__(self, name, arr)
+        return self
+
     @property
     def n_robots(self) -> int:
         return int(self.command.shape[0])
@@ -144,6 +157,23 @@ def _deadline_substeps(state: FirmwareState, t: float, h: float, slack: float) -
     return np.maximum(np.floor((remaining + slack) / h), 0.0)
 
 
+_SUB_STEP_ENDS: dict[int, np.ndarray] = {}
+
+
+def _sub_step_ends(substeps: int) -> np.ndarray:
+    """``[[1], [2], ..., [substeps]]`` (float): sub-step s ends ``s + 1`` sub-steps in."""
+    ends = _SUB_STEP_ENDS.get(substeps)
+    if ends is None:
+        ends = _SUB_STEP_ENDS[substeps] = np.arange(1.0, substeps + 1.0)[:, None]
+        ends.setflags(write=False)
+    return ends
+
+
+def _is_real(x) -> bool:
+    # float first: the common case, and cheaper than the numbers.Real ABC check.
+    return isinstance(x, float) or (not isinstance(x, bool) and isinstance(x, numbers.Real))
+
+
 def step(state: FirmwareState, packets, delivered, t: float, dt: float, substeps: int):
     """Run one host period ``[t, t + dt)`` on every robot (see the module docstring).
 
@@ -151,48 +181,65 @@ def step(state: FirmwareState, packets, delivered, t: float, dt: float, substeps
     """
     if not isinstance(state, FirmwareState):
         raise ValueError(f"state must be a FirmwareState, got {type(state).__name__}")
-    n = state.n_robots
-    packets = _float_array("packets", packets, f"({n}, 3)", 2, 3)
-    if packets.shape[0] != n:
+    n = state.command.shape[0]
+    try:
+        packets = np.asarray(packets, dtype=float)  # read only: no copy needed
+    except (TypeError, ValueError):
+        raise ValueError(f"packets must be a numeric array of shape ({n}, 3)") from None
+    if packets.shape != (n, 3):
         raise ValueError(f"packets must have shape ({n}, 3), got {packets.shape}")
     if not np.isfinite(packets[:, :2]).all():
         raise ValueError("packets [v, omega] must be finite")
-    _check_safe_time("packets[:, 2] (safe_time)", packets[:, 2])
+    packet_safe = packets[:, 2]
+    if not (packet_safe >= 0).all():  # False for NaN too: say which
+        _check_safe_time("packets[:, 2] (safe_time)", packet_safe)
     delivered = np.asarray(delivered)
     if delivered.dtype != bool or delivered.shape != (n,):
         raise ValueError(f"delivered must be a bool array of shape ({n},), "
                          f"got {delivered.dtype} {delivered.shape}")
-    if isinstance(t, bool) or not isinstance(t, numbers.Real) or not math.isfinite(t):
+    if not _is_real(t) or not math.isfinite(t):
         raise ValueError(f"t must be a finite number of seconds, got {t!r}")
-    if (isinstance(dt, bool) or not isinstance(dt, numbers.Real) or not math.isfinite(dt)
-            or dt <= 0):
+    if not _is_real(dt) or not math.isfinite(dt) or dt <= 0:
         raise ValueError(f"dt must be a finite number > 0, got {dt!r}")
     if isinstance(substeps, bool) or not isinstance(substeps, numbers.Integral) or substeps < 1:
         raise ValueError(f"substeps must be an integer >= 1, got {substeps!r}")
     t, dt, substeps = float(t), float(dt), int(substeps)
-    if (state.stamp > t).any():
+    stamp = state.stamp
+    if (stamp > t).any():
         raise ValueError(f"state holds a packet stamped after t={t!r} "
-                         f"(max stamp {state.stamp.max()!r}); t must not go backwards")
+                         f"(max stamp {stamp.max()!r}); t must not go backwards")
+    return _step_trusted(state, packets, delivered, t, dt, substeps)
 
+
+def _step_trusted(state: FirmwareState, packets: np.ndarray, delivered: np.ndarray, t: float,
+                  dt: float, substeps: int):
+    """:func:`step` without its argument checks, for callers whose arguments are valid by
+    construction (the env: float (N, 3) packets with finite commands and safe times >= 0,
+    a bool (N,) delivery, float times that only move forward, an int substeps)."""
+    stamp = state.stamp
+    packet_safe = packets[:, 2]
     h = dt / substeps
-    n_move = _deadline_substeps(state, t, h, TIME_RTOL * (abs(t) + h))
-    s = np.arange(substeps)[:, None]
-    open_loop = ~delivered[None, :] & (s < n_move[None, :])          # (substeps, N)
+    # Sub-step s runs open-loop iff s < floor(x) with x = (t_k + safe_time - t + slack) / h
+    # (the _deadline_substeps count), i.e. iff s + 1 <= x: the same comparison without the
+    # floor, and a robot that never received a packet (t_k = -inf: x = -inf, or nan if its
+    # safe time is inf) fails it as it should.
+    x = (stamp + state.safe_time - t + TIME_RTOL * (abs(t) + h)) / h
+    open_loop = ~delivered & (_sub_step_ends(substeps) <= x)  # (substeps, N)
 
-    modes = np.full((substeps, n), STOPPED, dtype=np.int8)
-    modes[open_loop] = OPEN_LOOP
-    modes[:, delivered] = CLOSED_LOOP
+    # CLOSED_LOOP if delivered, else STOPPED, minus 1 (STOPPED -> OPEN_LOOP) while open-loop
+    # (open_loop is False where delivered), in int8.
+    modes = np.subtract(_MODE_IF_DELIVERED.take(delivered.view(np.int8)), open_loop.view(np.int8))
 
     # A delivered robot runs its new packet, an open-loop one its old command: either way
     # the command it holds after this period.
     new_command = np.where(delivered[:, None], packets[:, :2], state.command)
-    moving = delivered[None, :] | open_loop
-    sub_commands = np.where(moving[..., None], new_command[None], 0.0)
+    moving = delivered | open_loop
+    sub_commands = np.where(moving[..., None], new_command, 0.0)
 
-    new_state = FirmwareState(
-        command=new_command,
-        safe_time=np.where(delivered, packets[:, 2], state.safe_time),
-        stamp=np.where(delivered, t, state.stamp),
+    new_state = FirmwareState._trusted(
+        new_command,
+        np.where(delivered, packet_safe, state.safe_time),
+        np.where(delivered, t, stamp),
     )
     return new_state, sub_commands, modes
 

@@ -38,9 +38,10 @@ index      meaning
 6, 7       command sent last period ``v / v_max``, ``omega / w_max``
 8          safe time sent last period ``/ L`` (``inf`` -> 1)
 9 ..       next ``W`` waypoints in the robot frame, ``(dx, dy) / D`` each
-then       ``K`` nearest neighbours within ``rho``, nearest first, 7 each: relative position
-           in the robot frame ``/ rho`` (2), relative heading cos, sin (2), tracked
-           ``v / v_max``, ``omega / w_max`` (2), mask (1 = present; padding is all zeros)
+then       ``K`` nearest neighbours within ``rho``, nearest first (exact ties: lower index
+           first), 7 each: relative position in the robot frame ``/ rho`` (2), relative
+           heading cos, sin (2), tracked ``v / v_max``, ``omega / w_max`` (2), mask (1 =
+           present; padding is all zeros)
 last R     distance to the nearest wall along ``R`` rays evenly spaced from the heading,
            ``/ ray_range`` (1 = nothing within range)
 =========  ================================================================================
@@ -119,6 +120,9 @@ metadata = {
 }
 
 _PATH_POINTS = 24  # samples of the remaining open-loop path drawn for each robot
+# Teams up to this size find their neighbours by brute force over all (N, N) distances,
+# larger ones with a cKDTree (whose build and query cost more than that for a few robots).
+_BRUTE_FORCE_NEIGHBOURS = 64
 
 
 def _wrap(angle):
@@ -186,6 +190,7 @@ class PatrolEnv(ParallelEnv):
         n = sc.n_robots
         self.possible_agents = [f"robot_{i}" for i in range(n)]
         self.agents = []
+        self._agent_set = frozenset()
         self._index = {agent: i for i, agent in enumerate(self.possible_agents)}
         self._radii = np.full(n, sc.radius, dtype=float)
         self._walls = np.asarray(sc.walls, dtype=float).reshape(-1, 2, 2)
@@ -195,12 +200,33 @@ class PatrolEnv(ParallelEnv):
         self._diag = float(np.hypot(*(self._bounds[2:] - self._bounds[:2])))
         self._limits = np.array([sc.v_max, sc.w_max])
         self._ray_angles = np.arange(self.n_rays) * (2.0 * np.pi / max(self.n_rays, 1))
+        # Constants of the per-step sensing, computed once.
+        self._arange = np.arange(n)
+        self._wp_offsets = np.arange(max(self.n_waypoints_obs, 1))  # the target at least
+        # Divisors of the robot-frame block: D for the W waypoints, rho for the neighbours.
+        self._frame_scale = np.concatenate((
+            np.full(self.n_waypoints_obs, self._diag),
+            np.full(min(self.n_neighbours, n - 1), self.neighbour_range)))
+        # Ray casting works on flat (N, R * M) arrays (ray r, wall m at column r * M + m):
+        # same-shape ufunc calls are much cheaper than 3-D broadcasting for small teams.
+        # Wall starts a and vectors e = b - a, by coordinate, tiled to that shape.
+        m_walls = len(self._walls)
+        tile = (n, self.n_rays)
+        self._ray_a0 = np.tile(self._walls[:, 0, 0], tile)
+        self._ray_a1 = np.tile(self._walls[:, 0, 1], tile)
+        self._ray_e0 = np.tile(self._walls[:, 1, 0] - self._walls[:, 0, 0], tile)
+        self._ray_e1 = np.tile(self._walls[:, 1, 1] - self._walls[:, 0, 1], tile)
         self._world = World(self._walls, self._radii, wall_radius=sc.wall_radius)
         self._renderer = None
         self.render_title = ""  # appended to the frame title, e.g. the shield's fallback
         self.np_random, self.np_random_seed = seeding.np_random(None)
 
         obs_dim = 9 + 2 * self.n_waypoints_obs + 7 * self.n_neighbours + self.n_rays
+        # Every observation starts as a copy of this: zeros, with the mask of the neighbour
+        # slots that can be filled (min(K, N - 1)) already 1.
+        self._obs_template = np.zeros((n, obs_dim))
+        first = 9 + 2 * self.n_waypoints_obs
+        self._obs_template[:, first + 6:first + 7 * min(self.n_neighbours, n - 1):7] = 1.0
         self._observation_space = gymnasium.spaces.Box(-1.0, 1.0, (obs_dim,), np.float32)
         self._action_space = gymnasium.spaces.Box(-1.0, 1.0, (2,), np.float32)
         self.state_space = gymnasium.spaces.Box(-1.0, 1.0, (8 * n,), np.float32)
@@ -244,18 +270,21 @@ class PatrolEnv(ParallelEnv):
                 raise ValueError(f"options['poses'] must be a finite ({n}, 3) array, got shape {poses.shape}")
         self._routes = np.asarray(routes, dtype=float)
         self._next_wp = np.asarray(next_wp, dtype=np.int64).copy()
+        self._update_waypoints_ahead()
         self._world.reset(poses)
         self._channel_state = self.channel.reset(n, self._rng_channel)
         self._fw = firmware.initial_state(n)
         self._cycle = 0
         self._time = 0.0
         self.agents = list(self.possible_agents)
+        self._agent_set = frozenset(self.agents)  # the key set of a complete action dict
 
         self._sent_commands = np.zeros((n, 2))
         self._sent_safe_times = np.zeros(n)
         self._link = np.ones(n, dtype=bool)
         self._modes = np.full(n, firmware.STOPPED, dtype=np.int8)
         self._ellipses_packet = np.full((n, 5), np.nan)  # overlay attached to the last received packet
+        self._ellipses_set = False  # some packet ever carried an overlay (else all rows stay NaN)
         self._pending_safe_times = None
         self._pending_ellipses = None
         self._tracked = self._track(self._world.poses)
@@ -319,24 +348,38 @@ class PatrolEnv(ParallelEnv):
         """Validate a full action dict -> ``(commands (N, 2) in m/s and rad/s, clipped (N,) bool)``."""
         if not isinstance(actions, dict):
             raise ValueError(f"actions must be a dict {{agent: action}}, got {type(actions).__name__}")
-        for agent in actions:
-            if agent not in self._index:
-                raise ValueError(f"unknown agent {agent!r} in actions")
-        missing = [agent for agent in self.agents if agent not in actions]
-        if missing:
-            raise ValueError(f"missing actions for agents {missing}")
+        if len(actions) != len(self.agents) or actions.keys() != self._agent_set:
+            for agent in actions:
+                if agent not in self._index:
+                    raise ValueError(f"unknown agent {agent!r} in actions")
+            missing = [agent for agent in self.agents if agent not in actions]
+            if missing:
+                raise ValueError(f"missing actions for agents {missing}")
         n = self.scenario.n_robots
-        raw = np.zeros((n, 2))
-        for agent in self.agents:
-            a = np.asarray(actions[agent], dtype=np.float64)
-            if a.size != 2:
-                raise ValueError(f"action of {agent} must have shape (2,), got {a.shape}")
-            raw[self._index[agent]] = a.reshape(2)
-        if not np.all(np.isfinite(raw)):
+        raw = None
+        if self.agents == self.possible_agents:  # the whole team, in index order
+            try:
+                # One conversion for the team; anything but N plain (2,) actions falls
+                # through to the per-agent loop below, which names the culprit.
+                stacked = np.array([actions[agent] for agent in self.agents], dtype=np.float64)
+            except (TypeError, ValueError):
+                stacked = None
+            if stacked is not None and stacked.shape == (n, 2):
+                raw = stacked
+        if raw is None:
+            raw = np.zeros((n, 2))
+            for agent in self.agents:
+                a = np.asarray(actions[agent], dtype=np.float64)
+                if a.size != 2:
+                    raise ValueError(f"action of {agent} must have shape (2,), got {a.shape}")
+                raw[self._index[agent]] = a.reshape(2)
+        if (np.abs(raw) <= 1.0).all():  # all in range (so finite): nothing to clip
+            return raw * self._limits, np.zeros(n, dtype=bool)
+        if not np.isfinite(raw).all():
             bad = [self.possible_agents[i] for i in np.flatnonzero(~np.all(np.isfinite(raw), axis=1))]
             raise ValueError(f"actions of {bad} contain NaN or inf")
-        clipped = np.any(np.abs(raw) > 1.0, axis=1)
-        return np.clip(raw, -1.0, 1.0) * self._limits, clipped
+        clipped = (np.abs(raw) > 1.0).any(axis=1)
+        return np.minimum(np.maximum(raw, -1.0), 1.0) * self._limits, clipped
 
     # ------------------------------------------------------------------ step
     def step(self, actions):
@@ -351,15 +394,19 @@ class PatrolEnv(ParallelEnv):
         # channel -> firmware -> physics
         self._channel_state, delivered = self.channel.sample(self._channel_state, self._cycle, self._time, sc.dt, self._rng_channel)
         delivered = np.asarray(delivered, dtype=bool)
-        self._fw, sub_commands, sub_modes = firmware.step(self._fw, packets, delivered, self._time, sc.dt, sc.substeps)
-        contacts = self._world.run(sub_commands, sc.dt / sc.substeps)
+        if delivered.shape != (n,):  # a custom channel model could get this wrong
+            raise ValueError(f"the channel's delivered must have shape ({n},), got {delivered.shape}")
+        # The packets, delivery and times are valid by construction: skip step()'s checks.
+        self._fw, sub_commands, sub_modes = firmware._step_trusted(self._fw, packets, delivered, self._time, sc.dt, sc.substeps)
+        contacts = self._world._run_trusted(sub_commands, sc.dt / sc.substeps)  # valid by construction
 
         # bookkeeping of what the host sent (its memory, E7)
         self._sent_commands = commands
         self._sent_safe_times = safe
         if self._pending_ellipses is not None:
             self._ellipses_packet[delivered] = self._pending_ellipses[delivered]
-        else:
+            self._ellipses_set = True
+        elif self._ellipses_set:
             self._ellipses_packet[delivered] = np.nan
         self._pending_safe_times = None
         self._pending_ellipses = None
@@ -378,9 +425,10 @@ class PatrolEnv(ParallelEnv):
         dist = self._distance_to_target()
         progress = (self._prev_dist - dist) / (sc.v_max * sc.dt)
         reached = dist < self.waypoint_radius
-        if np.any(reached):
+        if reached.any():
             width = self._routes.shape[1]
             self._next_wp[reached] = (self._next_wp[reached] + 1) % width
+            self._update_waypoints_ahead()
             self._counters["waypoints"][reached] += 1
             dist = self._distance_to_target()
         self._prev_dist = dist
@@ -391,9 +439,12 @@ class PatrolEnv(ParallelEnv):
         agents = self.agents
         observations = self._observations()
         infos = self._infos(new_contacts, clipped)
-        rewards = {a: float(reward[self._index[a]]) for a in agents}
-        terminations = {a: False for a in agents}
-        truncations = {a: bool(truncated) for a in agents}
+        if agents == self.possible_agents:
+            rewards = dict(zip(agents, reward.tolist()))
+        else:
+            rewards = {a: float(reward[self._index[a]]) for a in agents}
+        terminations = dict.fromkeys(agents, False)
+        truncations = dict.fromkeys(agents, bool(truncated))
         if truncated:
             self.agents = []
         if self.render_mode == "human":
@@ -403,6 +454,8 @@ class PatrolEnv(ParallelEnv):
     def _count_contacts(self, contacts, sub_modes) -> np.ndarray:
         n = self.scenario.n_robots
         new = np.zeros(n)
+        if not contacts.any:
+            return new
         rr = np.asarray(contacts.robot_robot, dtype=np.int64).reshape(-1, 3)
         rw = np.asarray(contacts.robot_wall, dtype=np.int64).reshape(-1, 3)
         c = self._counters
@@ -422,22 +475,30 @@ class PatrolEnv(ParallelEnv):
         return new
 
     def _update_motion_metrics(self, delivered, sub_commands, sub_modes) -> None:
-        h = self.scenario.dt / self.scenario.substeps
-        moving_sub = np.any(sub_commands != 0.0, axis=2)  # (S, N)
+        sc = self.scenario
+        h = sc.dt / sc.substeps
+        moving_sub = (sub_commands != 0.0).any(axis=2)  # (S, N)
+        was_moving, self._was_moving = self._was_moving, moving_sub[-1]
+        if delivered.all():
+            # Nothing lost: no outage, no open-loop or stopped robot (both need a loss), so
+            # every increment below is 0 (and the times, >= 0, are unchanged by + 0.0).
+            return
         lost = ~delivered
-        self._times["outage_time"] += lost * self.scenario.dt
-        self._times["open_loop_time"] += np.sum(sub_modes == firmware.OPEN_LOOP, axis=0) * h
-        self._times["moving_outage_time"] += lost * np.sum(moving_sub, axis=0) * h
+        times = self._times
+        times["outage_time"] += lost * sc.dt
+        times["open_loop_time"] += (sub_modes == firmware.OPEN_LOOP).sum(axis=0) * h
+        times["moving_outage_time"] += lost * moving_sub.sum(axis=0) * h
         # A stop-and-go event: the firmware halts a robot that was moving (loss of link).
         stopped_now = sub_modes[-1] == firmware.STOPPED
-        self._counters["stops"] += self._was_moving & stopped_now
-        self._was_moving = moving_sub[-1]
+        self._counters["stops"] += was_moving & stopped_now
 
     # ------------------------------------------------------------------ sensing
     def _track(self, poses) -> np.ndarray:
+        """Tracked poses from ``poses`` (a fresh array, e.g. ``World.poses``, used as is when
+        there is no tracking noise)."""
         sigma = self.scenario.tracking_noise
         if sigma <= 0:
-            return poses.copy()
+            return poses
         noise = self._rng_noise.normal(0.0, sigma, size=(len(poses), 2))
         tracked = poses.copy()
         tracked[:, :2] += noise
@@ -445,113 +506,177 @@ class PatrolEnv(ParallelEnv):
 
     def _estimate_velocity(self, previous, current) -> np.ndarray:
         dt = self.scenario.dt
-        d = current[:, :2] - previous[:, :2]
+        d = current - previous  # dx, dy, dphi
         mid = 0.5 * (previous[:, 2] + current[:, 2])
-        v = (d[:, 0] * np.cos(mid) + d[:, 1] * np.sin(mid)) / dt
-        omega = (current[:, 2] - previous[:, 2]) / dt
-        return np.stack((v, omega), axis=1)
+        out = np.empty((len(current), 2))
+        np.divide(d[:, 0] * np.cos(mid) + d[:, 1] * np.sin(mid), dt, out=out[:, 0])
+        np.divide(d[:, 2], dt, out=out[:, 1])
+        return out
+
+    def _update_waypoints_ahead(self) -> None:
+        """Cache the next ``max(W, 1)`` waypoints of each robot (N, W, 2), the target first;
+        they change only when a robot reaches its target."""
+        width = self._routes.shape[1]
+        idx = (self._next_wp[:, None] + self._wp_offsets) % width
+        self._wp_ahead = self._routes[self._arange[:, None], idx]
 
     def _distance_to_target(self) -> np.ndarray:
-        n = self.scenario.n_robots
-        target = self._routes[np.arange(n), self._next_wp]
-        return np.hypot(*(target - self._tracked[:, :2]).T)
+        d = self._wp_ahead[:, 0] - self._tracked[:, :2]
+        return np.hypot(d[:, 0], d[:, 1])
 
     def _observations(self) -> dict:
         obs = self._observation_array()
+        if self.agents == self.possible_agents:
+            return dict(zip(self.agents, obs))
         return {agent: obs[self._index[agent]] for agent in self.agents}
 
     def _observation_array(self) -> np.ndarray:
+        # Written in place, block by block (layout in the module docstring), and clipped to
+        # [-1, 1] once at the end (which also caps the safe time and the rays at 1).
         sc = self.scenario
         n = sc.n_robots
         pose = self._tracked
-        c, s = np.cos(pose[:, 2]), np.sin(pose[:, 2])
-        own = np.empty((n, 9))
-        own[:, 0:2] = (pose[:, :2] - self._centre) / self._half_extent
-        own[:, 2] = c
-        own[:, 3] = s
-        own[:, 4:6] = self._tracked_vel / self._limits
-        own[:, 6:8] = self._sent_commands / self._limits
-        own[:, 8] = np.minimum(self._sent_safe_times / sc.horizon, 1.0)
-
-        def to_frame(d):  # world displacement (..., 2) -> robot frame, broadcasting over robots
-            cc = c.reshape((n,) + (1,) * (d.ndim - 2))
-            ss = s.reshape((n,) + (1,) * (d.ndim - 2))
-            return np.stack((cc * d[..., 0] + ss * d[..., 1], -ss * d[..., 0] + cc * d[..., 1]), axis=-1)
-
-        parts = [own]
-        if self.n_waypoints_obs:
-            width = self._routes.shape[1]
-            idx = (self._next_wp[:, None] + np.arange(self.n_waypoints_obs)[None, :]) % width
-            wp = self._routes[np.arange(n)[:, None], idx]  # (N, W, 2)
-            parts.append((to_frame(wp - pose[:, None, :2]) / self._diag).reshape(n, -1))
-        if self.n_neighbours:
-            parts.append(self._neighbour_features(pose, to_frame))
+        n_wp, k = self.n_waypoints_obs, self.n_neighbours
+        obs = self._obs_template.copy()
+        np.divide(pose[:, :2] - self._centre, self._half_extent, out=obs[:, 0:2])
+        c = np.cos(pose[:, 2], out=obs[:, 2])
+        s = np.sin(pose[:, 2], out=obs[:, 3])
+        np.divide(self._tracked_vel, self._limits, out=obs[:, 4:6])
+        np.divide(self._sent_commands, self._limits, out=obs[:, 6:8])
+        np.divide(self._sent_safe_times, sc.horizon, out=obs[:, 8])
+        col = 9
+        cc, ss = c[:, None], s[:, None]
+        # The next W waypoints and the m nearest neighbours in the robot frame, one rotation
+        # for both: (c dx + s dy, -s dx + c dy), then / D (waypoints) or / rho (neighbours).
+        m = min(k, n - 1)
+        if m > 0:
+            idx, present = self._nearest(pose[:, :2], m)
+            others = pose[idx]  # (N, m, 3)
+            pts = np.concatenate((self._wp_ahead, others[:, :, :2]), axis=1) if n_wp else others[:, :, :2]
+        elif n_wp:
+            pts = self._wp_ahead
+        if n_wp or m > 0:
+            scale = self._frame_scale[: n_wp + m]
+            dx = pts[:, :, 0] - pose[:, 0:1]
+            dy = pts[:, :, 1] - pose[:, 1:2]
+            fx = cc * dx + ss * dy
+            fx /= scale
+            fy = -ss * dx + cc * dy
+            fy /= scale
+        if n_wp:
+            obs[:, col:col + 2 * n_wp:2] = fx[:, :n_wp]
+            obs[:, col + 1:col + 2 * n_wp:2] = fy[:, :n_wp]
+            col += 2 * n_wp
+        if k:
+            feats = obs[:, col:col + 7 * k].reshape(n, k, 7)  # a view: the slice is row-contiguous
+            if m > 0:  # (slots m.. stay the template's zeros: padding)
+                self._neighbour_features(others, pose, fx[:, n_wp:], fy[:, n_wp:], idx, present,
+                                         feats[:, :m])
+            col += 7 * k
         if self.n_rays:
-            parts.append(self._ray_distances(pose))
-        return np.clip(np.concatenate(parts, axis=1), -1.0, 1.0).astype(np.float32)
+            self._ray_distances(pose, out=obs[:, col:])
+        np.maximum(obs, -1.0, out=obs)
+        # the upper clip writes the float32 observation directly (the same rounding as astype)
+        return np.minimum(obs, 1.0, out=np.empty(obs.shape, np.float32), casting="same_kind")
 
-    def _neighbour_features(self, pose, to_frame) -> np.ndarray:
-        n = self.scenario.n_robots
-        k = self.n_neighbours
-        out = np.zeros((n, k, 7))
-        if n > 1:
-            from scipy.spatial import cKDTree
+    def _nearest(self, xy, m):
+        """``(idx (N, m), present (N, m))``: each robot's ``m`` nearest others by squared
+        distance, nearest first, exact ties (robots held at the contact slop) lower index
+        first; present when closer than the neighbour range (strictly, as cKDTree's bound)."""
+        n = len(xy)
+        rho2 = self.neighbour_range * self.neighbour_range
+        if n <= _BRUTE_FORCE_NEIGHBOURS:
+            x, y = xy[:, 0], xy[:, 1]
+            dx = x - x[:, None]
+            dy = y - y[:, None]
+            d2 = dx * dx + dy * dy
+            d2.flat[:: n + 1] = np.inf  # not its own neighbour
+            idx = d2.argsort(axis=1, kind="stable")[:, :m]
+            return idx, d2[self._arange[:, None], idx] < rho2
+        from scipy.spatial import cKDTree
 
-            kk = min(k + 1, n)
-            dist, idx = cKDTree(pose[:, :2]).query(pose[:, :2], k=kk, distance_upper_bound=self.neighbour_range)
-            dist, idx = dist.reshape(n, kk)[:, 1:], idx.reshape(n, kk)[:, 1:]  # drop self
-            present = np.isfinite(dist)
-            idx = np.where(present, idx, 0)
-            rel = to_frame(pose[idx, :2] - pose[:, None, :2]) / self.neighbour_range
-            dphi = pose[idx, 2] - pose[:, None, 2]
-            feats = np.concatenate(
-                (rel, np.cos(dphi)[..., None], np.sin(dphi)[..., None], self._tracked_vel[idx] / self._limits, np.ones_like(dphi)[..., None]),
-                axis=-1,
-            )
-            out[:, : kk - 1] = np.where(present[..., None], feats, 0.0)
-        return out.reshape(n, -1)
+        dist, idx = cKDTree(xy).query(xy, k=m + 1, distance_upper_bound=self.neighbour_range)
+        dist, idx = dist[:, 1:], idx[:, 1:]  # drop self
+        present = np.isfinite(dist)
+        idx = np.where(present, idx, 0)
+        # The tree orders exact ties as its traversal meets them: re-sort by (d2, index),
+        # the brute-force order, so that the team size does not change the tie rule.
+        d = xy[idx] - xy[:, None, :]
+        d2 = np.where(present, d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1], np.inf)
+        order = np.lexsort((idx, d2), axis=-1)
+        idx = np.take_along_axis(idx, order, axis=1)
+        return idx, np.take_along_axis(present, order, axis=1)
 
-    def _ray_distances(self, pose) -> np.ndarray:
+    def _neighbour_features(self, others, pose, x, y, idx, present, out) -> None:
+        """Write the (N, m, 7) features of the m nearest neighbours into ``out``: ``others``
+        (N, m, 3) their tracked poses (indices ``idx``), ``x``, ``y`` (N, m) their scaled
+        robot-frame positions, ``present`` (N, m) within range (else all zeros)."""
+        dphi = others[:, :, 2] - pose[:, 2:3]
+        out[..., 0] = x
+        out[..., 1] = y
+        np.cos(dphi, out=out[..., 2])
+        np.sin(dphi, out=out[..., 3])
+        np.divide(self._tracked_vel[idx], self._limits, out=out[..., 4:6])
+        # out[..., 6], the mask, is the template's 1
+        if not present.all():
+            out[~present] = 0.0  # out of range: padding
+
+    def _ray_distances(self, pose, out) -> None:
+        """Write the (N, R) ray distances ``/ ray_range`` into ``out``, uncapped (inf for no
+        hit): the observation's clip caps them at 1."""
+        m_walls = len(self._walls)
+        if m_walls == 0:
+            out[...] = 1.0
+            return
         n = len(pose)
-        if len(self._walls) == 0:
-            return np.ones((n, self.n_rays))
-        angles = pose[:, 2:3] + self._ray_angles[None, :]  # (N, R)
-        d = np.stack((np.cos(angles), np.sin(angles)), axis=-1)[:, :, None, :]  # (N, R, 1, 2)
-        a = self._walls[None, None, :, 0, :]  # (1, 1, M, 2)
-        e = self._walls[None, None, :, 1, :] - a
-        p = pose[:, None, None, :2]
+        angles = pose[:, 2:3] + self._ray_angles  # (N, R): trig on these, then repeated
+        d0 = np.cos(angles).repeat(m_walls, axis=1)  # (N, R * M)
+        d1 = np.sin(angles).repeat(m_walls, axis=1)
+        e0, e1 = self._ray_e0, self._ray_e1
+        ap0 = self._ray_a0 - pose[:, 0:1]
+        ap1 = self._ray_a1 - pose[:, 1:2]
         # Solve p + t d = a + u e: t = cross(a - p, e) / cross(d, e), u = cross(a - p, d) / cross(d, e).
-        denom = d[..., 0] * e[..., 1] - d[..., 1] * e[..., 0]
-        ap = a - p
+        denom = d0 * e1 - d1 * e0
         with np.errstate(divide="ignore", invalid="ignore"):
-            t = (ap[..., 0] * e[..., 1] - ap[..., 1] * e[..., 0]) / denom
-            u = (ap[..., 0] * d[..., 1] - ap[..., 1] * d[..., 0]) / denom
+            t = (ap0 * e1 - ap1 * e0) / denom
+            u = (ap0 * d1 - ap1 * d0) / denom
         hit = (np.abs(denom) > 1e-12) & (t >= 0) & (u >= 0) & (u <= 1)
-        t = np.where(hit, t, np.inf).min(axis=2)
-        return np.minimum(t / self.ray_range, 1.0)
+        shape = (n, self.n_rays, m_walls)
+        nearest = np.minimum.reduce(t.reshape(shape), axis=2, where=hit.reshape(shape), initial=np.inf)
+        np.divide(nearest, self.ray_range, out=out)
 
     def _infos(self, new_contacts, clipped) -> dict:
         names = firmware.MODE_NAMES
         c, t = self._counters, self._times
-        infos = {}
-        for agent in self.agents:
-            i = self._index[agent]
-            infos[agent] = {
-                "link": bool(self._link[i]),
-                "mode": names[self._modes[i]],
-                "safe_time": float(self._sent_safe_times[i]),
-                "collisions": int(c["collisions"][i]),
-                "wall_collisions": int(c["wall_collisions"][i]),
-                "collisions_open_loop": int(c["collisions_open_loop"][i]),
-                "cost": float(new_contacts[i]),
-                "clipped": bool(clipped[i]),
-                "waypoints": int(c["waypoints"][i]),
-                "stops": int(c["stops"][i]),
-                "outage_time": float(t["outage_time"][i]),
-                "open_loop_time": float(t["open_loop_time"][i]),
-                "moving_outage_time": float(t["moving_outage_time"][i]),
+        agents = self.agents
+        idx = None if agents == self.possible_agents else [self._index[a] for a in agents]
+
+        def col(values):  # Python scalars for the listed agents (tolist: bool, int, float)
+            return (values if idx is None else values[idx]).tolist()
+
+        link, safe, cost, clip = col(self._link), col(self._sent_safe_times), col(new_contacts), col(clipped)
+        mode = [names[m] for m in col(self._modes)]
+        coll, wall, coll_ol = col(c["collisions"]), col(c["wall_collisions"]), col(c["collisions_open_loop"])
+        wps, stops = col(c["waypoints"]), col(c["stops"])
+        outage, open_loop, moving = col(t["outage_time"]), col(t["open_loop_time"]), col(t["moving_outage_time"])
+        return {
+            agent: {
+                "link": link[i],
+                "mode": mode[i],
+                "safe_time": safe[i],
+                "collisions": coll[i],
+                "wall_collisions": wall[i],
+                "collisions_open_loop": coll_ol[i],
+                "cost": cost[i],
+                "clipped": clip[i],
+                "waypoints": wps[i],
+                "stops": stops[i],
+                "outage_time": outage[i],
+                "open_loop_time": open_loop[i],
+                "moving_outage_time": moving[i],
             }
-        return infos
+            for i, agent in enumerate(agents)
+        }
 
     # ------------------------------------------------------------------ state, render, close
     def state(self) -> np.ndarray:

@@ -51,6 +51,8 @@ Version history: v0 (initial).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 __all__ = [
@@ -64,6 +66,8 @@ __all__ = [
     "arc_positions",
     "chord_velocity",
 ]
+
+_EPS = np.finfo(float).eps  # np.sinc's stand-in for 0 (its sin(eps) / eps is exactly 1)
 
 
 def _limit(value, name: str):
@@ -103,7 +107,11 @@ def denormalize_time(t, w_max: float):
 
 def sinc(x):
     """Unnormalized ``sin(x) / x`` with ``sinc(0) = 1``, accurate for tiny ``x``."""
-    return np.sinc(np.asarray(x, dtype=float) / np.pi)
+    # Exactly np.sinc(x / pi) (NumPy's own steps, so bit for bit the same values) without
+    # its per-call np.finfo look-up, which dominates for the small arrays of one env step.
+    y = np.pi * (np.asarray(x, dtype=float) / np.pi)
+    y = np.where(y != 0, y, _EPS)
+    return np.sin(y) / y
 
 
 def chord(phi, v, omega, mu):
@@ -145,17 +153,24 @@ def arc_positions(pose, command, mu):
     return np.stack((pose[..., 0] + dx, pose[..., 1] + dy), axis=-1)
 
 
-def chord_velocity(phi, v, omega, dt: float):
+def chord_velocity(phi, v, omega, dt: float, out=None):
     """World-frame velocity ``(vx, vy)`` that moves a body along the chord of one arc step.
 
     Integrating this constant velocity for ``dt`` seconds (together with ``omega`` for the
     heading) lands exactly on ``Z_f(dt)`` (DESIGN E9), for any sign of ``v`` and ``omega``.
     ``dt = 0`` gives the instantaneous velocity ``v (cos phi, sin phi)``; ``dt`` must be
-    finite and >= 0.
+    finite and >= 0. ``out``, optional, is a pair of arrays of the broadcast shape that
+    receive ``vx`` and ``vy`` (returned), saving a copy when they are written somewhere.
     """
-    if not np.all(np.isfinite(dt) & (np.asarray(dt) >= 0)):
+    if isinstance(dt, float):  # the hot path (the World's sub-step): skip array checks
+        if not (math.isfinite(dt) and dt >= 0):
+            raise ValueError(f"dt must be finite and >= 0, got {dt!r}")
+    elif not np.all(np.isfinite(dt) & (np.asarray(dt) >= 0)):
         raise ValueError(f"dt must be finite and >= 0, got {dt!r}")
     half = 0.5 * omega * dt
     speed = v * sinc(half)
     mid = phi + half
-    return speed * np.cos(mid), speed * np.sin(mid)
+    if out is None:
+        return speed * np.cos(mid), speed * np.sin(mid)
+    vx, vy = out
+    return np.multiply(speed, np.cos(mid), out=vx), np.multiply(speed, np.sin(mid), out=vy)

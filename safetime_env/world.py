@@ -25,10 +25,11 @@ within the sub-step (no lag: a single contact is reported at ``COLLISION_SLOP`` 
 in a pushing crowd the bounded Jacobi sweeps leave a little more, under 0.1 r at 21
 robots/m^2, and a body pushed into a third one is separated from it at the next
 sub-step), and it is independent of pymunk's internal pair order (pairs are sorted
-first), so identical inputs give bit-identical poses. The pushed-out pair keeps ``COLLISION_SLOP`` (0.1 mm) of
-overlap, so that a robot that keeps pushing stays in one contact (one begin event), not
-one per sub-step. A robot that keeps driving into an obstacle therefore stays against it
-and slides along it with the tangential part of its motion.
+first), so identical inputs give bit-identical poses. The pushed-out pair keeps
+``COLLISION_SLOP`` (0.1 mm) of overlap, so that a robot that keeps pushing stays in one
+contact (one begin event), not one per sub-step. A robot that keeps driving into an
+obstacle therefore stays against it and slides along it with the tangential part of its
+motion.
 
 ==================  ===========================================================
 Argument            Meaning
@@ -66,11 +67,25 @@ continues bit-identically, contact events included. For that the Space forgets a
 as soon as it ends (``collision_persistence = 1``): pymunk 7.4 restores a pickled ended
 contact as an active one, and the copy would then miss the begin of its next touch.
 
+Cost (what a :meth:`World.run` does, so that one env step stays cheap for a few robots):
+the headings of all sub-steps are known before stepping (contacts never turn a robot:
+``phi_(s+1) = phi_s + omega_s h``, summed in pymunk's order, bit for bit its angle), so all
+chord velocities are one vectorized call; the positions of a free sub-step are the same
+sums pymunk makes (``p + v h``, bit for bit on IEEE doubles), so per sub-step the World
+only sets the velocities and steps. It asks pymunk for its contacts only after a sub-step
+in which one began (a begin event) or one was held after the previous sub-step (with
+``collision_persistence = 1`` there can be no other), and reads pymunk's poses, the
+truth, once at the end of the call. A few contacts (up to ``_FEW_PAIRS``) are projected in
+Python floats with the same IEEE operations and summation order as the vectorized
+projection (the same result bit for bit, for a fraction of numpy's per-call cost); more
+use the vectorized one.
+
 Version history: v0 (initial).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -92,6 +107,12 @@ COLLISION_SLOP = 1e-4
 PROJECTION_ITERATIONS = 10
 # Overlap beyond the slop below which a pair counts as resolved (rounding noise).
 _RESOLVED_TOL = 1e-12
+_X_AXIS = np.array([1.0, 0.0])
+_NO_EVENTS = np.empty((0, 3), dtype=np.int64)  # shared by every run without a new contact
+_NO_EVENTS.setflags(write=False)
+# Up to this many contacts in a sub-step are projected in Python floats (_project_few),
+# more with the vectorized sweep (_project); the results are the same.
+_FEW_PAIRS = 8
 
 _GET_FIELDS = pmb.BodyFields.BODY_ID | pmb.BodyFields.ANGLE | pmb.BodyFields.POSITION
 _VEL_FIELDS = pmb.BodyFields.VELOCITY | pmb.BodyFields.ANGULAR_VELOCITY
@@ -106,9 +127,67 @@ _COL_POS = _GET_LAYOUT[pmb.BodyFields.POSITION][0]
 _COL_VEL = _VEL_LAYOUT[pmb.BodyFields.VELOCITY][0]
 _COL_ANGVEL = _VEL_LAYOUT[pmb.BodyFields.ANGULAR_VELOCITY][0]
 _COL_SETPOS = _POS_LAYOUT[pmb.BodyFields.POSITION][0]
+_POSE_COLS = np.array([_COL_POS, _COL_POS + 1, _COL_ANGLE])
 _GET_STRIDE = _GET_LAYOUT.float_stride
 _VEL_STRIDE = _VEL_LAYOUT.float_stride
 _POS_STRIDE = _POS_LAYOUT.float_stride
+
+
+# pymunk.batch builds a C argument block, and looks its iterator up, on every call: for a
+# few bodies that costs more than the copy itself. _batch_call makes the same C call (the
+# iterators pymunk.batch uses, from the cffi module it imports) with the block made once;
+# if this pymunk is laid out differently, it calls the public pymunk.batch functions.
+try:
+    from pymunk._chipmunk_cffi import ffi as _ffi, lib as _lib
+
+    _ITERATORS = {
+        "get_bodies": (_lib.cpSpaceEachBody,
+                       _ffi.addressof(_lib, "pmSpaceBodyGetIteratorFuncBatched")),
+        "set_bodies": (_lib.cpSpaceEachBody,
+                       _ffi.addressof(_lib, "pmSpaceBodySetIteratorFuncBatched")),
+        "get_arbiters": (_lib.cpSpaceEachCachedArbiter,
+                         _ffi.addressof(_lib, "pmSpaceArbiterIteratorFuncBatched")),
+    }
+except (ImportError, AttributeError):  # pragma: no cover - depends on the pymunk build
+    _ITERATORS = None
+_PUBLIC_BATCH = {"get_bodies": pmb.get_space_bodies, "set_bodies": pmb.set_space_bodies,
+                 "get_arbiters": pmb.get_space_arbiters}
+
+
+def _batch_call(kind: str, space: pymunk.Space, fields, buffer: pmb.Buffer):
+    """A no-argument callable doing ``pymunk.batch.<kind>(space, fields, buffer)``, kind
+    ``get_bodies``, ``set_bodies`` or ``get_arbiters``; a getter clears ``buffer`` first
+    (so it holds this call's data only), a setter reads all of it."""
+    if _ITERATORS is None:
+        public = _PUBLIC_BATCH[kind]
+        if kind == "set_bodies":
+            return lambda: public(space, fields, buffer)
+
+        def get_public():
+            buffer.clear()
+            public(space, fields, buffer)
+        return get_public
+    each, iterator = _ITERATORS[kind]
+    cspace = space._space
+    data = _ffi.new("pmBatchedData *")
+    data.fields = fields.value
+    data.floatArray = buffer._float_arr
+    data.intArray = buffer._int_arr
+    if kind == "set_bodies":
+        records = buffer._float_arr
+
+        def set_():
+            # As pymunk.batch.set_space_bodies: the iterator reads the records from the start.
+            num, records.num = records.num, 0
+            each(cspace, iterator, data)
+            records.num = num
+        return set_
+    clear = buffer.clear
+
+    def get():
+        clear()
+        each(cspace, iterator, data)
+    return get
 
 
 @dataclass(frozen=True)
@@ -160,6 +239,8 @@ class _ContactRecorder:
         arbiter.process_collision = False
 
     def take(self) -> tuple[np.ndarray, np.ndarray]:
+        if not (self.robot_robot or self.robot_wall):  # the usual step: nothing began
+            return _NO_EVENTS, _NO_EVENTS
         rr = np.array(self.robot_robot, dtype=np.int64).reshape(-1, 3)
         rw = np.array(self.robot_wall, dtype=np.int64).reshape(-1, 3)
         self.robot_robot.clear()
@@ -181,64 +262,204 @@ def _as_walls(walls) -> np.ndarray:
     return w
 
 
-def _project(pos, radii, rr, rw, walls, wall_radius):
-    """Jacobi projection of overlapping pairs back to ``COLLISION_SLOP`` overlap.
-
-    ``pos`` (N, 2) is updated in place; ``rr`` (P, 2) robot pairs, ``rw`` (Q, 2) [robot,
-    wall], both sorted (so the float sums do not depend on pymunk's pair order). Returns
-    True when some body moved.
-    """
-    moved = False
-    a, b = walls[rw[:, 1], 0], walls[rw[:, 1], 1]
-    ab = b - a
+def _wall_geometry(walls: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Per-wall constants of the projection: ``a``, ``ab = b - a``, ``|ab|^2``, the divisor
+    (``|ab|^2``, or 1 for a degenerate segment) and the unit normal used when a centre lies
+    exactly on the segment. Computed once per World, indexed per contact."""
+    a, ab = walls[:, 0].copy(), walls[:, 1] - walls[:, 0]
     len2 = np.einsum("ij,ij->i", ab, ab)
     safe_len2 = np.where(len2 > 0, len2, 1.0)
-    # Normal used if a centre lies exactly on the segment (or two centres coincide).
     seg_n = np.stack((-ab[:, 1], ab[:, 0]), axis=1)
     seg_nl = np.hypot(seg_n[:, 0], seg_n[:, 1])
     seg_n = np.where(seg_nl[:, None] > 0, seg_n / np.where(seg_nl > 0, seg_nl, 1.0)[:, None],
                      np.array([1.0, 0.0]))
-    r_sum = radii[rr[:, 0]] + radii[rr[:, 1]]
-    r_wall = radii[rw[:, 0]] + wall_radius
+    return a, ab, len2, safe_len2, seg_n
+
+
+def _unit(d, dist, fallback):
+    """``d / dist`` row-wise, ``fallback`` where ``dist == 0`` (coincident points)."""
+    if (dist > 0).all():  # the usual case: skip the masked division
+        return d / dist[:, None]
+    return np.where(dist[:, None] > 0, d / np.where(dist > 0, dist, 1.0)[:, None], fallback)
+
+
+def _project(pos, radii, rr, rw, geometry, wall_radius):
+    """Jacobi projection of overlapping pairs back to ``COLLISION_SLOP`` overlap.
+
+    ``pos`` (N, 2) is updated in place; ``rr`` (P, 2) robot pairs, ``rw`` (Q, 2) [robot,
+    wall], both sorted (so the float sums do not depend on pymunk's pair order);
+    ``geometry`` is :func:`_wall_geometry` of all walls. Returns True when some body moved.
+
+    The first sweep doubles as the check: a pair pymunk reports but that is already within
+    the slop (a held contact) costs one distance evaluation. When no body is in two of the
+    pairs (the usual single contact), one sweep resolves every pair exactly (each push
+    leaves its pair at the slop, and moving along the normal keeps the closest point), so
+    the pushes are applied directly and no confirming sweep is run; the result is the
+    Jacobi update's bit for bit (a count of 1 divides by 1).
+    """
+    moved = False
+    n_rr, n_rw = rr.shape[0], rw.shape[0]
+    if n_rr:
+        ri, rj = rr[:, 0], rr[:, 1]
+        r_sum = radii[ri] + radii[rj]
+    if n_rw:
+        wi, wm = rw[:, 0], rw[:, 1]
+        a, ab, len2, safe_len2, seg_n = (g[wm] for g in geometry)
+        degenerate = not (len2 > 0).all()
+        r_wall = radii[wi] + wall_radius
+    if n_rr + n_rw == 1:
+        isolated = True
+    else:
+        bodies = np.concatenate((rr.ravel(), rw[:, 0]))
+        isolated = np.bincount(bodies).max() <= 1
     n_bodies = pos.shape[0]
     for _ in range(PROJECTION_ITERATIONS):
-        delta = np.zeros_like(pos)
-        count = np.zeros(n_bodies)
-        # robot-robot: each moves half of the excess overlap along the centre line.
-        d = pos[rr[:, 1]] - pos[rr[:, 0]]
-        dist = np.hypot(d[:, 0], d[:, 1])
-        excess = r_sum - dist - COLLISION_SLOP
-        act = excess > _RESOLVED_TOL
-        if np.any(act):
-            i, j = rr[act, 0], rr[act, 1]
-            dd, di = d[act], dist[act]
-            n = np.where(di[:, None] > 0, dd / np.where(di > 0, di, 1.0)[:, None],
-                         np.array([1.0, 0.0]))
-            push = 0.5 * excess[act][:, None] * n
+        push = push_w = None
+        if n_rr:
+            # robot-robot: each moves half of the excess overlap along the centre line.
+            d = pos[rj] - pos[ri]
+            dist = np.hypot(d[:, 0], d[:, 1])
+            excess = r_sum - dist - COLLISION_SLOP
+            act = excess > _RESOLVED_TOL
+            if act.any():
+                push = 0.5 * excess[act][:, None] * _unit(d[act], dist[act], _X_AXIS)
+        if n_rw:
+            # robot-wall: the robot moves all of it, away from the closest point.
+            p = pos[wi]
+            t = np.minimum(np.maximum(np.einsum("ij,ij->i", p - a, ab) / safe_len2, 0.0), 1.0)
+            if degenerate:
+                t = np.where(len2 > 0, t, 0.0)
+            d = p - (a + t[:, None] * ab)
+            dist = np.hypot(d[:, 0], d[:, 1])
+            excess_w = r_wall - dist - COLLISION_SLOP
+            act_w = excess_w > _RESOLVED_TOL
+            if act_w.any():
+                push_w = excess_w[act_w][:, None] * _unit(d[act_w], dist[act_w], seg_n[act_w])
+        if push is None and push_w is None:
+            break
+        moved = True
+        if isolated:  # distinct bodies: no sums, no averaging, and nothing left to sweep
+            if push is not None:
+                pos[ri[act]] -= push
+                pos[rj[act]] += push
+            if push_w is not None:
+                pos[wi[act_w]] += push_w
+            break
+        delta, count = np.zeros_like(pos), np.zeros(n_bodies)
+        if push is not None:
+            i, j = ri[act], rj[act]
             np.add.at(delta, i, -push)
             np.add.at(delta, j, push)
             np.add.at(count, i, 1.0)
             np.add.at(count, j, 1.0)
-        # robot-wall: the robot moves all of it, away from the closest point.
-        p = pos[rw[:, 0]]
-        t = np.clip(np.einsum("ij,ij->i", p - a, ab) / safe_len2, 0.0, 1.0)
-        t = np.where(len2 > 0, t, 0.0)
-        d = p - (a + t[:, None] * ab)
-        dist = np.hypot(d[:, 0], d[:, 1])
-        excess_w = r_wall - dist - COLLISION_SLOP
-        act_w = excess_w > _RESOLVED_TOL
-        if np.any(act_w):
-            i = rw[act_w, 0]
-            dd, di = d[act_w], dist[act_w]
-            n = np.where(di[:, None] > 0, dd / np.where(di > 0, di, 1.0)[:, None],
-                         seg_n[act_w])
-            np.add.at(delta, i, excess_w[act_w][:, None] * n)
+        if push_w is not None:
+            i = wi[act_w]
+            np.add.at(delta, i, push_w)
             np.add.at(count, i, 1.0)
-        if not (np.any(act) or np.any(act_w)):
-            break
         # Averaging over a body's contacts keeps Jacobi from over-pushing.
         pos += delta / np.maximum(count, 1.0)[:, None]
+    return moved
+
+
+def _project_one(pos, radii, i, j, n_robots, wall_geometry, wall_radius) -> bool:
+    """:func:`_project` of a single pair, robot ``i`` with robot ``j < n_robots`` or with
+    wall ``j - n_robots``, in Python floats: the same IEEE operations in the same order as
+    the vectorized sweep (so bit for bit its result), without numpy's per-call cost, which
+    dominates for the usual single contact. ``radii`` is a list of floats and
+    ``wall_geometry`` the rows of :func:`_wall_geometry` as tuples of floats."""
+    xi, yi = pos[i].tolist()
+    if j < n_robots:
+        xj, yj = pos[j].tolist()
+        dx, dy = xj - xi, yj - yi
+        dist = float(np.hypot(dx, dy))  # numpy's hypot: math.hypot rounds differently
+        excess = radii[i] + radii[j] - dist - COLLISION_SLOP
+        if not excess > _RESOLVED_TOL:
+            return False
+        nx, ny = (dx / dist, dy / dist) if dist > 0 else (1.0, 0.0)
+        half = 0.5 * excess
+        px, py = half * nx, half * ny
+        pos[i, 0], pos[i, 1] = xi - px, yi - py
+        pos[j, 0], pos[j, 1] = xj + px, yj + py
+        return True
+    a0, a1, ab0, ab1, len2, safe_len2, sn0, sn1 = wall_geometry[j - n_robots]
+    t = min(max(((xi - a0) * ab0 + (yi - a1) * ab1) / safe_len2, 0.0), 1.0) if len2 > 0 else 0.0
+    dx, dy = xi - (a0 + t * ab0), yi - (a1 + t * ab1)
+    dist = float(np.hypot(dx, dy))
+    excess = radii[i] + wall_radius - dist - COLLISION_SLOP
+    if not excess > _RESOLVED_TOL:
+        return False
+    nx, ny = (dx / dist, dy / dist) if dist > 0 else (sn0, sn1)
+    pos[i, 0], pos[i, 1] = xi + excess * nx, yi + excess * ny
+    return True
+
+
+def _project_few(pos, radii, pairs, n_robots, wall_geometry, wall_radius) -> bool:
+    """:func:`_project` of a few pairs ``pairs`` (sorted ``(i, j)``, robot ``i`` with robot
+    ``j < n_robots`` or with wall ``j - n_robots``), in Python floats: the same Jacobi sweeps
+    with the same IEEE operations and summation order (so its result bit for bit), one numpy
+    call per sweep (the hypot), where the vectorized sweep costs some twenty. A robot pushed
+    into a corner (two walls, a shared body) runs all the sweeps, every sub-step."""
+    rr = [(i, j) for i, j in pairs if j < n_robots]
+    rw = [(i, j - n_robots) for i, j in pairs if j >= n_robots]
+    seen = [b for i, j in rr for b in (i, j)] + [i for i, _ in rw]
+    bodies = sorted(set(seen))
+    isolated = len(bodies) == len(seen)
+    xy = dict(zip(bodies, pos[bodies].tolist()))  # body -> [x, y]
+    r_sum = [radii[i] + radii[j] for i, j in rr]
+    walls = [wall_geometry[m] for _, m in rw]
+    r_wall = [radii[i] + wall_radius for i, _ in rw]
+    moved = False
+    for _ in range(PROJECTION_ITERATIONS):
+        dxs, dys = [], []
+        for i, j in rr:
+            (xi, yi), (xj, yj) = xy[i], xy[j]
+            dxs.append(xj - xi)
+            dys.append(yj - yi)
+        for (i, _), (a0, a1, ab0, ab1, len2, safe_len2, _, _) in zip(rw, walls):
+            xi, yi = xy[i]
+            t = (min(max(((xi - a0) * ab0 + (yi - a1) * ab1) / safe_len2, 0.0), 1.0)
+                 if len2 > 0 else 0.0)
+            dxs.append(xi - (a0 + t * ab0))
+            dys.append(yi - (a1 + t * ab1))
+        dists = np.hypot(dxs, dys).tolist()  # numpy's hypot: math.hypot rounds differently
+        pushes = []  # (body, px, py, sign) in the order np.add.at would apply them
+        later = []   # the robot-robot pushes on j, which the vectorized sweep adds second
+        for k, (i, j) in enumerate(rr):
+            excess = r_sum[k] - dists[k] - COLLISION_SLOP
+            if excess > _RESOLVED_TOL:
+                dist, dx, dy = dists[k], dxs[k], dys[k]
+                nx, ny = (dx / dist, dy / dist) if dist > 0 else (1.0, 0.0)
+                half = 0.5 * excess
+                px, py = half * nx, half * ny
+                pushes.append((i, -px, -py))
+                later.append((j, px, py))
+        pushes += later
+        for k, (i, _) in enumerate(rw):
+            q = len(rr) + k
+            excess = r_wall[k] - dists[q] - COLLISION_SLOP
+            if excess > _RESOLVED_TOL:
+                dist, dx, dy = dists[q], dxs[q], dys[q]
+                nx, ny = (dx / dist, dy / dist) if dist > 0 else walls[k][6:8]
+                pushes.append((i, excess * nx, excess * ny))
+        if not pushes:
+            break
         moved = True
+        if isolated:  # distinct bodies: each moves once, and nothing is left to sweep
+            for b, px, py in pushes:
+                x, y = xy[b]
+                xy[b] = [x + px, y + py]
+            break
+        delta, count = {}, {}
+        for b, px, py in pushes:
+            dx, dy = delta.get(b, (0.0, 0.0))
+            delta[b] = (dx + px, dy + py)
+            count[b] = count.get(b, 0.0) + 1.0
+        for b, (dx, dy) in delta.items():  # averaged over the body's contacts
+            x, y = xy[b]
+            c = count[b]
+            xy[b] = [x + dx / c, y + dy / c]
+    if moved:
+        pos[bodies] = [xy[b] for b in bodies]
     return moved
 
 
@@ -257,12 +478,18 @@ class World:
         if not np.isfinite(wall_radius) or wall_radius < 0:
             raise ValueError(f"wall_radius must be finite and >= 0, got {wall_radius}")
         self._wall_radius = wall_radius
+        self._wall_geometry = _wall_geometry(self._walls)
+        # The same constants as Python floats, for the single-contact path.
+        self._wall_geometry_rows = [tuple(row) for row in np.column_stack(
+            self._wall_geometry).tolist()] if self.n_walls else []
+        self._radii_list = self._radii.tolist()
         self._space: pymunk.Space | None = None
         self._recorder = _ContactRecorder()
         self._bodies: list[pymunk.Body] = []
         self._wall_bodies: list[pymunk.Body] = []
         self._pose = np.zeros((self.n_robots, 3))
         self._prev_pose = np.zeros((self.n_robots, 3))
+        self._in_contact = False
         self._last_h = 0.0
 
     # ------------------------------------------------------------------ properties
@@ -364,8 +591,9 @@ class World:
         space.on_collision(ROBOT_COLLISION_TYPE, WALL_COLLISION_TYPE,
                            begin=rec.begin_robot_wall)
         self._space, self._bodies, self._wall_bodies = space, bodies, wall_bodies
+        self._in_contact = False  # pymunk held an arbiter after the last sub-step
         self._make_buffers()
-        self._read()
+        self._pose = self._read()
         self._prev_pose = self._pose.copy()
         self._last_h = 0.0
 
@@ -373,31 +601,84 @@ class World:
         """Run ``S`` sub-steps of ``h`` seconds; ``sub_commands`` (S, N, 2) ``[v, omega]``."""
         self._require_reset()
         c = np.asarray(sub_commands, dtype=float)
-        if c.ndim != 3 or c.shape[1:] != (self.n_robots, 2):
+        n = self._radii.shape[0]
+        if c.ndim != 3 or c.shape[1:] != (n, 2):
             raise ValueError(
-                f"sub_commands must have shape (S, {self.n_robots}, 2), got {c.shape}")
-        if not np.all(np.isfinite(c)):
+                f"sub_commands must have shape (S, {n}, 2), got {c.shape}")
+        if not np.isfinite(c).all():
             raise ValueError("sub_commands must be finite")
         h = float(h)
-        if not np.isfinite(h) or h <= 0:
+        if not math.isfinite(h) or h <= 0:
             raise ValueError(f"h must be finite and > 0, got {h}")
+        return self._run_trusted(c, h)
+
+    def _run_trusted(self, c: np.ndarray, h: float) -> StepContacts:
+        """:meth:`run` without its argument checks, for callers whose sub-commands are valid
+        by construction (the env: a finite float (S, N, 2) array from the firmware)."""
+        n = self._radii.shape[0]
         n_sub = c.shape[0]
-        out = np.empty((n_sub, self.n_robots, 3))
-        rec, space, rows, vel = self._recorder, self._space, self._rows, self._vel_rec
+        if n_sub == 0:
+            rr, rw = self._recorder.take()
+            return StepContacts(robot_robot=rr, robot_wall=rw, poses=np.empty((0, n, 3)))
+        # states[s + 1] is the pose after sub-step s (states[0] the pose now); it starts as
+        # [pose, (vx_0 h, vy_0 h, omega_0 h), (vx_1 h, ...), ...] and becomes the poses by
+        # running sums, which is how pymunk integrates a free body (p + v h, a + omega h: bit
+        # for bit on IEEE doubles), so its state need not be read back but once at the end.
+        states = np.empty((n_sub + 1, n, 3))
+        states[0] = self._pose
+        omega = c[:, :, 1]
+        # Contacts never turn a robot (frictionless, and the projection only moves
+        # centres), so all the headings are known in advance, and all sub-steps' chord
+        # velocities are one vectorized call.
+        phi = states[:, :, 2]
+        np.multiply(omega, h, out=phi[1:])
+        np.add.accumulate(phi, axis=0, out=phi)
+        # The velocity records of every sub-step, one batch buffer each (the static bodies'
+        # records stay 0).
+        records, buffers = self._velocity_buffers(n_sub)
+        rows = self._robot_rows
+        if isinstance(rows, slice):  # the chord velocities straight into the records
+            chord_velocity(phi[:-1], c[:, :, 0], omega, h,
+                           out=(records[:, rows, _COL_VEL], records[:, rows, _COL_VEL + 1]))
+        else:
+            vx, vy = chord_velocity(phi[:-1], c[:, :, 0], omega, h)
+            records[:, rows, _COL_VEL] = vx
+            records[:, rows, _COL_VEL + 1] = vy
+        records[:, rows, _COL_ANGVEL] = omega
+        track = states[:, :, :2]
+        np.multiply(records[:, rows, _COL_VEL:_COL_VEL + 2], h, out=track[1:])  # (vx h, vy h)
+        rec, space = self._recorder, self._space
+        rr_list, rw_list = rec.robot_robot, rec.robot_wall
+        n_begun = len(rr_list) + len(rw_list)
+        known = 0  # track[:known + 1] holds positions (after sub-step known - 1)
         for s in range(n_sub):
-            vx, vy = chord_velocity(self._pose[:, 2], c[s, :, 0], c[s, :, 1], h)
-            vel[rows, _COL_VEL] = vx
-            vel[rows, _COL_VEL + 1] = vy
-            vel[rows, _COL_ANGVEL] = c[s, :, 1]
-            pmb.set_space_bodies(space, _VEL_FIELDS, self._vel_buf)
+            buffers[s]()  # this sub-step's velocities
             rec.substep = s
-            self._prev_pose = self._pose
             space.step(h)
-            self._read()
-            self._resolve()
-            out[s] = self._pose
-        if n_sub:
-            self._last_h = h
+            # A contact held after this sub-step either began in it (a begin event) or was
+            # held after the previous one (collision_persistence = 1 forgets the others):
+            # with neither, pymunk holds no arbiter and there is nothing to ask it.
+            count = len(rr_list) + len(rw_list)
+            began, n_begun = count != n_begun, count
+            if not (began or self._in_contact):
+                continue
+            arbiters = self._arbiters()
+            self._in_contact = arbiters.size > 0
+            if self._in_contact:
+                if known == s:  # one sub-step since the last known positions
+                    np.add(track[s], track[s + 1], out=track[s + 1])
+                else:
+                    segment = track[known:s + 2]
+                    np.add.accumulate(segment, axis=0, out=segment)
+                known = s + 1  # track[known]: the positions pymunk holds now
+                self._resolve(arbiters, track[known])  # projected in place, written back
+        segment = track[known:]
+        np.add.accumulate(segment, axis=0, out=segment)
+        out = states[1:]
+        self._prev_pose = states[-2].copy()
+        self._pose = self._read()
+        out[-1] = self._pose
+        self._last_h = h
         rr, rw = rec.take()
         return StepContacts(robot_robot=rr, robot_wall=rw, poses=out)
 
@@ -410,73 +691,116 @@ class World:
         """Batch buffers and the map robot -> batch record (rebuilt, never pickled)."""
         self._get_buf = pmb.Buffer()
         self._arb_buf = pmb.Buffer()
-        pmb.get_space_bodies(self._space, _GET_FIELDS, self._get_buf)
+        self._get_poses = _batch_call("get_bodies", self._space, _GET_FIELDS, self._get_buf)
+        self._get_arbiters = _batch_call("get_arbiters", self._space, _ARB_FIELDS, self._arb_buf)
+        self._get_poses()
         ids = np.frombuffer(self._get_buf.int_buf(), dtype=np.uintp).copy()
+        self._all_id_bytes = ids.tobytes()  # the batch order of all bodies, as read
         # The batch visits every body of the space, the static wall bodies included, and
         # the setter reads one record per body: the buffers must hold them all.
         self._n_records = ids.shape[0]
         where = {int(b): k for k, b in enumerate(ids)}
         self._ids = np.array([b.id for b in self._bodies], dtype=np.uintp)
         self._rows = np.array([where[int(b)] for b in self._ids], dtype=np.intp)
+        # pymunk lists the bodies in the order they were added, robots first: a slice
+        # then picks their records (basic indexing, no gather).
+        n = self.n_robots
+        self._robot_rows = (slice(0, n) if np.array_equal(self._rows, np.arange(n))
+                            else self._rows)
+        # The robots' [x, y, phi] in the getter's records, as one index.
+        self._pose_index = ((self._robot_rows, _POSE_COLS) if isinstance(self._robot_rows, slice)
+                            else (self._rows[:, None], _POSE_COLS))
         # body id -> global index (robots 0..N-1, walls N..N+M-1), by binary search.
         all_ids = np.concatenate(
             (self._ids, np.array([b.id for b in self._wall_bodies], dtype=np.uintp)))
         self._id_sorter = np.argsort(all_ids)
+        self._id_index = {b: k for k, b in enumerate(all_ids.tolist())}
         self._sorted_ids = all_ids[self._id_sorter]
-        self._vel_rec = np.zeros((self._n_records, _VEL_STRIDE))
-        self._vel_buf = pmb.Buffer()
-        self._vel_buf.set_float_buf(self._vel_rec)
+        self._vel_buffers = None  # (records (S, n_records, stride), S Buffers), made on demand
         # Static bodies sit at the origin (segments carry world coordinates).
         self._pos_rec = np.zeros((self._n_records, _POS_STRIDE))
         self._pos_buf = pmb.Buffer()
         self._pos_buf.set_float_buf(self._pos_rec)
+        self._set_positions = _batch_call("set_bodies", self._space, _POS_FIELDS, self._pos_buf)
 
-    def _read(self) -> None:
+    def _velocity_buffers(self, n_sub: int):
+        """Velocity records for ``n_sub`` sub-steps and, per sub-step, the batch call that
+        sets its slice; kept between calls (rebuilt when ``n_sub`` changes)."""
+        cached = self._vel_buffers
+        if cached is None or cached[0].shape[0] != n_sub:
+            records = np.zeros((n_sub, self._n_records, _VEL_STRIDE))
+            setters = []
+            for s in range(n_sub):
+                buf = pmb.Buffer()
+                buf.set_float_buf(records[s])
+                setters.append(_batch_call("set_bodies", self._space, _VEL_FIELDS, buf))
+            cached = self._vel_buffers = (records, setters)
+        return cached
+
+    def _read(self) -> np.ndarray:
+        """(N, 3) poses read from pymunk (one batch call)."""
         buf = self._get_buf
-        buf.clear()
-        pmb.get_space_bodies(self._space, _GET_FIELDS, buf)
-        ids = np.frombuffer(buf.int_buf(), dtype=np.uintp)
-        if ids.shape[0] != self._n_records or not np.array_equal(ids[self._rows], self._ids):
+        self._get_poses()
+        if buf.int_buf()[:] != self._all_id_bytes:
             # pymunk only reorders its body array on removals or sleeping (neither is used
             # here), but the batch order is not a documented guarantee: re-map and retry.
             self._make_buffers()
             return self._read()
-        rec = np.frombuffer(buf.float_buf(), dtype=float).reshape(
-            self._n_records, _GET_STRIDE)[self._rows]
-        pose = np.empty((self.n_robots, 3))
-        pose[:, 0] = rec[:, _COL_POS]
-        pose[:, 1] = rec[:, _COL_POS + 1]
-        pose[:, 2] = rec[:, _COL_ANGLE]
-        self._pose = pose
+        rec = np.frombuffer(buf.float_buf(), dtype=float).reshape(self._n_records, _GET_STRIDE)
+        return rec[self._pose_index]
 
-    def _resolve(self) -> None:
-        """Project the overlapping pairs pymunk found apart and write the positions back."""
+    def _arbiters(self) -> np.ndarray:
+        """Body ids (flat, two per arbiter) of the contacts pymunk holds after a step."""
         buf = self._arb_buf
-        buf.clear()
-        pmb.get_space_arbiters(self._space, _ARB_FIELDS, buf)
-        ids = np.frombuffer(buf.int_buf(), dtype=np.uintp)
-        if ids.size == 0:
+        self._get_arbiters()
+        return np.frombuffer(buf.int_buf(), dtype=np.uintp)
+
+    def _resolve(self, arbiter_ids: np.ndarray, pos: np.ndarray) -> None:
+        """Project the overlapping pairs pymunk found apart (``pos`` (N, 2) the positions it
+        holds, updated in place) and write the positions back when some body moved."""
+        n = self._radii.shape[0]
+        if arbiter_ids.shape[0] == 2:  # one contact: scalar path, same result
+            a, b = arbiter_ids.tolist()
+            i, j = self._id_index[a], self._id_index[b]
+            if i > j:
+                i, j = j, i
+            if _project_one(pos, self._radii_list, i, j, n, self._wall_geometry_rows,
+                            self._wall_radius):
+                self._write_positions(pos)
             return
-        idx = self._id_sorter[np.searchsorted(self._sorted_ids, ids)].reshape(-1, 2)
+        if arbiter_ids.shape[0] <= 2 * _FEW_PAIRS:  # a few contacts: scalar path, same result
+            index = self._id_index
+            ids = [index[b] for b in arbiter_ids.tolist()]
+            pairs = sorted((min(a, b), max(a, b)) for a, b in zip(ids[::2], ids[1::2]))
+            if _project_few(pos, self._radii_list, pairs, n, self._wall_geometry_rows,
+                            self._wall_radius):
+                self._write_positions(pos)
+            return
+        idx = self._id_sorter[np.searchsorted(self._sorted_ids, arbiter_ids)].reshape(-1, 2)
         idx.sort(axis=1)  # robot first; robot pairs i < j
-        n = self.n_robots
-        # One arbiter per shape pair, so no duplicates; sort to fix the summation order.
-        rr = idx[idx[:, 1] < n]
-        rw = idx[idx[:, 1] >= n] - [0, n]
-        rr = rr[np.lexsort((rr[:, 1], rr[:, 0]))]
-        rw = rw[np.lexsort((rw[:, 1], rw[:, 0]))]
-        pos = self._pose[:, :2].copy()
-        if not _project(pos, self._radii, rr, rw, self._walls, self._wall_radius):
-            return
-        self._pos_rec[self._rows, _COL_SETPOS] = pos[:, 0]
-        self._pos_rec[self._rows, _COL_SETPOS + 1] = pos[:, 1]
-        pmb.set_space_bodies(self._space, _POS_FIELDS, self._pos_buf)
-        self._pose = np.concatenate((pos, self._pose[:, 2:]), axis=1)
+        if idx.shape[0] > 1:
+            # One arbiter per shape pair, so no duplicates; sort by (i, partner) to fix the
+            # summation order (robots sort before walls, whose indices are >= n).
+            idx = idx[np.argsort(idx[:, 0] * (n + self._walls.shape[0]) + idx[:, 1])]
+        robot_pair = idx[:, 1] < n
+        rr = idx[robot_pair]
+        rw = idx[~robot_pair]
+        rw[:, 1] -= n
+        if _project(pos, self._radii, rr, rw, self._wall_geometry, self._wall_radius):
+            self._write_positions(pos)
+
+    def _write_positions(self, pos: np.ndarray) -> None:
+        """Set the robots' positions in pymunk to ``pos`` (N, 2) (one batch call)."""
+        self._pos_rec[self._robot_rows, _COL_SETPOS:_COL_SETPOS + 2] = pos
+        self._set_positions()
 
     def __getstate__(self):
         d = self.__dict__.copy()
-        for k in ("_get_buf", "_arb_buf", "_vel_buf", "_vel_rec", "_pos_buf", "_pos_rec",
-                  "_rows", "_ids", "_n_records", "_id_sorter", "_sorted_ids"):
+        for k in ("_get_buf", "_arb_buf", "_vel_buffers", "_pos_buf", "_pos_rec", "_get_poses",
+                  "_get_arbiters", "_set_positions",
+                  "_rows", "_robot_rows", "_pose_index", "_ids", "_all_id_bytes", "_n_records",
+                  "_id_sorter",
+                  "_sorted_ids", "_id_index"):
             d.pop(k, None)
         return d
 
