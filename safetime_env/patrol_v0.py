@@ -720,7 +720,8 @@ class PatrolEnv(ParallelEnv):
             radii=self._radii,
             link=self._link,
             modes=self._modes,
-            safe_times=self._sent_safe_times,
+            # A robot without a link acts on the safe time of its last received packet.
+            safe_times=np.where(self._link, self._sent_safe_times, self._fw.safe_time),
             paths=paths,
             ellipses=ellipses,
             time=self._time,
