@@ -131,7 +131,10 @@ class SafeTimeShield(BaseParallelWrapper):
                 agent = host.agents[i]
                 if agent in new_actions:
                     new_actions[agent] = (filtered[i] / limits).astype(np.float32)
-            actions, commands = new_actions, np.where((active | failed)[:, None], filtered, commands)
+            # The safe times must certify exactly what the env will execute: the float32
+            # actions scaled back, not the float64 filter output.
+            actions = new_actions
+            commands, _ = base.actions_to_commands(actions)
 
         limiter = np.full(n, -1)
         ellipses = None
