@@ -56,8 +56,14 @@ How the certified kernel works (and why it is never late, DESIGN E2)
 
 *Neighbours.* A ``scipy.spatial.cKDTree`` lists the pairs within ``(max|v| + v_max) L +
 max rho`` (Def 12 grown by the radii, E3); a pair whose disc bound ``T0 = (d0 - rho) /
-(|v_i| + v_max)`` is ``>= L`` is dropped. Cost is linear in N at fixed density; walls are
-checked against every robot (O(N M), vectorized).
+(|v_i| + v_max)`` is ``>= L`` is dropped (below 48 robots all pairs are tested directly,
+which is cheaper than building the tree and gives the same pairs). Cost is linear in N at
+fixed density; walls are checked against every robot (O(N M), vectorized): a segment is
+kept only if its distance ``d0`` to the robot is below ``|v_i| L + r_i + margin``, and if
+the robot's whole circle (centre c, radius R) comes within ``r_i + margin`` of it (every
+point of the circle is ``>= max(dmin - R, R - dmax)`` from the segment, ``dmin``/``dmax``
+the nearest/farthest distance of c to it); a kept pair starts at ``(d0 - r_i - margin) /
+|v_i|`` (the path is ``|v_i|``-Lipschitz).
 
 *One-sided Lipschitz bounds.* The path moves at speed ``|v_i|``; the disc radius grows at
 ``v_max``; in normalized units the corrected semi-axes ``a = sqrt(2 (t^2 - alpha^2))``,
@@ -226,7 +232,7 @@ def _array(name, x, shape_tail):
     if a.ndim != 1 + len(shape_tail) or a.shape[1:] != shape_tail:
         want = "(N, " + ", ".join(map(str, shape_tail)) + ")"
         raise ValueError(f"{name} must have shape {want}, got {a.shape}")
-    if not np.all(np.isfinite(a)):
+    if not np.isfinite(a).all():
         raise ValueError(f"{name} must be finite (no NaN or inf)")
     return a
 
@@ -367,8 +373,22 @@ def _ellipse_gap(ux, uy, a, b, iters=_NEWTON_STEPS):
     return gap, np.copysign(nx, ux), np.copysign(ny, uy)
 
 
+#: Below this many robots the neighbour pairs are found by brute force (cheaper than
+#: building a cKDTree); the pair set is the same.
+_BRUTE_N = 48
+
+
 def _robot_pairs(xy, reach_radius):
-    """Ordered pairs (i, j), i != j, within ``reach_radius`` of each other (cKDTree)."""
+    """Ordered pairs (i, j), i != j, within ``reach_radius`` of each other (cKDTree, or all
+    pairs for small N)."""
+    n = xy.shape[0]
+    if n <= _BRUTE_N:
+        iu, ju = np.triu_indices(n, 1)
+        ddx = xy[iu, 0] - xy[ju, 0]
+        ddy = xy[iu, 1] - xy[ju, 1]
+        hit = ddx * ddx + ddy * ddy <= reach_radius * reach_radius
+        iu, ju = iu[hit], ju[hit]
+        return np.concatenate((iu, ju)), np.concatenate((ju, iu))
     pairs = cKDTree(xy).query_pairs(reach_radius, output_type="ndarray")
     if pairs.size == 0:
         e = np.zeros(0, dtype=np.intp)
@@ -397,12 +417,12 @@ def _march(S, rows, evaluate, tol, horizon, max_iter, val, best):
         new_mu = np.minimum(S[MU] + step, horizon)
         own = S[OWN].astype(np.intp)
         done = (F < tol) | (new_mu >= horizon)
-        if np.any(done):
+        if np.count_nonzero(done):
             val[S[PID, done].astype(np.intp)] = new_mu[done]
             np.minimum.at(best, own[done], new_mu[done])
         S[MU] = new_mu
         alive = ~done & (new_mu < best[own])
-        if not alive.all():
+        if np.count_nonzero(alive) < alive.size:
             S = S[:, alive]
     if S.shape[1]:  # budget exhausted: the last certified mu is a lower bound
         val[S[PID].astype(np.intp)] = S[MU]
@@ -422,7 +442,8 @@ def _arc_frame(S, CP, SP, V, W, MU):
     half = 0.5 * S[W] * mu
     sh = np.sin(half)
     ch = np.cos(half)
-    ln = S[V] * mu * np.where(half == 0.0, 1.0, sh / half)
+    z = half == 0.0  # sinc(0) = 1 without np.where: (0 + 1) / (0 + 1); else sh / half exactly
+    ln = S[V] * mu * ((sh + z) / (half + z))
     cp = S[CP]
     sp = S[SP]
     c2 = 1.0 - 2.0 * sh * sh
@@ -444,25 +465,28 @@ def _robot_evaluator(v_max, w_max, horizon):
         g1 = S[_V] * (ux * ex + uy * ey) / d - v_max      # d/dmu of the disc gap
         step = np.maximum(np.maximum(F, 0.0) * S[_ILD], _taylor_root(F, g1, S[_KAP]))
         idx = np.flatnonzero(mu < ts)                     # the ellipse can bind before t*
-        if idx.size:
-            me = mu[idx]
-            ke = S[_KAP, idx]
-            a, b, ap0, bp0, t0 = _ellipse_axes_and_rates(me, v_max, w_max)
-            gap, nx, ny = _ellipse_gap(ux[idx], uy[idx], a, b)
-            fE = gap - S[_RHO, idx]
-            gp = S[_V, idx] * (nx * ex[idx] + ny * ey[idx])  # d/dmu of n.u (path term)
-            nx *= nx
-            ny *= ny
-            # guess a window with the instantaneous support rate, then certify on it with
-            # the sups of the axis rates over that window
-            c0 = v_max * np.sqrt(ap0 * ap0 * nx + bp0 * bp0 * ny)
-            win = np.minimum(_taylor_root(fE, gp - c0, ke), horizon - me)
-            A1, B1 = _window_rate_sup(ap0, t0 + win * w_max)
-            c1 = v_max * np.sqrt(A1 * A1 * nx + B1 * B1 * ny)
-            sE = np.maximum(np.minimum(_taylor_root(fE, gp - c1, ke), win),
-                            np.maximum(fE, 0.0) / (S[_SP, idx] + lip_e))
-            F[idx] = np.maximum(F[idx], fE)
-            step[idx] = np.maximum(step[idx], sE)
+        if idx.size == mu.size:
+            idx = slice(None)                             # all of them: views, not copies
+        elif idx.size == 0:
+            return F, step
+        me = mu[idx]
+        ke = S[_KAP, idx]
+        a, b, ap0, bp0, t0 = _ellipse_axes_and_rates(me, v_max, w_max)
+        gap, nx, ny = _ellipse_gap(ux[idx], uy[idx], a, b)
+        fE = gap - S[_RHO, idx]
+        gp = S[_V, idx] * (nx * ex[idx] + ny * ey[idx])  # d/dmu of n.u (path term)
+        nx *= nx
+        ny *= ny
+        # guess a window with the instantaneous support rate, then certify on it with
+        # the sups of the axis rates over that window
+        c0 = v_max * np.sqrt(ap0 * ap0 * nx + bp0 * bp0 * ny)
+        win = np.minimum(_taylor_root(fE, gp - c0, ke), horizon - me)
+        A1, B1 = _window_rate_sup(ap0, t0 + win * w_max)
+        c1 = v_max * np.sqrt(A1 * A1 * nx + B1 * B1 * ny)
+        sE = np.maximum(np.minimum(_taylor_root(fE, gp - c1, ke), win),
+                        np.maximum(fE, 0.0) / (S[_SP, idx] + lip_e))
+        F[idx] = np.maximum(F[idx], fE)
+        step[idx] = np.maximum(step[idx], sE)
         return F, step
 
     return evaluate
@@ -476,40 +500,50 @@ def _certified_robots(poses, commands, radii, v_max, w_max, horizon, margin, tol
     I, J = _robot_pairs(poses[:, :2], reach)
     if I.size == 0:
         return I, J, np.zeros(0), 0
-    dx = poses[I, 0] - poses[J, 0]
-    dy = poses[I, 1] - poses[J, 1]
-    rho = radii[I] + radii[J] + margin
-    keep = np.hypot(dx, dy) - rho < (speed[I] + v_max) * horizon  # disc bound T0 < horizon
-    I, J, dx, dy, rho = I[keep], J[keep], dx[keep], dy[keep], rho[keep]
+    # per-robot columns gathered once for i and once for j (fewer numpy calls at small N)
+    rob = np.stack((poses[:, 0], poses[:, 1], poses[:, 2], radii, speed,
+                    np.abs(poses[:, :2]).max(axis=1)))
+    ri = rob[:, I]
+    rj = rob[:, J]
+    dx = ri[0] - rj[0]
+    dy = ri[1] - rj[1]
+    rho = ri[3] + rj[3] + margin
+    d0 = np.sqrt(dx * dx + dy * dy)
+    keep = d0 - rho < (ri[4] + v_max) * horizon  # disc bound T0 < horizon
+    if np.count_nonzero(keep) < keep.size:
+        I, J, dx, dy, rho, d0 = I[keep], J[keep], dx[keep], dy[keep], rho[keep], d0[keep]
+        ri = ri[:, keep]
+        rj = rj[:, keep]
     P = I.size
     val = np.full(P, np.inf)
     if P == 0:
         return I, J, val, 0
-    scale = np.maximum(np.abs(poses[I, :2]).max(axis=1), np.abs(poses[J, :2]).max(axis=1))
-    cj = np.cos(poses[J, 2])
-    sj = np.sin(poses[J, 2])
+    scale = np.maximum(ri[5], rj[5])  # the pair's coordinate size, for the rounding slack
+    cj = np.cos(rj[2])
+    sj = np.sin(rj[2])
     v = commands[I, 0]
     w = commands[I, 1]
+    sp = ri[4]
     S = np.empty((13, P))
     # j's frame: u(mu) = R(-phi_j) (z_i - z_j) + chord(phi_i - phi_j, v_i, omega_i, mu)
     S[_UX] = cj * dx + sj * dy
     S[_UY] = -sj * dx + cj * dy
-    psi = poses[I, 2] - poses[J, 2]
+    psi = ri[2] - rj[2]
     S[_CPSI] = np.cos(psi)
     S[_SPSI] = np.sin(psi)
     S[_V] = v
     S[_W] = w
     S[_RHO] = rho + (_ABS_SLACK + _REL_SLACK * scale)  # rounding slack folded into rho
-    S[_SP] = np.abs(v)
+    S[_SP] = sp
     S[_KAP] = np.abs(v * w)                            # |p''| along the arc
-    S[_ILD] = 1.0 / (np.abs(v) + v_max)                # 1 / Lipschitz constant of dist to D
+    S[_ILD] = 1.0 / (sp + v_max)                       # 1 / Lipschitz constant of dist to D
     S[_OWN] = I
     S[_PID] = np.arange(P)
     # Certified starts: the disc bound T0 = (d0 - rho) / (|v| + v_max); and, since the arc
     # stays on its circle (centre c, radius R = |v / omega|), |u(mu)| >= |c| - R, so the
     # disc cannot reach it before (|c| - R - rho) / v_max (skipped for huge R, where |c| - R
     # cancels and the bound is useless anyway).
-    t0 = (np.sqrt(dx * dx + dy * dy) - S[_RHO]) * S[_ILD]
+    t0 = (d0 - S[_RHO]) * S[_ILD]
     R = v / w
     cx = S[_UX] - R * S[_SPSI]
     cy = S[_UY] + R * S[_CPSI]
@@ -521,23 +555,44 @@ def _certified_robots(poses, commands, radii, v_max, w_max, horizon, margin, tol
     return I, J, val, it
 
 
-# state rows of the robot-wall loop
-_RX, _RY, _DX, _DY, _L2, _CPHI, _SPHI, _WV, _WW, _CL, _WSP, _WKAP, _WOWN, _WPID, _WMU = range(15)
+# state rows of the robot-wall loop: per-robot rows, per-segment rows, per-pair rows
+(_CPHI, _SPHI, _WV, _WHW, _CL, _WSP, _WKAP, _WOWN, _DX, _DY, _L2, _RX, _RY, _WPID,
+ _WMU) = range(15)
 
 
 def _wall_evaluate(S):
-    dx, dy, ex, ey = _arc_frame(S, _CPHI, _SPHI, _WV, _WW, _WMU)
-    px = S[_RX] + dx
-    py = S[_RY] + dy
-    Dx, Dy, l2 = S[_DX], S[_DY], S[_L2]
-    t = np.clip(np.where(l2 > 0, (px * Dx + py * Dy) / l2, 0.0), 0.0, 1.0)
+    # _arc_frame and _taylor_root inlined with fewer numpy calls (this loop dominates the
+    # cost at small N): the heading at mu is the half-angle direction turned by w mu / 2 again
+    mu = S[_WMU]
+    half = S[_WHW] * mu
+    sh = np.sin(half)
+    ch = np.cos(half)
+    z = half == 0.0  # sinc(0) = 1 without np.where: (0 + 1) / (0 + 1); else sh / half exactly
+    ln = S[_WV] * mu * ((sh + z) / (half + z))
+    cp = S[_CPHI]
+    sp = S[_SPHI]
+    hx = cp * ch - sp * sh
+    hy = sp * ch + cp * sh
+    ex = hx * ch - hy * sh
+    ey = hy * ch + hx * sh
+    px = S[_RX] + ln * hx
+    py = S[_RY] + ln * hy
+    Dx, Dy = S[_DX], S[_DY]
+    # S[_L2] holds 1 / |D|^2 (0 for a degenerate segment: t = 0, its single point)
+    t = np.minimum(np.maximum((px * Dx + py * Dy) * S[_L2], 0.0), 1.0)
     qx = px - t * Dx      # from the closest point of the segment to the robot
     qy = py - t * Dy
     d = np.sqrt(qx * qx + qy * qy)
     F = d - S[_CL]
     g1 = S[_WV] * (qx * ex + qy * ey) / d
-    lip = np.where(F > 0.0, F / S[_WSP], 0.0)  # static segment: |v|-Lipschitz (inf if v = 0)
-    return F, np.maximum(lip, _taylor_root(F, g1, S[_WKAP]))
+    g0 = np.maximum(F, 0.0)
+    g2 = S[_WKAP]
+    disc = np.sqrt(g1 * g1 + 2.0 * g2 * g0)
+    # first positive root of g0 + g1 s - g2 s^2 / 2 (as _taylor_root, no cancellation)
+    s = np.where(g1 < 0.0, 2.0 * g0 / (disc - g1), (g1 + disc) / g2)
+    # static segment: |v|-Lipschitz (inf if v = 0); both steps are 0 where F <= 0
+    step = np.where(F > 0.0, np.maximum(g0 / S[_WSP], s), 0.0)
+    return F, step
 
 
 def _certified_walls(poses, commands, radii, horizon, walls, margin, tol, max_iter, best):
@@ -548,39 +603,63 @@ def _certified_walls(poses, commands, radii, horizon, walls, margin, tol, max_it
         return e, e, np.zeros(0), 0
     A = walls[:, 0, :]
     D = walls[:, 1, :] - A
-    len2 = np.einsum("ij,ij->i", D, D)
-    speed = np.abs(commands[:, 0])
+    Dx = D[:, 0]
+    Dy = D[:, 1]
+    len2 = Dx * Dx + Dy * Dy
+    il2 = np.where(len2 > 0, 1.0 / np.where(len2 > 0, len2, 1.0), 0.0)  # 0: degenerate
+    v = commands[:, 0]
+    w = commands[:, 1]
+    speed = np.abs(v)
     clear = radii + margin
+    rmax = np.abs(poses[:, :2]).max(axis=1)   # coordinate sizes, for the rounding slacks
+    wmax = np.abs(walls).reshape(m, 4).max(axis=1)
     # static distance of every robot to every wall (O(N M)) to keep the reachable walls only
     rx = poses[:, None, 0] - A[None, :, 0]
     ry = poses[:, None, 1] - A[None, :, 1]
-    tt = np.where(len2 > 0, (rx * D[None, :, 0] + ry * D[None, :, 1]) / len2, 0.0)
-    tt = np.clip(tt, 0.0, 1.0)
-    d0 = np.hypot(rx - tt * D[None, :, 0], ry - tt * D[None, :, 1])
-    I, W = np.nonzero((d0 - clear[:, None] < speed[:, None] * horizon) | (d0 <= clear[:, None]))
+    tt = np.minimum(np.maximum((rx * Dx + ry * Dy) * il2, 0.0), 1.0)
+    qx = rx - tt * Dx
+    qy = ry - tt * Dy
+    d0 = np.sqrt(qx * qx + qy * qy)
+    gap0 = d0 - clear[:, None]
+    near = (gap0 < (speed * horizon)[:, None]) | (gap0 <= 0.0)
+    # Circle bound: the arc stays on its circle (centre c, radius R = |v / omega|), and every
+    # point of that circle is at least max(dmin - R, R - dmax) from the segment (dmin, dmax:
+    # nearest and farthest distance of c to the segment), so a wall farther than the
+    # clearance from the whole circle is never reached (skipped for huge R, as for robots;
+    # the slack 1e-9 m + 1e-12 (|c| + R) is far above the rounding of c and of the bound).
+    cphi = np.cos(poses[:, 2])
+    sphi = np.sin(poses[:, 2])
+    circ = (np.abs(w) > 0.0) & (speed <= _MAX_CIRCLE * np.abs(w))
+    if circ.any() and near.any():
+        R = np.where(circ, v / np.where(circ, w, 1.0), 0.0)
+        cxr = rx - (R * sphi)[:, None]   # circle centre relative to end A
+        cyr = ry + (R * cphi)[:, None]
+        tc = np.minimum(np.maximum((cxr * Dx + cyr * Dy) * il2, 0.0), 1.0)
+        ux = cxr - tc * Dx
+        uy = cyr - tc * Dy
+        dmin = np.sqrt(ux * ux + uy * uy)
+        ux = cxr - Dx
+        uy = cyr - Dy
+        dmax = np.sqrt(np.maximum(cxr * cxr + cyr * cyr, ux * ux + uy * uy))
+        aR = np.abs(R)
+        aR = aR[:, None]
+        big = 1e-9 + 2e-12 * (rmax[:, None] + wmax[None, :] + aR)  # per pair: no cross-talk
+        near &= ~(circ[:, None] & (np.maximum(dmin - aR, aR - dmax) > clear[:, None] + big))
+    I, W = np.nonzero(near)
     P = I.size
     val = np.full(P, np.inf)
     if P == 0:
         return I, W, val, 0
-    scale = np.maximum(np.abs(poses[I, :2]).max(axis=1), np.abs(walls[W]).reshape(P, 4).max(axis=1))
-    v = commands[I, 0]
-    w = commands[I, 1]
-    S = np.empty((15, P))
-    S[_RX] = rx[I, W]       # robot relative to the segment's first end point
-    S[_RY] = ry[I, W]
-    S[_DX] = D[W, 0]
-    S[_DY] = D[W, 1]
-    S[_L2] = len2[W]
-    S[_CPHI] = np.cos(poses[I, 2])
-    S[_SPHI] = np.sin(poses[I, 2])
-    S[_WV] = v
-    S[_WW] = w
-    S[_CL] = clear[I] + (_ABS_SLACK + _REL_SLACK * scale)
-    S[_WSP] = np.abs(v)
-    S[_WKAP] = np.abs(v * w)
-    S[_WOWN] = I
-    S[_WPID] = np.arange(P)
-    S[_WMU] = 0.0
+    rob = np.stack((cphi, sphi, v, 0.5 * w, clear, speed, np.abs(v * w),
+                    np.arange(n, dtype=float)))
+    S = np.concatenate((rob[:, I], np.stack((Dx, Dy, il2))[:, W],
+                        np.stack((rx[I, W], ry[I, W], np.arange(P, dtype=float),
+                                  d0[I, W]))))
+    S[_CL] += _ABS_SLACK + _REL_SLACK * np.maximum(rmax[I], wmax[W])
+    # Certified start: the path moves at speed |v| and the distance to a segment is
+    # 1-Lipschitz, so contact needs at least (d0 - clearance) / |v| seconds (the first
+    # Lipschitz step, taken here for free from the prefilter's distances).
+    S[_WMU] = np.minimum(np.maximum((S[_WMU] - S[_CL]) / S[_WSP], 0.0), horizon)
     it = _march(S, (_WMU, _WOWN, _WPID), _wall_evaluate, tol, horizon, max_iter, val, best)
     return I, W, val, it
 
