@@ -272,3 +272,16 @@ def test_firmware_modes_codes_match_names():
     assert firmware.MODE_NAMES[firmware.CLOSED_LOOP] == "closed_loop"
     assert firmware.MODE_NAMES[firmware.OPEN_LOOP] == "open_loop"
     assert firmware.MODE_NAMES[firmware.STOPPED] == "stopped"
+
+
+def test_brute_force_and_kdtree_neighbours_agree(monkeypatch):
+    """Small teams use an all-pairs search, large ones a cKDTree: same observations."""
+    env = patrol_v0.parallel_env(scenario="arena", n_robots=40, tracking_noise=0.005)
+    env.reset(seed=4)
+    rng = np.random.default_rng(0)
+    for _ in range(30):
+        env.step(_random_actions(env, rng))
+    brute = env.unwrapped._observation_array().copy()
+    monkeypatch.setattr(patrol_v0, "_BRUTE_FORCE_NEIGHBOURS", 0)
+    tree = env.unwrapped._observation_array().copy()
+    np.testing.assert_array_equal(brute, tree)
