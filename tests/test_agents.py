@@ -20,6 +20,7 @@ from safetime_env.agents import PatrolController, Policy, RandomPolicy, SB3Polic
 from safetime_env.host import HostView
 from safetime_env.unicycle import arc_pose, arc_positions
 from safetime_env.wrappers.cbf import BarrierParams
+from geometry import segment_distance
 
 V, W, DT, SUB = 0.254, 2.0 * np.pi, 0.2, 10
 MU = DT * np.arange(1, SUB + 1) / SUB
@@ -64,15 +65,6 @@ def arc_length(xy):
         best_d = np.where(better, d, best_d)
         best_s = np.where(better, starts[k] + t * SIDES[k], best_s)
     return best_s
-
-
-def segment_distance(points, walls):
-    a = walls[:, 0]
-    ab = walls[:, 1] - a
-    rel = points[..., None, :] - a
-    t = np.clip(np.sum(rel * ab, -1) / np.sum(ab * ab, -1), 0.0, 1.0)
-    d = rel - t[..., None] * ab
-    return np.hypot(d[..., 0], d[..., 1])
 
 
 def host_view(poses, next_wp, *, routes=WAYPOINTS, walls=WALLS, t=0.0, noise=0.0):

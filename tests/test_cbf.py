@@ -21,6 +21,7 @@ from hypothesis import strategies as st
 from safetime_env.unicycle import arc_pose, arc_positions, chord
 from safetime_env.wrappers import cbf
 from safetime_env.wrappers.cbf import BarrierParams, FilterReport, barrier_filter
+from geometry import segment_distance
 
 V, W, DT, SUB = 0.254, 2.0 * np.pi, 0.2, 10
 MU = DT * np.arange(1, SUB + 1) / SUB
@@ -32,16 +33,6 @@ def box_walls(side_x, side_y=None):
     side_y = side_x if side_y is None else side_y
     c = np.array([[0, 0], [side_x, 0], [side_x, side_y], [0, side_y]], float)
     return np.stack([c, np.roll(c, -1, axis=0)], axis=1)
-
-
-def segment_distance(points, walls):
-    """points (..., 2), walls (M, 2, 2) -> (..., M)."""
-    a = walls[:, 0]
-    ab = walls[:, 1] - a
-    rel = points[..., None, :] - a
-    t = np.clip(np.sum(rel * ab, -1) / np.sum(ab * ab, -1), 0.0, 1.0)
-    d = rel - t[..., None] * ab
-    return np.hypot(d[..., 0], d[..., 1])
 
 
 def sim_step(poses, commands, radii, walls, moving):

@@ -13,17 +13,9 @@ import pytest
 from safetime_env.reachability import in_reachable_set, sample_reachable
 from safetime_env.safetime import safe_times
 from safetime_env.unicycle import arc_pose, arc_positions
+from geometry import segment_distance
 
 V, W, L, R = 0.254, 2 * np.pi, 2.0, 0.05
-
-
-def _segment_distance(points, walls):
-    a = walls[:, 0]
-    ab = walls[:, 1] - a
-    rel = points[..., None, :] - a
-    t = np.clip(np.sum(rel * ab, -1) / np.sum(ab * ab, -1), 0.0, 1.0)
-    d = rel - t[..., None] * ab
-    return np.hypot(d[..., 0], d[..., 1]).min(-1)
 
 
 def _scene(rng, n, with_walls=True):
@@ -47,7 +39,7 @@ def _first_entry(poses, commands, walls, margin, mu):
         hit[others] |= in_reachable_set(path[others], mu[None, :], V, W, pose=poses[j][None, None, :],
                                         inflate=2 * R + margin)
     if walls is not None:
-        hit |= _segment_distance(path, walls) <= R + margin
+        hit |= segment_distance(path, walls).min(-1) <= R + margin
     first = np.where(hit.any(1), mu[np.argmax(hit, axis=1)], np.inf)
     return first
 
