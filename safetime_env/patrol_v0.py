@@ -313,7 +313,7 @@ class PatrolEnv(ParallelEnv):
         n = self.scenario.n_robots
         if s.shape != (n,):
             raise ValueError(f"safe_times must have shape ({n},), got {s.shape}")
-        if np.any(np.isnan(s)) or np.any(s < 0):
+        if not (s >= 0).all():  # NaN fails the comparison too
             raise ValueError("safe_times must be >= 0 and not NaN (inf allowed)")
         self._pending_safe_times = s.copy()
         if ellipses is not None:

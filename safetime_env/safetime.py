@@ -134,7 +134,8 @@ from scipy.spatial import cKDTree
 from .reachability import T_STAR, reachable_ellipse, thesis_reachable_ellipse
 from .unicycle import chord
 
-__all__ = ["safe_times", "safe_times_detailed", "SafeTimeReport", "TOL", "MAX_ITER", "METHODS"]
+__all__ = ["safe_times", "safe_times_detailed", "SafeTimeReport", "TOL", "MAX_ITER", "METHODS",
+           "BACKENDS", "default_backend"]
 
 #: Default stopping tolerance on ``f`` (metres): a pair stops within this distance of contact.
 TOL = 1e-6
@@ -142,6 +143,8 @@ TOL = 1e-6
 MAX_ITER = 64
 #: Accepted values of ``method``.
 METHODS = ("certified", "thesis")
+#: Implementations of the certified kernel: compiled (numba, the ``fast`` extra) and NumPy.
+BACKENDS = ("numba", "numpy")
 
 _SQRT2 = float(np.sqrt(2.0))
 _HALF_PI = 0.5 * np.pi
@@ -800,14 +803,82 @@ def _thesis(poses, commands, v_max, w_max, horizon):
                           int(P), int(it))
 
 
+# ----------------------------------------------------------------------- compiled backend
+
+_JIT = None
+_DEFAULT_BACKEND = None
+
+
+def _jit_module():
+    """The compiled kernel module (imports numba on first use); ImportError without it."""
+    global _JIT
+    if _JIT is None:
+        from . import _safetime_jit
+
+        _JIT = _safetime_jit
+    return _JIT
+
+
+def default_backend() -> str:
+    """``"numba"`` if numba imports (the ``fast`` extra), else ``"numpy"``; decided once."""
+    global _DEFAULT_BACKEND
+    if _DEFAULT_BACKEND is None:
+        try:
+            _jit_module()
+            _DEFAULT_BACKEND = "numba"
+        except ImportError:
+            _DEFAULT_BACKEND = "numpy"
+    return _DEFAULT_BACKEND
+
+
+#: Above this many robots the compiled kernel takes its candidate neighbours from a
+#: cKDTree (Def 12, grown by the radii); below, it tests all pairs (cheaper, same pairs).
+_JIT_BRUTE_N = 128
+_ALL_PAIRS = (np.full(1, -1, dtype=np.intp), np.zeros(0, dtype=np.intp))  # "test every pair"
+
+
+def _certified_jit(poses, commands, radii, v_max, w_max, horizon, walls, margin, tol, max_iter,
+                   detailed=True):
+    jit = _jit_module()
+    n = poses.shape[0]
+    if n <= _JIT_BRUTE_N:
+        start, other = _ALL_PAIRS
+    else:
+        reach = (np.abs(commands[:, 0]).max() + v_max) * horizon + 2.0 * radii.max() + margin
+        pairs = cKDTree(poses[:, :2]).query_pairs(reach, output_type="ndarray")
+        I = np.concatenate((pairs[:, 0], pairs[:, 1])).astype(np.intp)
+        J = np.concatenate((pairs[:, 1], pairs[:, 0])).astype(np.intp)
+        order = np.argsort(I, kind="stable")
+        other = J[order]
+        start = np.zeros(n + 1, dtype=np.intp)
+        np.cumsum(np.bincount(I, minlength=n), out=start[1:])
+    times, limiter, wall, axes, n_pairs, n_iter = jit._kernel(
+        poses, commands, radii, v_max, w_max, horizon, walls.reshape(-1, 2, 2), margin, tol,
+        max_iter, T_STAR, start, other)
+    if not detailed:
+        return times
+    disc = np.where(limiter >= 0, v_max * times, np.nan)
+    return SafeTimeReport(times, limiter, wall, axes, disc, "certified", int(n_pairs), int(n_iter))
+
+
 # ------------------------------------------------------------------------------ public API
 
 
 def _run(poses, commands, v_max, w_max, radius, horizon, walls, margin, method, tol, max_iter,
-         detailed):
+         backend, detailed):
     (poses, commands, v_max, w_max, radii, horizon, walls, margin, method, tol,
      max_iter) = _validate(poses, commands, v_max, w_max, radius, horizon, walls, margin,
                            method, tol, max_iter)
+    if backend is None:
+        backend = default_backend()
+    elif not isinstance(backend, str) or backend not in BACKENDS:
+        raise ValueError(f"backend must be None or one of {BACKENDS}, got {backend!r}")
+    elif backend == "numba":
+        try:
+            _jit_module()
+        except ImportError as err:
+            raise ValueError(f"backend='numba' needs numba ({err}): pip install "
+                             "'safetime_env[fast]', or use backend='numpy'") from None
     n = poses.shape[0]
     if n == 0 or horizon == 0.0:
         return SafeTimeReport(np.full(n, horizon), np.full(n, -1, dtype=np.intp),
@@ -816,30 +887,46 @@ def _run(poses, commands, v_max, w_max, radius, horizon, walls, margin, method, 
     if method == "thesis":
         with np.errstate(all="ignore"):  # J = inf at mu -> 0 is part of the method
             return _thesis(poses, commands, v_max, w_max, horizon)
+    if backend == "numba":
+        return _certified_jit(poses, commands, radii, v_max, w_max, horizon, walls, margin, tol,
+                              max_iter, detailed)
     return _certified(poses, commands, radii, v_max, w_max, horizon, walls, margin, tol,
                       max_iter, detailed)
 
 
+def _safe_times_trusted(poses, commands, radii, v_max, w_max, horizon, walls, margin):
+    """:func:`safe_times_detailed` with the default backend and tolerances, *without* the
+    input checks: for callers whose arrays are valid by construction (the shield: the env's
+    host view and its own validated commands; ``radii`` (N,), ``walls`` (M, 2, 2))."""
+    n = poses.shape[0]
+    if n == 0 or horizon == 0.0:
+        return _run(poses, commands, v_max, w_max, radii, horizon, walls, margin, "certified",
+                    TOL, MAX_ITER, None, True)
+    kernel = _certified_jit if default_backend() == "numba" else _certified
+    return kernel(poses, commands, radii, v_max, w_max, horizon, walls, margin, TOL, MAX_ITER)
+
+
 def safe_times_detailed(poses, commands, *, v_max, w_max, radius, horizon, walls=None,
-                        margin=0.0, method="certified", tol=TOL, max_iter=MAX_ITER):
+                        margin=0.0, method="certified", tol=TOL, max_iter=MAX_ITER, backend=None):
     """Safe times and what limits them, as a :class:`SafeTimeReport`.
 
     Same arguments as :func:`safe_times` (see the module docstring). ``times`` equals
     :func:`safe_times`'s result.
     """
     return _run(poses, commands, v_max, w_max, radius, horizon, walls, margin, method, tol,
-                max_iter, True)
+                max_iter, backend, True)
 
 
 def safe_times(poses, commands, *, v_max, w_max, radius, horizon, walls=None, margin=0.0,
-               method="certified", tol=TOL, max_iter=MAX_ITER):
+               method="certified", tol=TOL, max_iter=MAX_ITER, backend=None):
     """Safe time of every robot (Eq 48), ``(N,)`` seconds in ``[0, horizon]``.
 
     ``method="certified"`` (default) returns a certified lower bound of the first time robot
     i's open-loop arc comes within ``r_i + r_j + margin`` of the set that robot j can reach
     (corrected ellipse ∩ disc), or within ``r_i + margin`` of a wall. ``method="thesis"`` is
-    Def 17 as printed (unsound baseline). See the module docstring for the arguments.
+    Def 17 as printed (unsound baseline). ``backend`` picks the certified kernel's
+    implementation (``None``: :func:`default_backend`). See the module docstring.
     """
     out = _run(poses, commands, v_max, w_max, radius, horizon, walls, margin, method, tol,
-               max_iter, False)
+               max_iter, backend, False)
     return out.times if isinstance(out, SafeTimeReport) else out

@@ -51,7 +51,7 @@ from typing import Any
 import numpy as np
 from pettingzoo.utils.wrappers import BaseParallelWrapper
 
-from safetime_env.safetime import safe_times, safe_times_detailed
+from safetime_env.safetime import _safe_times_trusted, safe_times
 
 __all__ = ["SafeTimeShield", "FALLBACKS"]
 
@@ -90,6 +90,12 @@ class SafeTimeShield(BaseParallelWrapper):
             if self.filter_params is None:
                 self.filter_params = BarrierParams()
         self.last_report = None
+        self._agent_index = {agent: i for i, agent in enumerate(base.possible_agents)}
+        n = len(base.possible_agents)
+        # the infos of robots the filter did not touch, and of fallbacks without a limiter
+        self._all_false = np.zeros(n, dtype=bool)
+        self._all_zero = np.zeros(n)
+        self._no_limiter = np.full(n, -1)
         base.render_title = f"shield: {self.fallback_name}" + (f" + {filter}" if filter else "")
 
     @property
@@ -105,8 +111,7 @@ class SafeTimeShield(BaseParallelWrapper):
     def reset(self, seed=None, options=None):
         self.last_report = None
         observations, infos = self.env.reset(seed=seed, options=options)
-        n = len(self.env.unwrapped.possible_agents)
-        self._add_infos(infos, np.zeros(n, bool), np.zeros(n), np.zeros(n, bool), np.full(n, -1))
+        self._add_infos(infos, self._all_false, self._all_zero, self._all_false, self._no_limiter)
         return observations, infos
 
     def step(self, actions):
@@ -114,11 +119,9 @@ class SafeTimeShield(BaseParallelWrapper):
         host = base.host_view()
         commands, _ = base.actions_to_commands(actions)
         n = len(host.agents)
-        limits = np.array([host.v_max, host.w_max])
 
-        active = np.zeros(n, dtype=bool)
-        correction = np.zeros(n)
-        failed = np.zeros(n, dtype=bool)
+        active = failed = self._all_false
+        correction = self._all_zero
         if self.filter == "cbf":
             filtered, report = self._barrier_filter(
                 host.poses, commands, radii=host.radii, walls=host.walls, v_max=host.v_max,
@@ -126,6 +129,7 @@ class SafeTimeShield(BaseParallelWrapper):
             )
             active, correction, failed = report.active, report.correction, report.failed
             # Keep the caller's action for robots the filter left alone (bit for bit).
+            limits = np.array([host.v_max, host.w_max])
             new_actions = dict(actions)
             for i in np.flatnonzero(active | failed):
                 agent = host.agents[i]
@@ -136,20 +140,20 @@ class SafeTimeShield(BaseParallelWrapper):
             actions = new_actions
             commands, _ = base.actions_to_commands(actions)
 
-        limiter = np.full(n, -1)
+        limiter = self._no_limiter
         ellipses = None
         if self.fallback == "safe_time":
-            report = safe_times_detailed(
-                host.poses, commands, v_max=host.v_max, w_max=host.w_max, radius=host.radii,
-                horizon=host.horizon, walls=host.walls, margin=self.margin,
-            )
+            # the host view and the validated commands are valid by construction
+            report = _safe_times_trusted(host.poses, commands, host.radii, host.v_max, host.w_max,
+                                         host.horizon, host.walls, self.margin)
             times, limiter = report.times, report.limiter
-            ellipses = np.full((n, 5), np.nan)
-            has = limiter >= 0
-            j = limiter[has]
-            ellipses[has, 0:2] = host.poses[j, :2]
-            ellipses[has, 2:4] = report.limiter_axes[has]
-            ellipses[has, 4] = host.poses[j, 2]
+            # overlay for the renderer: the limiting neighbour's set [cx, cy, a, b, angle]
+            ellipses = np.empty((n, 5))
+            j = np.maximum(limiter, 0)
+            ellipses[:, 0:2] = host.poses[j, :2]
+            ellipses[:, 2:4] = report.limiter_axes
+            ellipses[:, 4] = host.poses[j, 2]
+            ellipses[limiter < 0] = np.nan
             self.last_report = report
         elif self.fallback == "thesis":
             times = safe_times(
@@ -169,15 +173,17 @@ class SafeTimeShield(BaseParallelWrapper):
         return observations, rewards, terminations, truncations, infos
 
     def _add_infos(self, infos, active, correction, failed, limiter):
-        index = {a: i for i, a in enumerate(self.env.unwrapped.possible_agents)}
+        index = self._agent_index
         name = self.fallback_name
+        active, correction, failed, limiter = (active.tolist(), correction.tolist(), failed.tolist(),
+                                               limiter.tolist())  # Python scalars, one call each
         for agent, info in infos.items():
             i = index[agent]
             info["shield_fallback"] = name
-            info["filter_active"] = bool(active[i])
-            info["filter_correction"] = float(correction[i])
-            info["filter_failed"] = bool(failed[i])
-            info["safe_time_limiter"] = int(limiter[i])
+            info["filter_active"] = active[i]
+            info["filter_correction"] = correction[i]
+            info["filter_failed"] = failed[i]
+            info["safe_time_limiter"] = limiter[i]
 
     def __str__(self):
         return f"SafeTimeShield<{self.fallback_name}, filter={self.filter}>({self.env})"

@@ -1,0 +1,381 @@
+"""The certified safe-time kernel of :mod:`safetime_env.safetime`, compiled with numba.
+
+Same mathematics, same certificates, same stopping rules as the NumPy kernel there (read
+its module docstring: one-sided Lipschitz and support-function steps, certified starts,
+rounding slack); this module only changes the *schedule*. The NumPy kernel runs all pairs
+in lock-step over flat arrays, so at small N its cost is the ~100 NumPy calls per
+iteration, not the arithmetic. Here each robot takes its candidate pairs (neighbours and
+walls together) in the order of their certified start times and marches them one by one,
+so a pair whose start is not below the robot's best value so far is never evaluated
+(sorted: the rest cannot lower the minimum of Eq 48 either).
+
+A pair's value is the same function of its inputs as in the NumPy kernel (the same
+formulas in the same order; only the last bits of ``sin``/``cos``/``hypot`` may differ
+between the two libraries), so the two backends agree to rounding; the tests check that
+they agree and that both are never late against a brute-force oracle.
+
+Optional: numba is in the ``fast`` extra, not a core dependency. :mod:`safetime_env.
+safetime` uses this module when numba imports and falls back to NumPy otherwise. Compiled
+code is cached on disk (``cache=True``), so only the first process compiles (~10 s).
+
+Version history: v0 (initial).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+_SQRT2 = math.sqrt(2.0)
+_HALF_PI = 0.5 * math.pi
+_ABS_SLACK = 1e-12
+_REL_SLACK = 1e-14
+_MAX_CIRCLE = 1e3
+_NEWTON_STEPS = 4
+
+_JIT = dict(cache=True, nogil=True, error_model="numpy")
+
+
+@njit(**_JIT)
+def _taylor_root(g0, g1, g2):
+    # first s > 0 with g0 + g1 s - g2 s^2 / 2 = 0, g2 >= 0; 0 where g0 <= 0; inf if none
+    if not g0 > 0.0:
+        return 0.0
+    disc = math.sqrt(g1 * g1 + 2.0 * g2 * g0)
+    if g1 < 0.0:
+        return 2.0 * g0 / (disc - g1)
+    if g2 == 0.0:
+        return math.inf
+    return (g1 + disc) / g2
+
+
+@njit(**_JIT)
+def _ellipse_gap(ux, uy, a, b):
+    # certified lower bound n.p - h_E(n) of dist((ux, uy), E(a, b)) and its normal (signed)
+    px = abs(ux)
+    py = abs(uy)
+    a2 = a * a
+    b2 = b * b
+    ax = a * px
+    by = b * py
+    xa = px / a2
+    yb = py / b2
+    lam = math.hypot(px, py) * (math.sqrt(xa * px + yb * py) - 1.0) / math.hypot(xa, yb)
+    lo = max(max(by - b2, ax - a2), 0.0)
+    lo = max(math.hypot(ax, by) - a2, lo)
+    if lam < lo:  # as np.maximum: a nan (degenerate ellipse) propagates to the radial normal
+        lam = lo
+    floor = -0.999 * b2
+    for _ in range(_NEWTON_STEPS):
+        A = a2 + lam
+        B = b2 + lam
+        tx = ax / A
+        ty = by / B
+        tx *= tx
+        ty *= ty
+        S = tx + ty
+        lam = lam + S * (math.sqrt(S) - 1.0) / (tx / A + ty / B)
+        lam = lam if not lam < floor else floor
+    nx = px / (a2 + lam)
+    ny = py / (b2 + lam)
+    nn = math.hypot(nx, ny)
+    nx /= nn
+    ny /= nn
+    if not math.isfinite(nx + ny):  # degenerate ellipse, point at the centre: radial normal
+        pn = math.hypot(px, py)
+        if pn > 0.0:
+            nx = px / pn
+            ny = py / pn
+        else:
+            nx = 1.0
+            ny = 0.0
+    gap = nx * px + ny * py - math.sqrt(a2 * nx * nx + b2 * ny * ny)
+    return gap, math.copysign(nx, ux), math.copysign(ny, uy)
+
+
+@njit(**_JIT)
+def _robot_pair(ux0, uy0, cpsi, spsi, v, w, rho, sp, kap, ild, mu, best,
+                v_max, w_max, horizon, t_star, tol, max_iter):
+    """March one robot pair from its certified start ``mu``. Returns ``(value, iters)``;
+    value ``inf`` when dropped (its certified mu reached ``best``)."""
+    ts = t_star / w_max
+    lip_e = _SQRT2 * v_max
+    unit = v_max / w_max
+    it = 0
+    while it < max_iter:
+        it += 1
+        half = 0.5 * w * mu
+        sh = math.sin(half)
+        ch = math.cos(half)
+        ln = v * mu * (sh / half if half != 0.0 else 1.0)
+        c2 = 1.0 - 2.0 * sh * sh
+        s2 = 2.0 * sh * ch
+        ux = ux0 + ln * (cpsi * ch - spsi * sh)
+        uy = uy0 + ln * (spsi * ch + cpsi * sh)
+        ex = cpsi * c2 - spsi * s2
+        ey = spsi * c2 + cpsi * s2
+        d = math.sqrt(ux * ux + uy * uy)
+        F = d - v_max * mu - rho
+        step = 0.0
+        if F > 0.0:
+            g1 = v * (ux * ex + uy * ey) / d - v_max
+            step = max(F * ild, _taylor_root(F, g1, kap))
+        if mu < ts:
+            # the corrected axes and their rates at t = w_max mu (safetime._ellipse_axes_and_rates)
+            t = mu * w_max
+            if t <= _HALF_PI:
+                sq = math.sin(0.5 * t)
+                al = 2.0 * sq * sq
+                dal = math.sin(t)
+            else:
+                al = t - _HALF_PI + 1.0
+                dal = 1.0
+            an = math.sqrt(max(2.0 * (t - al) * (t + al), 0.0))
+            if an > 0.0:
+                ap0 = min(2.0 * (t - al * dal) / an * (1.0 + 1e-9), _SQRT2)
+            else:
+                ap0 = _SQRT2
+            bp0 = _SQRT2 * dal
+            gap, nx, ny = _ellipse_gap(ux, uy, an * unit, _SQRT2 * al * unit)
+            fE = gap - rho
+            gp = v * (nx * ex + ny * ey)
+            nx2 = nx * nx
+            ny2 = ny * ny
+            c0 = v_max * math.sqrt(ap0 * ap0 * nx2 + bp0 * bp0 * ny2)
+            win = min(_taylor_root(fE, gp - c0, kap), horizon - mu)
+            t1 = t + win * w_max
+            if t1 > t_star:   # safetime._window_rate_sup
+                A1 = max(ap0, 1.0)
+                B1 = _SQRT2
+            else:
+                A1 = ap0
+                B1 = min(_SQRT2 * math.sin(min(t1, _HALF_PI)) * (1.0 + 1e-12), _SQRT2)
+            c1 = v_max * math.sqrt(A1 * A1 * nx2 + B1 * B1 * ny2)
+            sE = max(min(_taylor_root(fE, gp - c1, kap), win), max(fE, 0.0) / (sp + lip_e))
+            F = max(F, fE)
+            step = max(step, sE)
+        new_mu = min(mu + step, horizon)
+        if F < tol or new_mu >= horizon:
+            return new_mu, it
+        mu = new_mu
+        if not mu < best:
+            return math.inf, it
+    return mu, it  # budget exhausted: the last certified mu
+
+
+@njit(**_JIT)
+def _wall_pair(rx, ry, cphi, sphi, v, hw, clear, sp, kap, Dx, Dy, il2, mu, best, horizon,
+               tol, max_iter):
+    """March one robot-wall pair (safetime._wall_evaluate); returns ``(value, iters)``."""
+    it = 0
+    while it < max_iter:
+        it += 1
+        half = hw * mu
+        sh = math.sin(half)
+        ch = math.cos(half)
+        ln = v * mu * (sh / half if half != 0.0 else 1.0)
+        hx = cphi * ch - sphi * sh
+        hy = sphi * ch + cphi * sh
+        ex = hx * ch - hy * sh
+        ey = hy * ch + hx * sh
+        px = rx + ln * hx
+        py = ry + ln * hy
+        t = min(max((px * Dx + py * Dy) * il2, 0.0), 1.0)
+        qx = px - t * Dx
+        qy = py - t * Dy
+        d = math.sqrt(qx * qx + qy * qy)
+        F = d - clear
+        step = 0.0
+        if F > 0.0:
+            g1 = v * (qx * ex + qy * ey) / d
+            step = max(F / sp, _taylor_root(F, g1, kap))
+        new_mu = min(mu + step, horizon)
+        if F < tol or new_mu >= horizon:
+            return new_mu, it
+        mu = new_mu
+        if not mu < best:
+            return math.inf, it
+    return mu, it
+
+
+@njit(**_JIT)
+def _kernel(poses, commands, radii, v_max, w_max, horizon, walls, margin, tol, max_iter,
+            t_star, pair_start, pair_other):
+    """All safe times. ``pair_start`` (N + 1,), ``pair_other``: candidate neighbours of
+    each robot (CSR), or ``pair_start[0] < 0`` for all pairs. Returns ``(times, limiter,
+    wall, axes, n_pairs, n_iter)``, ``axes`` (N, 2) the corrected semi-axes of the limiting
+    neighbour's ellipse at ``times`` (reachability.reachable_ellipse; NaN unless limited by
+    a robot)."""
+    n = poses.shape[0]
+    m = walls.shape[0]
+    times = np.full(n, horizon)
+    limiter = np.full(n, -1, dtype=np.intp)
+    wall = np.full(n, -1, dtype=np.intp)
+    axes = np.full((n, 2), np.nan)
+    unit = v_max / w_max
+    n_pairs = 0
+    n_iter = 0
+    everyone = pair_start[0] < 0
+    # per-wall constants (safetime._certified_walls)
+    wAx = np.empty(m)
+    wAy = np.empty(m)
+    wDx = np.empty(m)
+    wDy = np.empty(m)
+    wil2 = np.empty(m)
+    wsize = np.empty(m)
+    for k in range(m):
+        wAx[k] = walls[k, 0, 0]
+        wAy[k] = walls[k, 0, 1]
+        wDx[k] = walls[k, 1, 0] - wAx[k]
+        wDy[k] = walls[k, 1, 1] - wAy[k]
+        len2 = wDx[k] * wDx[k] + wDy[k] * wDy[k]
+        wil2[k] = 1.0 / len2 if len2 > 0.0 else 0.0
+        wsize[k] = max(max(abs(walls[k, 0, 0]), abs(walls[k, 0, 1])),
+                       max(abs(walls[k, 1, 0]), abs(walls[k, 1, 1])))
+    cap = n + m
+    start = np.empty(cap)
+    kind = np.empty(cap, dtype=np.intp)   # j >= 0: robot j; -1 - k: wall k
+    for i in range(n):
+        xi = poses[i, 0]
+        yi = poses[i, 1]
+        phi = poses[i, 2]
+        cphi = math.cos(phi)
+        sphi = math.sin(phi)
+        v = commands[i, 0]
+        w = commands[i, 1]
+        sp = abs(v)
+        kap = abs(v * w)
+        size_i = max(abs(xi), abs(yi))
+        c = 0
+        # robot candidates: the disc bound T0 = (d0 - rho) / (|v| + v_max) below L
+        if everyone:
+            lo, hi = 0, n
+        else:
+            lo, hi = pair_start[i], pair_start[i + 1]
+        for q in range(lo, hi):
+            j = q if everyone else pair_other[q]
+            if j == i:
+                continue
+            dx = xi - poses[j, 0]
+            dy = yi - poses[j, 1]
+            rho = radii[i] + radii[j] + margin
+            d0 = math.sqrt(dx * dx + dy * dy)
+            if not d0 - rho < (sp + v_max) * horizon:
+                continue
+            kind[c] = j
+            c += 1
+        # wall candidates: within reach of the path, and of its circle
+        circ = abs(w) > 0.0 and sp <= _MAX_CIRCLE * abs(w)
+        R = v / w if circ else 0.0
+        aR = abs(R)
+        clear0 = radii[i] + margin
+        for k in range(m):
+            rx = xi - wAx[k]
+            ry = yi - wAy[k]
+            tt = min(max((rx * wDx[k] + ry * wDy[k]) * wil2[k], 0.0), 1.0)
+            qx = rx - tt * wDx[k]
+            qy = ry - tt * wDy[k]
+            gap0 = math.sqrt(qx * qx + qy * qy) - clear0
+            if not (gap0 < sp * horizon or gap0 <= 0.0):
+                continue
+            if circ:
+                cxr = rx - R * sphi
+                cyr = ry + R * cphi
+                tc = min(max((cxr * wDx[k] + cyr * wDy[k]) * wil2[k], 0.0), 1.0)
+                ux = cxr - tc * wDx[k]
+                uy = cyr - tc * wDy[k]
+                dmin = math.sqrt(ux * ux + uy * uy)
+                ux = cxr - wDx[k]
+                uy = cyr - wDy[k]
+                dmax = math.sqrt(max(cxr * cxr + cyr * cyr, ux * ux + uy * uy))
+                big = 1e-9 + 2e-12 * (size_i + wsize[k] + aR)
+                if max(dmin - aR, aR - dmax) > clear0 + big:
+                    continue
+            kind[c] = -1 - k
+            c += 1
+        n_pairs += c
+        # certified starts, then the pairs in that order
+        for q in range(c):
+            j = kind[q]
+            if j >= 0:
+                dx = xi - poses[j, 0]
+                dy = yi - poses[j, 1]
+                rho = (radii[i] + radii[j] + margin
+                       + (_ABS_SLACK + _REL_SLACK * max(size_i, max(abs(poses[j, 0]), abs(poses[j, 1])))))
+                d0 = math.sqrt(dx * dx + dy * dy)
+                t0 = (d0 - rho) / (sp + v_max)
+                cj = math.cos(poses[j, 2])
+                sj = math.sin(poses[j, 2])
+                ux = cj * dx + sj * dy
+                uy = -sj * dx + cj * dy
+                psi = phi - poses[j, 2]
+                Rj = v / w
+                if abs(Rj) <= _MAX_CIRCLE:
+                    cx = ux - Rj * math.sin(psi)
+                    cy = uy + Rj * math.cos(psi)
+                    tcirc = (math.sqrt(cx * cx + cy * cy) - abs(Rj) - rho) / v_max
+                else:
+                    tcirc = 0.0
+                start[q] = min(max(max(t0, tcirc), 0.0), horizon)
+            else:
+                k = -1 - j
+                rx = xi - wAx[k]
+                ry = yi - wAy[k]
+                tt = min(max((rx * wDx[k] + ry * wDy[k]) * wil2[k], 0.0), 1.0)
+                qx = rx - tt * wDx[k]
+                qy = ry - tt * wDy[k]
+                clear = clear0 + (_ABS_SLACK + _REL_SLACK * max(size_i, wsize[k]))
+                start[q] = min(max((math.sqrt(qx * qx + qy * qy) - clear) / sp, 0.0), horizon)
+        order = np.argsort(start[:c], kind="mergesort")
+        best = horizon
+        robot_best = math.inf
+        wall_best = math.inf
+        lim = -1
+        lim_wall = -1
+        for q in order:
+            mu0 = start[q]
+            if not mu0 < best:
+                break  # sorted: no later pair can lower the minimum of Eq 48
+            j = kind[q]
+            if j >= 0:
+                dx = xi - poses[j, 0]
+                dy = yi - poses[j, 1]
+                cj = math.cos(poses[j, 2])
+                sj = math.sin(poses[j, 2])
+                psi = phi - poses[j, 2]
+                rho = (radii[i] + radii[j] + margin
+                       + (_ABS_SLACK + _REL_SLACK * max(size_i, max(abs(poses[j, 0]), abs(poses[j, 1])))))
+                val, it = _robot_pair(cj * dx + sj * dy, -sj * dx + cj * dy, math.cos(psi),
+                                      math.sin(psi), v, w, rho, sp, kap, 1.0 / (sp + v_max),
+                                      mu0, best, v_max, w_max, horizon, t_star, tol, max_iter)
+                if val < robot_best or (val == robot_best and j < lim):
+                    robot_best = val
+                    lim = j
+            else:
+                k = -1 - j
+                clear = clear0 + (_ABS_SLACK + _REL_SLACK * max(size_i, wsize[k]))
+                val, it = _wall_pair(xi - wAx[k], yi - wAy[k], cphi, sphi, v, 0.5 * w, clear,
+                                     sp, kap, wDx[k], wDy[k], wil2[k], mu0, best, horizon, tol,
+                                     max_iter)
+                if val < wall_best or (val == wall_best and k < lim_wall):
+                    wall_best = val
+                    lim_wall = k
+            n_iter = max(n_iter, it)
+            best = min(best, val)
+        times[i] = best
+        if robot_best <= wall_best and robot_best < horizon:
+            limiter[i] = lim
+            t = best * w_max   # reachability._axes, in metres
+            al = 1.0 - math.cos(t) if t <= _HALF_PI else t - _HALF_PI + 1.0
+            if t <= t_star:
+                axes[i, 0] = math.sqrt(max(2.0 * (t * t - al * al), 0.0)) * unit
+                axes[i, 1] = _SQRT2 * al * unit
+            else:
+                axes[i, 0] = t * unit
+                axes[i, 1] = t * unit
+        elif wall_best < robot_best and wall_best < horizon:
+            limiter[i] = -2
+            wall[i] = lim_wall
+    return times, limiter, wall, axes, n_pairs, n_iter
