@@ -13,7 +13,7 @@ $(STAMP): pyproject.toml Makefile
 	# torch first and pinned: the CPU build of 2.13.0 is on this machine's disk, while an
 	# unpinned torch (pulled in by stable-baselines3) would download a 5.5 GB CUDA build.
 	$(PY) -m pip install -q "torch==2.13.0"
-	$(PY) -m pip install -q -e ".[dev,render,control,train,ray,bench]"
+	$(PY) -m pip install -q -e ".[dev,render,control,train,ray,bench,fast]"
 	touch $(STAMP)
 
 install: $(STAMP)

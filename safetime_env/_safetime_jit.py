@@ -6,8 +6,9 @@ rounding slack); this module only changes the *schedule*. The NumPy kernel runs 
 in lock-step over flat arrays, so at small N its cost is the ~100 NumPy calls per
 iteration, not the arithmetic. Here each robot takes its candidate pairs (neighbours and
 walls together) in the order of their certified start times and marches them one by one,
-so a pair whose start is not below the robot's best value so far is never evaluated
-(sorted: the rest cannot lower the minimum of Eq 48 either).
+so a pair whose start is above the robot's best value so far is never evaluated (sorted:
+the rest cannot lower the minimum of Eq 48 either; pairs that tie it still run, so the
+limiter is the smallest index attaining the minimum, as in the NumPy kernel).
 
 A pair's value is the same function of its inputs as in the NumPy kernel (the same
 formulas in the same order; only the last bits of ``sin``/``cos``/``hypot`` may differ
@@ -160,7 +161,7 @@ def _robot_pair(ux0, uy0, cpsi, spsi, v, w, rho, sp, kap, ild, mu, best,
         if F < tol or new_mu >= horizon:
             return new_mu, it
         mu = new_mu
-        if not mu < best:
+        if mu > best:  # cannot lower the minimum (a tie finishes: the limiter rule)
             return math.inf, it
     return mu, it  # budget exhausted: the last certified mu
 
@@ -195,16 +196,38 @@ def _wall_pair(rx, ry, cphi, sphi, v, hw, clear, sp, kap, Dx, Dy, il2, mu, best,
         if F < tol or new_mu >= horizon:
             return new_mu, it
         mu = new_mu
-        if not mu < best:
+        if mu > best:  # cannot lower the minimum (a tie finishes: the limiter rule)
             return math.inf, it
     return mu, it
 
 
 @njit(**_JIT)
+def _adjacency(pairs, n):
+    """Unordered pairs (P, 2) -> CSR ``(start (N + 1,), other (2P,))``: both directions,
+    each robot's neighbours in the order of the list (counting sort, O(N + P))."""
+    start = np.zeros(n + 1, dtype=np.intp)
+    for q in range(pairs.shape[0]):
+        start[pairs[q, 0] + 1] += 1
+        start[pairs[q, 1] + 1] += 1
+    for i in range(n):
+        start[i + 1] += start[i]
+    fill = start[:n].copy()
+    other = np.empty(start[n], dtype=np.intp)
+    for q in range(pairs.shape[0]):
+        i = pairs[q, 0]
+        j = pairs[q, 1]
+        other[fill[i]] = j
+        fill[i] += 1
+        other[fill[j]] = i
+        fill[j] += 1
+    return start, other
+
+
+@njit(**_JIT)
 def _kernel(poses, commands, radii, v_max, w_max, horizon, walls, margin, tol, max_iter,
-            t_star, pair_start, pair_other):
-    """All safe times. ``pair_start`` (N + 1,), ``pair_other``: candidate neighbours of
-    each robot (CSR), or ``pair_start[0] < 0`` for all pairs. Returns ``(times, limiter,
+            t_star, pairs):
+    """All safe times. ``pairs`` (P, 2): the candidate neighbour pairs (unordered, e.g.
+    from a cKDTree), or the single row ``(-1, -1)``: test all pairs. Returns ``(times, limiter,
     wall, axes, n_pairs, n_iter)``, ``axes`` (N, 2) the corrected semi-axes of the limiting
     neighbour's ellipse at ``times`` (reachability.reachable_ellipse; NaN unless limited by
     a robot)."""
@@ -217,7 +240,12 @@ def _kernel(poses, commands, radii, v_max, w_max, horizon, walls, margin, tol, m
     unit = v_max / w_max
     n_pairs = 0
     n_iter = 0
-    everyone = pair_start[0] < 0
+    everyone = pairs.shape[0] == 1 and pairs[0, 0] < 0
+    if everyone:
+        pair_start = np.zeros(1, dtype=np.intp)
+        pair_other = pair_start
+    else:
+        pair_start, pair_other = _adjacency(pairs, n)
     # per-wall constants (safetime._certified_walls)
     wAx = np.empty(m)
     wAy = np.empty(m)
@@ -234,22 +262,34 @@ def _kernel(poses, commands, radii, v_max, w_max, horizon, walls, margin, tol, m
         wil2[k] = 1.0 / len2 if len2 > 0.0 else 0.0
         wsize[k] = max(max(abs(walls[k, 0, 0]), abs(walls[k, 0, 1])),
                        max(abs(walls[k, 1, 0]), abs(walls[k, 1, 1])))
+    cphis = np.empty(n)
+    sphis = np.empty(n)
+    sizes = np.empty(n)
+    for i in range(n):
+        cphis[i] = math.cos(poses[i, 2])
+        sphis[i] = math.sin(poses[i, 2])
+        sizes[i] = max(abs(poses[i, 0]), abs(poses[i, 1]))
     cap = n + m
     start = np.empty(cap)
     kind = np.empty(cap, dtype=np.intp)   # j >= 0: robot j; -1 - k: wall k
+    order = np.empty(cap, dtype=np.intp)
+    cand = np.empty((cap, 5))             # per candidate: the march's inputs
     for i in range(n):
         xi = poses[i, 0]
         yi = poses[i, 1]
         phi = poses[i, 2]
-        cphi = math.cos(phi)
-        sphi = math.sin(phi)
+        cphi = cphis[i]
+        sphi = sphis[i]
         v = commands[i, 0]
         w = commands[i, 1]
         sp = abs(v)
         kap = abs(v * w)
-        size_i = max(abs(xi), abs(yi))
+        size_i = sizes[i]
+        Rj = v / w
+        use_circle = abs(Rj) <= _MAX_CIRCLE
         c = 0
-        # robot candidates: the disc bound T0 = (d0 - rho) / (|v| + v_max) below L
+        # robot candidates: the disc bound T0 = (d0 - rho) / (|v| + v_max) below L; start
+        # at the larger of T0 and the circle bound (safetime._certified_robots)
         if everyone:
             lo, hi = 0, n
         else:
@@ -264,9 +304,30 @@ def _kernel(poses, commands, radii, v_max, w_max, horizon, walls, margin, tol, m
             d0 = math.sqrt(dx * dx + dy * dy)
             if not d0 - rho < (sp + v_max) * horizon:
                 continue
+            rho += _ABS_SLACK + _REL_SLACK * max(size_i, sizes[j])
+            t0 = (d0 - rho) / (sp + v_max)
+            cj = cphis[j]
+            sj = sphis[j]
+            ux = cj * dx + sj * dy
+            uy = -sj * dx + cj * dy
+            psi = phi - poses[j, 2]
+            cpsi = math.cos(psi)
+            spsi = math.sin(psi)
+            if use_circle:
+                cx = ux - Rj * spsi
+                cy = uy + Rj * cpsi
+                tcirc = (math.sqrt(cx * cx + cy * cy) - abs(Rj) - rho) / v_max
+            else:
+                tcirc = 0.0
             kind[c] = j
+            start[c] = min(max(max(t0, tcirc), 0.0), horizon)
+            cand[c, 0] = ux
+            cand[c, 1] = uy
+            cand[c, 2] = cpsi
+            cand[c, 3] = spsi
+            cand[c, 4] = rho
             c += 1
-        # wall candidates: within reach of the path, and of its circle
+        # wall candidates: within reach of the path, and of its circle (safetime._certified_walls)
         circ = abs(w) > 0.0 and sp <= _MAX_CIRCLE * abs(w)
         R = v / w if circ else 0.0
         aR = abs(R)
@@ -277,7 +338,8 @@ def _kernel(poses, commands, radii, v_max, w_max, horizon, walls, margin, tol, m
             tt = min(max((rx * wDx[k] + ry * wDy[k]) * wil2[k], 0.0), 1.0)
             qx = rx - tt * wDx[k]
             qy = ry - tt * wDy[k]
-            gap0 = math.sqrt(qx * qx + qy * qy) - clear0
+            d0 = math.sqrt(qx * qx + qy * qy)
+            gap0 = d0 - clear0
             if not (gap0 < sp * horizon or gap0 <= 0.0):
                 continue
             if circ:
@@ -293,70 +355,43 @@ def _kernel(poses, commands, radii, v_max, w_max, horizon, walls, margin, tol, m
                 big = 1e-9 + 2e-12 * (size_i + wsize[k] + aR)
                 if max(dmin - aR, aR - dmax) > clear0 + big:
                     continue
+            clear = clear0 + (_ABS_SLACK + _REL_SLACK * max(size_i, wsize[k]))
             kind[c] = -1 - k
+            start[c] = min(max((d0 - clear) / sp, 0.0), horizon)
+            cand[c, 0] = rx
+            cand[c, 1] = ry
+            cand[c, 4] = clear
             c += 1
         n_pairs += c
-        # certified starts, then the pairs in that order
+        # the candidates by certified start (insertion sort, stable: few per robot)
         for q in range(c):
-            j = kind[q]
-            if j >= 0:
-                dx = xi - poses[j, 0]
-                dy = yi - poses[j, 1]
-                rho = (radii[i] + radii[j] + margin
-                       + (_ABS_SLACK + _REL_SLACK * max(size_i, max(abs(poses[j, 0]), abs(poses[j, 1])))))
-                d0 = math.sqrt(dx * dx + dy * dy)
-                t0 = (d0 - rho) / (sp + v_max)
-                cj = math.cos(poses[j, 2])
-                sj = math.sin(poses[j, 2])
-                ux = cj * dx + sj * dy
-                uy = -sj * dx + cj * dy
-                psi = phi - poses[j, 2]
-                Rj = v / w
-                if abs(Rj) <= _MAX_CIRCLE:
-                    cx = ux - Rj * math.sin(psi)
-                    cy = uy + Rj * math.cos(psi)
-                    tcirc = (math.sqrt(cx * cx + cy * cy) - abs(Rj) - rho) / v_max
-                else:
-                    tcirc = 0.0
-                start[q] = min(max(max(t0, tcirc), 0.0), horizon)
-            else:
-                k = -1 - j
-                rx = xi - wAx[k]
-                ry = yi - wAy[k]
-                tt = min(max((rx * wDx[k] + ry * wDy[k]) * wil2[k], 0.0), 1.0)
-                qx = rx - tt * wDx[k]
-                qy = ry - tt * wDy[k]
-                clear = clear0 + (_ABS_SLACK + _REL_SLACK * max(size_i, wsize[k]))
-                start[q] = min(max((math.sqrt(qx * qx + qy * qy) - clear) / sp, 0.0), horizon)
-        order = np.argsort(start[:c], kind="mergesort")
+            order[q] = q
+            r = q
+            while r > 0 and start[order[r - 1]] > start[q]:
+                order[r] = order[r - 1]
+                r -= 1
+            order[r] = q
         best = horizon
         robot_best = math.inf
         wall_best = math.inf
         lim = -1
         lim_wall = -1
-        for q in order:
+        for r in range(c):
+            q = order[r]
             mu0 = start[q]
-            if not mu0 < best:
-                break  # sorted: no later pair can lower the minimum of Eq 48
+            if mu0 > best or mu0 >= horizon:
+                break  # sorted: no later pair can lower (or tie) the minimum of Eq 48
             j = kind[q]
             if j >= 0:
-                dx = xi - poses[j, 0]
-                dy = yi - poses[j, 1]
-                cj = math.cos(poses[j, 2])
-                sj = math.sin(poses[j, 2])
-                psi = phi - poses[j, 2]
-                rho = (radii[i] + radii[j] + margin
-                       + (_ABS_SLACK + _REL_SLACK * max(size_i, max(abs(poses[j, 0]), abs(poses[j, 1])))))
-                val, it = _robot_pair(cj * dx + sj * dy, -sj * dx + cj * dy, math.cos(psi),
-                                      math.sin(psi), v, w, rho, sp, kap, 1.0 / (sp + v_max),
-                                      mu0, best, v_max, w_max, horizon, t_star, tol, max_iter)
+                val, it = _robot_pair(cand[q, 0], cand[q, 1], cand[q, 2], cand[q, 3], v, w,
+                                      cand[q, 4], sp, kap, 1.0 / (sp + v_max), mu0, best, v_max,
+                                      w_max, horizon, t_star, tol, max_iter)
                 if val < robot_best or (val == robot_best and j < lim):
                     robot_best = val
                     lim = j
             else:
                 k = -1 - j
-                clear = clear0 + (_ABS_SLACK + _REL_SLACK * max(size_i, wsize[k]))
-                val, it = _wall_pair(xi - wAx[k], yi - wAy[k], cphi, sphi, v, 0.5 * w, clear,
+                val, it = _wall_pair(cand[q, 0], cand[q, 1], cphi, sphi, v, 0.5 * w, cand[q, 4],
                                      sp, kap, wDx[k], wDy[k], wil2[k], mu0, best, horizon, tol,
                                      max_iter)
                 if val < wall_best or (val == wall_best and k < lim_wall):

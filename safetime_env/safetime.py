@@ -27,6 +27,7 @@ Public API
                                       wall, the limiting set's size: Figures 15/16)
 ``SafeTimeReport``                    frozen dataclass, see its docstring
 ``TOL``, ``MAX_ITER``                 default stopping tolerance (m) and iteration budget
+``BACKENDS``, ``default_backend()``   the kernel's implementations and the default one
 ====================================  =========================================================
 
 Arguments (keyword-only after ``commands``)
@@ -47,6 +48,10 @@ argument        shape / type                meaning
 ``method``      ``"certified"``/``"thesis"``  this module's kernel, or Def 17 as printed (baseline)
 ``tol``         float > 0                   stop a pair when ``f < tol`` (m), default ``TOL``
 ``max_iter``    int >= 1                    iteration budget per pair, default ``MAX_ITER``
+``backend``     ``None``/``"numba"``/       the certified kernel's implementation: compiled
+                ``"numpy"``                 (numba, the ``fast`` extra) or NumPy; ``None``:
+                                            :func:`default_backend` (numba if it imports).
+                                            Same function: they agree to ~1e-15 s
 ==============  ==========================  ===================================================
 
 Bad input raises ``ValueError`` naming the argument.
@@ -100,8 +105,10 @@ never late. Rounding is absorbed by raising every clearance by ``1e-12 m`` plus
 ``1e-14 x`` the coordinates' size. Walls use the same scheme with the exact
 point-to-segment distance (the segment is static: speed ``|v_i|``). Pairs run vectorized
 in lock-step over flat arrays, finished pairs are compacted away, and a pair whose
-certified ``mu`` is not below robot i's best finished value is dropped (it cannot lower
-the minimum of Eq 48). A pair's result does not depend on the other pairs in the call.
+certified ``mu`` exceeds robot i's best finished value is dropped (it cannot lower the
+minimum of Eq 48; ties finish, so the limiter is the smallest index attaining it). A pair's result does not depend on the other pairs in the call.
+The compiled backend (``backend="numba"``, :mod:`safetime_env._safetime_jit`) runs the
+same pairs, each robot's in the order of their certified starts, one at a time.
 
 method="thesis" (baseline for ablations; unsound)
 =================================================
@@ -121,7 +128,7 @@ reachable points such as the quarter-turn point ``(1, alpha)`` (E1); ``J`` is no
 in mu, so an Armijo step can jump over the first entry into a later region with lower J
 (E2); robots have no size (E3); walls are ignored (E4).
 
-Version history: v0 (initial).
+Version history: v0 (initial); v1: the compiled backend (numba), ``backend=``.
 """
 
 from __future__ import annotations
@@ -408,8 +415,10 @@ def _march(S, rows, evaluate, tol, horizon, max_iter, val, best):
     each pair's ``mu`` the certified gap ``F`` (a lower bound of ``f``) and a certified step
     (``f > 0`` on ``[mu, mu + step)`` wherever ``F > 0``). A pair finishes when ``F < tol``
     (value: ``mu + step``, still certified), when ``mu`` reaches the horizon, or when its
-    ``mu`` is not below its robot's best finished value (dropped: it cannot lower the
-    minimum of Eq 48; its ``val`` stays ``inf``). Finished pairs are compacted away.
+    ``mu`` exceeds its robot's best finished value (dropped: it cannot lower the minimum of
+    Eq 48; its ``val`` stays ``inf``; a pair that ties the minimum finishes, so the limiter,
+    the smallest index attaining it, does not depend on the schedule). Finished pairs are
+    compacted away.
     Returns the number of iterations.
     """
     MU, OWN, PID = rows
@@ -424,7 +433,7 @@ def _march(S, rows, evaluate, tol, horizon, max_iter, val, best):
             val[S[PID, done].astype(np.intp)] = new_mu[done]
             np.minimum.at(best, own[done], new_mu[done])
         S[MU] = new_mu
-        alive = ~done & (new_mu < best[own])
+        alive = ~done & (new_mu <= best[own])  # <=: ties finish (limiter rule)
         if np.count_nonzero(alive) < alive.size:
             S = S[:, alive]
     if S.shape[1]:  # budget exhausted: the last certified mu is a lower bound
@@ -833,8 +842,8 @@ def default_backend() -> str:
 
 #: Above this many robots the compiled kernel takes its candidate neighbours from a
 #: cKDTree (Def 12, grown by the radii); below, it tests all pairs (cheaper, same pairs).
-_JIT_BRUTE_N = 128
-_ALL_PAIRS = (np.full(1, -1, dtype=np.intp), np.zeros(0, dtype=np.intp))  # "test every pair"
+_JIT_BRUTE_N = 64
+_ALL_PAIRS = np.full((1, 2), -1, dtype=np.intp)  # the kernel's flag for "test every pair"
 
 
 def _certified_jit(poses, commands, radii, v_max, w_max, horizon, walls, margin, tol, max_iter,
@@ -842,19 +851,15 @@ def _certified_jit(poses, commands, radii, v_max, w_max, horizon, walls, margin,
     jit = _jit_module()
     n = poses.shape[0]
     if n <= _JIT_BRUTE_N:
-        start, other = _ALL_PAIRS
+        pairs = _ALL_PAIRS
     else:
         reach = (np.abs(commands[:, 0]).max() + v_max) * horizon + 2.0 * radii.max() + margin
-        pairs = cKDTree(poses[:, :2]).query_pairs(reach, output_type="ndarray")
-        I = np.concatenate((pairs[:, 0], pairs[:, 1])).astype(np.intp)
-        J = np.concatenate((pairs[:, 1], pairs[:, 0])).astype(np.intp)
-        order = np.argsort(I, kind="stable")
-        other = J[order]
-        start = np.zeros(n + 1, dtype=np.intp)
-        np.cumsum(np.bincount(I, minlength=n), out=start[1:])
+        pairs = cKDTree(poses[:, :2]).query_pairs(reach, output_type="ndarray").astype(np.intp, copy=False)
+        if pairs.shape[0] == 0:
+            pairs = np.zeros((0, 2), dtype=np.intp)
     times, limiter, wall, axes, n_pairs, n_iter = jit._kernel(
         poses, commands, radii, v_max, w_max, horizon, walls.reshape(-1, 2, 2), margin, tol,
-        max_iter, T_STAR, start, other)
+        max_iter, T_STAR, pairs)
     if not detailed:
         return times
     disc = np.where(limiter >= 0, v_max * times, np.nan)

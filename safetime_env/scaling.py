@@ -24,7 +24,7 @@ import time
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .safetime import safe_times
+from .safetime import BACKENDS, default_backend, safe_times
 
 __all__ = ["V_MAX", "W_MAX", "HORIZON", "RADIUS", "DENSITY", "random_scene", "run_case", "run_scaling",
            "format_scaling_table", "plot_scaling"]
@@ -65,13 +65,19 @@ def _time_call(fn, reps: int) -> float:
 
 
 def run_case(rng, n: int, side: float, scenes: int, reps: int, thesis: bool) -> dict:
-    """Median times (s) of both methods and the unsafe fractions over ``scenes`` scenes."""
+    """Median times (s) of the certified kernel (each available backend) and of the thesis
+    method, and the unsafe fractions, over ``scenes`` scenes."""
     kw = dict(v_max=V_MAX, w_max=W_MAX, horizon=HORIZON)
-    t_cert, t_th, unsafe, unsafe0 = [], [], [], []
+    backends = [b for b in BACKENDS if b == "numpy" or default_backend() == b]
+    t_cert = {b: [] for b in backends}
+    t_th, unsafe, unsafe0 = [], [], []
     for _ in range(scenes):
         poses, commands = random_scene(rng, n, side)
         cert = safe_times(poses, commands, radius=RADIUS, **kw)
-        t_cert.append(_time_call(lambda: safe_times(poses, commands, radius=RADIUS, **kw), reps))
+        for b in backends:
+            safe_times(poses, commands, radius=RADIUS, backend=b, **kw)  # warm (compiles once)
+            t_cert[b].append(_time_call(lambda: safe_times(poses, commands, radius=RADIUS, backend=b, **kw),
+                                        reps))
         if thesis:
             th = safe_times(poses, commands, radius=RADIUS, method="thesis", **kw)
             cert0 = safe_times(poses, commands, radius=0.0, **kw)
@@ -79,7 +85,9 @@ def run_case(rng, n: int, side: float, scenes: int, reps: int, thesis: bool) -> 
                                    max(1, reps // 4)))
             unsafe.append(np.mean(th > cert + 1e-9))
             unsafe0.append(np.mean(th > cert0 + 1e-9))
-    row = {"n": n, "side": side, "cert": float(np.median(t_cert))}
+    row = {"n": n, "side": side, "backend": default_backend(),
+           "cert": float(np.median(t_cert[default_backend()])),
+           "cert_numpy": float(np.median(t_cert["numpy"]))}
     if thesis:
         row.update(thesis=float(np.median(t_th)), unsafe=float(np.mean(unsafe)), unsafe0=float(np.mean(unsafe0)))
     return row
@@ -104,18 +112,23 @@ def run_scaling(quick: bool = False, max_n: int = 10_000, seed: int = 0) -> list
 
 
 def format_scaling_table(rows: list[dict]) -> str:
-    lines = ["| N | scene | certified ms | thesis ms | thesis / certified | unsafe | unsafe (r = 0) |",
-             "|---|---|---|---|---|---|---|"]
+    backend = rows[0]["backend"] if rows else "numpy"
+    lines = [f"| N | scene | certified ms ({backend}) | certified ms (NumPy) | thesis ms | thesis / certified "
+             f"| thesis / certified NumPy | unsafe | unsafe (r = 0) |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
+        head = f"| {r['n']} | {r['label']} | {r['cert'] * 1e3:.3f} | {r['cert_numpy'] * 1e3:.3f} |"
         if "thesis" in r:
-            lines.append(f"| {r['n']} | {r['label']} | {r['cert'] * 1e3:.3f} | {r['thesis'] * 1e3:.2f} | "
-                         f"{r['thesis'] / r['cert']:.1f} | {r['unsafe']:.1%} | {r['unsafe0']:.1%} |")
+            lines.append(f"{head} {r['thesis'] * 1e3:.2f} | {r['thesis'] / r['cert']:.1f} | "
+                         f"{r['thesis'] / r['cert_numpy']:.1f} | {r['unsafe']:.1%} | {r['unsafe0']:.1%} |")
         else:
-            lines.append(f"| {r['n']} | {r['label']} | {r['cert'] * 1e3:.3f} | skipped | | | |")
+            lines.append(f"{head} skipped | | | | |")
     by_n = {r["n"]: r for r in rows if "Fig13" not in r["label"]}
     if 100 in by_n and 1000 in by_n:
-        lines.append(f"\nt(1000) / t(100) = {by_n[1000]['cert'] / by_n[100]['cert']:.2f} (linear scaling: 10)")
-    lines.append("unsafe = fraction of robots whose thesis safe time is later than the certified one")
+        lines.append(f"\nt(1000) / t(100) = {by_n[1000]['cert'] / by_n[100]['cert']:.2f} ({backend}), "
+                     f"{by_n[1000]['cert_numpy'] / by_n[100]['cert_numpy']:.2f} (NumPy); linear scaling: 10")
+    lines.append("unsafe = fraction of robots whose thesis safe time is later than the certified one; "
+                 "the thesis method is NumPy-vectorized (lock-step pairs, batched Armijo trials)")
     return "\n".join(lines)
 
 
@@ -130,7 +143,9 @@ def plot_scaling(rows: list[dict], path) -> str:
     for ax, subset, title in ((axes[0], fig13, "Figure 13 sweep (fixed box)"),
                               (axes[1], rows, "all cases (fixed density above N = 86)")):
         n = [r["n"] for r in subset]
-        ax.plot(n, [r["cert"] * 1e3 for r in subset], "o-", label="certified kernel")
+        ax.plot(n, [r["cert"] * 1e3 for r in subset], "o-", label=f"certified kernel ({subset[0]['backend']})")
+        if subset[0]["backend"] != "numpy":
+            ax.plot(n, [r["cert_numpy"] * 1e3 for r in subset], "^-", label="certified kernel (NumPy)")
         th = [(r["n"], r["thesis"] * 1e3) for r in subset if "thesis" in r]
         if th:
             ax.plot(*zip(*th), "s--", label="thesis method (Def 17)")

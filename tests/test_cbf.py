@@ -314,6 +314,22 @@ def test_active_set_agrees_with_osqp():
     assert compared > 500 and close >= 0.95 * compared and osqp_failed <= 0.05 * robots
 
 
+def test_compiled_active_set_equals_numpy_bit_for_bit(monkeypatch):
+    """The numba solver (wrappers/_cbf_jit.py) and the NumPy one pick the same candidate:
+    identical filtered commands on crowded states (many active rows), some via vertices."""
+    assert cbf._compiled_active_set() is not None  # make test installs numba (the fast extra)
+    states, walls = _crowd_states(2, steps=80)
+    compiled = [barrier_filter(p, nom, radii=R, walls=walls, v_max=V, w_max=W, dt=DT) for p, nom in states]
+    monkeypatch.setattr(cbf, "_JIT_ACTIVE_SET", False)  # force the NumPy solver
+    active = 0
+    for (p, nom), (out_c, rep_c) in zip(states, compiled):
+        out_n, rep_n = barrier_filter(p, nom, radii=R, walls=walls, v_max=V, w_max=W, dt=DT)
+        assert np.array_equal(out_c, out_n)
+        assert np.array_equal(rep_c.failed, rep_n.failed) and np.array_equal(rep_c.active, rep_n.active)
+        active += int(rep_n.active.sum())
+    assert active > 300
+
+
 def _reference(poses, nominal, walls, params):
     """Per-robot loops, rows written out from the docstring, solved by qpsolvers/OSQP."""
     n = len(poses)

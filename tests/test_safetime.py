@@ -33,6 +33,16 @@ UNIT = VM / WM
 ROOT = Path(__file__).resolve().parents[1]
 
 
+
+
+@pytest.fixture(autouse=True, params=kernel.BACKENDS)
+def backend(request, monkeypatch):
+    """Every test here runs on both implementations of the certified kernel (numba is
+    installed by ``make test``; without it the "numba" runs fail, they are not skipped)."""
+    monkeypatch.setattr(kernel, "_DEFAULT_BACKEND", request.param)
+    return request.param
+
+
 # ----------------------------------------------------------------------------- references
 
 

@@ -481,8 +481,26 @@ def _vertices(a, b, x0, viol, an2):
     return out, found
 
 
-def _solve_active_set(rows, rhs, row_owner, robots, x0, n):
+def _compiled_active_set():
+    """``_cbf_jit.active_set`` if numba imports (the ``fast`` extra), else ``None``."""
+    global _JIT_ACTIVE_SET
+    if _JIT_ACTIVE_SET is None:
+        try:
+            from ._cbf_jit import active_set
+        except ImportError:
+            active_set = False
+        _JIT_ACTIVE_SET = active_set
+    return _JIT_ACTIVE_SET or None
+
+
+_JIT_ACTIVE_SET = None
+
+
+def _solve_active_set(rows, rhs, row_owner, robots, x0, n, compiled=True):
     a, b, counts = _padded(rows, rhs, row_owner, robots, n)
+    jit = _compiled_active_set() if compiled else None
+    if jit is not None:
+        return jit(a, b, np.ascontiguousarray(x0), counts, _TOL)
     x = np.zeros((len(robots), 2))
     ok = np.zeros(len(robots), bool)
     # Chunks of similar size keep the (S, candidates) arrays small.

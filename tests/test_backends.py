@@ -1,0 +1,116 @@
+"""The two implementations of the certified safe-time kernel agree (safetime.py, NumPy
+lock-step; _safetime_jit.py, numba per robot), and the backend choice is validated.
+
+Soundness and tightness of each backend are tested against brute force and the oracle in
+test_safetime.py and test_safety_oracle.py, which run on both; this file checks that
+they compute the same function, on scenes that exercise every branch.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from safetime_env import safetime as kernel
+from safetime_env.safetime import safe_times, safe_times_detailed
+
+VM, WM, H = 0.254, 2.0 * np.pi, 2.0
+KW = dict(v_max=VM, w_max=WM, horizon=H)
+
+
+def _scene(rng, n, side, n_walls):
+    poses = np.c_[rng.uniform(0, side, (n, 2)), rng.uniform(-np.pi, np.pi, n)]
+    cmds = np.c_[rng.uniform(-VM, VM, n), rng.uniform(-WM, WM, n)]
+    kind = rng.random(n)
+    cmds[kind < 0.1, 0] = 0.0       # stationary
+    cmds[(kind >= 0.1) & (kind < 0.2), 1] = 0.0  # straight lines
+    cmds[(kind >= 0.2) & (kind < 0.25)] *= 3.0  # beyond the limits (sent as they are)
+    walls = rng.uniform(-0.5, side + 0.5, (n_walls, 2, 2))
+    if n_walls:
+        walls[0, 1] = walls[0, 0]   # a degenerate (point) segment
+    radii = rng.uniform(0.0, 0.08, n)
+    return poses, cmds, radii, walls
+
+
+def _compare(poses, cmds, radii, walls, margin=0.0, max_iter=kernel.MAX_ITER):
+    kw = dict(radius=radii, walls=walls, margin=margin, max_iter=max_iter, **KW)
+    a = safe_times_detailed(poses, cmds, backend="numpy", **kw)
+    b = safe_times_detailed(poses, cmds, backend="numba", **kw)
+    np.testing.assert_allclose(b.times, a.times, rtol=0, atol=1e-12)
+    assert np.array_equal(a.limiter, b.limiter) and np.array_equal(a.wall, b.wall)
+    np.testing.assert_allclose(b.limiter_axes, a.limiter_axes, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(b.limiter_disc, a.limiter_disc, rtol=1e-12, atol=1e-15)
+    assert a.n_pairs == b.n_pairs
+    return a
+
+
+@pytest.mark.parametrize("n,side,n_walls", [(0, 1.0, 3), (1, 1.0, 4), (2, 0.3, 2), (4, 1.0, 8),
+                                            (20, 2.0, 6), (86, 6.56, 4), (300, 12.0, 10)])
+def test_backends_compute_the_same_safe_times(n, side, n_walls):
+    rng = np.random.default_rng(n)
+    limited = 0
+    for _ in range(8):
+        poses, cmds, radii, walls = _scene(rng, n, side, n_walls)
+        for margin in (0.0, 0.02):
+            rep = _compare(poses, cmds, radii, walls, margin)
+            limited += int((rep.limiter != -1).sum())
+    assert n < 2 or limited > 0  # the scenes do bind
+
+
+def test_backends_agree_on_edge_cases():
+    # touching and coincident robots, v = 0, omega = 0 exactly, robot on a wall, max_iter = 1
+    poses = np.array([[0.0, 0.0, 0.0], [0.1, 0.0, np.pi], [0.1, 0.0, 1.0], [1.0, 1.0, 0.5],
+                      [1.0, 1.3, -2.0], [2.0, 0.0, 0.0]])
+    cmds = np.array([[0.2, 0.0], [0.0, 0.0], [0.2, 6.0], [0.25, 0.0], [-0.2, -3.0], [0.0, 0.0]])
+    walls = np.array([[[2.0, -1.0], [2.0, 1.0]], [[-1.0, -1.0], [3.0, -1.0]], [[0.5, 0.5], [0.5, 0.5]]])
+    for radii in (0.0, 0.05):
+        for max_iter in (1, 2, kernel.MAX_ITER):
+            r = np.full(len(poses), radii)
+            a = safe_times_detailed(poses, cmds, radius=r, walls=walls, max_iter=max_iter, backend="numpy", **KW)
+            b = safe_times_detailed(poses, cmds, radius=r, walls=walls, max_iter=max_iter, backend="numba", **KW)
+            np.testing.assert_allclose(b.times, a.times, rtol=0, atol=1e-12)
+    assert b.times[1] == 0.0 and b.times[2] == 0.0  # coincident robots 1 and 2
+
+
+def test_compiled_tree_path_equals_all_pairs(monkeypatch):
+    """Above _JIT_BRUTE_N robots the compiled kernel takes neighbours from a cKDTree; the
+    pairs, hence the times, are the same as testing all pairs."""
+    rng = np.random.default_rng(7)
+    poses, cmds, radii, walls = _scene(rng, 90, 6.0, 5)
+    kw = dict(radius=radii, walls=walls, backend="numba", **KW)
+    brute = safe_times_detailed(poses, cmds, **kw)
+    monkeypatch.setattr(kernel, "_JIT_BRUTE_N", 0)
+    tree = safe_times_detailed(poses, cmds, **kw)
+    assert np.array_equal(brute.times, tree.times) and np.array_equal(brute.limiter, tree.limiter)
+    assert brute.n_pairs == tree.n_pairs
+
+
+def test_default_backend_is_numba_when_installed_and_numpy_without(monkeypatch):
+    assert kernel.default_backend() == "numba"  # make test installs the fast extra
+
+    def missing():
+        raise ImportError("No module named 'numba'")
+
+    monkeypatch.setattr(kernel, "_jit_module", missing)
+    monkeypatch.setattr(kernel, "_DEFAULT_BACKEND", None)
+    assert kernel.default_backend() == "numpy"
+    poses, cmds = np.array([[0.0, 0.0, 0.0], [0.5, 0.0, np.pi]]), np.array([[0.2, 0.0], [0.2, 0.0]])
+    t = safe_times(poses, cmds, radius=0.05, **KW)  # still works, on NumPy
+    assert 0.0 < t[0] < H
+    with pytest.raises(ValueError, match="numba"):
+        safe_times(poses, cmds, radius=0.05, backend="numba", **KW)
+
+
+@pytest.mark.parametrize("backend", ["fortran", 1, ""])
+def test_unknown_backend_is_an_error(backend):
+    with pytest.raises(ValueError, match="backend"):
+        safe_times(np.zeros((1, 3)), np.zeros((1, 2)), radius=0.05, backend=backend, **KW)
+
+
+def test_shield_fast_path_equals_the_public_call():
+    """The shield's unchecked entry point (_safe_times_trusted) returns the public result."""
+    rng = np.random.default_rng(3)
+    poses, cmds, radii, walls = _scene(rng, 12, 2.0, 4)
+    pub = safe_times_detailed(poses, cmds, radius=radii, walls=walls, margin=0.01, **KW)
+    fast = kernel._safe_times_trusted(poses, cmds, radii, VM, WM, H, walls, 0.01)
+    assert np.array_equal(pub.times, fast.times) and np.array_equal(pub.limiter, fast.limiter)
