@@ -10,6 +10,12 @@ at N = 20, next to the Robotarium simulator (robotarium-python-simulator from Py
 unicycle position controller + unicycle barrier certificates with boundary, the field's
 usual unicycle testbed simulator) at N = 20, measured in the same run.
 
+Two overheads are printed: end to end (bare steps/s over shielded steps/s; the shielded
+robots also keep moving through outages, which costs the simulator a little) and the
+wrapper's own time (outside the inner env's step(), over the time inside it, same run).
+The safe-time kernel and the barrier QP run compiled when numba (the ``fast`` extra) is
+installed; the table's header names the backend.
+
 Targets (issue 4): the shield adds at most 30 % to a step at N = 4; patrol + CBF at N = 20
 reaches at least 700 steps/s here, i.e. 3x the Robotarium simulator.
 """
@@ -25,6 +31,7 @@ import numpy as np
 
 from safetime_env import patrol_v0
 from safetime_env.agents import PatrolController
+from safetime_env.safetime import default_backend
 from safetime_env.wrappers import SafeTimeShield
 
 
@@ -40,9 +47,21 @@ def _rate(step, steps: int, repeats: int) -> float:
 
 
 def env_rate(scenario: str, n: int, *, shield: str | None, filter: str | None, steps: int, repeats: int,
-             policy: str = "random") -> float:
+             policy: str = "random") -> tuple[float, float]:
+    """(steps/s, share of the step spent in the wrapper itself): the second is the time
+    outside the wrapped env's own step() over the time inside it (0 without a shield)."""
     env = patrol_v0.parallel_env(scenario=scenario, n_robots=n, max_cycles=10**9)
+    inner_step = env.step
+    inner = [0.0]
+
+    def timed_step(actions):
+        t = time.perf_counter()
+        out = inner_step(actions)
+        inner[0] += time.perf_counter() - t
+        return out
+
     if shield is not None:
+        env.step = timed_step  # instance attribute: the wrapper calls it
         env = SafeTimeShield(env, fallback=shield, filter=filter)
     obs, _ = env.reset(seed=0)
     rng = np.random.default_rng(0)
@@ -50,8 +69,11 @@ def env_rate(scenario: str, n: int, *, shield: str | None, filter: str | None, s
     controller = PatrolController() if policy == "patrol" else None
     base = env.unwrapped
     state = {"k": 0, "obs": obs}
+    own = []
 
     def run(k):
+        inner[0] = 0.0
+        t = time.perf_counter()
         for _ in range(k):
             if controller is not None:
                 actions = controller.act(state["obs"], base.host_view())
@@ -59,8 +81,11 @@ def env_rate(scenario: str, n: int, *, shield: str | None, filter: str | None, s
                 actions = pool[state["k"] % 64]
             state["obs"], *_ = env.step(actions)
             state["k"] += 1
+        if shield is not None and controller is None:
+            own.append((time.perf_counter() - t - inner[0]) / inner[0])
 
-    return _rate(run, steps, repeats)
+    rate = _rate(run, steps, repeats)
+    return rate, (statistics.median(own) if own else 0.0)
 
 
 def controller_ms(n: int, steps: int, repeats: int) -> float:
@@ -108,19 +133,26 @@ def main(argv=None) -> list[dict]:
     rows = []
     for scenario, n in (("corridor", 4), ("arena", 20), ("arena", 100)):
         k = steps if n <= 20 else max(steps // 4, 10)
-        bare = env_rate(scenario, n, shield=None, filter=None, steps=k, repeats=repeats)
-        shielded = env_rate(scenario, n, shield="safe_time", filter=None, steps=k, repeats=repeats)
-        filtered = env_rate(scenario, n, shield="safe_time", filter="cbf", steps=k, repeats=repeats)
+        bare, _ = env_rate(scenario, n, shield=None, filter=None, steps=k, repeats=repeats)
+        shielded, own = env_rate(scenario, n, shield="safe_time", filter=None, steps=k, repeats=repeats)
+        filtered, own_cbf = env_rate(scenario, n, shield="safe_time", filter="cbf", steps=k, repeats=repeats)
         rows.append({"case": f"{scenario} N={n}", "bare": bare, "shield": shielded, "shield+cbf": filtered,
-                     "shield overhead": bare / shielded - 1.0, "shield+cbf overhead": bare / filtered - 1.0})
-    print("env steps/s with random actions (median of repeats)")
-    print("| case | bare env | + shield | + shield + CBF | shield adds | shield + CBF adds |")
-    print("|---|---|---|---|---|---|")
+                     "shield overhead": bare / shielded - 1.0, "shield+cbf overhead": bare / filtered - 1.0,
+                     "shield own": own, "shield+cbf own": own_cbf})
+    print(f"env steps/s with random actions (median of {repeats} runs of {steps} steps; "
+          f"safe-time kernel backend: {default_backend()})")
+    print("| case | bare env | + shield | + shield + CBF | shield adds | shield + CBF adds "
+          "| shield's own time / inner step | shield + CBF own time / inner step |")
+    print("|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['case']} | {r['bare']:.0f} | {r['shield']:.0f} | {r['shield+cbf']:.0f} | "
-              f"{100 * r['shield overhead']:.0f} % | {100 * r['shield+cbf overhead']:.0f} % |")
+              f"{100 * r['shield overhead']:.0f} % | {100 * r['shield+cbf overhead']:.0f} % | "
+              f"{100 * r['shield own']:.0f} % | {100 * r['shield+cbf own']:.0f} % |")
+    print("shield adds = bare steps/s over shielded steps/s - 1 (end to end: shielded robots also move "
+          "on through outages, which costs the simulator a little); own time = time in the wrapper "
+          "outside the env's step() over the time inside it")
 
-    print("\npatrol controller (nominal + barrier filter) per call")
+    print("\npatrol controller (nominal + barrier filter) per call, at the start state")
     print("| N | ms per call |")
     print("|---|---|")
     ctrl = {}
@@ -128,7 +160,8 @@ def main(argv=None) -> list[dict]:
         ctrl[n] = controller_ms(n, steps, repeats)
         print(f"| {n} | {ctrl[n]:.3f} |")
 
-    patrol20 = env_rate("arena", 20, shield="safe_time", filter=None, steps=steps, repeats=repeats, policy="patrol")
+    patrol20, _ = env_rate("arena", 20, shield="safe_time", filter=None, steps=steps, repeats=repeats,
+                           policy="patrol")
     peer = robotarium_rate(20, steps, repeats)
     print("\nfull loop at N = 20: controller with barrier certificates + simulator step")
     print("| loop | steps/s | ratio |")
@@ -139,11 +172,12 @@ def main(argv=None) -> list[dict]:
         print(f"| Robotarium simulator + unicycle barrier certificates | {peer:.0f} | 1.00x |")
 
     shield_ok = rows[0]["shield overhead"] <= 0.30
-    print(f"\ntarget: shield adds <= 30 % at N = 4: {100 * rows[0]['shield overhead']:.0f} % -> "
-          f"{'met' if shield_ok else 'NOT met'}")
+    print(f"\ntarget: shield adds <= 30 % at N = 4: {100 * rows[0]['shield overhead']:.0f} % end to end, "
+          f"{100 * rows[0]['shield own']:.0f} % own time -> {'met' if shield_ok else 'NOT met'}")
     if peer:
         print(f"target: patrol + CBF at N = 20 >= 3x Robotarium: {patrol20 / peer:.2f}x -> "
-              f"{'met' if patrol20 >= 3 * peer else 'NOT met'} ({patrol20:.0f} steps/s; >= 700 on an idle machine)")
+              f"{'met' if patrol20 >= 3 * peer else 'NOT met'}; >= 700 steps/s: {patrol20:.0f} -> "
+              f"{'met' if patrol20 >= 700 else 'NOT met'}")
     else:
         print("robotarium-python-simulator is not installed: pip install -e '.[bench]'", file=sys.stderr)
     return rows + [{"case": "patrol N=20", "steps_per_s": patrol20, "robotarium": peer}]

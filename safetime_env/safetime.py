@@ -854,7 +854,9 @@ def _certified_jit(poses, commands, radii, v_max, w_max, horizon, walls, margin,
         pairs = _ALL_PAIRS
     else:
         reach = (np.abs(commands[:, 0]).max() + v_max) * horizon + 2.0 * radii.max() + margin
-        pairs = cKDTree(poses[:, :2]).query_pairs(reach, output_type="ndarray").astype(np.intp, copy=False)
+        # sliding-midpoint tree without node compaction: cheaper to build, same (exact) pairs
+        tree = cKDTree(poses[:, :2], balanced_tree=False, compact_nodes=False)
+        pairs = tree.query_pairs(reach, output_type="ndarray").astype(np.intp, copy=False)
         if pairs.shape[0] == 0:
             pairs = np.zeros((0, 2), dtype=np.intp)
     times, limiter, wall, axes, n_pairs, n_iter = jit._kernel(

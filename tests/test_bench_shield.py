@@ -1,0 +1,34 @@
+"""Smoke test of benchmarks/bench_shield.py: its main runs end to end in quick mode and
+measures every case and the peer. It asserts the shape of the results, never a speed
+(speeds belong to the benchmark's own ratios, measured on one machine in one run)."""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_quick_main_measures_every_case_and_the_peer(capsys):
+    spec = importlib.util.spec_from_file_location("bench_shield", ROOT / "benchmarks" / "bench_shield.py")
+    bench = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = bench
+    try:
+        spec.loader.exec_module(bench)
+        rows = bench.main(["--quick"])
+    finally:
+        sys.modules.pop(spec.name, None)
+    out = capsys.readouterr().out
+    cases = [r["case"] for r in rows]
+    assert cases == ["corridor N=4", "arena N=20", "arena N=100", "patrol N=20"]
+    for r in rows[:3]:
+        for key in ("bare", "shield", "shield+cbf"):
+            assert math.isfinite(r[key]) and r[key] > 0
+        # the wrapper's own time is measured (outside the inner step) and is positive
+        assert 0 < r["shield own"] < 100 and 0 < r["shield+cbf own"] < 100
+    assert rows[3]["steps_per_s"] > 0 and rows[3]["robotarium"] > 0  # the peer is installed (bench extra)
+    assert "safe-time kernel backend: numba" in out
+    assert "target: shield adds <= 30 % at N = 4" in out and "Robotarium" in out
