@@ -829,14 +829,26 @@ def _jit_module():
 
 
 def default_backend() -> str:
-    """``"numba"`` if numba imports (the ``fast`` extra), else ``"numpy"``; decided once."""
+    """``"numba"`` if numba imports (the ``fast`` extra), else ``"numpy"``; decided once per
+    process. The environment variable ``SAFETIME_BACKEND`` (``numba`` or ``numpy``)
+    overrides it; the barrier filter's QP follows the same choice."""
     global _DEFAULT_BACKEND
     if _DEFAULT_BACKEND is None:
-        try:
-            _jit_module()
-            _DEFAULT_BACKEND = "numba"
-        except ImportError:
+        import os
+
+        wanted = os.environ.get("SAFETIME_BACKEND", "").strip().lower()
+        if wanted not in ("",) + BACKENDS:
+            raise ValueError(f"SAFETIME_BACKEND must be one of {BACKENDS} or unset, got {wanted!r}")
+        if wanted == "numpy":
             _DEFAULT_BACKEND = "numpy"
+        else:
+            try:
+                _jit_module()
+                _DEFAULT_BACKEND = "numba"
+            except ImportError as err:
+                if wanted == "numba":
+                    raise ValueError(f"SAFETIME_BACKEND=numba but numba does not import ({err})") from None
+                _DEFAULT_BACKEND = "numpy"
     return _DEFAULT_BACKEND
 
 

@@ -114,3 +114,42 @@ def test_shield_fast_path_equals_the_public_call():
     pub = safe_times_detailed(poses, cmds, radius=radii, walls=walls, margin=0.01, **KW)
     fast = kernel._safe_times_trusted(poses, cmds, radii, VM, WM, H, walls, 0.01)
     assert np.array_equal(pub.times, fast.times) and np.array_equal(pub.limiter, fast.limiter)
+
+
+@pytest.mark.parametrize("value,expected", [("numpy", "numpy"), ("NumPy ", "numpy"), ("numba", "numba"),
+                                            ("", "numba")])
+def test_environment_variable_picks_the_default(monkeypatch, value, expected):
+    monkeypatch.setenv("SAFETIME_BACKEND", value)
+    monkeypatch.setattr(kernel, "_DEFAULT_BACKEND", None)
+    assert kernel.default_backend() == expected
+
+
+def test_environment_variable_is_validated(monkeypatch):
+    monkeypatch.setenv("SAFETIME_BACKEND", "cuda")
+    monkeypatch.setattr(kernel, "_DEFAULT_BACKEND", None)
+    with pytest.raises(ValueError, match="SAFETIME_BACKEND"):
+        kernel.default_backend()
+
+
+def test_numpy_only_process_never_imports_numba():
+    """With SAFETIME_BACKEND=numpy a whole shielded, filtered episode runs without numba."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys\n"
+        "from safetime_env import patrol_v0\n"
+        "from safetime_env.agents import PatrolController\n"
+        "from safetime_env.wrappers import SafeTimeShield\n"
+        "env = SafeTimeShield(patrol_v0.parallel_env(n_robots=4, max_cycles=20), filter='cbf')\n"
+        "obs, _ = env.reset(seed=0)\n"
+        "ctrl = PatrolController()\n"
+        "while env.agents:\n"
+        "    obs, *_ = env.step(ctrl.act(obs, env.unwrapped.host_view()))\n"
+        "assert 'numba' not in sys.modules, 'numba was imported'\n"
+        "print('ok')\n"
+    )
+    env = dict(__import__("os").environ, SAFETIME_BACKEND="numpy")
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "ok"

@@ -482,18 +482,21 @@ def _vertices(a, b, x0, viol, an2):
 
 
 def _compiled_active_set():
-    """``_cbf_jit.active_set`` if numba imports (the ``fast`` extra), else ``None``."""
+    """``_cbf_jit.active_set`` when the safe-time kernel's default backend is numba (the
+    ``fast`` extra, :func:`safetime_env.safetime.default_backend`), else ``None``."""
     global _JIT_ACTIVE_SET
+    from safetime_env.safetime import default_backend
+
+    if _JIT_ACTIVE_SET is False or default_backend() != "numba":
+        return None
     if _JIT_ACTIVE_SET is None:
-        try:
-            from ._cbf_jit import active_set
-        except ImportError:
-            active_set = False
+        from ._cbf_jit import active_set
+
         _JIT_ACTIVE_SET = active_set
-    return _JIT_ACTIVE_SET or None
+    return _JIT_ACTIVE_SET
 
 
-_JIT_ACTIVE_SET = None
+_JIT_ACTIVE_SET = None  # the compiled solver once imported; False forces NumPy (tests)
 
 
 def _solve_active_set(rows, rhs, row_owner, robots, x0, n, compiled=True):
