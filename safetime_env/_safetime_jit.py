@@ -17,7 +17,8 @@ they agree and that both are never late against a brute-force oracle.
 
 Optional: numba is in the ``fast`` extra, not a core dependency. :mod:`safetime_env.
 safetime` uses this module when numba imports and falls back to NumPy otherwise. Compiled
-code is cached on disk (``cache=True``), so only the first process compiles (~10 s).
+code is cached on disk (``cache=True``), so only the first process compiles (~5 s); the
+caller passes C-contiguous float64 arrays and plain scalars, so there is one signature.
 
 Version history: v0 (initial).
 """

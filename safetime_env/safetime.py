@@ -871,9 +871,12 @@ def _certified_jit(poses, commands, radii, v_max, w_max, horizon, walls, margin,
         pairs = tree.query_pairs(reach, output_type="ndarray").astype(np.intp, copy=False)
         if pairs.shape[0] == 0:
             pairs = np.zeros((0, 2), dtype=np.intp)
+    # C-contiguous float64 and plain scalars: one compiled signature for every caller
+    c = np.ascontiguousarray
     times, limiter, wall, axes, n_pairs, n_iter = jit._kernel(
-        poses, commands, radii, v_max, w_max, horizon, walls.reshape(-1, 2, 2), margin, tol,
-        max_iter, T_STAR, pairs)
+        c(poses, dtype=float), c(commands, dtype=float), c(radii, dtype=float), float(v_max),
+        float(w_max), float(horizon), c(walls, dtype=float).reshape(-1, 2, 2), float(margin),
+        float(tol), int(max_iter), T_STAR, c(pairs, dtype=np.intp))
     if not detailed:
         return times
     disc = np.where(limiter >= 0, v_max * times, np.nan)

@@ -503,7 +503,8 @@ def _solve_active_set(rows, rhs, row_owner, robots, x0, n, compiled=True):
     a, b, counts = _padded(rows, rhs, row_owner, robots, n)
     jit = _compiled_active_set() if compiled else None
     if jit is not None:
-        return jit(a, b, np.ascontiguousarray(x0), counts, _TOL)
+        c = np.ascontiguousarray  # one compiled signature
+        return jit(c(a, dtype=float), c(b, dtype=float), c(x0, dtype=float), c(counts, dtype=np.intp), _TOL)
     x = np.zeros((len(robots), 2))
     ok = np.zeros(len(robots), bool)
     # Chunks of similar size keep the (S, candidates) arrays small.
