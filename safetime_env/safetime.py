@@ -195,7 +195,9 @@ class SafeTimeReport:
                                   method, which has no disc); NaN where ``limiter < 0``
     ``method``          str       ``"certified"`` or ``"thesis"``
     ``n_pairs``         int       robot-robot and robot-wall pairs examined
-    ``n_iterations``    int       lock-step iterations used
+    ``n_iterations``    int       the most march steps any pair took (NumPy: lock-step
+                                  iterations; numba, whose sorted schedule drops more pairs
+                                  early, may report fewer for the same times)
     ==================  ========  ==========================================================
     """
 
