@@ -98,6 +98,20 @@ def _ellipse_gap(ux, uy, a, b):
 
 
 @njit(**_JIT)
+def _advance(mu, step, F, tol, horizon, best):
+    """One certified step of a pair (safetime._march): ``(finished, value)``; the value is
+    ``mu + step`` (or the horizon) when the gap is below ``tol`` or the horizon is reached,
+    ``inf`` when the pair can no longer lower its robot's minimum (a tie still runs: the
+    limiter rule), else the new ``mu`` to continue from."""
+    new_mu = min(mu + step, horizon)
+    if F < tol or new_mu >= horizon:
+        return True, new_mu
+    if new_mu > best:
+        return True, math.inf
+    return False, new_mu
+
+
+@njit(**_JIT)
 def _robot_pair(ux0, uy0, cpsi, spsi, v, w, rho, sp, kap, ild, mu, best,
                 v_max, w_max, horizon, t_star, tol, max_iter):
     """March one robot pair from its certified start ``mu``. Returns ``(value, iters)``;
@@ -158,12 +172,9 @@ def _robot_pair(ux0, uy0, cpsi, spsi, v, w, rho, sp, kap, ild, mu, best,
             sE = max(min(_taylor_root(fE, gp - c1, kap), win), max(fE, 0.0) / (sp + lip_e))
             F = max(F, fE)
             step = max(step, sE)
-        new_mu = min(mu + step, horizon)
-        if F < tol or new_mu >= horizon:
-            return new_mu, it
-        mu = new_mu
-        if mu > best:  # cannot lower the minimum (a tie finishes: the limiter rule)
-            return math.inf, it
+        done, mu = _advance(mu, step, F, tol, horizon, best)
+        if done:
+            return mu, it
     return mu, it  # budget exhausted: the last certified mu
 
 
@@ -193,12 +204,9 @@ def _wall_pair(rx, ry, cphi, sphi, v, hw, clear, sp, kap, Dx, Dy, il2, mu, best,
         if F > 0.0:
             g1 = v * (qx * ex + qy * ey) / d
             step = max(F / sp, _taylor_root(F, g1, kap))
-        new_mu = min(mu + step, horizon)
-        if F < tol or new_mu >= horizon:
-            return new_mu, it
-        mu = new_mu
-        if mu > best:  # cannot lower the minimum (a tie finishes: the limiter rule)
-            return math.inf, it
+        done, mu = _advance(mu, step, F, tol, horizon, best)
+        if done:
+            return mu, it
     return mu, it
 
 

@@ -60,13 +60,8 @@ def active_set(a, b, x0, counts, tol):
                         best = d2
                         bx = px
                         by = py
-        if best < math.inf:
-            out[s, 0] = bx
-            out[s, 1] = by
-            found[s] = True
-            continue
-        # (2) vertices of two rows, one of them violated
-        for p in range(m):
+        # (2) if no projection is feasible: vertices of two rows, one of them violated
+        for p in range(m if best == math.inf else 0):
             ap0 = a[s, p, 0]
             ap1 = a[s, p, 1]
             bp = b[s, p]
