@@ -5,7 +5,8 @@
 Measures env steps per second (median of repeats, random actions from a seeded RNG) of
 ``patrol_v0`` bare, wrapped in ``SafeTimeShield`` (certified safe times) and with the
 barrier filter as well, for corridor N = 4 and arena N = 20 / 100; the patrol
-controller's cost per step; and the full loop "patrol controller + barrier certificates"
+controller's cost per step; the barrier filter's cost by QP solver (compiled active set,
+NumPy active set, OSQP) on the states of a patrol run; and the full loop "patrol controller + barrier certificates"
 at N = 20, next to the Robotarium simulator (robotarium-python-simulator from PyPI: its
 unicycle position controller + unicycle barrier certificates with boundary, the field's
 usual unicycle testbed simulator) at N = 20, measured in the same run.
@@ -96,6 +97,45 @@ def controller_ms(n: int, steps: int, repeats: int) -> float:
     return 1e3 / _rate(lambda k: [ctrl.commands(host) for _ in range(k)], steps, repeats)
 
 
+def filter_solver_ms(n: int, steps: int, repeats: int) -> dict[str, float]:
+    """barrier_filter ms per call on the states of a patrol run (arena, N robots), by QP
+    solver: the exact active set compiled (numba), the same in NumPy, and OSQP."""
+    import dataclasses
+
+    from safetime_env.wrappers import cbf
+
+    env = SafeTimeShield(patrol_v0.parallel_env(scenario="arena", n_robots=n, max_cycles=10**9))
+    obs, _ = env.reset(seed=0)
+    ctrl = PatrolController()
+    states = []
+    for k in range(max(steps, 40)):
+        host = env.unwrapped.host_view()
+        if k >= 20:
+            states.append((host, ctrl.nominal(host), ctrl.filter_params(host)))
+        obs, *_ = env.step(ctrl.act(obs, host))
+    out = {}
+    for name, solver, compiled in (("active set, numba", "active_set", True),
+                                   ("active set, NumPy", "active_set", False),
+                                   ("OSQP", "osqp", True)):
+        if compiled and solver == "active_set" and cbf._compiled_active_set() is None:
+            continue
+        saved = cbf._JIT_ACTIVE_SET
+        if not compiled:
+            cbf._JIT_ACTIVE_SET = False
+        try:
+            def run(k, solver=solver):
+                for i in range(k):
+                    host, nominal, params = states[i % len(states)]
+                    cbf.barrier_filter(host.poses, nominal, radii=host.radii, walls=host.walls,
+                                       v_max=host.v_max, w_max=host.w_max, dt=host.dt,
+                                       params=dataclasses.replace(params, solver=solver))
+
+            out[name] = 1e3 / _rate(run, max(steps // 4, 10), repeats)
+        finally:
+            cbf._JIT_ACTIVE_SET = saved
+    return out
+
+
 def robotarium_rate(n: int, steps: int, repeats: int) -> float | None:
     try:
         import rps.robotarium as robotarium
@@ -160,6 +200,13 @@ def main(argv=None) -> list[dict]:
         ctrl[n] = controller_ms(n, steps, repeats)
         print(f"| {n} | {ctrl[n]:.3f} |")
 
+    solvers = filter_solver_ms(20, steps, repeats)
+    print("\nbarrier filter per call on patrol states, arena N = 20, by QP solver")
+    print("| solver | ms per call | vs OSQP |")
+    print("|---|---|---|")
+    for name, ms in solvers.items():
+        print(f"| {name} | {ms:.3f} | {solvers['OSQP'] / ms:.2f}x |")
+
     patrol20, _ = env_rate("arena", 20, shield="safe_time", filter=None, steps=steps, repeats=repeats,
                            policy="patrol")
     peer = robotarium_rate(20, steps, repeats)
@@ -180,7 +227,7 @@ def main(argv=None) -> list[dict]:
               f"{'met' if patrol20 >= 700 else 'NOT met'}")
     else:
         print("robotarium-python-simulator is not installed: pip install -e '.[bench]'", file=sys.stderr)
-    return rows + [{"case": "patrol N=20", "steps_per_s": patrol20, "robotarium": peer}]
+    return rows + [{"case": "patrol N=20", "steps_per_s": patrol20, "robotarium": peer, "solvers": solvers}]
 
 
 if __name__ == "__main__":

@@ -9,7 +9,6 @@ below ``r_i`` from a wall segment) at any sub-step.
 from __future__ import annotations
 
 import dataclasses
-import time
 
 import numpy as np
 import pytest
@@ -419,27 +418,6 @@ def test_fallback_for_coincident_points():
     poses = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
     out, rep = barrier_filter(poses, np.full((2, 2), 0.1), radii=R, v_max=V, w_max=W, dt=DT)
     assert rep.failed.all() and np.all(out == 0)
-
-
-def test_timing_active_set_vs_osqp(capsys):
-    """barrier_filter cost per call (median, crowded states, process CPU time) and the
-    reason the hand-written solver exists: it is faster than OSQP on the same problems."""
-    timings = {}
-    for n, side, solvers in ((4, np.sqrt(2.0), ("active_set",)), (20, np.sqrt(10.0), cbf.SOLVERS),
-                             (100, np.sqrt(50.0), ("active_set",))):
-        states, walls = _crowd_states(5, n=n, side=side, steps=40)
-        for solver in solvers:
-            params = BarrierParams(solver=solver)
-            ts = []
-            for poses, nominal in states[10::3]:
-                t0 = time.process_time()
-                for _ in range(3):
-                    barrier_filter(poses, nominal, radii=R, walls=walls, v_max=V, w_max=W, dt=DT, params=params)
-                ts.append((time.process_time() - t0) / 3)
-            timings[(n, solver)] = 1e3 * float(np.median(ts))
-    with capsys.disabled():
-        print("\nbarrier_filter median ms/call:", {k: round(v, 3) for k, v in timings.items()})
-    assert timings[(20, "active_set")] < timings[(20, "osqp")]
 
 
 # ------------------------------------------------------------------------ bad input

@@ -116,7 +116,8 @@ strictly convex quadratic over a polygon is the projection onto one row or a ver
 (the nominal is infeasible), and one of its active rows is violated by the nominal, so it
 builds those candidates, sorts them by distance and returns the first feasible one. It was
 written by hand because it is faster and exact: at N = 20 robots in a crowded box it takes
-a fraction of OSQP's time (``tests/test_cbf.py`` measures both and cross-checks them), and
+a fraction of OSQP's time (``benchmarks/bench_shield.py`` measures both, ``tests/test_cbf.py``
+cross-checks them; compiled with numba when the ``fast`` extra is installed), and
 OSQP, iterative, fails to converge on the tiny feasible cones of robots wedged at a barrier
 (it then falls back to stop; the active set returns the true, nearly-stopped optimum).
 Robots whose nominal command satisfies every row are returned bit for bit.
