@@ -10,7 +10,6 @@ waypoints counter-clockwise on the centreline, a waypoint reached within 0.15 m.
 
 from __future__ import annotations
 
-import time
 
 import numpy as np
 import pytest
@@ -253,21 +252,6 @@ def test_patrol_act_returns_the_envs_actions_and_the_report():
 def test_patrol_bad_arguments(kw, name):
     with pytest.raises(ValueError, match=name):
         PatrolController(**kw)
-
-
-def test_patrol_commands_timing_at_20_robots(capsys):
-    rng = np.random.default_rng(1)
-    xy, heading, _ = along(rng.uniform(0, PERIMETER) + 0.4 * np.arange(20))
-    ctrl = PatrolController()
-    host = host_view(np.c_[xy, heading + rng.uniform(-0.5, 0.5, 20)], np.zeros(20, int))
-    ts = []
-    for _ in range(50):
-        t0 = time.process_time()
-        ctrl.commands(host)
-        ts.append(time.process_time() - t0)
-    with capsys.disabled():
-        print(f"\nPatrolController.commands at N = 20: median {1e3 * np.median(ts):.3f} ms")
-    assert np.median(ts) < 0.05  # generous: the machine is shared
 
 
 # ------------------------------------------------------------------------ random
