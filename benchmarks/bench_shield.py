@@ -5,8 +5,8 @@
 Measures env steps per second (median of repeats, random actions from a seeded RNG) of
 ``patrol_v0`` bare, wrapped in ``SafeTimeShield`` (certified safe times) and with the
 barrier filter as well, for corridor N = 4 and arena N = 20 / 100; the patrol
-controller's cost per step; the barrier filter's cost by QP solver (compiled active set,
-NumPy active set, OSQP) on the states of a patrol run; and the full loop "patrol controller + barrier certificates"
+controller's cost per step; the barrier filter's cost on the states of a patrol run,
+compiled (numba) and in NumPy with either QP solver (exact active set, OSQP); and the full loop "patrol controller + barrier certificates"
 at N = 20, next to the Robotarium simulator (robotarium-python-simulator from PyPI: its
 unicycle position controller + unicycle barrier certificates with boundary, the field's
 usual unicycle testbed simulator) at N = 20, measured in the same run.
@@ -98,8 +98,9 @@ def controller_ms(n: int, steps: int, repeats: int) -> float:
 
 
 def filter_solver_ms(n: int, steps: int, repeats: int) -> dict[str, float]:
-    """barrier_filter ms per call on the states of a patrol run (arena, N robots), by QP
-    solver: the exact active set compiled (numba), the same in NumPy, and OSQP."""
+    """barrier_filter ms per call on the states of a patrol run (arena, N robots): compiled
+    (numba: assembly and exact active set in one pass), NumPy assembly + the active set in
+    NumPy, NumPy assembly + OSQP."""
     import dataclasses
 
     from safetime_env.wrappers import cbf
@@ -114,14 +115,14 @@ def filter_solver_ms(n: int, steps: int, repeats: int) -> dict[str, float]:
             states.append((host, ctrl.nominal(host), ctrl.filter_params(host)))
         obs, *_ = env.step(ctrl.act(obs, host))
     out = {}
-    for name, solver, compiled in (("active set, numba", "active_set", True),
-                                   ("active set, NumPy", "active_set", False),
-                                   ("OSQP", "osqp", True)):
-        if compiled and solver == "active_set" and cbf._compiled_active_set() is None:
+    for name, solver, compiled in (("compiled (numba), active set", "active_set", True),
+                                   ("NumPy, active set", "active_set", False),
+                                   ("NumPy, OSQP", "osqp", True)):
+        if compiled and solver == "active_set" and cbf._compiled_filter() is None:
             continue
-        saved = cbf._JIT_ACTIVE_SET
+        saved = cbf._JIT_FILTER
         if not compiled:
-            cbf._JIT_ACTIVE_SET = False
+            cbf._JIT_FILTER = False
         try:
             def run(k, solver=solver):
                 for i in range(k):
@@ -132,7 +133,7 @@ def filter_solver_ms(n: int, steps: int, repeats: int) -> dict[str, float]:
 
             out[name] = 1e3 / _rate(run, max(steps // 4, 10), repeats)
         finally:
-            cbf._JIT_ACTIVE_SET = saved
+            cbf._JIT_FILTER = saved
     return out
 
 
@@ -201,11 +202,11 @@ def main(argv=None) -> list[dict]:
         print(f"| {n} | {ctrl[n]:.3f} |")
 
     solvers = filter_solver_ms(20, steps, repeats)
-    print("\nbarrier filter per call on patrol states, arena N = 20, by QP solver")
-    print("| solver | ms per call | vs OSQP |")
+    print("\nbarrier filter per call on patrol states, arena N = 20, by implementation and QP solver")
+    print("| implementation, solver | ms per call | vs OSQP |")
     print("|---|---|---|")
     for name, ms in solvers.items():
-        print(f"| {name} | {ms:.3f} | {solvers['OSQP'] / ms:.2f}x |")
+        print(f"| {name} | {ms:.3f} | {solvers['NumPy, OSQP'] / ms:.2f}x |")
 
     patrol20, _ = env_rate("arena", 20, shield="safe_time", filter=None, steps=steps, repeats=repeats,
                            policy="patrol")

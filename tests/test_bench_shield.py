@@ -30,6 +30,6 @@ def test_quick_main_measures_every_case_and_the_peer(capsys):
         # the wrapper's own time is measured (outside the inner step) and is positive
         assert 0 < r["shield own"] < 100 and 0 < r["shield+cbf own"] < 100
     assert rows[3]["steps_per_s"] > 0 and rows[3]["robotarium"] > 0  # the peer is installed (bench extra)
-    assert set(rows[3]["solvers"]) == {"active set, numba", "active set, NumPy", "OSQP"}
+    assert set(rows[3]["solvers"]) == {"compiled (numba), active set", "NumPy, active set", "NumPy, OSQP"}
     assert "safe-time kernel backend: numba" in out
     assert "target: shield adds <= 30 % at N = 4" in out and "Robotarium" in out

@@ -28,6 +28,13 @@ R = 0.05
 LIMITS = np.array([V, W])
 
 
+@pytest.fixture(autouse=True, params=["numba", "numpy"])
+def qp_backend(request, monkeypatch):
+    """Every test here runs on the compiled filter and on the NumPy one."""
+    monkeypatch.setattr(cbf, "_JIT_FILTER", None if request.param == "numba" else False)
+    return request.param
+
+
 def box_walls(side_x, side_y=None):
     side_y = side_x if side_y is None else side_y
     c = np.array([[0, 0], [side_x, 0], [side_x, side_y], [0, side_y]], float)
@@ -230,6 +237,7 @@ def test_continuous_time_condition_alone_is_not_enough(monkeypatch):
     """The same check with the arc terms removed (the plain continuous CBF condition
     evaluated at the sample) fails: held arcs break it within the period."""
     monkeypatch.setattr(cbf, "_arc_terms", lambda ne, nperp, l, v, w, dt: (1.0, np.zeros_like(ne)))
+    monkeypatch.setattr(cbf, "_JIT_FILTER", False)  # the patched terms live in the NumPy rows
     worst_both, worst_alone = _check_one_period(BarrierParams(), k=3000)
     assert min(worst_both, worst_alone) < -1e-6
 
@@ -313,20 +321,26 @@ def test_active_set_agrees_with_osqp():
     assert compared > 500 and close >= 0.95 * compared and osqp_failed <= 0.05 * robots
 
 
-def test_compiled_active_set_equals_numpy_bit_for_bit(monkeypatch):
-    """The numba solver (wrappers/_cbf_jit.py) and the NumPy one pick the same candidate:
-    identical filtered commands on crowded states (many active rows), some via vertices."""
-    assert cbf._compiled_active_set() is not None  # make test installs numba (the fast extra)
-    states, walls = _crowd_states(2, steps=80)
+@pytest.mark.parametrize("seed,n,side", [(2, 20, 3.0), (3, 4, np.sqrt(2.0)), (4, 100, np.sqrt(50.0))])
+def test_compiled_filter_equals_numpy_bit_for_bit(monkeypatch, seed, n, side):
+    """The numba filter (wrappers/_cbf_jit.py: assembly and QP in one pass) and the NumPy
+    one build the same rows and pick the same candidate: identical filtered commands and
+    reports on crowded states (many active rows, some solved at vertices); N = 100 takes
+    the cKDTree path."""
+    monkeypatch.setattr(cbf, "_JIT_FILTER", None)
+    assert cbf._compiled_filter() is not None  # make test installs numba (the fast extra)
+    states, walls = _crowd_states(seed, n=n, side=side, steps=60)
     compiled = [barrier_filter(p, nom, radii=R, walls=walls, v_max=V, w_max=W, dt=DT) for p, nom in states]
-    monkeypatch.setattr(cbf, "_JIT_ACTIVE_SET", False)  # force the NumPy solver
+    monkeypatch.setattr(cbf, "_JIT_FILTER", False)  # force NumPy
     active = 0
     for (p, nom), (out_c, rep_c) in zip(states, compiled):
         out_n, rep_n = barrier_filter(p, nom, radii=R, walls=walls, v_max=V, w_max=W, dt=DT)
         assert np.array_equal(out_c, out_n)
-        assert np.array_equal(rep_c.failed, rep_n.failed) and np.array_equal(rep_c.active, rep_n.active)
+        for field in ("failed", "active", "correction", "clearance"):
+            assert np.array_equal(getattr(rep_c, field), getattr(rep_n, field)), field
+        assert rep_c.n_constraints == rep_n.n_constraints
         active += int(rep_n.active.sum())
-    assert active > 300
+    assert active > 3 * n
 
 
 def _reference(poses, nominal, walls, params):

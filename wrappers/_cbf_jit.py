@@ -1,12 +1,16 @@
-"""The exact 2-D active-set solver of :mod:`safetime_env.wrappers.cbf`, compiled with numba.
+"""The barrier filter of :mod:`safetime_env.wrappers.cbf` compiled with numba: the whole
+filter (assembly and exact 2-D active-set solve) in one pass per robot.
 
-Same candidates, same feasibility test, same tie rule as ``cbf._active_set`` (read it):
+The solver has the same candidates, feasibility test and tie rule as ``cbf._active_set``:
 the minimizer of ``||x - x0||^2`` over ``a x >= b`` (x0 infeasible) is the closest
 feasible candidate among the projections onto a violated row and, if none of those is
 feasible, the vertices of two rows at least one of which is violated. The NumPy version
 builds all ``m (m - 1) / 2`` vertices of every robot and sorts them; here each robot scans
 its candidates once and tests a vertex's feasibility only if it is closer than the best
-feasible one found so far. Used by ``cbf`` when numba imports (the ``fast`` extra).
+feasible one found so far. :func:`filter_commands` builds each robot's barriers and rows
+exactly as ``cbf._barriers`` and ``cbf._rows`` do (same formulas, same order of
+operations, same row order), so its output equals the NumPy filter's bit for bit on the
+tested states. Used by ``cbf`` when numba imports (the ``fast`` extra).
 
 Version history: v0 (initial).
 """
@@ -18,6 +22,8 @@ import math
 import numpy as np
 from numba import njit
 
+from safetime_env._safetime_jit import _adjacency
+
 
 @njit(cache=True, nogil=True, error_model="numpy")
 def _feasible_point(a, b, s, m, px, py, tol):
@@ -28,61 +34,207 @@ def _feasible_point(a, b, s, m, px, py, tol):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def active_set(a, b, x0, counts, tol):
-    """a (S, m, 2), b (S, m) padded rows, x0 (S, 2), counts (S,) rows in use -> (x, found)."""
-    n_prob = a.shape[0]
-    out = np.zeros((n_prob, 2))
-    found = np.zeros(n_prob, dtype=np.bool_)
-    viol = np.zeros(a.shape[1], dtype=np.bool_)
-    an2 = np.zeros(a.shape[1])
-    for s in range(n_prob):
-        m = counts[s]
-        x = x0[s, 0]
-        y = x0[s, 1]
-        best = math.inf
-        bx = 0.0
-        by = 0.0
-        # (1) projections onto the violated rows
-        for p in range(m):
-            a0 = a[s, p, 0]
-            a1 = a[s, p, 1]
-            n2 = a0 * a0 + a1 * a1
-            an2[p] = n2
-            slack = b[s, p] - (a0 * x + a1 * y)
-            viol[p] = slack > 0.0 and n2 > 1e-300
-            if viol[p]:
-                t = slack / n2
-                d2 = t * t * n2
-                if d2 < best:
-                    px = x + t * a0
-                    py = y + t * a1
-                    if _feasible_point(a, b, s, m, px, py, tol):
-                        best = d2
-                        bx = px
-                        by = py
-        # (2) if no projection is feasible: vertices of two rows, one of them violated
-        for p in range(m if best == math.inf else 0):
-            ap0 = a[s, p, 0]
-            ap1 = a[s, p, 1]
-            bp = b[s, p]
-            for q in range(p + 1, m):
-                if not (viol[p] or viol[q]):
-                    continue
-                aq0 = a[s, q, 0]
-                aq1 = a[s, q, 1]
-                det = ap0 * aq1 - ap1 * aq0
-                if not abs(det) > 1e-12 * math.sqrt(an2[p] * an2[q]) + 1e-300:
-                    continue
-                bq = b[s, q]
-                cx = (bp * aq1 - bq * ap1) / det
-                cy = (ap0 * bq - aq0 * bp) / det
-                d2 = (cx - x) ** 2 + (cy - y) ** 2
-                if d2 < best and _feasible_point(a, b, s, m, cx, cy, tol):
+def _solve_one(a, b, s, m, x, y, tol, viol, an2):
+    """Problem ``s`` of ``a`` (S, m_max, 2), ``b`` (S, m_max), its first ``m`` rows:
+    ``(found, x, y)`` of the minimizer of ``||(x, y) - x0||^2`` (x0 = (x, y) infeasible).
+    ``viol``, ``an2``: scratch of length >= m."""
+    best = math.inf
+    bx = 0.0
+    by = 0.0
+    # (1) projections onto the violated rows
+    for p in range(m):
+        a0 = a[s, p, 0]
+        a1 = a[s, p, 1]
+        n2 = a0 * a0 + a1 * a1
+        an2[p] = n2
+        slack = b[s, p] - (a0 * x + a1 * y)
+        viol[p] = slack > 0.0 and n2 > 1e-300
+        if viol[p]:
+            t = slack / n2
+            d2 = t * t * n2
+            if d2 < best:
+                px = x + t * a0
+                py = y + t * a1
+                if _feasible_point(a, b, s, m, px, py, tol):
                     best = d2
-                    bx = cx
-                    by = cy
-        if best < math.inf:
-            out[s, 0] = bx
-            out[s, 1] = by
-            found[s] = True
-    return out, found
+                    bx = px
+                    by = py
+    # (2) if no projection is feasible: vertices of two rows, one of them violated
+    for p in range(m if best == math.inf else 0):
+        ap0 = a[s, p, 0]
+        ap1 = a[s, p, 1]
+        bp = b[s, p]
+        for q in range(p + 1, m):
+            if not (viol[p] or viol[q]):
+                continue
+            aq0 = a[s, q, 0]
+            aq1 = a[s, q, 1]
+            det = ap0 * aq1 - ap1 * aq0
+            if not abs(det) > 1e-12 * math.sqrt(an2[p] * an2[q]) + 1e-300:
+                continue
+            bq = b[s, q]
+            cx = (bp * aq1 - bq * ap1) / det
+            cy = (ap0 * bq - aq0 * bp) / det
+            d2 = (cx - x) ** 2 + (cy - y) ** 2
+            if d2 < best and _feasible_point(a, b, s, m, cx, cy, tol):
+                best = d2
+                bx = cx
+                by = cy
+    return best < math.inf, bx, by
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def filter_commands(poses, commands, radii, walls, pairs, v_max, w_max, dt, gamma, l,
+                    safety_margin, wall_margin, search_radius, reach, kappa, tol, h_round):
+    """The whole of ``cbf.barrier_filter`` after its input checks, robot by robot: the
+    barriers (``cbf._barriers``), their four rows each (``cbf._rows``, same order: by row
+    kind, then barrier), the nominal's feasibility and, if needed, the QP. ``pairs``
+    (P, 2): candidate look-ahead pairs (a cKDTree's), or the single row (-1, -1) for all.
+    Returns ``(filtered (N, 2), failed (N,), clearance (N,), n_constraints)``."""
+    n = poses.shape[0]
+    m_walls = walls.shape[0]
+    filtered = commands.copy()
+    failed = np.zeros(n, dtype=np.bool_)
+    clearance = np.full(n, math.inf)
+    px = np.empty(n)
+    py = np.empty(n)
+    hx = np.empty(n)
+    hy = np.empty(n)
+    for i in range(n):
+        hx[i] = math.cos(poses[i, 2])
+        hy[i] = math.sin(poses[i, 2])
+        px[i] = poses[i, 0] + l * hx[i]
+        py[i] = poses[i, 1] + l * hy[i]
+    everyone = pairs.shape[0] == 1 and pairs[0, 0] < 0
+    if everyone:
+        start = np.zeros(1, dtype=np.intp)
+        other = start
+    else:
+        start, other = _adjacency(pairs, n)
+    cap = n + m_walls
+    bd_x = np.empty(cap)       # per barrier of the robot: d, dist, h, share
+    bd_y = np.empty(cap)
+    bdist = np.empty(cap)
+    bh = np.empty(cap)
+    bshare = np.empty(cap)
+    ra0 = np.empty(cap)        # per barrier: a0, a1, c, b
+    ra1 = np.empty(cap)
+    rc = np.empty(cap)
+    rb = np.empty(cap)
+    rows = np.empty((1, 4 + 4 * cap, 2))
+    rhs = np.empty((1, 4 + 4 * cap))
+    viol = np.zeros(4 + 4 * cap, dtype=np.bool_)
+    an2 = np.zeros(4 + 4 * cap)
+    n_constraints = 0
+    r2 = search_radius * search_radius
+    for i in range(n):
+        k = 0
+        if everyone:
+            lo, hi = 0, n
+        else:
+            lo, hi = start[i], start[i + 1]
+        for q in range(lo, hi):
+            j = q if everyone else other[q]
+            if j == i:
+                continue
+            dx = px[i] - px[j]
+            dy = py[i] - py[j]
+            if everyone and not dx * dx + dy * dy <= r2:
+                continue
+            dist = math.hypot(dx, dy)
+            big = radii[i] + radii[j] + 2.0 * l + safety_margin
+            bd_x[k] = dx
+            bd_y[k] = dy
+            bdist[k] = dist
+            bh[k] = dist * dist - big * big
+            bshare[k] = 0.5
+            k += 1
+        for w in range(m_walls):
+            ax = walls[w, 0, 0]
+            ay = walls[w, 0, 1]
+            abx = walls[w, 1, 0] - ax
+            aby = walls[w, 1, 1] - ay
+            ab2 = abx * abx + aby * aby
+            relx = px[i] - ax
+            rely = py[i] - ay
+            t = (relx * abx + rely * aby) / ab2 if ab2 > 0 else 0.0
+            t = min(max(t, 0.0), 1.0)
+            dx = relx - t * abx
+            dy = rely - t * aby
+            dist = math.hypot(dx, dy)
+            big = radii[i] + l + wall_margin
+            if not dist < big + reach:
+                continue
+            bd_x[k] = dx
+            bd_y[k] = dy
+            bdist[k] = dist
+            bh[k] = dist * dist - big * big
+            bshare[k] = 1.0
+            k += 1
+        n_constraints += k
+        degenerate = False
+        for q in range(k):
+            dist = bdist[q]
+            clearance[i] = min(clearance[i], dist - math.sqrt(max(dist * dist - bh[q], 0.0)))
+            if dist > 1e-12:
+                nx = bd_x[q] / dist
+                ny = bd_y[q] / dist
+                den = dist
+            else:
+                nx = 0.0
+                ny = 0.0
+                den = 1.0
+                degenerate = True
+            ne = nx * hx[i] + ny * hy[i]
+            nperp = -nx * hy[i] + ny * hx[i]
+            ra0[q] = v_max * ne
+            ra1[q] = l * w_max * nperp
+            rc[q] = (max(ne, 0.0) * l * w_max + abs(nperp) * v_max) * (0.5 * w_max * dt)
+            h = bh[q]
+            if h > -h_round:
+                h = max(h, 0.0)
+            rb[q] = -gamma * bshare[q] * h / (2.0 * den)
+        # the box, then the binding rows by kind: (a0, a1 -+ c), kappa (a0, a1) -+ c
+        rows[0, 0, 0] = 1.0
+        rows[0, 0, 1] = 0.0
+        rows[0, 1, 0] = -1.0
+        rows[0, 1, 1] = 0.0
+        rows[0, 2, 0] = 0.0
+        rows[0, 2, 1] = 1.0
+        rows[0, 3, 0] = 0.0
+        rows[0, 3, 1] = -1.0
+        for r in range(4):
+            rhs[0, r] = -1.0
+        m = 4
+        for kind in range(4):
+            scale = 1.0 if kind < 2 else kappa
+            sign = -1.0 if kind % 2 == 0 else 1.0
+            for q in range(k):
+                a0 = scale * ra0[q] if kind >= 2 else ra0[q]
+                a1 = (scale * ra1[q] if kind >= 2 else ra1[q]) + sign * rc[q]
+                if rb[q] > -(abs(a0) + abs(a1)) + tol:
+                    rows[0, m, 0] = a0
+                    rows[0, m, 1] = a1
+                    rhs[0, m] = rb[q]
+                    m += 1
+        x = commands[i, 0] / v_max
+        y = commands[i, 1] / w_max
+        keep = not degenerate and abs(x) <= 1.0 + tol and abs(y) <= 1.0 + tol
+        r = 4
+        while keep and r < m:
+            keep = rows[0, r, 0] * x + rows[0, r, 1] * y - rhs[0, r] >= -tol
+            r += 1
+        if keep:
+            continue  # the nominal meets every row (the box within tol): kept bit for bit
+        if degenerate:
+            found = False
+        else:
+            found, x, y = _solve_one(rows, rhs, 0, m, x, y, tol, viol, an2)
+        if found:
+            filtered[i, 0] = min(max(x, -1.0), 1.0) * v_max
+            filtered[i, 1] = min(max(y, -1.0), 1.0) * w_max
+        else:  # the defined fallback: stop
+            filtered[i, 0] = 0.0
+            filtered[i, 1] = 0.0
+            failed[i] = True
+    return filtered, failed, clearance, n_constraints

@@ -122,7 +122,13 @@ OSQP, iterative, fails to converge on the tiny feasible cones of robots wedged a
 (it then falls back to stop; the active set returns the true, nearly-stopped optimum).
 Robots whose nominal command satisfies every row are returned bit for bit.
 
-Version history: v0 (initial).
+Compiled path. With numba installed (the ``fast`` extra; ``SAFETIME_BACKEND`` picks, see
+:func:`safetime_env.safetime.default_backend`) the ``"active_set"`` filter runs as one
+compiled pass per robot (``wrappers/_cbf_jit.py``): the same barriers, the same rows in the
+same order, the same candidates. Its output equals the NumPy path's bit for bit on the
+tested states (``tests/test_cbf.py`` runs every test on both); ``"osqp"`` stays NumPy.
+
+Version history: v0 (initial); v1: the compiled path.
 """
 
 from __future__ import annotations
@@ -482,30 +488,54 @@ def _vertices(a, b, x0, viol, an2):
     return out, found
 
 
-def _compiled_active_set():
-    """``_cbf_jit.active_set`` when the safe-time kernel's default backend is numba (the
-    ``fast`` extra, :func:`safetime_env.safetime.default_backend`), else ``None``."""
-    global _JIT_ACTIVE_SET
+def _compiled_filter():
+    """``_cbf_jit.filter_commands`` when the safe-time kernel's default backend is numba
+    (the ``fast`` extra, :func:`safetime_env.safetime.default_backend`), else ``None``."""
+    global _JIT_FILTER
     from safetime_env.safetime import default_backend
 
-    if _JIT_ACTIVE_SET is False or default_backend() != "numba":
+    if _JIT_FILTER is False or default_backend() != "numba":
         return None
-    if _JIT_ACTIVE_SET is None:
-        from ._cbf_jit import active_set
+    if _JIT_FILTER is None:
+        from ._cbf_jit import filter_commands
 
-        _JIT_ACTIVE_SET = active_set
-    return _JIT_ACTIVE_SET
-
-
-_JIT_ACTIVE_SET = None  # the compiled solver once imported; False forces NumPy (tests)
+        _JIT_FILTER = filter_commands
+    return _JIT_FILTER
 
 
-def _solve_active_set(rows, rhs, row_owner, robots, x0, n, compiled=True):
+_JIT_FILTER = None  # the compiled filter once imported; False forces NumPy (tests)
+
+
+#: Up to this many robots the compiled filter tests all look-ahead pairs; above, a cKDTree
+#: lists them (the same pairs).
+_JIT_BRUTE_N = 64
+_ALL_PAIRS = np.full((1, 2), -1, dtype=np.intp)
+
+
+def _filter_compiled(poses, commands, r, walls, v_max, w_max, dt, params):
+    """barrier_filter's assembly and QP in one compiled pass (``_cbf_jit.filter_commands``):
+    the same barriers, rows and solver, robot by robot."""
+    filter_commands = _compiled_filter()
+    n = poses.shape[0]
+    radius = params.search_radius(float(r.max()), v_max, w_max, dt)
+    if n <= _JIT_BRUTE_N:
+        pairs = _ALL_PAIRS
+    else:
+        heading = np.stack((np.cos(poses[:, 2]), np.sin(poses[:, 2])), axis=1)
+        p = poses[:, :2] + params.lookahead * heading
+        pairs = cKDTree(p).query_pairs(radius, output_type="ndarray").astype(np.intp, copy=False)
+        if pairs.shape[0] == 0:
+            pairs = np.zeros((0, 2), dtype=np.intp)
+    c = np.ascontiguousarray  # one compiled signature
+    return filter_commands(
+        c(poses, dtype=float), c(commands, dtype=float), c(r, dtype=float), c(walls, dtype=float).reshape(-1, 2, 2),
+        c(pairs, dtype=np.intp), float(v_max), float(w_max), float(dt), float(params.gamma),
+        float(params.lookahead), float(params.safety_margin), float(params.wall_margin), float(radius),
+        float(params.point_speed(v_max, w_max) * dt), _kappa(w_max, dt), _TOL, _H_ROUND)
+
+
+def _solve_active_set(rows, rhs, row_owner, robots, x0, n):
     a, b, counts = _padded(rows, rhs, row_owner, robots, n)
-    jit = _compiled_active_set() if compiled else None
-    if jit is not None:
-        c = np.ascontiguousarray  # one compiled signature
-        return jit(c(a, dtype=float), c(b, dtype=float), c(x0, dtype=float), c(counts, dtype=np.intp), _TOL)
     x = np.zeros((len(robots), 2))
     ok = np.zeros(len(robots), bool)
     # Chunks of similar size keep the (S, candidates) arrays small.
@@ -595,6 +625,13 @@ def barrier_filter(poses, commands, *, radii, walls=None, v_max, w_max, dt, para
     poses, commands, r, walls = _check_inputs(poses, commands, radii, walls, v_max, w_max, dt, params)
     n = poses.shape[0]
     limits = np.array([v_max, w_max], dtype=float)
+    if params.solver == "active_set" and n and _compiled_filter() is not None:
+        filtered, failed, clearance, n_constraints = _filter_compiled(poses, commands, r, walls, v_max,
+                                                                       w_max, dt, params)
+        diff = (filtered - commands) / limits
+        return filtered, FilterReport(active=np.any(filtered != commands, axis=1),
+                                      correction=np.hypot(diff[:, 0], diff[:, 1]), failed=failed,
+                                      n_constraints=n_constraints, clearance=clearance)
     owner, d, dist, h, share, heading = _barriers(poses, r, walls, v_max, w_max, dt, params)
     clearance = np.full(n, np.inf)
     if len(owner):
