@@ -84,6 +84,18 @@ def _solve_one(a, b, s, m, x, y, tol, viol, an2):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
+def _push(bar, k, dx, dy, big, share):
+    """Row k of the barrier table: ``d``, ``||d||``, ``h = ||d||^2 - D^2``, ``share``."""
+    dist = math.hypot(dx, dy)
+    bar[k, 0] = dx
+    bar[k, 1] = dy
+    bar[k, 2] = dist
+    bar[k, 3] = dist * dist - big * big
+    bar[k, 4] = share
+    return k + 1
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
 def filter_commands(poses, commands, radii, walls, pairs, v_max, w_max, dt, gamma, l,
                     safety_margin, wall_margin, search_radius, reach, kappa, tol, h_round):
     """The whole of ``cbf.barrier_filter`` after its input checks, robot by robot: the
@@ -112,11 +124,7 @@ def filter_commands(poses, commands, radii, walls, pairs, v_max, w_max, dt, gamm
     else:
         start, other = _adjacency(pairs, n)
     cap = n + m_walls
-    bd_x = np.empty(cap)       # per barrier of the robot: d, dist, h, share
-    bd_y = np.empty(cap)
-    bdist = np.empty(cap)
-    bh = np.empty(cap)
-    bshare = np.empty(cap)
+    bar = np.empty((cap, 5))   # per barrier of the robot: d (2), dist, h, share
     ra0 = np.empty(cap)        # per barrier: a0, a1, c, b
     ra1 = np.empty(cap)
     rc = np.empty(cap)
@@ -141,14 +149,7 @@ def filter_commands(poses, commands, radii, walls, pairs, v_max, w_max, dt, gamm
             dy = py[i] - py[j]
             if everyone and not dx * dx + dy * dy <= r2:
                 continue
-            dist = math.hypot(dx, dy)
-            big = radii[i] + radii[j] + 2.0 * l + safety_margin
-            bd_x[k] = dx
-            bd_y[k] = dy
-            bdist[k] = dist
-            bh[k] = dist * dist - big * big
-            bshare[k] = 0.5
-            k += 1
+            k = _push(bar, k, dx, dy, radii[i] + radii[j] + 2.0 * l + safety_margin, 0.5)
         for w in range(m_walls):
             ax = walls[w, 0, 0]
             ay = walls[w, 0, 1]
@@ -161,24 +162,17 @@ def filter_commands(poses, commands, radii, walls, pairs, v_max, w_max, dt, gamm
             t = min(max(t, 0.0), 1.0)
             dx = relx - t * abx
             dy = rely - t * aby
-            dist = math.hypot(dx, dy)
             big = radii[i] + l + wall_margin
-            if not dist < big + reach:
-                continue
-            bd_x[k] = dx
-            bd_y[k] = dy
-            bdist[k] = dist
-            bh[k] = dist * dist - big * big
-            bshare[k] = 1.0
-            k += 1
+            if math.hypot(dx, dy) < big + reach:
+                k = _push(bar, k, dx, dy, big, 1.0)
         n_constraints += k
         degenerate = False
         for q in range(k):
-            dist = bdist[q]
-            clearance[i] = min(clearance[i], dist - math.sqrt(max(dist * dist - bh[q], 0.0)))
+            dist = bar[q, 2]
+            clearance[i] = min(clearance[i], dist - math.sqrt(max(dist * dist - bar[q, 3], 0.0)))
             if dist > 1e-12:
-                nx = bd_x[q] / dist
-                ny = bd_y[q] / dist
+                nx = bar[q, 0] / dist
+                ny = bar[q, 1] / dist
                 den = dist
             else:
                 nx = 0.0
@@ -190,10 +184,10 @@ def filter_commands(poses, commands, radii, walls, pairs, v_max, w_max, dt, gamm
             ra0[q] = v_max * ne
             ra1[q] = l * w_max * nperp
             rc[q] = (max(ne, 0.0) * l * w_max + abs(nperp) * v_max) * (0.5 * w_max * dt)
-            h = bh[q]
+            h = bar[q, 3]
             if h > -h_round:
                 h = max(h, 0.0)
-            rb[q] = -gamma * bshare[q] * h / (2.0 * den)
+            rb[q] = -gamma * bar[q, 4] * h / (2.0 * den)
         # the box, then the binding rows by kind: (a0, a1 -+ c), kappa (a0, a1) -+ c
         rows[0, 0, 0] = 1.0
         rows[0, 0, 1] = 0.0
