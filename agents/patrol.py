@@ -234,6 +234,7 @@ class PatrolController:
         filtered, report = barrier_filter(
             host.poses, nominal, radii=host.radii, walls=host.walls, v_max=host.v_max,
             w_max=host.w_max, dt=host.dt, params=self.filter_params(host),
+            wall_radius=host.wall_radius,
         )
         self.last_report = report
         self._update_turn(nominal, filtered, report)

@@ -233,8 +233,8 @@ def _adjacency(pairs, n):
 
 
 @njit(**_JIT)
-def _kernel(poses, commands, radii, v_max, w_max, horizon, walls, margin, tol, max_iter,
-            t_star, pairs):
+def _kernel(poses, commands, radii, v_max, w_max, horizon, walls, margin, wall_margin, tol,
+            max_iter, t_star, pairs):
     """All safe times. ``pairs`` (P, 2): the candidate neighbour pairs (unordered, e.g.
     from a cKDTree), or the single row ``(-1, -1)``: test all pairs. Returns ``(times, limiter,
     wall, axes, n_pairs, n_iter)``, ``axes`` (N, 2) the corrected semi-axes of the limiting
@@ -340,7 +340,7 @@ def _kernel(poses, commands, radii, v_max, w_max, horizon, walls, margin, tol, m
         circ = abs(w) > 0.0 and sp <= _MAX_CIRCLE * abs(w)
         R = v / w if circ else 0.0
         aR = abs(R)
-        clear0 = radii[i] + margin
+        clear0 = radii[i] + wall_margin
         for k in range(m):
             rx = xi - wAx[k]
             ry = yi - wAy[k]

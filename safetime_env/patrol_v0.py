@@ -342,6 +342,7 @@ class PatrolEnv(ParallelEnv):
             routes=self._routes.copy(),
             next_waypoint=self._next_wp.copy(),
             tracking_noise=sc.tracking_noise,
+            wall_radius=sc.wall_radius,
         )
 
     def actions_to_commands(self, actions) -> tuple[np.ndarray, np.ndarray]:

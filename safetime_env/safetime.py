@@ -14,7 +14,8 @@ first ``mu`` at which the sound superset test fails, i.e. the first root of
     f_ij(mu) = max(dist(p_i(mu), E_j(mu)), dist(p_i(mu), D_j(mu))) - rho_ij
 
 (the semi-axes are never grown by rho, which would be unsound, E3). A wall segment ``w``
-(E4) gives ``s_iw``, the first ``mu`` with ``dist(p_i(mu), w) <= r_i + margin``, and
+(E4) gives ``s_iw``, the first ``mu`` with ``dist(p_i(mu), w) <= r_i + wall_radius + margin``
+(a wall of half thickness ``wall_radius`` is a capsule around its segment), and
 
     s_i = min(horizon, min_j s_ij, min_w s_iw)                                       (Eq 48)
 
@@ -45,6 +46,8 @@ argument        shape / type                meaning
 ``horizon``     finite float >= 0           the bound L on the safe time (s)
 ``walls``       ``None`` or ``(M, 2, 2)``   static segments ``[[x0, y0], [x1, y1]]``
 ``margin``      float >= 0                  extra clearance, e.g. tracking error (m)
+``wall_radius`` float >= 0                  half thickness of the walls (m): a wall is the
+                                            capsule of this radius around its segment
 ``method``      ``"certified"``/``"thesis"``  this module's kernel, or Def 17 as printed (baseline)
 ``tol``         float > 0                   stop a pair when ``f < tol`` (m), default ``TOL``
 ``max_iter``    int >= 1                    iteration budget per pair, default ``MAX_ITER``
@@ -64,11 +67,11 @@ max rho`` (Def 12 grown by the radii, E3); a pair whose disc bound ``T0 = (d0 - 
 (|v_i| + v_max)`` is ``>= L`` is dropped (below 48 robots all pairs are tested directly,
 which is cheaper than building the tree and gives the same pairs). Cost is linear in N at
 fixed density; walls are checked against every robot (O(N M), vectorized): a segment is
-kept only if its distance ``d0`` to the robot is below ``|v_i| L + r_i + margin``, and if
-the robot's whole circle (centre c, radius R) comes within ``r_i + margin`` of it (every
-point of the circle is ``>= max(dmin - R, R - dmax)`` from the segment, ``dmin``/``dmax``
-the nearest/farthest distance of c to it); a kept pair starts at ``(d0 - r_i - margin) /
-|v_i|`` (the path is ``|v_i|``-Lipschitz).
+kept only if its distance ``d0`` to the robot is below ``|v_i| L + c_i`` (clearance
+``c_i = r_i + wall_radius + margin``), and if the robot's whole circle (centre c, radius R)
+comes within ``c_i`` of it (every point of the circle is ``>= max(dmin - R, R - dmax)``
+from the segment, ``dmin``/``dmax`` the nearest/farthest distance of c to it); a kept pair
+starts at ``(d0 - c_i) / |v_i|`` (the path is ``|v_i|``-Lipschitz).
 
 *One-sided Lipschitz bounds.* The path moves at speed ``|v_i|``; the disc radius grows at
 ``v_max``; in normalized units the corrected semi-axes ``a = sqrt(2 (t^2 - alpha^2))``,
@@ -128,7 +131,8 @@ reachable points such as the quarter-turn point ``(1, alpha)`` (E1); ``J`` is no
 in mu, so an Armijo step can jump over the first entry into a later region with lower J
 (E2); robots have no size (E3); walls are ignored (E4).
 
-Version history: v0 (initial); v1: the compiled backend (numba), ``backend=``.
+Version history: v0 (initial); v1: the compiled backend (numba), ``backend=``;
+``wall_radius=`` (thick walls).
 """
 
 from __future__ import annotations
@@ -687,21 +691,21 @@ def _argmin_index(n, owner, other, val, target):
     return out
 
 
-def _certified(poses, commands, radii, v_max, w_max, horizon, walls, margin, tol, max_iter,
-               detailed=True):
+def _certified(poses, commands, radii, v_max, w_max, horizon, walls, margin, wall_margin, tol,
+               max_iter, detailed=True):
     # inf / nan from 0-divisions are handled explicitly (np.where / comparisons)
     with np.errstate(all="ignore"):
         return _certified_impl(poses, commands, radii, v_max, w_max, horizon, walls, margin,
-                               tol, max_iter, detailed)
+                               wall_margin, tol, max_iter, detailed)
 
 
-def _certified_impl(poses, commands, radii, v_max, w_max, horizon, walls, margin, tol, max_iter,
-                    detailed):
+def _certified_impl(poses, commands, radii, v_max, w_max, horizon, walls, margin, wall_margin, tol,
+                    max_iter, detailed):
     n = poses.shape[0]
     best = np.full(n, horizon)   # Eq 48, updated as pairs finish
     I, J, val, it_r = _certified_robots(poses, commands, radii, v_max, w_max, horizon, margin,
                                         tol, max_iter, best)
-    IW, W, wval, it_w = _certified_walls(poses, commands, radii, horizon, walls, margin, tol,
+    IW, W, wval, it_w = _certified_walls(poses, commands, radii, horizon, walls, wall_margin, tol,
                                          max_iter, best)
     if not detailed:
         return best
@@ -860,8 +864,8 @@ _JIT_BRUTE_N = 64
 _ALL_PAIRS = np.full((1, 2), -1, dtype=np.intp)  # the kernel's flag for "test every pair"
 
 
-def _certified_jit(poses, commands, radii, v_max, w_max, horizon, walls, margin, tol, max_iter,
-                   detailed=True):
+def _certified_jit(poses, commands, radii, v_max, w_max, horizon, walls, margin, wall_margin, tol,
+                   max_iter, detailed=True):
     jit = _jit_module()
     n = poses.shape[0]
     if n <= _JIT_BRUTE_N:
@@ -878,7 +882,7 @@ def _certified_jit(poses, commands, radii, v_max, w_max, horizon, walls, margin,
     times, limiter, wall, axes, n_pairs, n_iter = jit._kernel(
         c(poses, dtype=float), c(commands, dtype=float), c(radii, dtype=float), float(v_max),
         float(w_max), float(horizon), c(walls, dtype=float).reshape(-1, 2, 2), float(margin),
-        float(tol), int(max_iter), T_STAR, c(pairs, dtype=np.intp))
+        float(wall_margin), float(tol), int(max_iter), T_STAR, c(pairs, dtype=np.intp))
     if not detailed:
         return times
     disc = np.where(limiter >= 0, v_max * times, np.nan)
@@ -888,11 +892,12 @@ def _certified_jit(poses, commands, radii, v_max, w_max, horizon, walls, margin,
 # ------------------------------------------------------------------------------ public API
 
 
-def _run(poses, commands, v_max, w_max, radius, horizon, walls, margin, method, tol, max_iter,
-         backend, detailed):
+def _run(poses, commands, v_max, w_max, radius, horizon, walls, margin, wall_radius, method, tol,
+         max_iter, backend, detailed):
     (poses, commands, v_max, w_max, radii, horizon, walls, margin, method, tol,
      max_iter) = _validate(poses, commands, v_max, w_max, radius, horizon, walls, margin,
                            method, tol, max_iter)
+    wall_margin = margin + _nonneg("wall_radius", wall_radius)  # walls are capsules (E4)
     if backend is None:
         backend = default_backend()
     elif not isinstance(backend, str) or backend not in BACKENDS:
@@ -911,46 +916,47 @@ def _run(poses, commands, v_max, w_max, radius, horizon, walls, margin, method, 
     if method == "thesis":
         with np.errstate(all="ignore"):  # J = inf at mu -> 0 is part of the method
             return _thesis(poses, commands, v_max, w_max, horizon)
-    if backend == "numba":
-        return _certified_jit(poses, commands, radii, v_max, w_max, horizon, walls, margin, tol,
-                              max_iter, detailed)
-    return _certified(poses, commands, radii, v_max, w_max, horizon, walls, margin, tol,
-                      max_iter, detailed)
+    kernel = _certified_jit if backend == "numba" else _certified
+    return kernel(poses, commands, radii, v_max, w_max, horizon, walls, margin, wall_margin, tol,
+                  max_iter, detailed)
 
 
-def _safe_times_trusted(poses, commands, radii, v_max, w_max, horizon, walls, margin):
+def _safe_times_trusted(poses, commands, radii, v_max, w_max, horizon, walls, margin, wall_radius=0.0):
     """:func:`safe_times_detailed` with the default backend and tolerances, *without* the
     input checks: for callers whose arrays are valid by construction (the shield: the env's
     host view and its own validated commands; ``radii`` (N,), ``walls`` (M, 2, 2))."""
     n = poses.shape[0]
     if n == 0 or horizon == 0.0:
-        return _run(poses, commands, v_max, w_max, radii, horizon, walls, margin, "certified",
-                    TOL, MAX_ITER, None, True)
+        return _run(poses, commands, v_max, w_max, radii, horizon, walls, margin, wall_radius,
+                    "certified", TOL, MAX_ITER, None, True)
     kernel = _certified_jit if default_backend() == "numba" else _certified
-    return kernel(poses, commands, radii, v_max, w_max, horizon, walls, margin, TOL, MAX_ITER)
+    return kernel(poses, commands, radii, v_max, w_max, horizon, walls, margin, margin + wall_radius,
+                  TOL, MAX_ITER)
 
 
 def safe_times_detailed(poses, commands, *, v_max, w_max, radius, horizon, walls=None,
-                        margin=0.0, method="certified", tol=TOL, max_iter=MAX_ITER, backend=None):
+                        margin=0.0, wall_radius=0.0, method="certified", tol=TOL, max_iter=MAX_ITER,
+                        backend=None):
     """Safe times and what limits them, as a :class:`SafeTimeReport`.
 
     Same arguments as :func:`safe_times` (see the module docstring). ``times`` equals
     :func:`safe_times`'s result.
     """
-    return _run(poses, commands, v_max, w_max, radius, horizon, walls, margin, method, tol,
-                max_iter, backend, True)
+    return _run(poses, commands, v_max, w_max, radius, horizon, walls, margin, wall_radius, method,
+                tol, max_iter, backend, True)
 
 
 def safe_times(poses, commands, *, v_max, w_max, radius, horizon, walls=None, margin=0.0,
-               method="certified", tol=TOL, max_iter=MAX_ITER, backend=None):
+               wall_radius=0.0, method="certified", tol=TOL, max_iter=MAX_ITER, backend=None):
     """Safe time of every robot (Eq 48), ``(N,)`` seconds in ``[0, horizon]``.
 
     ``method="certified"`` (default) returns a certified lower bound of the first time robot
     i's open-loop arc comes within ``r_i + r_j + margin`` of the set that robot j can reach
-    (corrected ellipse ∩ disc), or within ``r_i + margin`` of a wall. ``method="thesis"`` is
-    Def 17 as printed (unsound baseline). ``backend`` picks the certified kernel's
-    implementation (``None``: :func:`default_backend`). See the module docstring.
+    (corrected ellipse ∩ disc), or within ``r_i + wall_radius + margin`` of a wall segment.
+    ``method="thesis"`` is Def 17 as printed (unsound baseline). ``backend`` picks the
+    certified kernel's implementation (``None``: :func:`default_backend`). See the module
+    docstring.
     """
-    out = _run(poses, commands, v_max, w_max, radius, horizon, walls, margin, method, tol,
-               max_iter, backend, False)
+    out = _run(poses, commands, v_max, w_max, radius, horizon, walls, margin, wall_radius, method,
+               tol, max_iter, backend, False)
     return out.times if isinstance(out, SafeTimeReport) else out

@@ -343,6 +343,22 @@ def test_compiled_filter_equals_numpy_bit_for_bit(monkeypatch, seed, n, side):
     assert active > 3 * n
 
 
+def test_wall_radius_is_wall_margin_added():
+    """A thick wall (capsule of half thickness w) keeps look-ahead points D_w + w away: the
+    same filter as a wall margin grown by w, and it changes commands near the walls."""
+    states, walls = _crowd_states(6, n=10, side=2.0, steps=40)
+    w = 0.12  # goals lie 0.2 m from the walls: a wall this thick is in the way
+    grown = dataclasses.replace(BarrierParams(), wall_margin=BarrierParams().wall_margin + w)
+    changed = 0
+    for poses, nom in states:
+        a, ra = barrier_filter(poses, nom, radii=R, walls=walls, v_max=V, w_max=W, dt=DT, wall_radius=w)
+        b, rb = barrier_filter(poses, nom, radii=R, walls=walls, v_max=V, w_max=W, dt=DT, params=grown)
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
+        c, _ = barrier_filter(poses, nom, radii=R, walls=walls, v_max=V, w_max=W, dt=DT)
+        changed += int(np.any(a != c, axis=1).sum())
+    assert changed > 0
+
+
 def _reference(poses, nominal, walls, params):
     """Per-robot loops, rows written out from the docstring, solved by qpsolvers/OSQP."""
     n = len(poses)
@@ -460,6 +476,8 @@ def _call(**kw):
     (dict(params={"gamma": 1.0}), "params"),
     (dict(params=BarrierParams(gamma=6.0)), "gamma"),
     (dict(params=BarrierParams(neighbour_radius=0.1)), "neighbour_radius"),
+    (dict(wall_radius=-0.01), "wall_radius"),
+    (dict(wall_radius=float("nan")), "wall_radius"),
 ])
 def test_bad_input_names_the_argument(kw, name):
     with pytest.raises(ValueError, match=name):

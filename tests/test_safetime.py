@@ -688,6 +688,9 @@ def test_budget_and_tolerance_only_make_it_earlier():
     (dict(walls=np.array([[[0, 0], [np.nan, 1]]])), "walls"),
     (dict(margin=-0.01), "margin"),
     (dict(margin=np.inf), "margin"),
+    (dict(wall_radius=-0.01), "wall_radius"),
+    (dict(wall_radius=np.nan), "wall_radius"),
+    (dict(wall_radius="thick"), "wall_radius"),
     (dict(method="gradient"), "method"),
     (dict(tol=0.0), "tol"),
     (dict(max_iter=0), "max_iter"),
@@ -723,3 +726,27 @@ def test_benchmark_quick_mode_runs(capsys):
     assert {r["n"] for r in rows} >= {1, 6, 100, 1000}
     assert all(r["cert"] > 0 for r in rows)
     assert all(0.0 <= r["unsafe"] <= 1.0 for r in rows if "unsafe" in r)
+
+
+def test_wall_radius_thickens_the_walls_only():
+    """Walls are capsules of half thickness wall_radius: alone with walls, a robot's safe
+    time with wall_radius w equals its safe time with margin w; robot pairs ignore it; and
+    the thick wall is never entered before the safe time (exact distance, dense grid)."""
+    rng = np.random.default_rng(21)
+    poses, cmds, radii, segs = random_scene(rng, 12, 1.5, 6)
+    w = 0.03
+    for i in range(4):  # one robot alone: only walls limit it
+        one = dict(radius=radii[i:i + 1], walls=segs, **KW)
+        thick = safe_times(poses[i:i + 1], cmds[i:i + 1], wall_radius=w, **one)
+        grown = safe_times(poses[i:i + 1], cmds[i:i + 1], margin=w, **one)
+        assert thick[0] == grown[0]
+    no_walls = safe_times(poses, cmds, radius=radii, wall_radius=w, **KW)
+    assert np.array_equal(no_walls, safe_times(poses, cmds, radius=radii, **KW))
+    rep = safe_times_detailed(poses, cmds, radius=radii, walls=segs, wall_radius=w, **KW)
+    thin = safe_times_detailed(poses, cmds, radius=radii, walls=segs, **KW)
+    assert np.all(rep.times <= thin.times) and np.any(rep.times < thin.times)
+    mus = np.arange(0.0, H + 1e-4, 1e-4)
+    for i in range(len(poses)):
+        for k in range(len(segs)):
+            g = wall_gap(poses[i], cmds[i], segs[k], radii[i] + w, mus)
+            assert np.all(g[mus < rep.times[i]] > -1e-9), (i, k)

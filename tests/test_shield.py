@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import cloudpickle
 import numpy as np
 import pytest
@@ -195,3 +197,26 @@ def test_same_seed_same_trajectory_with_shield_and_filter():
         return m.to_dict(), shield.unwrapped.state().tobytes()
 
     assert digest() == digest()
+
+
+@pytest.mark.parametrize("policy", ["patrol", "random"])
+def test_thick_walls_are_kept_clear(policy, monkeypatch):
+    """Walls of half thickness 3 cm (scenario wall_radius): the host view carries it, the
+    safe times and the barrier filter keep r + wall_radius from each segment, so no robot
+    touches a wall under the heavy dropout. A host that forgets the thickness does collide
+    (the test can fail)."""
+    def episodes(seeds):
+        env = make_env("corridor", fallback="safe_time", filter="cbf", channel=HEAVY, max_cycles=STEPS,
+                       wall_radius=0.03)
+        make = (lambda s: PatrolController()) if policy == "patrol" else (lambda s: RandomPolicy(seed=s, smooth=0.8))
+        return [run_episode(env, make(s), seed=s) for s in seeds]
+
+    safe = episodes(range(12))
+    assert _sum(safe, "wall_collisions") == 0 and _sum(safe, "collisions_open_loop") == 0
+    assert np.mean([m.open_loop_fraction for m in safe]) > 0.05
+
+    original = patrol_v0.PatrolEnv.host_view
+    monkeypatch.setattr(patrol_v0.PatrolEnv, "host_view",
+                        lambda self: dataclasses.replace(original(self), wall_radius=0.0))
+    forgetful = episodes(range(12))
+    assert _sum(forgetful, "wall_collisions") > 0

@@ -97,7 +97,8 @@ def _push(bar, k, dx, dy, big, share):
 
 @njit(cache=True, nogil=True, error_model="numpy")
 def filter_commands(poses, commands, radii, walls, pairs, v_max, w_max, dt, gamma, l,
-                    safety_margin, wall_margin, search_radius, reach, kappa, tol, h_round):
+                    safety_margin, wall_margin, wall_radius, search_radius, reach, kappa, tol,
+                    h_round):
     """The whole of ``cbf.barrier_filter`` after its input checks, robot by robot: the
     barriers (``cbf._barriers``), their four rows each (``cbf._rows``, same order: by row
     kind, then barrier), the nominal's feasibility and, if needed, the QP. ``pairs``
@@ -162,7 +163,7 @@ def filter_commands(poses, commands, radii, walls, pairs, v_max, w_max, dt, gamm
             t = min(max(t, 0.0), 1.0)
             dx = relx - t * abx
             dy = rely - t * aby
-            big = radii[i] + l + wall_margin
+            big = radii[i] + l + wall_margin + wall_radius
             if math.hypot(dx, dy) < big + reach:
                 k = _push(bar, k, dx, dy, big, 1.0)
         n_constraints += k

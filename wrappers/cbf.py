@@ -13,6 +13,8 @@ argument               meaning
 ``commands``           (N, 2) nominal ``[v, omega]`` (m/s, rad/s), to be held for ``dt``
 ``radii``              scalar or (N,) robot radii (m)
 ``walls``              ``None`` or (M, 2, 2) static segments ``[[x0, y0], [x1, y1]]``
+``wall_radius``        half thickness of the walls (m, default 0): each wall is the capsule
+                       of this radius around its segment, added to ``D_w``
 ``v_max, w_max``       speed limits; the output always satisfies ``|v| <= v_max, |omega| <= w_max``
 ``dt``                 host period (s): the command is held as a constant arc for this long
 ``params``             :class:`BarrierParams`
@@ -50,7 +52,8 @@ the decision variable is the normalized command ``x = (v / v_max, omega / w_max)
 
 Barriers: ``h_ij = ||p_i - p_j||^2 - D_ij^2`` with ``D_ij = r_i + r_j + 2 l + safety_margin``
 (the look-ahead disc of radius ``r + l`` covers the robot), and for a wall segment with
-closest point ``c``: ``h_iw = ||p_i - c||^2 - D_w^2``, ``D_w = r_i + l + wall_margin``.
+closest point ``c``: ``h_iw = ||p_i - c||^2 - D_w^2``, ``D_w = r_i + l + wall_margin +
+wall_radius``.
 
 Split responsibility (E7): the host cannot know whether robot j executes its command, is
 stopped, or runs an old one, so robot i alone must keep its own share of every barrier,
@@ -128,7 +131,7 @@ compiled pass per robot (``wrappers/_cbf_jit.py``): the same barriers, the same 
 same order, the same candidates. Its output equals the NumPy path's bit for bit on the
 tested states (``tests/test_cbf.py`` runs every test on both); ``"osqp"`` stays NumPy.
 
-Version history: v0 (initial); v1: the compiled path.
+Version history: v0 (initial); v1: the compiled path, ``wall_radius``.
 """
 
 from __future__ import annotations
@@ -284,7 +287,7 @@ def _check_inputs(poses, commands, radii, walls, v_max, w_max, dt, params):
 # ------------------------------------------------------------------------- assembly
 
 
-def _barriers(poses, r, walls, v_max, w_max, dt, params):
+def _barriers(poses, r, walls, v_max, w_max, dt, params, wall_radius=0.0):
     """Every barrier constraint as (owner, d, dist, h, share), vectorized.
 
     ``d`` points from the other robot (or the wall's closest point) to the owner's
@@ -319,7 +322,7 @@ def _barriers(poses, r, walls, v_max, w_max, dt, params):
         t = np.clip(np.where(ab2 > 0, t, 0.0), 0.0, 1.0)
         d = rel - t[..., None] * ab[None]
         dist = np.hypot(d[..., 0], d[..., 1])
-        big_d = params.wall_distance(r)[:, None]
+        big_d = params.wall_distance(r)[:, None] + wall_radius  # a thick wall is a capsule
         iw, mw = np.nonzero(dist < big_d + reach)
         dw = d[iw, mw]
         hw = dist[iw, mw] ** 2 - big_d[iw, 0] ** 2
@@ -512,7 +515,7 @@ _JIT_BRUTE_N = 64
 _ALL_PAIRS = np.full((1, 2), -1, dtype=np.intp)
 
 
-def _filter_compiled(poses, commands, r, walls, v_max, w_max, dt, params):
+def _filter_compiled(poses, commands, r, walls, v_max, w_max, dt, params, wall_radius):
     """barrier_filter's assembly and QP in one compiled pass (``_cbf_jit.filter_commands``):
     the same barriers, rows and solver, robot by robot."""
     filter_commands = _compiled_filter()
@@ -530,7 +533,8 @@ def _filter_compiled(poses, commands, r, walls, v_max, w_max, dt, params):
     return filter_commands(
         c(poses, dtype=float), c(commands, dtype=float), c(r, dtype=float), c(walls, dtype=float).reshape(-1, 2, 2),
         c(pairs, dtype=np.intp), float(v_max), float(w_max), float(dt), float(params.gamma),
-        float(params.lookahead), float(params.safety_margin), float(params.wall_margin), float(radius),
+        float(params.lookahead), float(params.safety_margin), float(params.wall_margin),
+        float(wall_radius), float(radius),
         float(params.point_speed(v_max, w_max) * dt), _kappa(w_max, dt), _TOL, _H_ROUND)
 
 
@@ -616,23 +620,27 @@ def _solve_osqp(rows, rhs, row_owner, robots, x0, n):
 # ------------------------------------------------------------------------------ API
 
 
-def barrier_filter(poses, commands, *, radii, walls=None, v_max, w_max, dt, params=BarrierParams()):
+def barrier_filter(poses, commands, *, radii, walls=None, v_max, w_max, dt, params=BarrierParams(),
+                   wall_radius=0.0):
     """Filter nominal unicycle commands so that Definition 15 holds over the next period.
 
     See the module docstring for the constraints and the discrete-time argument.
     Returns ``(filtered (N, 2), FilterReport)``.
     """
     poses, commands, r, walls = _check_inputs(poses, commands, radii, walls, v_max, w_max, dt, params)
+    if not (_is_real(wall_radius) and wall_radius >= 0):
+        raise ValueError(f"wall_radius must be a finite number >= 0, got {wall_radius!r}")
+    wall_radius = float(wall_radius)
     n = poses.shape[0]
     limits = np.array([v_max, w_max], dtype=float)
     if params.solver == "active_set" and n and _compiled_filter() is not None:
         filtered, failed, clearance, n_constraints = _filter_compiled(poses, commands, r, walls, v_max,
-                                                                       w_max, dt, params)
+                                                                       w_max, dt, params, wall_radius)
         diff = (filtered - commands) / limits
         return filtered, FilterReport(active=np.any(filtered != commands, axis=1),
                                       correction=np.hypot(diff[:, 0], diff[:, 1]), failed=failed,
                                       n_constraints=n_constraints, clearance=clearance)
-    owner, d, dist, h, share, heading = _barriers(poses, r, walls, v_max, w_max, dt, params)
+    owner, d, dist, h, share, heading = _barriers(poses, r, walls, v_max, w_max, dt, params, wall_radius)
     clearance = np.full(n, np.inf)
     if len(owner):
         big_d = np.sqrt(np.maximum(dist * dist - h, 0.0))

@@ -12,7 +12,8 @@ that long, then stops (Theorem 3). The fallbacks differ only in the safe time wr
 ==============  ====================================================================
 ``"safe_time"`` the certified kernel (:func:`safetime_env.safetime.safe_times`): the
                 corrected ellipse intersected with the reach disc (E1, E5), inflated by
-                both radii and ``margin`` (E3), walls included (E4), never late (E2)
+                both radii and ``margin`` (E3), walls included as capsules of the host
+                view's ``wall_radius`` (E4), never late (E2)
 ``"thesis"``    the method exactly as printed (Theorem 1's ellipse, Def 17's gradient
                 descent, point robots, no walls): unsound, for ablations
 ``"stop"``      0: stop as soon as a packet is missing (the strategy the thesis argues
@@ -125,7 +126,7 @@ class SafeTimeShield(BaseParallelWrapper):
         if self.filter == "cbf":
             filtered, report = self._barrier_filter(
                 host.poses, commands, radii=host.radii, walls=host.walls, v_max=host.v_max,
-                w_max=host.w_max, dt=host.dt, params=self.filter_params,
+                w_max=host.w_max, dt=host.dt, params=self.filter_params, wall_radius=host.wall_radius,
             )
             active, correction, failed = report.active, report.correction, report.failed
             # Keep the caller's action for robots the filter left alone (bit for bit).
@@ -145,7 +146,7 @@ class SafeTimeShield(BaseParallelWrapper):
         if self.fallback == "safe_time":
             # the host view and the validated commands are valid by construction
             report = _safe_times_trusted(host.poses, commands, host.radii, host.v_max, host.w_max,
-                                         host.horizon, host.walls, self.margin)
+                                         host.horizon, host.walls, self.margin, host.wall_radius)
             times, limiter = report.times, report.limiter
             # overlay for the renderer: the limiting neighbour's set [cx, cy, a, b, angle]
             ellipses = np.empty((n, 5))
