@@ -131,6 +131,8 @@ from typing import Any
 
 import numpy as np
 
+from .experiments import torch_threads as _torch_threads
+
 __all__ = [
     "ENV_NAME", "SHIELDED_ENV_NAME", "SHARED_MODULE", "POLICY_META", "ray_session", "ray_map",
     "PatrolMultiAgentEnv", "make_rllib_env", "register_envs", "ppo_config", "rllib_train",
@@ -587,21 +589,6 @@ def rllib_train(*, total_timesteps: int, seed: int, shield: bool, out_dir, scena
         timesteps=last["agent_steps"], env_steps=last["env_steps"], history=tuple(history),
         evaluation=evaluation,
     )
-
-
-@contextlib.contextmanager
-def _torch_threads(n: int | None):
-    if n is None:
-        yield
-        return
-    import torch
-
-    before = torch.get_num_threads()
-    torch.set_num_threads(n)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(before)
 
 
 def _save(algo, ckpt_dir: Path, meta: dict) -> None:

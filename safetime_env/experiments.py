@@ -27,6 +27,7 @@ Version history: v0 (initial).
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -34,7 +35,7 @@ import numpy as np
 
 from . import patrol_v0
 
-__all__ = ["EpisodeMetrics", "make_env", "make_policy", "run_episode", "POLICIES"]
+__all__ = ["EpisodeMetrics", "make_env", "make_policy", "run_episode", "torch_threads", "POLICIES"]
 
 POLICIES = ("patrol", "random")
 
@@ -155,3 +156,22 @@ def run_episode(env, policy, seed: int, steps: int | None = None, on_step=None) 
         loss_rate=lost / packets,
         mean_reward=reward_sum / packets,
     )
+
+
+@contextlib.contextmanager
+def torch_threads(n: int | None):
+    """Run with ``n`` torch intra-op threads (``None``: leave as is), then restore. Imports
+    torch only when ``n`` is given (SB3 training and RLlib share it)."""
+    if n is None:
+        yield
+        return
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise ValueError(f"torch_threads must be an integer >= 1, got {n!r}")
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(int(n))
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)

@@ -130,6 +130,7 @@ from supersuit.vector.sb3_vector_wrapper import SB3VecEnvWrapper
 
 from . import comms
 from .experiments import EpisodeMetrics, make_env, run_episode
+from .experiments import torch_threads as _torch_threads
 
 __all__ = [
     "DEFAULT_PPO_KWARGS", "METRIC_KEYS", "RECORD_KEYS", "PatrolVecEnv", "TrainConfig", "TrainResult",
@@ -179,23 +180,6 @@ def _channel_dict(channel) -> dict | None:
 
     model = comms.make_channel(DEFAULT_CHANNEL if channel == "default" else channel)
     return model.to_dict()
-
-
-@contextlib.contextmanager
-def _torch_threads(n: int | None):
-    """Run with ``n`` torch intra-op threads (``None``: leave as is), then restore."""
-    import torch
-
-    if n is None:
-        yield
-        return
-    n = _check_int("torch_threads", n, 1)
-    before = torch.get_num_threads()
-    torch.set_num_threads(n)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(before)
 
 
 # ---------------------------------------------------------------------------- vector env
