@@ -124,11 +124,9 @@ def test_train_saves_a_model_that_acts_for_every_robot(tiny):
     meta = json.loads(tiny.config_path.read_text())
     assert meta["config"]["shield"] is True and meta["ppo_arguments"]["n_steps"] == 128
     assert TrainConfig.from_dict(meta["config"]).ppo_arguments == tiny.config.ppo_arguments
-    if tensorboard_available():
-        assert "tensorboard" in tiny.log_formats and not tiny.notes
-    else:
-        assert tiny.log_formats == ("csv",) and "tensorboard" in tiny.notes[0]
-        assert "tensorboard" in (tiny.log_dir / "notes.txt").read_text()
+    assert tensorboard_available()  # in the train extra, which make test installs
+    assert tiny.log_formats == ("csv", "tensorboard") and not tiny.notes
+    assert any(p.name.startswith("events.out.tfevents") for p in tiny.log_dir.rglob("*"))
 
     model = PPO.load(tiny.model_path, device="cpu")
     policy = SB3Policy(model)
@@ -180,12 +178,7 @@ def test_bad_arguments_are_value_errors(tmp_path):
         make_vec_env(0, 0, shield=True)
     with pytest.raises(ValueError, match="log_formats.*csvv"):
         _resolve_log_formats(("csvv",))
-    if tensorboard_available():
-        assert _resolve_log_formats(None)[0] == ("csv", "tensorboard")
-    else:
-        assert _resolve_log_formats(None)[0] == ("csv",)
-        with pytest.raises(ValueError, match="tensorboard"):
-            _resolve_log_formats(("csv", "tensorboard"))
+    assert _resolve_log_formats(None)[0] == ("csv", "tensorboard")
     with pytest.raises(ValueError, match="seeds"):
         evaluate(RandomPolicy(), seeds=[-1])
     with pytest.raises(ValueError, match="seeds"):
@@ -246,3 +239,15 @@ def test_example_train_ppo_runs_tiny(tmp_path):
     assert {(r["model"], r["trained_with_shield"], r["evaluated_with_shield"]) for r in records} == {
         ("trained_shield", True, True), ("trained_shield", True, False),
         ("trained_bare", False, True), ("trained_bare", False, False)}
+
+
+def test_without_tensorboard_training_logs_csv_and_says_so(monkeypatch):
+    """An install without tensorboard: the default formats drop it with a note; asking
+    for it explicitly is an error that names it."""
+    import safetime_env.training as training
+
+    monkeypatch.setattr(training, "tensorboard_available", lambda: False)
+    formats, notes = _resolve_log_formats(None)
+    assert formats == ("csv",) and "tensorboard" in notes[0]
+    with pytest.raises(ValueError, match="tensorboard"):
+        _resolve_log_formats(("csv", "tensorboard"))
