@@ -210,7 +210,6 @@ class PatrolEnv(ParallelEnv):
         # Ray casting works on flat (N, R * M) arrays (ray r, wall m at column r * M + m):
         # same-shape ufunc calls are much cheaper than 3-D broadcasting for small teams.
         # Wall starts a and vectors e = b - a, by coordinate, tiled to that shape.
-        m_walls = len(self._walls)
         tile = (n, self.n_rays)
         self._ray_a0 = np.tile(self._walls[:, 0, 0], tile)
         self._ray_a1 = np.tile(self._walls[:, 0, 1], tile)

@@ -104,7 +104,6 @@ Version history: v0 (initial).
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import dataclasses
 import importlib.util

@@ -96,7 +96,6 @@ def patrol(n, seed, steps, *, controller=None, spacing=None, heading_jitter=1.2,
         poses[frozen, 2] = heading[frozen]
     controller = controller or PatrolController()
     controller.reset(seed)
-    radii = np.full(n, R)
     out = dict(min_pair=np.inf, min_wall=np.inf, min_frozen=np.inf)
     progress = np.zeros(n)
     after = np.zeros(n)
