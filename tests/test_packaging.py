@@ -47,6 +47,7 @@ def test_regular_wheel_install_imports(tmp_path):
     wheel = next(dist.glob("safetime_env-*.whl"))
     names = zipfile.ZipFile(wheel).namelist()
     assert "safetime_env/wrappers/safety.py" in names and "safetime_env/agents/patrol.py" in names
+    assert "safetime_env/_safetime_jit.py" in names and "safetime_env/wrappers/_cbf_jit.py" in names
     assert not any(n.startswith(("wrappers/", "agents/")) for n in names), names
     target = tmp_path / "site"
     subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "-q", "--target", str(target), str(wheel)],
@@ -57,3 +58,11 @@ def test_regular_wheel_install_imports(tmp_path):
     info = _probe(env=env, cwd=tmp_path)
     assert Path(info["pkg"]).resolve().is_relative_to(target.resolve()), info
     assert not info["wrappers"] and not info["agents"]
+    # the compiled kernel works from a regular install (and caches next to it)
+    code = ("import numpy as np; from safetime_env.safetime import safe_times;"
+            "t = safe_times(np.array([[0., 0, 0], [0.5, 0, np.pi]]), np.array([[0.2, 0], [0.2, 0]]),"
+            " v_max=0.254, w_max=6.28, radius=0.05, horizon=2.0, backend='numba'); print(t[0])")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=tmp_path,
+                         check=True)
+    assert 0.0 < float(out.stdout.strip()) < 2.0
+    assert any((target / "safetime_env" / "__pycache__").glob("_safetime_jit.*.nbi"))
