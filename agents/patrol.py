@@ -44,8 +44,10 @@ argument           default       meaning
 ``bias``           0.3           rightward rotation (rad) of a constrained robot's nominal
 ``max_bias``       ``None``      cap of the growing rotation of a stalled robot (rad, at
                                  most pi); ``None``: ``bias`` (no growth)
-``noise_sigmas``   3.0           margins grow by this many ``host.tracking_noise``
-                                 (twice for a robot pair, once for a wall)
+``noise_sigmas``   3.0           margins grow by this many sigmas of the tracked
+                                 look-ahead point (``host.tracking_noise`` plus
+                                 ``lookahead * host.heading_noise``; twice for a robot
+                                 pair, once for a wall)
 ``steering``       ``pursuit``   ``pursuit``: pure pursuit of a carrot on the route (the
                                  command is the arc through it, a good open-loop plan
                                  when packets are lost); ``point``: the look-ahead-point
@@ -64,8 +66,6 @@ Version history: v0 (initial).
 """
 
 from __future__ import annotations
-
-import dataclasses
 
 import numpy as np
 
@@ -215,15 +215,9 @@ class PatrolController:
         return np.stack((v, w), axis=1)
 
     def filter_params(self, host: HostView) -> BarrierParams:
-        """The barrier parameters with margins grown for the host's tracking noise."""
-        extra = self.noise_sigmas * float(host.tracking_noise)
-        if extra == 0.0:
-            return self.barrier
-        return dataclasses.replace(
-            self.barrier,
-            safety_margin=self.barrier.safety_margin + 2.0 * extra,
-            wall_margin=self.barrier.wall_margin + extra,
-        )
+        """The barrier parameters with margins grown for the host's tracking noise
+        (:meth:`BarrierParams.with_tracking_noise`, ``noise_sigmas`` sigmas)."""
+        return self.barrier.with_tracking_noise(host.tracking_noise, host.heading_noise, self.noise_sigmas)
 
     def commands(self, host: HostView) -> np.ndarray:
         """Filtered ``[v, omega]`` (N, 2) for every robot of the host view."""

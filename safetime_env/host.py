@@ -22,6 +22,7 @@ field                  shape       meaning
 ``routes``             (N, W, 2)   each robot's waypoint loop
 ``next_waypoint``      (N,)        index into ``routes`` of each robot's next waypoint
 ``tracking_noise``     scalar      std of the tracked position (m), a margin for shields
+``heading_noise``      scalar      std of the tracked heading (rad), a margin for shields
 ``wall_radius``        scalar      half thickness of the walls (m): safe times and barriers
                                    keep ``r_i + wall_radius`` from each segment
 =====================  ==========  ======================================================
@@ -56,6 +57,7 @@ class HostView:
     routes: np.ndarray
     next_waypoint: np.ndarray
     tracking_noise: float = 0.0
+    heading_noise: float = 0.0
     wall_radius: float = 0.0
 
     @property

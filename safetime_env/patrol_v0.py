@@ -341,6 +341,7 @@ class PatrolEnv(ParallelEnv):
             routes=self._routes.copy(),
             next_waypoint=self._next_wp.copy(),
             tracking_noise=sc.tracking_noise,
+            heading_noise=sc.heading_noise,
             wall_radius=sc.wall_radius,
         )
 
@@ -497,11 +498,14 @@ class PatrolEnv(ParallelEnv):
         """Tracked poses from ``poses`` (a fresh array, e.g. ``World.poses``, used as is when
         there is no tracking noise)."""
         sigma = self.scenario.tracking_noise
-        if sigma <= 0:
+        sigma_heading = self.scenario.heading_noise
+        if sigma <= 0 and sigma_heading <= 0:
             return poses
-        noise = self._rng_noise.normal(0.0, sigma, size=(len(poses), 2))
         tracked = poses.copy()
-        tracked[:, :2] += noise
+        if sigma > 0:
+            tracked[:, :2] += self._rng_noise.normal(0.0, sigma, size=(len(poses), 2))
+        if sigma_heading > 0:  # drawn after the positions: position-only runs stay as they were
+            tracked[:, 2] += self._rng_noise.normal(0.0, sigma_heading, size=len(poses))
         return tracked
 
     def _estimate_velocity(self, previous, current) -> np.ndarray:

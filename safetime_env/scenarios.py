@@ -40,9 +40,11 @@ Field                 Default     Meaning
 ``dt``                0.2         host period, s (5 Hz)
 ``substeps``          5           physics sub-steps per host period
 ``tracking_noise``    0.0         std of the tracked position noise, m (0 = exact)
-``heading_noise``     None        std of the tracked heading noise, rad; None = derived:
-                                  ``sqrt(2) * tracking_noise / (2 radius)`` (two markers
-                                  a robot diameter apart, each off by tracking_noise)
+``heading_noise``     0.0         std of the tracked heading noise, rad (0 = exact); the
+                                  shield's default margin grows by ``8 heading_noise
+                                  v_max horizon`` (a heading off by d moves an open-loop
+                                  path, and a neighbour's set, by at most d times their
+                                  length)
 ``max_cycles``        500         default episode length, host steps
 ``outer``             None        ring: outer walls (xmin, ymin, xmax, ymax), m
 ``inner``             None        ring: inner block (xmin, ymin, xmax, ymax), m
@@ -59,7 +61,7 @@ Derived (properties): ``bounds``, ``walls`` (M, 2, 2), ``waypoints`` (W, 2) (rin
 ``routes`` (N, W, 2) (ring: the same loop for every robot; box: None, see
 ``initial_conditions``), ``loop_length``, ``corridor_width``, ``max_robots``,
 ``substep_dt`` (h = dt / substeps), ``wall_margin`` (r + wall_radius + clearance),
-``heading_noise_std``, ``box_side``.
+``box_side``.
 
 How many robots fit a ring: robots start on the centreline at least
 ``d = sqrt(2) * (2 r + clearance)`` apart along it, since two points at arc distance d
@@ -150,7 +152,7 @@ class Scenario:
     dt: float = 0.2
     substeps: int = 5
     tracking_noise: float = 0.0
-    heading_noise: float | None = None
+    heading_noise: float = 0.0
     max_cycles: int = 500
     outer: tuple[float, float, float, float] | None = None
     inner: tuple[float, float, float, float] | None = None
@@ -179,16 +181,11 @@ class Scenario:
             if not _is_real(v) or not math.isfinite(v) or v <= 0:
                 raise ValueError(f"{k} must be a finite number > 0, got {v!r}")
             setf(k, float(v))
-        for k in ("tracking_noise", "clearance", "wall_radius"):
+        for k in ("tracking_noise", "heading_noise", "clearance", "wall_radius"):
             v = getattr(self, k)
             if not _is_real(v) or not math.isfinite(v) or v < 0:
                 raise ValueError(f"{k} must be a finite number >= 0, got {v!r}")
             setf(k, float(v))
-        if self.heading_noise is not None:
-            v = self.heading_noise
-            if not _is_real(v) or not math.isfinite(v) or v < 0:
-                raise ValueError(f"heading_noise must be None or a finite number >= 0, got {v!r}")
-            setf("heading_noise", float(v))
         if self.layout == "ring":
             self._validate_ring(setf)
         else:
@@ -241,13 +238,6 @@ class Scenario:
     def wall_margin(self) -> float:
         """Least centre-to-wall distance kept at placement: r + wall_radius + clearance."""
         return self.radius + self.wall_radius + self.clearance
-
-    @property
-    def heading_noise_std(self) -> float:
-        """Heading noise std, rad (``heading_noise`` or derived from ``tracking_noise``)."""
-        if self.heading_noise is not None:
-            return self.heading_noise
-        return math.sqrt(2.0) * self.tracking_noise / (2.0 * self.radius)
 
     @property
     def box_side(self) -> float | None:

@@ -343,6 +343,16 @@ def test_compiled_filter_equals_numpy_bit_for_bit(monkeypatch, seed, n, side):
     assert active > 3 * n
 
 
+def test_margins_grow_with_tracking_noise():
+    p = BarrierParams()
+    assert p.with_tracking_noise(0.0, 0.0) is p
+    g = p.with_tracking_noise(0.002, 0.01, sigmas=4.0)
+    e = 4.0 * (0.002 + p.lookahead * 0.01)
+    assert g.safety_margin == pytest.approx(p.safety_margin + 2 * e)
+    assert g.wall_margin == pytest.approx(p.wall_margin + e)
+    assert (g.gamma, g.lookahead, g.solver) == (p.gamma, p.lookahead, p.solver)
+
+
 def test_wall_radius_is_wall_margin_added():
     """A thick wall (capsule of half thickness w) keeps look-ahead points D_w + w away: the
     same filter as a wall margin grown by w, and it changes commands near the walls."""

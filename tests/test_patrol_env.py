@@ -101,6 +101,29 @@ def test_global_rng_is_not_used():
     assert a == b
 
 
+@pytest.mark.parametrize("sigma,sigma_heading", [(0.0, 0.0), (0.004, 0.0), (0.0, 0.02), (0.004, 0.02)])
+def test_tracking_noise_has_the_configured_statistics(sigma, sigma_heading):
+    """The host view's poses are the true ones plus N(0, tracking_noise) per coordinate and
+    N(0, heading_noise) on the heading (exact when both are 0), seeded by reset."""
+    env = patrol_v0.parallel_env(scenario="arena", n_robots=20, tracking_noise=sigma, heading_noise=sigma_heading)
+    errs, again = [], []
+    for copy in range(2):
+        rng = np.random.default_rng(0)
+        env.reset(seed=9)
+        for _ in range(60):
+            env.step(_random_actions(env, rng))
+            err = env.host_view().poses - env.unwrapped._world.poses
+            (errs if copy == 0 else again).append(err)
+    errs = np.concatenate(errs)
+    assert np.array_equal(errs, np.concatenate(again))  # same seed, same noise
+    for k, want in ((0, sigma), (1, sigma), (2, sigma_heading)):
+        if want == 0.0:
+            assert np.all(errs[:, k] == 0.0)
+        else:
+            assert abs(errs[:, k].std() / want - 1.0) < 0.1 and abs(errs[:, k].mean()) < 0.1 * want
+    assert env.host_view().heading_noise == sigma_heading
+
+
 def test_cloudpickle_round_trip_continues_identically():
     env = patrol_v0.parallel_env(scenario="corridor")
     env.reset(seed=7)

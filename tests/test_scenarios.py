@@ -65,9 +65,8 @@ def test_presets_carry_the_thesis_numbers():
 
 def test_noise_fields():
     t = make_scenario("testbed", tracking_noise=0.005)
-    assert math.isclose(t.heading_noise_std, math.sqrt(2) * 0.005 / 0.13)
-    assert make_scenario("testbed").heading_noise_std == 0.0
-    assert make_scenario("testbed", tracking_noise=0.005, heading_noise=0.01).heading_noise_std == 0.01
+    assert (t.tracking_noise, t.heading_noise) == (0.005, 0.0)  # independent: heading exact by default
+    assert make_scenario("testbed", tracking_noise=0.005, heading_noise=0.01).heading_noise == 0.01
 
 
 # ---------------------------------------------------------------- strictness
@@ -102,6 +101,7 @@ def test_unknown_names_and_keys_are_errors_naming_them():
     ("corridor", dict(max_cycles=0), "max_cycles"),
     ("corridor", dict(tracking_noise=-0.001), "tracking_noise"),
     ("corridor", dict(heading_noise=-0.1), "heading_noise"),
+    ("corridor", dict(heading_noise=None), "heading_noise"),
     ("corridor", dict(clearance=-0.01), "clearance"),
     ("corridor", dict(wall_radius=-0.01), "wall_radius"),
     ("corridor", dict(waypoint_spacing=0.0), "waypoint_spacing"),

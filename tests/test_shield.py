@@ -220,3 +220,25 @@ def test_thick_walls_are_kept_clear(policy, monkeypatch):
                         lambda self: dataclasses.replace(original(self), wall_radius=0.0))
     forgetful = episodes(range(12))
     assert _sum(forgetful, "wall_collisions") > 0
+
+
+def test_default_margin_covers_position_and_heading_noise():
+    """8 sigma of position (4 per robot) plus 8 sigma of heading times v_max L (a heading
+    off by d moves an open-loop path and a neighbour's set by at most d v_max L each)."""
+    env = SafeTimeShield(patrol_v0.parallel_env(tracking_noise=0.002, heading_noise=0.01))
+    sc = env.unwrapped.scenario
+    assert env.margin == pytest.approx(8 * 0.002 + 8 * 0.01 * sc.v_max * sc.horizon)
+    assert SafeTimeShield(patrol_v0.parallel_env()).margin == 0.0
+    assert SafeTimeShield(patrol_v0.parallel_env(heading_noise=0.01), margin=0.05).margin == 0.05
+
+
+@pytest.mark.slow
+def test_safe_time_stays_contact_free_with_heading_noise():
+    """Tracked headings off by N(0, 0.03 rad) and positions by N(0, 2 mm), heavy dropout:
+    the grown margins keep every robot clear, with the patrol and with random + cbf."""
+    for policy in (lambda s: PatrolController(), lambda s: RandomPolicy(seed=s, smooth=0.8)):
+        env = make_env("corridor", fallback="safe_time", filter="cbf", channel=HEAVY, max_cycles=STEPS,
+                       tracking_noise=0.002, heading_noise=0.03)
+        runs = [run_episode(env, policy(s), seed=s) for s in range(15)]
+        assert _sum(runs, "collisions") + _sum(runs, "wall_collisions") == 0
+        assert np.mean([m.open_loop_fraction for m in runs]) > 0.02

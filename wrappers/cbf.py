@@ -197,6 +197,18 @@ class BarrierParams:
             raise ValueError(f"unknown BarrierParams keys: {unknown} (known: {sorted(names)})")
         return cls(**d)
 
+    def with_tracking_noise(self, position_std: float, heading_std: float = 0.0, sigmas: float = 3.0,
+                            ) -> "BarrierParams":
+        """Margins grown for tracking noise: ``e = sigmas (position_std + lookahead
+        heading_std)`` bounds the error of a tracked look-ahead point (a heading off by d
+        moves it by l d); ``safety_margin`` grows by ``2 e`` (both robots), ``wall_margin``
+        by ``e``. Returns ``self`` when there is no noise."""
+        extra = float(sigmas) * (float(position_std) + self.lookahead * float(heading_std))
+        if extra == 0.0:
+            return self
+        return dataclasses.replace(self, safety_margin=self.safety_margin + 2.0 * extra,
+                                   wall_margin=self.wall_margin + extra)
+
     def pair_distance(self, r_i, r_j):
         """``D_ij``: smallest look-ahead distance between two robots (m)."""
         return np.asarray(r_i) + np.asarray(r_j) + 2.0 * self.lookahead + self.safety_margin

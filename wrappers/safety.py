@@ -30,8 +30,14 @@ argument            default      meaning
 ``filter``          ``None``     ``None`` or ``"cbf"`` (barrier certificates on the
                                  commands, :mod:`safetime_env.wrappers.cbf`)
 ``margin``          derived      extra distance (m) in the safe-time sets; default
-                                 ``8 * tracking_noise`` (4 sigma on each robot's pose)
-``filter_params``   ``None``     :class:`~safetime_env.wrappers.cbf.BarrierParams`
+                                 ``8 * tracking_noise + 8 * heading_noise * v_max * L``:
+                                 4 sigma on each robot's position, and a heading off by d
+                                 moves an open-loop path (length <= v_max L) and a
+                                 neighbour's set (radius <= v_max L) by at most d times
+                                 that (tracked pose errors are bounded at 4 sigma)
+``filter_params``   ``None``     :class:`~safetime_env.wrappers.cbf.BarrierParams`; its
+                                 margins grow for tracking noise each step
+                                 (``with_tracking_noise``, 4 sigma)
 ==================  ===========  ======================================================
 
 Per-agent info added to the env's: ``shield_fallback`` (the fallback's name),
@@ -107,7 +113,8 @@ class SafeTimeShield(BaseParallelWrapper):
     def margin(self) -> float:
         if self._margin is not None:
             return self._margin
-        return 8.0 * float(self.env.unwrapped.scenario.tracking_noise)
+        sc = self.env.unwrapped.scenario
+        return 8.0 * (float(sc.tracking_noise) + float(sc.heading_noise) * sc.v_max * sc.horizon)
 
     def reset(self, seed=None, options=None):
         self.last_report = None
@@ -126,7 +133,8 @@ class SafeTimeShield(BaseParallelWrapper):
         if self.filter == "cbf":
             filtered, report = self._barrier_filter(
                 host.poses, commands, radii=host.radii, walls=host.walls, v_max=host.v_max,
-                w_max=host.w_max, dt=host.dt, params=self.filter_params, wall_radius=host.wall_radius,
+                w_max=host.w_max, dt=host.dt, wall_radius=host.wall_radius,
+                params=self.filter_params.with_tracking_noise(host.tracking_noise, host.heading_noise, 4.0),
             )
             active, correction, failed = report.active, report.correction, report.failed
             # Keep the caller's action for robots the filter left alone (bit for bit).
