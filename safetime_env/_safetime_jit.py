@@ -348,7 +348,8 @@ def _kernel(poses, commands, radii, v_max, w_max, horizon, walls, margin, wall_m
             qx = rx - tt * wDx[k]
             qy = ry - tt * wDy[k]
             d0 = math.sqrt(qx * qx + qy * qy)
-            gap0 = d0 - clear0
+            clear = clear0 + (_ABS_SLACK + _REL_SLACK * max(size_i, wsize[k]))
+            gap0 = d0 - clear  # the march's clearance, slack included (as in safetime.py)
             if not (gap0 < sp * horizon or gap0 <= 0.0):
                 continue
             if circ:
@@ -364,7 +365,6 @@ def _kernel(poses, commands, radii, v_max, w_max, horizon, walls, margin, wall_m
                 big = 1e-9 + 2e-12 * (size_i + wsize[k] + aR)
                 if max(dmin - aR, aR - dmax) > clear0 + big:
                     continue
-            clear = clear0 + (_ABS_SLACK + _REL_SLACK * max(size_i, wsize[k]))
             kind[c] = -1 - k
             start[c] = min(max((d0 - clear) / sp, 0.0), horizon)
             cand[c, 0] = rx

@@ -638,7 +638,9 @@ def _certified_walls(poses, commands, radii, horizon, walls, margin, tol, max_it
     qx = rx - tt * Dx
     qy = ry - tt * Dy
     d0 = np.sqrt(qx * qx + qy * qy)
-    gap0 = d0 - clear[:, None]
+    # the march's clearance, rounding slack included (else a robot exactly at a segment,
+    # d0 computed as 1e-17 with zero clearance, would be pruned as "never reached")
+    gap0 = d0 - (clear[:, None] + (_ABS_SLACK + _REL_SLACK * np.maximum(rmax[:, None], wmax[None, :])))
     near = (gap0 < (speed * horizon)[:, None]) | (gap0 <= 0.0)
     # Circle bound: the arc stays on its circle (centre c, radius R = |v / omega|), and every
     # point of that circle is at least max(dmin - R, R - dmax) from the segment (dmin, dmax:

@@ -750,3 +750,13 @@ def test_wall_radius_thickens_the_walls_only():
         for k in range(len(segs)):
             g = wall_gap(poses[i], cmds[i], segs[k], radii[i] + w, mus)
             assert np.all(g[mus < rep.times[i]] > -1e-9), (i, k)
+
+
+def test_robot_exactly_on_a_wall_end_with_zero_clearance_is_at_contact():
+    """Found by hypothesis: a stationary point robot exactly at a segment's end point, zero
+    radius and margin. Its distance is computed as ~1e-17, and the prefilter once pruned the
+    wall as never reached (safe time = horizon); it must use the march's slack: 0."""
+    pose = np.array([[0.0, 0.0, 0.0]])
+    seg = np.array([[[0.0, 0.08300952712455906], [0.0, 0.0]]])
+    rep = safe_times_detailed(pose, np.zeros((1, 2)), radius=0.0, walls=seg, **KW)
+    assert rep.times[0] == 0.0 and rep.limiter[0] == -2 and rep.wall[0] == 0
