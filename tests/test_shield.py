@@ -38,6 +38,14 @@ def test_parallel_api_with_filter():
                       num_cycles=30)
 
 
+def test_aec_view_of_the_shielded_env_passes_the_api_test():
+    """AEC users wrap the shielded parallel env with PettingZoo's parallel_to_aec."""
+    from pettingzoo.test import api_test
+    from pettingzoo.utils.conversions import parallel_to_aec
+
+    api_test(parallel_to_aec(SafeTimeShield(patrol_v0.parallel_env(max_cycles=30), filter="cbf")), num_cycles=30)
+
+
 def test_bad_arguments():
     env = patrol_v0.parallel_env()
     for bad in ("sometimes", -1.0, float("nan"), float("inf")):
