@@ -142,6 +142,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from ._checks import as_walls
 from .reachability import T_STAR, reachable_ellipse, thesis_reachable_ellipse
 from .unicycle import chord
 
@@ -273,17 +274,7 @@ def _validate(poses, commands, v_max, w_max, radius, horizon, walls, margin, met
         raise ValueError(f"radius must be a float or have shape ({n},), got {r.shape}")
     if not np.all(np.isfinite(r)) or np.any(r < 0):
         raise ValueError("radius must be finite and >= 0")
-    if walls is None:
-        walls = np.zeros((0, 2, 2))
-    else:
-        try:
-            walls = np.asarray(walls, dtype=float)
-        except (TypeError, ValueError):
-            raise ValueError("walls must be None or an (M, 2, 2) array") from None
-        if walls.ndim != 3 or walls.shape[1:] != (2, 2):
-            raise ValueError(f"walls must have shape (M, 2, 2), got {walls.shape}")
-        if not np.all(np.isfinite(walls)):
-            raise ValueError("walls must be finite (no NaN or inf)")
+    walls = as_walls(walls)
     if not isinstance(method, str) or method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
     tol = _positive("tol", tol)

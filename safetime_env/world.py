@@ -92,6 +92,7 @@ import numpy as np
 import pymunk
 import pymunk.batch as pmb
 
+from ._checks import as_walls
 from .unicycle import chord_velocity, sinc
 
 __all__ = ["World", "StepContacts", "ROBOT_COLLISION_TYPE", "WALL_COLLISION_TYPE",
@@ -249,17 +250,6 @@ class _ContactRecorder:
         rr = rr[np.lexsort((rr[:, 1], rr[:, 0], rr[:, 2]))]
         rw = rw[np.lexsort((rw[:, 1], rw[:, 0], rw[:, 2]))]
         return rr, rw
-
-
-def _as_walls(walls) -> np.ndarray:
-    w = np.asarray(walls, dtype=float)
-    if w.size == 0:
-        w = w.reshape(0, 2, 2)
-    if w.ndim != 3 or w.shape[1:] != (2, 2):
-        raise ValueError(f"walls must have shape (M, 2, 2), got {w.shape}")
-    if not np.all(np.isfinite(w)):
-        raise ValueError("walls must be finite")
-    return w
 
 
 def _wall_geometry(walls: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -467,7 +457,7 @@ class World:
     """pymunk world of N circular robots and M static wall segments (see module doc)."""
 
     def __init__(self, walls, radii, wall_radius: float = 0.005):
-        self._walls = _as_walls(walls)
+        self._walls = as_walls(walls)
         r = np.asarray(radii, dtype=float)
         if r.ndim != 1 or r.shape[0] < 1:
             raise ValueError(f"radii must have shape (N,) with N >= 1, got {r.shape}")

@@ -142,6 +142,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from safetime_env._checks import as_walls
+
 __all__ = ["BarrierParams", "FilterReport", "barrier_filter", "SOLVERS"]
 
 SOLVERS = ("active_set", "osqp")
@@ -273,16 +275,7 @@ def _check_inputs(poses, commands, radii, walls, v_max, w_max, dt, params):
         raise ValueError(f"radii must be a scalar or have shape ({n},), got {r.shape}")
     if not np.all(np.isfinite(r) & (r >= 0)):
         raise ValueError("radii must be finite and >= 0")
-    if walls is None:
-        walls = np.zeros((0, 2, 2))
-    else:
-        walls = np.asarray(walls, dtype=float)
-        if walls.size == 0:
-            walls = walls.reshape(0, 2, 2)
-        if walls.ndim != 3 or walls.shape[1:] != (2, 2):
-            raise ValueError(f"walls must be None or have shape (M, 2, 2), got {walls.shape}")
-        if not np.all(np.isfinite(walls)):
-            raise ValueError("walls must be finite")
+    walls = as_walls(walls)
     for name, value in (("v_max", v_max), ("w_max", w_max), ("dt", dt)):
         if not (_is_real(value) and value > 0):
             raise ValueError(f"{name} must be a finite positive scalar, got {value!r}")
