@@ -851,10 +851,19 @@ def default_backend() -> str:
     return _DEFAULT_BACKEND
 
 
-#: Above this many robots the compiled kernel takes its candidate neighbours from a
-#: cKDTree (Def 12, grown by the radii); below, it tests all pairs (cheaper, same pairs).
+#: Above this many robots the compiled kernels (this one and the barrier filter's) take
+#: their candidate pairs from a cKDTree (here Def 12, grown by the radii); below, they test
+#: all pairs (cheaper, same pairs).
 _JIT_BRUTE_N = 64
-_ALL_PAIRS = np.full((1, 2), -1, dtype=np.intp)  # the kernel's flag for "test every pair"
+_ALL_PAIRS = np.full((1, 2), -1, dtype=np.intp)  # the compiled kernels' flag for "every pair"
+
+
+def _tree_pairs(xy, radius):
+    """Unordered pairs (P, 2) of points within ``radius`` (exact), as the compiled kernels
+    take them: a sliding-midpoint cKDTree without node compaction is cheaper to build."""
+    tree = cKDTree(xy, balanced_tree=False, compact_nodes=False)
+    pairs = tree.query_pairs(radius, output_type="ndarray").astype(np.intp, copy=False)
+    return pairs if pairs.shape[0] else np.zeros((0, 2), dtype=np.intp)
 
 
 def _certified_jit(poses, commands, radii, v_max, w_max, horizon, walls, margin, wall_margin, tol,
@@ -865,11 +874,7 @@ def _certified_jit(poses, commands, radii, v_max, w_max, horizon, walls, margin,
         pairs = _ALL_PAIRS
     else:
         reach = (np.abs(commands[:, 0]).max() + v_max) * horizon + 2.0 * radii.max() + margin
-        # sliding-midpoint tree without node compaction: cheaper to build, same (exact) pairs
-        tree = cKDTree(poses[:, :2], balanced_tree=False, compact_nodes=False)
-        pairs = tree.query_pairs(reach, output_type="ndarray").astype(np.intp, copy=False)
-        if pairs.shape[0] == 0:
-            pairs = np.zeros((0, 2), dtype=np.intp)
+        pairs = _tree_pairs(poses[:, :2], reach)
     # C-contiguous float64 and plain scalars: one compiled signature for every caller
     c = np.ascontiguousarray
     times, limiter, wall, axes, n_pairs, n_iter = jit._kernel(

@@ -143,6 +143,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from safetime_env._checks import as_walls
+from safetime_env.safetime import _ALL_PAIRS, _JIT_BRUTE_N, _tree_pairs, default_backend
 
 __all__ = ["BarrierParams", "FilterReport", "barrier_filter", "SOLVERS"]
 
@@ -500,8 +501,6 @@ def _compiled_filter():
     """``_cbf_jit.filter_commands`` when the safe-time kernel's default backend is numba
     (the ``fast`` extra, :func:`safetime_env.safetime.default_backend`), else ``None``."""
     global _JIT_FILTER
-    from safetime_env.safetime import default_backend
-
     if _JIT_FILTER is False or default_backend() != "numba":
         return None
     if _JIT_FILTER is None:
@@ -514,26 +513,17 @@ def _compiled_filter():
 _JIT_FILTER = None  # the compiled filter once imported; False forces NumPy (tests)
 
 
-#: Up to this many robots the compiled filter tests all look-ahead pairs; above, a cKDTree
-#: lists them (the same pairs).
-_JIT_BRUTE_N = 64
-_ALL_PAIRS = np.full((1, 2), -1, dtype=np.intp)
-
-
-def _filter_compiled(poses, commands, r, walls, v_max, w_max, dt, params, wall_radius):
+def _filter_compiled(filter_commands, poses, commands, r, walls, v_max, w_max, dt, params, wall_radius):
     """barrier_filter's assembly and QP in one compiled pass (``_cbf_jit.filter_commands``):
-    the same barriers, rows and solver, robot by robot."""
-    filter_commands = _compiled_filter()
+    the same barriers, rows and solver, robot by robot. Returns ``(filtered, failed,
+    clearance, n_constraints)``."""
     n = poses.shape[0]
     radius = params.search_radius(float(r.max()), v_max, w_max, dt)
     if n <= _JIT_BRUTE_N:
         pairs = _ALL_PAIRS
-    else:
-        heading = np.stack((np.cos(poses[:, 2]), np.sin(poses[:, 2])), axis=1)
-        p = poses[:, :2] + params.lookahead * heading
-        pairs = cKDTree(p).query_pairs(radius, output_type="ndarray").astype(np.intp, copy=False)
-        if pairs.shape[0] == 0:
-            pairs = np.zeros((0, 2), dtype=np.intp)
+    else:  # look-ahead points within the search radius
+        p = poses[:, :2] + params.lookahead * np.stack((np.cos(poses[:, 2]), np.sin(poses[:, 2])), axis=1)
+        pairs = _tree_pairs(p, radius)
     c = np.ascontiguousarray  # one compiled signature
     return filter_commands(
         c(poses, dtype=float), c(commands, dtype=float), c(r, dtype=float), c(walls, dtype=float).reshape(-1, 2, 2),
@@ -541,6 +531,36 @@ def _filter_compiled(poses, commands, r, walls, v_max, w_max, dt, params, wall_r
         float(params.lookahead), float(params.safety_margin), float(params.wall_margin),
         float(wall_radius), float(radius),
         float(params.point_speed(v_max, w_max) * dt), _kappa(w_max, dt), _TOL, _H_ROUND)
+
+
+def _filter_numpy(poses, commands, r, walls, v_max, w_max, dt, params, wall_radius):
+    """barrier_filter in NumPy, all robots at once: ``(filtered, failed, clearance,
+    n_constraints)``."""
+    n = poses.shape[0]
+    limits = np.array([v_max, w_max], dtype=float)
+    owner, d, dist, h, share, heading = _barriers(poses, r, walls, v_max, w_max, dt, params, wall_radius)
+    clearance = np.full(n, np.inf)
+    if len(owner):
+        big_d = np.sqrt(np.maximum(dist * dist - h, 0.0))
+        np.minimum.at(clearance, owner, dist - big_d)
+    rows, rhs, row_owner, degenerate = _rows(owner, d, dist, h, share, heading, v_max, w_max, dt, params)
+
+    x_nom = commands / limits
+    # Robots whose nominal command already satisfies every row keep it bit for bit.
+    ok_nom = _feasible(rows, rhs, row_owner, x_nom, _TOL) if n else np.zeros(0, bool)
+    ok_nom[degenerate] = False
+    todo = np.flatnonzero(~ok_nom)
+    filtered = commands.copy()
+    failed = np.zeros(n, bool)
+    if len(todo):
+        solve = _solve_osqp if params.solver == "osqp" else _solve_active_set
+        x, ok = solve(rows, rhs, row_owner, todo, x_nom[todo], n)
+        ok &= ~np.isin(todo, degenerate)
+        # Defined fallback: stop. Its half of every barrier rate is 0, safe whenever h >= 0.
+        x = np.where(ok[:, None], np.clip(x, -1.0, 1.0), 0.0)
+        filtered[todo] = x * limits
+        failed[todo] = ~ok
+    return filtered, failed, clearance, int(len(owner))
 
 
 def _solve_active_set(rows, rhs, row_owner, robots, x0, n):
@@ -636,43 +656,19 @@ def barrier_filter(poses, commands, *, radii, walls=None, v_max, w_max, dt, para
     if not (_is_real(wall_radius) and wall_radius >= 0):
         raise ValueError(f"wall_radius must be a finite number >= 0, got {wall_radius!r}")
     wall_radius = float(wall_radius)
-    n = poses.shape[0]
-    limits = np.array([v_max, w_max], dtype=float)
-    if params.solver == "active_set" and n and _compiled_filter() is not None:
-        filtered, failed, clearance, n_constraints = _filter_compiled(poses, commands, r, walls, v_max,
-                                                                       w_max, dt, params, wall_radius)
-        diff = (filtered - commands) / limits
-        return filtered, FilterReport(active=np.any(filtered != commands, axis=1),
-                                      correction=np.hypot(diff[:, 0], diff[:, 1]), failed=failed,
-                                      n_constraints=n_constraints, clearance=clearance)
-    owner, d, dist, h, share, heading = _barriers(poses, r, walls, v_max, w_max, dt, params, wall_radius)
-    clearance = np.full(n, np.inf)
-    if len(owner):
-        big_d = np.sqrt(np.maximum(dist * dist - h, 0.0))
-        np.minimum.at(clearance, owner, dist - big_d)
-    rows, rhs, row_owner, degenerate = _rows(owner, d, dist, h, share, heading, v_max, w_max, dt, params)
-
-    x_nom = commands / limits
-    # Robots whose nominal command already satisfies every row keep it bit for bit.
-    ok_nom = _feasible(rows, rhs, row_owner, x_nom, _TOL) if n else np.zeros(0, bool)
-    ok_nom[degenerate] = False
-    todo = np.flatnonzero(~ok_nom)
-    filtered = commands.copy()
-    failed = np.zeros(n, bool)
-    if len(todo):
-        solve = _solve_osqp if params.solver == "osqp" else _solve_active_set
-        x, ok = solve(rows, rhs, row_owner, todo, x_nom[todo], n)
-        ok &= ~np.isin(todo, degenerate)
-        # Defined fallback: stop. Its half of every barrier rate is 0, safe whenever h >= 0.
-        x = np.where(ok[:, None], np.clip(x, -1.0, 1.0), 0.0)
-        filtered[todo] = x * limits
-        failed[todo] = ~ok
-    diff = (filtered - commands) / limits
+    jit = _compiled_filter() if params.solver == "active_set" and len(poses) else None
+    if jit is not None:
+        filtered, failed, clearance, n_constraints = _filter_compiled(
+            jit, poses, commands, r, walls, v_max, w_max, dt, params, wall_radius)
+    else:
+        filtered, failed, clearance, n_constraints = _filter_numpy(
+            poses, commands, r, walls, v_max, w_max, dt, params, wall_radius)
+    diff = (filtered - commands) / np.array([v_max, w_max], dtype=float)
     report = FilterReport(
         active=np.any(filtered != commands, axis=1),
         correction=np.hypot(diff[:, 0], diff[:, 1]),
         failed=failed,
-        n_constraints=int(len(owner)),
+        n_constraints=n_constraints,
         clearance=clearance,
     )
     return filtered, report
