@@ -95,11 +95,25 @@ def make_env(case: Case, max_cycles: int):
         from safetime_env import patrol_v0
 
         return patrol_v0.parallel_env(scenario=case.name, n_robots=case.n, max_cycles=max_cycles)
+    return simple_spread_module().parallel_env(N=case.n, continuous_actions=True, max_cycles=max_cycles)
+
+
+def simple_spread_module():
+    """MPE's ``simple_spread`` module: ``simple_spread_v4`` (mpe2 >= 1.2, the same
+    scenario renamed) or, from an older mpe2, ``simple_spread_v3``."""
     try:
-        from mpe2 import simple_spread_v3
+        import mpe2
     except ImportError as err:  # the peer is part of the benchmark: no silent skip
         raise RuntimeError("the peer needs the package mpe2 (pip install mpe2)") from err
-    return simple_spread_v3.parallel_env(N=case.n, continuous_actions=True, max_cycles=max_cycles)
+    import importlib
+
+    for name in ("simple_spread_v4", "simple_spread_v3"):
+        try:
+            return importlib.import_module(f"mpe2.{name}")
+        except ImportError:
+            continue
+    raise RuntimeError(f"mpe2 {getattr(mpe2, '__version__', '?')} has neither simple_spread_v4 "
+                       "nor simple_spread_v3")
 
 
 def action_pool(env, rng: np.random.Generator, size: int) -> list[dict]:
