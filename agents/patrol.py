@@ -18,20 +18,35 @@ their commands, with robots that are stopped (split constraints: each robot keep
 half, so a robot that secretly stopped is never hit) and with walls, over the whole
 sampling period.
 
-Deadlock. A barrier filter can stall a robot whose nominal velocity points straight at
-a constraint (head-on, or behind a stopped robot exactly in its path): the projection has
-no tangential part. The standard fix used here: a robot that the filter constrained at the
-previous step gets its nominal ``u_i`` rotated clockwise by ``bias`` radians (a rightward
-bias, the "keep right" rule), so the projection slides it round the obstacle (two robots
-head-on both keep right and pass). With ``max_bias > bias`` the rotation of a robot that
-stays stalled (filtered speed below a quarter of its nominal speed) grows by ``bias`` per
-step up to ``max_bias``; that untangles dense crossings in open space (four robots
-swapping through one point need about pi/2) but can wedge a queue against a corridor's
-outer wall, so it is off by default (``max_bias = bias``). The bias changes the nominal
-only, never the filter, so safety does not depend on it. In the 0.5 m corridor a robot
-frozen on the centreline cannot be passed with sound margins (``D_ij + D_w = 0.315 m >
-0.25 m``): the others queue behind it, without touching it, and resume when it moves; one
-frozen near a wall is passed on the other side.
+Deadlock. A barrier filter stalls a robot whose nominal velocity points straight at a
+constraint (head-on, or into a crowd): the projection has no tangential part, and in open
+space a crowd crossing one point gridlocks (before v2: 10-19 of 20 robots of the arena
+stood still for more than 10 s at a stretch). Two remedies from the field act on the
+nominal of a robot that the filter constrained at the previous step (the filter itself,
+hence safety, never depends on them):
+
+* The right-hand rule (``circulate``): round every neighbour whose look-ahead point is
+  within ``D_ij + circulate_range``, a velocity ``circulate v_max w`` tangent to it, so
+  that both robots of a pair keep the other on their left and pass on the right (the
+  traffic rule that turns a gridlock into a roundabout), weighted by the cosine of the
+  neighbour's bearing from the robot's goal direction (0 for a neighbour behind: nobody
+  needs to go round a follower), plus ``radial`` times ``circulate v_max w`` away from
+  every such neighbour (the crowd spreads). ``w`` grows linearly from 0 at the edge of
+  the range to 1 at ``D_ij``. Where a wall leaves no lane on the right of the neighbour
+  (a wall within ``D_w`` of a point ``D_ij / 2`` or ``D_ij`` that way) the robot passes
+  on the left; where neither side has a lane (a robot across a narrow corridor) it only
+  queues.
+* Keep right (``bias``): the goal term is rotated clockwise by ``bias`` radians; with
+  ``max_bias > bias`` the rotation of a robot that stays stalled (filtered speed below a
+  quarter of its nominal speed) grows by ``bias`` per step up to ``max_bias`` (off by
+  default: it can wedge a queue against a corridor's outer wall).
+
+Pure pursuit turns in place towards a carrot more than ``spin_angle`` off the heading:
+the arc through a carrot near 90 degrees off has ``v = v_max cos(alpha)`` and ``omega = v
+kappa`` both near 0, a crawl that never turns (a robot placed beside its route started
+so). In the 0.5 m corridor a robot frozen on the centreline cannot be passed with sound
+margins (``D_ij + D_w = 0.315 m > 0.25 m``): the others queue behind it, without touching
+it, and resume when it moves; one frozen near a wall is passed on the other side.
 
 =================  ============  ==========================================================
 argument           default       meaning
@@ -55,6 +70,11 @@ argument           default       meaning
                                  open-loop continuation spins the robot off its route)
 ``carrot``         0.4           pursuit: distance (m) of the carrot along the route
 ``overshoot``      0.1           pursuit: how far (m) past the next waypoint it may reach
+``spin_angle``     pi / 3        pursuit: turn in place to a carrot farther off (rad)
+``circulate``      2.0           right-hand rule strength (fraction of ``v_max``; 0: off)
+``circulate_       0.15          range (m) beyond ``D_ij`` where neighbours count
+range``
+``radial``         0.5           share of the right-hand rule pushing away from neighbours
 =================  ============  ==========================================================
 
 ``act(observations, host)`` returns the env's normalized actions; ``commands(host)``
@@ -62,12 +82,14 @@ returns ``[v, omega]`` (N, 2); ``last_report`` holds the last
 :class:`~safetime_env.wrappers.cbf.FilterReport` (``None`` before the first call or with
 ``avoid=False``), for infos and metrics.
 
-Version history: v0 (initial).
+Version history: v0 (initial); v1: the right-hand rule (``circulate``, ``radial``,
+``circulate_range``), turning in place beyond ``spin_angle``.
 """
 
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from safetime_env.host import HostView
 from safetime_env.wrappers.cbf import BarrierParams, FilterReport, barrier_filter
@@ -83,7 +105,9 @@ class PatrolController:
     def __init__(self, gain: float = 1.5, lookahead: float | None = None,
                  barrier: BarrierParams | None = None, avoid: bool = True, bias: float = 0.3,
                  max_bias: float | None = None, noise_sigmas: float = 3.0,
-                 steering: str = "pursuit", carrot: float = 0.4, overshoot: float = 0.1):
+                 steering: str = "pursuit", carrot: float = 0.4, overshoot: float = 0.1,
+                 circulate: float = 2.0, circulate_range: float = 0.15, radial: float = 0.5,
+                 spin_angle: float = np.pi / 3):
         if steering not in STEERING:
             raise ValueError(f"steering must be one of {STEERING}, got {steering!r}")
         if not (isinstance(carrot, (int, float, np.number)) and np.isfinite(carrot) and carrot > 0):
@@ -93,6 +117,18 @@ class PatrolController:
         if not (isinstance(overshoot, (int, float, np.number)) and 0 <= overshoot <= carrot):
             raise ValueError(f"overshoot must be in [0, carrot] m, got {overshoot!r}")
         self.overshoot = float(overshoot)
+        for name, value in (("circulate", circulate), ("radial", radial)):
+            if not (isinstance(value, (int, float, np.number)) and np.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+        if not (isinstance(circulate_range, (int, float, np.number)) and np.isfinite(circulate_range)
+                and circulate_range > 0):
+            raise ValueError(f"circulate_range must be a positive distance (m), got {circulate_range!r}")
+        if not (isinstance(spin_angle, (int, float, np.number)) and 0.0 < spin_angle <= np.pi / 2):
+            raise ValueError(f"spin_angle must be in (0, pi/2] rad, got {spin_angle!r}")
+        self.spin_angle = float(spin_angle)
+        self.circulate = float(circulate)
+        self.circulate_range = float(circulate_range)
+        self.radial = float(radial)
         if max_bias is None:
             max_bias = bias
         for name, value in (("gain", gain), ("bias", bias), ("max_bias", max_bias),
@@ -142,11 +178,9 @@ class PatrolController:
         point = self._point(host)
         if self.steering == "point":
             return point
-        constrained = self._turn is not None and len(self._turn) == host.n_robots
-        pursuit = self._pursuit(host)
-        if not constrained:
-            return pursuit
-        return np.where((self._turn > 0)[:, None], point, pursuit)
+        if self._turn is None or len(self._turn) != host.n_robots:
+            return self._pursuit(host)
+        return np.where((self._turn > 0)[:, None], point, self._pursuit(host))
 
     def _point(self, host: HostView) -> np.ndarray:
         poses = np.asarray(host.poses, dtype=float)
@@ -160,9 +194,66 @@ class PatrolController:
             # Keep right: rotate the constrained robots' nominal clockwise.
             cb, sb = np.cos(-self._turn), np.sin(-self._turn)
             u = np.stack((cb * u[:, 0] - sb * u[:, 1], sb * u[:, 0] + cb * u[:, 1]), axis=1)
+        if self.circulate > 0 and len(u) > 1:
+            u = u + self._circulation(p, u, host)
+            norm = np.hypot(u[:, 0], u[:, 1])
+            u *= np.minimum(1.0, host.v_max / np.maximum(norm, 1e-300))[:, None]
         v = u[:, 0] * c + u[:, 1] * s
         w = (-u[:, 0] * s + u[:, 1] * c) / l
         return np.stack((np.clip(v, -host.v_max, host.v_max), np.clip(w, -host.w_max, host.w_max)), axis=1)
+
+    def _circulation(self, p: np.ndarray, u: np.ndarray, host: HostView) -> np.ndarray:
+        """The right-hand rule (N, 2): for every other look-ahead point closer than
+        ``D_ij + circulate_range``, a velocity of ``circulate v_max w`` round it
+        counter-clockwise (so both robots of a pair keep it on their left: they pass on the
+        right) plus ``radial`` times that away from it, ``w`` growing linearly from 0 at the
+        edge of the range to 1 at ``D_ij``."""
+        radii = np.asarray(host.radii, dtype=float)
+        reach = float(self.barrier.pair_distance(radii.max(), radii.max())) + self.circulate_range
+        pairs = cKDTree(p).query_pairs(reach, output_type="ndarray")
+        out = np.zeros_like(p)
+        if not len(pairs):
+            return out
+        i, j = pairs[:, 0], pairs[:, 1]
+        d = p[i] - p[j]
+        dist = np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-12)
+        n = d / dist[:, None]  # from j to i
+        big = self.barrier.pair_distance(radii[i], radii[j])
+        w = np.clip((big + self.circulate_range - dist) / self.circulate_range, 0.0, 1.0)
+        # i goes round j along J n (a quarter turn of n), j round i along J (-n), unless a
+        # wall is in the way on that side and not on the other (a corridor: pass where
+        # there is room)
+        tangent = np.stack((-n[:, 1], n[:, 0]), axis=1)
+        side_i = self._free_side(p[j], tangent, big, host)
+        side_j = self._free_side(p[i], -tangent, big, host)
+        # Go round a neighbour only if it is ahead (towards where the robot is going: the
+        # cosine of its bearing, 0 behind), keep away from every neighbour (radial).
+        speed = np.maximum(np.hypot(u[:, 0], u[:, 1]), 1e-12)
+        ahead_i = np.maximum(-(n * u[i]).sum(axis=1) / speed[i], 0.0)
+        ahead_j = np.maximum((n * u[j]).sum(axis=1) / speed[j], 0.0)
+        scale = (w * self.circulate * host.v_max)[:, None]
+        np.add.at(out, i, scale * ((ahead_i * side_i)[:, None] * tangent + self.radial * n))
+        np.add.at(out, j, -scale * ((ahead_j * side_j)[:, None] * tangent + self.radial * n))
+        return out
+
+    def _free_side(self, obstacle: np.ndarray, tangent: np.ndarray, big: np.ndarray,
+                   host: HostView) -> np.ndarray:
+        """(K,) +1 to pass the look-ahead points ``obstacle`` along ``tangent``, -1 where a
+        wall leaves no lane on that side (a wall closer than ``D_w`` to a point ``D_ij / 2``
+        or ``D_ij`` that way) but does on the other side, 0 where neither side has a lane
+        (a robot across a narrow corridor: queue behind it)."""
+        walls = np.asarray(host.walls, dtype=float).reshape(-1, 2, 2)
+        side = np.ones(len(obstacle))
+        if not len(walls):
+            return side
+        reach = float(self.barrier.wall_distance(np.max(host.radii))) + host.wall_radius
+
+        def blocked(direction):
+            return np.logical_or.reduce([
+                _wall_distance(obstacle + (f * big)[:, None] * direction, walls) < reach for f in (0.5, 1.0)])
+
+        right, left = blocked(tangent), blocked(-tangent)
+        return np.where(right, np.where(left, 0.0, -1.0), side)
 
     def carrots(self, host: HostView) -> np.ndarray:
         """(N, 2) the point ``carrot`` metres ahead along each robot's route: from the
@@ -210,7 +301,7 @@ class PatrolController:
         w = v * kappa
         scale = np.minimum(1.0, host.w_max / np.maximum(np.abs(w), 1e-300))
         v, w = v * scale, w * scale
-        spin = np.abs(alpha) > 0.5 * np.pi
+        spin = np.abs(alpha) > self.spin_angle
         w = np.where(spin, np.clip(self.gain * alpha, -host.w_max, host.w_max), w)
         return np.stack((v, w), axis=1)
 
@@ -254,3 +345,14 @@ class PatrolController:
         return {agent: actions[agent] for agent in observations}
 
     __call__ = act
+
+
+def _wall_distance(points: np.ndarray, walls: np.ndarray) -> np.ndarray:
+    """(K,) distance from each point (K, 2) to the nearest wall segment (M, 2, 2)."""
+    a = walls[:, 0]
+    ab = walls[:, 1] - a
+    rel = points[:, None, :] - a[None]
+    ab2 = np.maximum(np.sum(ab * ab, axis=1), 1e-300)
+    t = np.clip(np.sum(rel * ab, axis=2) / ab2, 0.0, 1.0)
+    d = rel - t[..., None] * ab
+    return np.hypot(d[..., 0], d[..., 1]).min(axis=1)

@@ -185,8 +185,15 @@ def test_robot_frozen_on_the_centreline_blocks_safely_then_traffic_resumes(free_
 
 
 def test_without_the_filter_the_patrol_hits_a_frozen_robot():
-    out = patrol(6, 0, 300, frozen=2, controller=PatrolController(avoid=False))
+    out = patrol(6, 0, 300, frozen=2, controller=PatrolController(avoid=False, circulate=0.0))
     assert out["min_frozen"] < 0.0
+
+
+def test_the_right_hand_rule_alone_is_no_safety():
+    """The right-hand rule shapes the nominal of constrained robots only: without the
+    filter nothing is constrained, and the same crowd collides."""
+    gap, _ = _swap(8, PatrolController(avoid=False))
+    assert gap < 0.0
 
 
 def _swap(n, controller, steps=400):
@@ -207,20 +214,22 @@ def _swap(n, controller, steps=400):
     return min_gap, np.hypot(*(poses[:, :2] - goal).T).max()
 
 
-def test_keep_right_bias_resolves_a_head_on_deadlock():
-    gap, miss = _swap(2, PatrolController(bias=0.0, steering="point"))
+def test_keep_right_resolves_a_head_on_deadlock():
+    gap, miss = _swap(2, PatrolController(bias=0.0, circulate=0.0, steering="point"))
     assert gap >= 0 and miss > 1.0  # the plain filter stalls the point law face to face
-    gap, miss = _swap(2, PatrolController(steering="point"))
-    assert gap >= 0 and miss < 0.15  # keeping right, they pass and arrive
-    gap, miss = _swap(2, PatrolController())  # the default (pursuit, point law when constrained)
-    assert gap >= 0 and miss < 0.15
+    for controller in (PatrolController(circulate=0.0, steering="point"),  # the bias alone
+                       PatrolController(bias=0.0, steering="point"),  # the right-hand rule alone
+                       PatrolController()):  # the default (pursuit, point law when constrained)
+        gap, miss = _swap(2, controller)
+        assert gap >= 0 and miss < 0.15  # they pass and arrive
 
 
-def test_growing_bias_resolves_a_four_way_crossing():
-    gap, miss = _swap(4, PatrolController())
+@pytest.mark.parametrize("n", [4, 8, 12, 16])
+def test_right_hand_rule_resolves_crowded_crossings(n):
+    gap, miss = _swap(n, PatrolController(circulate=0.0))
     assert gap >= 0 and miss > 1.0  # a constant small bias is not enough here
-    gap, miss = _swap(4, PatrolController(max_bias=np.pi / 2))
-    assert gap >= 0 and miss < 0.15
+    gap, miss = _swap(n, PatrolController(), steps=600)
+    assert gap >= 0 and miss < 0.15  # the default: every robot arrives
 
 
 def test_patrol_act_returns_the_envs_actions_and_the_report():
@@ -246,6 +255,8 @@ def test_patrol_act_returns_the_envs_actions_and_the_report():
 @pytest.mark.parametrize("kw,name", [
     (dict(gain=0.0), "gain"), (dict(bias=-0.1), "bias"), (dict(bias=0.5, max_bias=0.2), "bias"),
     (dict(max_bias=4.0), "max_bias"), (dict(noise_sigmas=-1.0), "noise_sigmas"),
+    (dict(circulate=-1.0), "circulate"), (dict(radial=np.nan), "radial"),
+    (dict(circulate_range=0.0), "circulate_range"), (dict(spin_angle=2.0), "spin_angle"),
     (dict(barrier={"gamma": 1.0}), "barrier"), (dict(lookahead=0.0), "lookahead"),
 ])
 def test_patrol_bad_arguments(kw, name):

@@ -439,25 +439,169 @@ def test_vectorized_equals_per_robot_reference():
     assert checked >= 150
 
 
-def test_infeasible_robot_gets_the_counted_stop_fallback():
-    """Robot 1 is squeezed between two robots already inside its margin (h < 0 on both
-    sides): no command moves it away from both, so it must stop and be reported."""
+def test_squeezed_robot_is_not_frozen_and_keeps_clear():
+    """Robot 1 is squeezed between two robots that face it, already inside its margin
+    (h < 0 on both sides), and asked to turn. v1 stopped it for good (stop fallback); now it
+    drives out of the squeeze along its heading while neither look-ahead distance shrinks
+    and neither body gets closer."""
     params = BarrierParams()
-    gap = 0.18  # < D = 0.21 between look-ahead points
-    poses = np.array([[-gap, 0.0, 0.0], [0.0, 0.0, 0.0], [gap, 0.0, 0.0], [5.0, 5.0, 0.0]])
+    gap = 0.18  # look-ahead points 0.139 m apart (< D = 0.21); bodies 0.08 m apart
+    poses = np.array([[-gap, 0.0, 0.0], [0.0, 0.0, np.pi / 2], [gap, 0.0, np.pi], [5.0, 5.0, 0.0]])
     nominal = np.array([[0.1, 0.0], [0.2, 1.0], [0.1, 0.0], [0.2, 0.5]])
     for solver in cbf.SOLVERS:
         out, rep = barrier_filter(poses, nominal, radii=R, walls=None, v_max=V, w_max=W, dt=DT,
                                   params=dataclasses.replace(params, solver=solver))
-        assert rep.failed[1] and np.array_equal(out[1], [0.0, 0.0])
-        assert not rep.failed[3] and np.array_equal(out[3], nominal[3])
-        assert rep.clearance[1] < 0 and rep.active[1]
+        assert not rep.failed.any() and rep.recovering[:3].all() and not rep.recovering[3]
+        assert abs(out[1, 0]) > 0.5 * V  # it drives (sideways, along its heading)
+        assert np.array_equal(out[3], nominal[3])
+        taus = np.linspace(0.0, DT, 201)
+        path = _lookahead_path(poses[:3], out[:3], params.lookahead, taus)  # (3, T, 2)
+        for j in (0, 2):
+            la = np.hypot(*(path[1] - path[j]).T)
+            assert la.min() >= la[0] - 1e-12
+        body = arc_positions(poses[:3], out[:3], taus)
+        gaps = [np.hypot(*(body[1] - body[j]).T) for j in (0, 2)]
+        assert min(g.min() - g[0] for g in gaps) >= -1e-12
 
 
-def test_fallback_for_coincident_points():
+def test_coincident_points_can_still_turn():
+    """Two robots on the same spot (a contact, not a state the loop can reach): every
+    approach is forbidden, so v = 0, but each may still turn in place."""
     poses = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
     out, rep = barrier_filter(poses, np.full((2, 2), 0.1), radii=R, v_max=V, w_max=W, dt=DT)
-    assert rep.failed.all() and np.all(out == 0)
+    assert not rep.failed.any() and rep.recovering.all()
+    assert np.all(out[:, 0] == 0.0)
+    np.testing.assert_allclose(out[:, 1], 0.1, rtol=1e-15)
+
+
+# ------------------------------------------- outside the safe set (E10: every collision-free state)
+
+
+def close_states(rng, n, side, min_gap=1e-4, max_gap=0.08, p_wall=0.3):
+    """A collision-free state of up to ``n`` robots in a square box: each robot is placed
+    ``gap`` (log-uniform in [min_gap, max_gap]) from a robot already placed or from a wall,
+    at a random heading, so most look-ahead points start inside a barrier (h < 0)."""
+    walls = box_walls(side)
+    pts: list[np.ndarray] = []
+    for _ in range(50 * n):
+        if len(pts) == n:
+            break
+        gap = np.exp(rng.uniform(np.log(min_gap), np.log(max_gap)))
+        if pts and rng.random() > p_wall:
+            ang = rng.uniform(-np.pi, np.pi)
+            q = pts[rng.integers(len(pts))] + (2 * R + gap) * np.array([np.cos(ang), np.sin(ang)])
+        else:
+            q = rng.uniform(R + gap, side - R - gap, 2)
+            k = rng.integers(4)
+            q[k % 2] = R + gap if k < 2 else side - R - gap
+        if np.min(np.minimum(q, side - q)) - R < 0.999 * min_gap:
+            continue
+        if pts and np.min(np.hypot(*(np.array(pts) - q).T)) - 2 * R < 0.999 * min_gap:
+            continue
+        pts.append(q)
+    return np.c_[np.array(pts), rng.uniform(-np.pi, np.pi, len(pts))], walls
+
+
+def body_gaps(poses, commands, walls, dt, moving, samples=200):
+    """Smallest body gap (robot pairs, robot-wall) over one period of exact arcs, checked at
+    ``samples`` instants, ``moving`` robots running ``commands``, the others stopped."""
+    taus = dt * np.arange(1, samples + 1) / samples
+    pos = arc_positions(poses, np.where(moving[:, None], commands, 0.0), taus)
+    diff = pos[:, None] - pos[None]
+    gap = np.hypot(diff[..., 0], diff[..., 1]).min(-1) - 2 * R
+    np.fill_diagonal(gap, np.inf)
+    return gap.min(), (segment_distance(pos, walls).min(axis=(1, 2)) - R).min()
+
+
+DTS = (0.02, 0.05, 0.1, 0.2, 0.3, 0.4)  # every host period gamma = 2.5 allows up to 0.4 s
+
+
+@settings(max_examples=150, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(2, 14), dt=st.sampled_from(DTS),
+       noise=st.sampled_from([0.0, 0.002]))
+def test_every_collision_free_state_keeps_bodies_clear(seed, n, dt, noise):
+    """From any collision-free state, look-ahead points inside their barriers (h < 0)
+    included, with bodies down to 1e-4 m apart and robots touching-close to walls, the
+    filtered commands keep every body clear over the whole period (exact arcs, 200
+    instants), whether all robots run them or a random half secretly stopped; the filter
+    is feasible for every robot (no stop fallback). With ``noise`` the host sees poses off
+    by up to 4 sigma and the margins grow for it."""
+    rng = np.random.default_rng(seed)
+    truth, walls = close_states(rng, n, 1.2, min_gap=1e-4 + 8 * noise)
+    seen = truth.copy()
+    seen[:, :2] += np.clip(rng.normal(0.0, noise, (len(truth), 2)), -4 * noise, 4 * noise)
+    seen[:, 2] += np.clip(rng.normal(0.0, noise, len(truth)), -4 * noise, 4 * noise)
+    nominal = rng.uniform(-1, 1, (len(truth), 2)) * LIMITS
+    params = BarrierParams().with_tracking_noise(noise, noise, 4.0)
+    out, rep = barrier_filter(seen, nominal, radii=R, walls=walls, v_max=V, w_max=W, dt=dt, params=params)
+    assert not rep.failed.any()
+    assert np.all(np.abs(out) <= LIMITS * (1 + 1e-12))
+    for moving in (np.ones(len(truth), bool), rng.random(len(truth)) < 0.5):
+        pair, wall = body_gaps(truth, out, walls, dt, moving)
+        assert pair > 0.0 and wall > 0.0
+
+
+def test_without_body_rows_the_same_states_collide(monkeypatch):
+    """The same check with the body rows removed (only the look-ahead rates, as in v1):
+    bodies touch from states outside the safe set, so the test above can fail."""
+    original = cbf._recovery_rows
+
+    def rates_only(bars, n, *args):
+        rows, rhs, owner, recovering = original(bars, n, *args)
+        return rows[:0], rhs[:0], owner[:0], recovering
+
+    monkeypatch.setattr(cbf, "_recovery_rows", rates_only)
+    monkeypatch.setattr(cbf, "_JIT_FILTER", False)  # the patched rows live in the NumPy path
+    touched = 0
+    for seed in range(60):
+        rng = np.random.default_rng(seed)
+        dt = float(rng.choice(DTS))
+        poses, walls = close_states(rng, int(rng.integers(2, 14)), 1.2)
+        nominal = rng.uniform(-1, 1, (len(poses), 2)) * LIMITS
+        out, _ = barrier_filter(poses, nominal, radii=R, walls=walls, v_max=V, w_max=W, dt=dt)
+        touched += min(body_gaps(poses, out, walls, dt, np.ones(len(poses), bool))) <= 0.0
+    assert touched >= 5
+
+
+def test_recovers_into_the_safe_set_when_it_can():
+    """A robot whose look-ahead point is inside a wall's barrier, facing the wall and asked
+    to drive on into it, gets the command closest to that which makes h recover at rate
+    gamma over the whole period; it leaves h < 0 within a few periods of its own."""
+    params = BarrierParams()
+    walls = box_walls(2.0)
+    d_w = float(params.wall_distance(R))
+    pose = np.array([[1.0, R + 0.004, -np.pi / 2 + 0.3]])  # body 4 mm off the bottom wall
+    gap = lambda p: segment_distance(p[:, :2] + params.lookahead * np.c_[np.cos(p[:, 2]), np.sin(p[:, 2])],  # noqa: E731
+                                     walls).min() - d_w
+    assert gap(pose) < 0
+    for step in range(12):
+        out, rep = barrier_filter(pose, np.array([[V, 0.0]]), radii=R, walls=walls, v_max=V, w_max=W, dt=DT)
+        if not rep.recovering[0]:
+            break
+        before = gap(pose)
+        assert min(body_gaps(pose, out, walls, DT, np.ones(1, bool))[1:]) > 0.0
+        pose = arc_pose(pose, out, DT)
+        assert gap(pose) > before
+    assert step < 12 and gap(pose) >= -1e-9
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_compiled_filter_equals_numpy_outside_the_safe_set(monkeypatch, seed):
+    """Both paths build the same body rows and solve the same two problems: identical
+    commands and reports on states outside the safe set, at every host period."""
+    rng = np.random.default_rng(100 + seed)
+    for dt in DTS:
+        poses, walls = close_states(rng, 12, 1.2)
+        nominal = rng.uniform(-1, 1, (len(poses), 2)) * LIMITS
+        results = []
+        for jit in (None, False):
+            monkeypatch.setattr(cbf, "_JIT_FILTER", jit)
+            results.append(barrier_filter(poses, nominal, radii=R, walls=walls, v_max=V, w_max=W, dt=dt))
+        (a, ra), (b, rb) = results
+        assert ra.recovering.any() and np.array_equal(a, b)
+        for field in ("active", "failed", "recovering", "clearance", "correction"):
+            assert np.array_equal(getattr(ra, field), getattr(rb, field)), field
+        assert ra.n_constraints == rb.n_constraints
 
 
 # ------------------------------------------------------------------------ bad input

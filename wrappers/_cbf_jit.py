@@ -85,29 +85,115 @@ def _solve_one(a, b, s, m, x, y, tol, viol, an2):
 
 @njit(cache=True, nogil=True, error_model="numpy")
 def _push(bar, k, dx, dy, big, share):
-    """Row k of the barrier table: ``d``, ``||d||``, ``h = ||d||^2 - D^2``, ``share``."""
+    """Row k of the barrier table: ``d``, ``||d||``, ``h = ||d||^2 - D^2``, ``share``, ``D``."""
     dist = math.hypot(dx, dy)
     bar[k, 0] = dx
     bar[k, 1] = dy
     bar[k, 2] = dist
     bar[k, 3] = dist * dist - big * big
     bar[k, 4] = share
+    bar[k, 5] = big
     return k + 1
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _body_bound(bdx, bdy, big, share, hx, hy, body_rate, dt, v_max, cos_a, sin_a, bounds):
+    """One barrier's body rows (``cbf._recovery_rows``, the same operations): tighten
+    ``bounds = [lower, upper]`` on ``x1 = v / v_max``. ``(bdx, bdy)`` from the obstacle to
+    the robot's centre, ``big`` the centre distance to keep."""
+    bdist = math.hypot(bdx, bdy)
+    allow = body_rate * share * max(bdist - big, 0.0) / (dt * v_max)
+    if not bdist > 1e-12:
+        bounds[0] = max(bounds[0], 0.0)
+        bounds[1] = min(bounds[1], 0.0)
+        return
+    ce = min(max(bdx / bdist * hx + bdy / bdist * hy, -1.0), 1.0)
+    se = math.sqrt(1.0 - ce * ce)
+    fwd = 1.0 if ce <= -cos_a else max(se * sin_a - ce * cos_a, 0.0)
+    bwd = 1.0 if ce >= cos_a else max(ce * cos_a + se * sin_a, 0.0)
+    if fwd > 0.0:
+        bounds[1] = min(bounds[1], allow / fwd)
+    if bwd > 0.0:
+        bounds[0] = max(bounds[0], -allow / bwd)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _assemble(rows, rhs, k, ra0, ra1, rc, rb, bar, kappa, tol, h_round, relaxed, bounds):
+    """The robot's problem in ``rows``, ``rhs`` (problem 0): the box, the binding rows of
+    its ``k`` barriers by kind ((a0, a1 -+ c), kappa (a0, a1) -+ c: ``cbf._rows``; with
+    ``relaxed`` a violated barrier's rate is 0 and a degenerate one is left out), then its
+    body rows (``cbf._recovery_rows``). Returns the number of rows."""
+    rows[0, 0, 0] = 1.0
+    rows[0, 0, 1] = 0.0
+    rows[0, 1, 0] = -1.0
+    rows[0, 1, 1] = 0.0
+    rows[0, 2, 0] = 0.0
+    rows[0, 2, 1] = 1.0
+    rows[0, 3, 0] = 0.0
+    rows[0, 3, 1] = -1.0
+    for r in range(4):
+        rhs[0, r] = -1.0
+    m = 4
+    for kind in range(4):
+        scale = 1.0 if kind < 2 else kappa
+        sign = -1.0 if kind % 2 == 0 else 1.0
+        for q in range(k):
+            b = rb[q]
+            if relaxed:
+                if not bar[q, 2] > 1e-12:
+                    continue
+                if bar[q, 3] <= -h_round:
+                    b = 0.0
+            a0 = scale * ra0[q] if kind >= 2 else ra0[q]
+            a1 = (scale * ra1[q] if kind >= 2 else ra1[q]) + sign * rc[q]
+            if b > -(abs(a0) + abs(a1)) + tol:
+                rows[0, m, 0] = a0
+                rows[0, m, 1] = a1
+                rhs[0, m] = b
+                m += 1
+    if bounds[0] > -1.0 + tol:
+        rows[0, m, 0] = 1.0
+        rows[0, m, 1] = 0.0
+        rhs[0, m] = bounds[0]
+        m += 1
+    if -bounds[1] > -1.0 + tol:
+        rows[0, m, 0] = -1.0
+        rows[0, m, 1] = 0.0
+        rhs[0, m] = -bounds[1]
+        m += 1
+    return m
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _meets(rows, rhs, m, x, y, tol):
+    """``(x, y)`` lies in the box (within tol) and meets every row after the box."""
+    if not (abs(x) <= 1.0 + tol and abs(y) <= 1.0 + tol):
+        return False
+    for r in range(4, m):
+        if not rows[0, r, 0] * x + rows[0, r, 1] * y - rhs[0, r] >= -tol:
+            return False
+    return True
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
 def filter_commands(poses, commands, radii, walls, pairs, v_max, w_max, dt, gamma, l,
                     safety_margin, wall_margin, wall_radius, search_radius, reach, kappa, tol,
-                    h_round):
+                    h_round, overshoot, recovery_cap, body_rate, body_pair, body_wall, cos_a, sin_a):
     """The whole of ``cbf.barrier_filter`` after its input checks, robot by robot: the
     barriers (``cbf._barriers``), their four rows each (``cbf._rows``, same order: by row
-    kind, then barrier), the nominal's feasibility and, if needed, the QP. ``pairs``
-    (P, 2): candidate look-ahead pairs (a cKDTree's), or the single row (-1, -1) for all.
-    Returns ``(filtered (N, 2), failed (N,), clearance (N,), n_constraints)``."""
+    kind, then barrier) and the body rows of a robot outside the safe set
+    (``cbf._recovery_rows``), the nominal's feasibility and, if needed, the QP; where the
+    rate rows make it infeasible, the relaxed problem. ``pairs`` (P, 2): candidate
+    look-ahead pairs (a cKDTree's), or the single row (-1, -1) for all. ``overshoot``,
+    ``recovery_cap``: of the distance rate outside the safe set; ``body_pair``,
+    ``body_wall``: what the body rows keep beyond the radii; ``cos_a``, ``sin_a``: of the
+    heading sweep. Returns ``(filtered (N, 2), failed (N,), clearance (N,), n_constraints,
+    recovering (N,))``."""
     n = poses.shape[0]
     m_walls = walls.shape[0]
     filtered = commands.copy()
     failed = np.zeros(n, dtype=np.bool_)
+    recovering = np.zeros(n, dtype=np.bool_)
     clearance = np.full(n, math.inf)
     px = np.empty(n)
     py = np.empty(n)
@@ -125,19 +211,22 @@ def filter_commands(poses, commands, radii, walls, pairs, v_max, w_max, dt, gamm
     else:
         start, other = _adjacency(pairs, n)
     cap = n + m_walls
-    bar = np.empty((cap, 5))   # per barrier of the robot: d (2), dist, h, share
+    bar = np.empty((cap, 6))   # per barrier of the robot: d (2), dist, h, share, D
     ra0 = np.empty(cap)        # per barrier: a0, a1, c, b
     ra1 = np.empty(cap)
     rc = np.empty(cap)
     rb = np.empty(cap)
-    rows = np.empty((1, 4 + 4 * cap, 2))
-    rhs = np.empty((1, 4 + 4 * cap))
-    viol = np.zeros(4 + 4 * cap, dtype=np.bool_)
-    an2 = np.zeros(4 + 4 * cap)
+    rows = np.empty((1, 6 + 4 * cap, 2))
+    rhs = np.empty((1, 6 + 4 * cap))
+    viol = np.zeros(6 + 4 * cap, dtype=np.bool_)
+    an2 = np.zeros(6 + 4 * cap)
+    bounds = np.empty(2)       # body rows: [lower, upper] on v / v_max
     n_constraints = 0
     r2 = search_radius * search_radius
     for i in range(n):
         k = 0
+        bounds[0] = -math.inf
+        bounds[1] = math.inf
         if everyone:
             lo, hi = 0, n
         else:
@@ -151,6 +240,11 @@ def filter_commands(poses, commands, radii, walls, pairs, v_max, w_max, dt, gamm
             if everyone and not dx * dx + dy * dy <= r2:
                 continue
             k = _push(bar, k, dx, dy, radii[i] + radii[j] + 2.0 * l + safety_margin, 0.5)
+            if bar[k - 1, 3] <= -h_round:
+                recovering[i] = True
+                _body_bound(poses[i, 0] - poses[j, 0], poses[i, 1] - poses[j, 1],
+                            radii[i] + radii[j] + body_pair, 0.5, hx[i], hy[i], body_rate, dt,
+                            v_max, cos_a, sin_a, bounds)
         for w in range(m_walls):
             ax = walls[w, 0, 0]
             ay = walls[w, 0, 1]
@@ -166,6 +260,14 @@ def filter_commands(poses, commands, radii, walls, pairs, v_max, w_max, dt, gamm
             big = radii[i] + l + wall_margin + wall_radius
             if math.hypot(dx, dy) < big + reach:
                 k = _push(bar, k, dx, dy, big, 1.0)
+                if bar[k - 1, 3] <= -h_round:
+                    recovering[i] = True
+                    relx = poses[i, 0] - ax
+                    rely = poses[i, 1] - ay
+                    t = (relx * abx + rely * aby) / ab2 if ab2 > 0 else 0.0
+                    t = min(max(t, 0.0), 1.0)
+                    _body_bound(relx - t * abx, rely - t * aby, radii[i] + body_wall, 1.0, hx[i],
+                                hy[i], body_rate, dt, v_max, cos_a, sin_a, bounds)
         n_constraints += k
         degenerate = False
         for q in range(k):
@@ -187,49 +289,26 @@ def filter_commands(poses, commands, radii, walls, pairs, v_max, w_max, dt, gamm
             rc[q] = (max(ne, 0.0) * l * w_max + abs(nperp) * v_max) * (0.5 * w_max * dt)
             h = bar[q, 3]
             if h > -h_round:
-                h = max(h, 0.0)
-            rb[q] = -gamma * bar[q, 4] * h / (2.0 * den)
-        # the box, then the binding rows by kind: (a0, a1 -+ c), kappa (a0, a1) -+ c
-        rows[0, 0, 0] = 1.0
-        rows[0, 0, 1] = 0.0
-        rows[0, 1, 0] = -1.0
-        rows[0, 1, 1] = 0.0
-        rows[0, 2, 0] = 0.0
-        rows[0, 2, 1] = 1.0
-        rows[0, 3, 0] = 0.0
-        rows[0, 3, 1] = -1.0
-        for r in range(4):
-            rhs[0, r] = -1.0
-        m = 4
-        for kind in range(4):
-            scale = 1.0 if kind < 2 else kappa
-            sign = -1.0 if kind % 2 == 0 else 1.0
-            for q in range(k):
-                a0 = scale * ra0[q] if kind >= 2 else ra0[q]
-                a1 = (scale * ra1[q] if kind >= 2 else ra1[q]) + sign * rc[q]
-                if rb[q] > -(abs(a0) + abs(a1)) + tol:
-                    rows[0, m, 0] = a0
-                    rows[0, m, 1] = a1
-                    rhs[0, m] = rb[q]
-                    m += 1
+                rb[q] = -gamma * bar[q, 4] * max(h, 0.0) / (2.0 * den)
+            else:  # outside: a rate on the distance (cbf._rows)
+                rb[q] = min(gamma * bar[q, 4] * ((bar[q, 5] - dist) + overshoot), bar[q, 4] * recovery_cap)
         x = commands[i, 0] / v_max
         y = commands[i, 1] / w_max
-        keep = not degenerate and abs(x) <= 1.0 + tol and abs(y) <= 1.0 + tol
-        r = 4
-        while keep and r < m:
-            keep = rows[0, r, 0] * x + rows[0, r, 1] * y - rhs[0, r] >= -tol
-            r += 1
-        if keep:
-            continue  # the nominal meets every row (the box within tol): kept bit for bit
-        if degenerate:
-            found = False
-        else:
-            found, x, y = _solve_one(rows, rhs, 0, m, x, y, tol, viol, an2)
-        if found:
-            filtered[i, 0] = min(max(x, -1.0), 1.0) * v_max
-            filtered[i, 1] = min(max(y, -1.0), 1.0) * w_max
-        else:  # the defined fallback: stop
+        found = False
+        for relaxed in (False, True):
+            if not relaxed and degenerate:
+                continue  # coincident look-ahead points have no rate rows: relax at once
+            m = _assemble(rows, rhs, k, ra0, ra1, rc, rb, bar, kappa, tol, h_round, relaxed, bounds)
+            if _meets(rows, rhs, m, x, y, tol):
+                found = True  # the nominal meets every row (the box within tol): kept bit for bit
+                break
+            found, fx, fy = _solve_one(rows, rhs, 0, m, x, y, tol, viol, an2)
+            if found:
+                filtered[i, 0] = min(max(fx, -1.0), 1.0) * v_max
+                filtered[i, 1] = min(max(fy, -1.0), 1.0) * w_max
+                break
+        if not found:  # the defined fallback: stop (only if the solver failed)
             filtered[i, 0] = 0.0
             filtered[i, 1] = 0.0
             failed[i] = True
-    return filtered, failed, clearance, n_constraints
+    return filtered, failed, clearance, n_constraints, recovering

@@ -32,6 +32,12 @@ argument               meaning
                                       ``D_max + 2 s dt`` (a smaller one is refused)
 ``solver``                  "active   ``"active_set"`` (exact 2-variable solver below) or ``"osqp"``
                             _set"``
+``body_rate``               0.5       ``beta`` in (0, 1): share of its clearance a robot outside the
+                                      safe set may use up per period (point 6)
+``body_margin``             1e-6      centre distance (m) the body rows keep beyond the radii
+``position_error``          0         bound (m) on a tracked position's error (point 6; set by
+                                      ``with_tracking_noise``)
+``heading_error``           0         bound (rad) on a tracked heading's error (likewise)
 ==========================  ========  ===============================================================
 
 Returns ``(filtered (N, 2), FilterReport)``. ``FilterReport``: ``active`` (N,) the command
@@ -40,7 +46,8 @@ robot's problem was infeasible (or the solver failed) and the defined fallback, 
 sent; ``n_constraints`` the number of barrier constraints assembled (a robot pair counts
 twice, once per robot's half; a robot-wall pair once); ``clearance`` (N,) the smallest
 ``||p_i - p_j|| - D_ij`` or ``dist(p_i, wall) - D_w`` over the constraints found (m,
-``inf`` if none).
+``inf`` if none); ``recovering`` (N,) the robot started the period outside the safe set
+(some ``h < 0``: its body rows applied, points 6-7).
 
 Formulation
 -----------
@@ -107,9 +114,59 @@ Commands are held for ``dt`` as constant arcs (Eq 41), not fed back continuously
    sqrt(v_max^2 + l^2 w_max^2)``, so pairs farther apart than ``D + 2 s dt`` (walls: ``D_w +
    s dt``) keep ``h > 0`` and are skipped (a smaller ``neighbour_radius`` is refused).
    Stopping (``x = 0``) satisfies every row whose ``h >= 0``: the problem is feasible
-   whenever the state is safe. It can only be infeasible when some ``h < 0`` already
-   (tracking error, a bad start); then the robot gets the defined fallback, stop (its half
-   of every rate is 0: it makes nothing worse), counted in ``FilterReport.failed``.
+   whenever the state is in the safe set ``{h >= 0}``.
+
+Outside the safe set (E10: the composition with open-loop runs)
+----------------------------------------------------------------
+Points 3-4 need ``h >= 0`` at the sample. The rest of the loop does not promise it: a robot
+whose packets are lost runs open-loop under its safe time, which keeps its *body* clear of
+every set its neighbours can reach, not its look-ahead point (a robot may end an open-loop
+run with its look-ahead point inside ``D_w`` of a wall); tracking error and starts do the
+same. From ``h < 0`` the rows above only ask ``h`` to grow at rate ``gamma``; they say
+nothing about the bodies (the look-ahead point can move away while the body, turning,
+moves in) and may be infeasible. So every barrier with ``h < 0`` adds two guarantees of its
+own, on the robots' centres ``z``:
+
+6. Body rows. Let ``b = z_i - z_j`` (a wall: ``z_i`` minus its segment's point closest to
+   ``z_i``), ``m = b / ||b||``, ``B`` the centre distance to keep (``r_i + r_j +
+   body_margin + 2 position_error``; a wall: ``r_i + wall_radius + body_margin +
+   position_error``) and ``c = max(||b|| - B, 0)`` the clearance beyond it. Over ``tau``
+   seconds of the held arc the centre moves by ``Delta z = v tau sinc(a) R(a) e`` (``a =
+   omega tau / 2``): its direction is within ``A = w_max dt / 2 + heading_error`` (at
+   most pi) of the tracked heading ``e``, its length at most ``|v| tau``. With ``theta``
+   the angle between ``m`` and ``e``, forward motion approaches at most at ``v q_f``,
+   ``q_f = max(0, -cos(min(pi, theta + A)))``, backward motion at ``|v| q_b``, ``q_b =
+   max(0, cos(max(0, theta - A)))``. The rows
+
+       -beta sigma c / (dt q_b)  <=  v  <=  beta sigma c / (dt q_f)      (beta = body_rate < 1)
+
+   give ``m . Delta z_i(tau) >= -beta sigma c`` for every ``tau in (0, dt]``. Since
+   ``||x|| >= m . x`` for any unit ``m``, ``||b + Delta z_i - Delta z_j|| >= ||b|| + m .
+   Delta z_i - m . Delta z_j >= B + (1 - beta) c`` when both robots keep their halves
+   (``sigma = 1/2``), and more if j secretly stopped; a wall lies behind the half-plane
+   through its closest point, so the same bound holds with ``sigma = 1``. The bodies keep
+   more than ``B`` at every instant, from every collision-free state, whatever the
+   look-ahead points do; the clearance beyond ``B`` shrinks at most by the factor ``1 -
+   beta`` per period, so it never reaches ``body_margin`` by rounding. Turning in place
+   (``v = 0``) always meets them: a robot can always turn its way out. A tracked position
+   off by ``position_error`` changes ``||b||`` by at most that much per robot (in ``B``),
+   and ``m`` may be any unit vector in the bound; a tracked heading off by
+   ``heading_error`` is in ``A``.
+
+7. Two problems. First the full problem: every row above, with the rate rows of a
+   violated barrier written for the distance instead of ``h`` (``-gamma sigma h / (2
+   ||d||)`` grows without bound as ``||d|| -> 0``): ``n . Delta p / tau >= min(gamma sigma
+   (D + 1 mm - ||d||), sigma s / 4)``, so that the look-ahead point gets back over ``D`` in
+   finitely many periods at no more than a quarter of its top speed ``s`` (the command
+   closest to the nominal that leads back into the safe set). If it is infeasible (boxed
+   in on two sides)
+   or a violated barrier has coincident look-ahead points (no normal), the relaxed
+   problem: the violated barriers' rate rows only ask ``h`` not to decrease (``b = 0``;
+   coincident ones are left out), the body rows stay. ``x = 0`` meets every row of the
+   relaxed problem, so it is always feasible: no robot is frozen by an infeasible filter,
+   and the stop fallback (``FilterReport.failed``) is left for a solver that fails.
+   Robots that start a period outside the safe set are reported in
+   ``FilterReport.recovering``.
 
 Solvers. ``"osqp"`` stacks the robots whose nominal command violates a row into ONE
 block-diagonal sparse QP, built from index arrays, and calls OSQP (if the joint problem
@@ -131,13 +188,17 @@ compiled pass per robot (``wrappers/_cbf_jit.py``): the same barriers, the same 
 same order, the same candidates. Its output equals the NumPy path's bit for bit on the
 tested states (``tests/test_cbf.py`` runs every test on both); ``"osqp"`` stays NumPy.
 
-Version history: v0 (initial); v1: the compiled path, ``wall_radius``.
+Version history: v0 (initial); v1: the compiled path, ``wall_radius``; v2: sound and
+feasible from every collision-free state (body rows and the relaxed problem, points 6-7;
+``FilterReport.recovering``; ``failed`` only when a solver fails).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -154,6 +215,10 @@ SOLVERS = ("active_set", "osqp")
 _TOL = 1e-13
 # |h| (m^2) below which a negative barrier value is rounding, not a violation.
 _H_ROUND = 1e-9
+# How far (m) beyond D a robot outside the safe set aims its look-ahead point, and the
+# largest recovery speed asked of it, as a fraction of the point's top speed (point 7).
+_OVERSHOOT = 1e-3
+_RECOVERY_SPEED = 0.25
 # Active-set solver: candidates per robot per chunk (memory), candidates per check block.
 _CHUNK = 200_000
 _BLOCK = 16
@@ -174,16 +239,22 @@ class BarrierParams:
     wall_margin: float = 0.005
     neighbour_radius: float | None = None
     solver: str = "active_set"
+    body_rate: float = 0.5
+    body_margin: float = 1e-6
+    position_error: float = 0.0
+    heading_error: float = 0.0
 
     def __post_init__(self):
         for name in ("gamma", "lookahead"):
             value = getattr(self, name)
             if not (_is_real(value) and value > 0):
                 raise ValueError(f"{name} must be a finite positive number, got {value!r}")
-        for name in ("safety_margin", "wall_margin"):
+        for name in ("safety_margin", "wall_margin", "body_margin", "position_error", "heading_error"):
             value = getattr(self, name)
             if not (_is_real(value) and value >= 0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+        if not (_is_real(self.body_rate) and 0.0 < self.body_rate < 1.0):
+            raise ValueError(f"body_rate must be a number in (0, 1), got {self.body_rate!r}")
         if self.neighbour_radius is not None and not (
             _is_real(self.neighbour_radius) and self.neighbour_radius > 0
         ):
@@ -205,12 +276,17 @@ class BarrierParams:
         """Margins grown for tracking noise: ``e = sigmas (position_std + lookahead
         heading_std)`` bounds the error of a tracked look-ahead point (a heading off by d
         moves it by l d); ``safety_margin`` grows by ``2 e`` (both robots), ``wall_margin``
-        by ``e``. Returns ``self`` when there is no noise."""
-        extra = float(sigmas) * (float(position_std) + self.lookahead * float(heading_std))
+        by ``e``; the recovery rows' error bounds ``position_error`` and ``heading_error``
+        grow by ``sigmas position_std`` and ``sigmas heading_std``. Returns ``self`` when
+        there is no noise."""
+        position, heading = float(sigmas) * float(position_std), float(sigmas) * float(heading_std)
+        extra = position + self.lookahead * heading
         if extra == 0.0:
             return self
         return dataclasses.replace(self, safety_margin=self.safety_margin + 2.0 * extra,
-                                   wall_margin=self.wall_margin + extra)
+                                   wall_margin=self.wall_margin + extra,
+                                   position_error=self.position_error + position,
+                                   heading_error=self.heading_error + heading)
 
     def pair_distance(self, r_i, r_j):
         """``D_ij``: smallest look-ahead distance between two robots (m)."""
@@ -219,6 +295,22 @@ class BarrierParams:
     def wall_distance(self, r_i):
         """``D_w``: smallest look-ahead distance from a wall (m)."""
         return np.asarray(r_i) + self.lookahead + self.wall_margin
+
+    def body_pair_distance(self, r_i, r_j):
+        """Smallest centre distance the recovery rows keep between two robots (m):
+        ``r_i + r_j + body_margin + 2 position_error``."""
+        return np.asarray(r_i) + np.asarray(r_j) + (self.body_margin + 2.0 * self.position_error)
+
+    def body_wall_distance(self, r_i, wall_radius: float = 0.0):
+        """Smallest centre distance the recovery rows keep from a wall segment (m):
+        ``r_i + wall_radius + body_margin + position_error``."""
+        return np.asarray(r_i) + (wall_radius + self.body_margin + self.position_error)
+
+    def heading_sweep(self, w_max: float, dt: float) -> float:
+        """``A``: how far (rad) the direction of a robot's displacement can turn from its
+        tracked heading within one period: ``w_max dt / 2`` (the chord of an arc turns by
+        half the arc's angle) plus ``heading_error``, at most pi."""
+        return min(math.pi, 0.5 * w_max * dt + self.heading_error)
 
     def point_speed(self, v_max: float, w_max: float) -> float:
         """``s``: largest speed of the look-ahead point within the limits (m/s)."""
@@ -246,6 +338,7 @@ class FilterReport:
     failed: np.ndarray
     n_constraints: int
     clearance: np.ndarray
+    recovering: np.ndarray
 
 
 # ----------------------------------------------------------------------------- inputs
@@ -293,19 +386,35 @@ def _check_inputs(poses, commands, radii, walls, v_max, w_max, dt, params):
 # ------------------------------------------------------------------------- assembly
 
 
-def _barriers(poses, r, walls, v_max, w_max, dt, params, wall_radius=0.0):
-    """Every barrier constraint as (owner, d, dist, h, share), vectorized.
+class _Barriers(NamedTuple):
+    """Every barrier of a call, one row each (``owner`` the robot that keeps it)."""
+
+    owner: np.ndarray  # (K,) int
+    d: np.ndarray  # (K, 2) from the other robot's look-ahead point (or the wall) to the owner's
+    dist: np.ndarray  # (K,) ||d||
+    h: np.ndarray  # (K,) ||d||^2 - D^2
+    big: np.ndarray  # (K,) D
+    share: np.ndarray  # (K,) 1/2 for a robot pair, 1 for a wall
+    heading: np.ndarray  # (N, 2) e(phi) of every robot
+    body_d: np.ndarray  # (K, 2) from the other robot's centre (or the wall's closest point) to the owner's
+    body_big: np.ndarray  # (K,) the centre distance the recovery rows keep
+
+
+def _barriers(poses, r, walls, v_max, w_max, dt, params, wall_radius=0.0) -> _Barriers:
+    """Every barrier constraint, vectorized.
 
     ``d`` points from the other robot (or the wall's closest point) to the owner's
-    look-ahead point.
+    look-ahead point; ``body_d`` the same between the robots' centres (for a wall: from the
+    segment's point closest to the owner's centre).
     """
     n = poses.shape[0]
     l = params.lookahead
     heading = np.stack((np.cos(poses[:, 2]), np.sin(poses[:, 2])), axis=1)
-    p = poses[:, :2] + l * heading
+    z = poses[:, :2]
+    p = z + l * heading
     reach = params.point_speed(v_max, w_max) * dt  # look-ahead travel per period, at most
 
-    owners, ds, hs, shares = [], [], [], []
+    owners, ds, hs, bigs, shares, body_ds, body_bigs = [], [], [], [], [], [], []
     if n > 1:
         radius = params.search_radius(float(r.max()), v_max, w_max, dt)
         pairs = cKDTree(p).query_pairs(radius, output_type="ndarray")
@@ -315,35 +424,50 @@ def _barriers(poses, r, walls, v_max, w_max, dt, params, wall_radius=0.0):
             dist = np.hypot(d[:, 0], d[:, 1])
             big_d = params.pair_distance(r[i], r[j])
             h = dist * dist - big_d * big_d
+            dz = z[i] - z[j]
+            body_big = params.body_pair_distance(r[i], r[j])
             owners += [i, j]
             ds += [d, -d]
             hs += [h, h]
+            bigs += [big_d, big_d]
             shares += [np.full(len(i), 0.5)] * 2
+            body_ds += [dz, -dz]
+            body_bigs += [body_big, body_big]
     if len(walls) and n:
         a = walls[:, 0]
         ab = walls[:, 1] - a
         ab2 = np.einsum("mk,mk->m", ab, ab)
-        rel = p[:, None, :] - a[None]
-        t = np.einsum("nmk,mk->nm", rel, ab) / np.where(ab2 > 0, ab2, 1.0)
-        t = np.clip(np.where(ab2 > 0, t, 0.0), 0.0, 1.0)
-        d = rel - t[..., None] * ab[None]
-        dist = np.hypot(d[..., 0], d[..., 1])
+        d, dist = _to_segments(p, a, ab, ab2)
         big_d = params.wall_distance(r)[:, None] + wall_radius  # a thick wall is a capsule
         iw, mw = np.nonzero(dist < big_d + reach)
         dw = d[iw, mw]
         hw = dist[iw, mw] ** 2 - big_d[iw, 0] ** 2
+        body_dw, _ = _to_segments(z[iw], a[mw], ab[mw], ab2[mw], paired=True)
         owners.append(iw)
         ds.append(dw)
         hs.append(hw)
+        bigs.append(big_d[iw, 0])
         shares.append(np.ones(len(iw)))
+        body_ds.append(body_dw)
+        body_bigs.append(params.body_wall_distance(r[iw], wall_radius))
     if not owners:
-        return (np.zeros(0, int), np.zeros((0, 2)), np.zeros(0), np.zeros(0), np.zeros(0), heading)
-    owner = np.concatenate(owners)
+        empty = np.zeros(0)
+        return _Barriers(np.zeros(0, int), np.zeros((0, 2)), empty, empty, empty, empty, heading,
+                         np.zeros((0, 2)), empty)
     d = np.concatenate(ds)
-    h = np.concatenate(hs)
-    share = np.concatenate(shares)
-    dist = np.hypot(d[:, 0], d[:, 1])
-    return owner, d, dist, h, share, heading
+    return _Barriers(np.concatenate(owners), d, np.hypot(d[:, 0], d[:, 1]), np.concatenate(hs), np.concatenate(bigs),
+                     np.concatenate(shares), heading, np.concatenate(body_ds), np.concatenate(body_bigs))
+
+
+def _to_segments(points, a, ab, ab2, paired=False):
+    """Vectors from the closest points of segments ``a + t ab`` to ``points`` and their
+    lengths: all (N, M) combinations, or row by row with ``paired`` (N points, N segments)."""
+    rel = points - a if paired else points[:, None, :] - a[None]
+    # written out as the compiled filter computes it (same operations, same rounding)
+    t = (rel[..., 0] * ab[..., 0] + rel[..., 1] * ab[..., 1]) / np.where(ab2 > 0, ab2, 1.0)
+    t = np.clip(np.where(ab2 > 0, t, 0.0), 0.0, 1.0)
+    d = rel - t[..., None] * ab
+    return d, np.hypot(d[..., 0], d[..., 1])
 
 
 def _kappa(w_max: float, dt: float) -> float:
@@ -361,17 +485,20 @@ def _arc_terms(ne, nperp, l, v_max, w_max, dt):
     return _kappa(w_max, dt), c
 
 
-def _rows(owner, d, dist, h, share, heading, v_max, w_max, dt, params):
+def _rows(bars: _Barriers, v_max, w_max, dt, params, relaxed=False):
     """Four linear rows ``a . x >= b`` per barrier, in normalized-command coordinates.
 
     ``min(y, kappa y) - c |x2| >= -gamma share h / (2 ||d||)`` with ``y = n . u`` (see the
-    module docstring), written as the 4 rows it is the intersection of.
+    module docstring), written as the 4 rows it is the intersection of. ``relaxed``: the
+    barriers already violated (``h < 0``) only ask ``h`` not to decrease (``b = 0``), and
+    those whose look-ahead points coincide are left out (their body rows stay).
     Returns rows (4K, 2), rhs (4K,), row owners (4K,), degenerate owners (d = 0).
     """
+    owner, d, dist, h, share = bars.owner, bars.d, bars.dist, bars.h, bars.share
     l = params.lookahead
     safe = dist > 1e-12
     nrm = np.where(safe[:, None], d / np.where(safe, dist, 1.0)[:, None], 0.0)
-    e = heading[owner]
+    e = bars.heading[owner]
     ne = nrm[:, 0] * e[:, 0] + nrm[:, 1] * e[:, 1]
     nperp = -nrm[:, 0] * e[:, 1] + nrm[:, 1] * e[:, 0]
     a0 = v_max * ne
@@ -381,6 +508,13 @@ def _rows(owner, d, dist, h, share, heading, v_max, w_max, dt, params):
     # as 0 so that stopping stays feasible (the distance error is ~1e-9 m, inside margins).
     h = np.where(h > -_H_ROUND, np.maximum(h, 0.0), h)
     b = -params.gamma * share * h / (2.0 * np.where(safe, dist, 1.0))
+    # Outside the barrier (h < 0) the rate is asked of the distance instead, which stays
+    # finite as ||d|| -> 0: ||d|| grows at gamma share (D + overshoot - ||d||), at most at a
+    # quarter of the look-ahead point's top speed (share), so it gets back over D in
+    # finitely many periods (point 7); relaxed: it only may not shrink.
+    cap = _RECOVERY_SPEED * params.point_speed(v_max, w_max)
+    recover = np.minimum(params.gamma * share * ((bars.big - dist) + _OVERSHOOT), share * cap)
+    b = np.where(h < 0.0, 0.0 if relaxed else recover, b)
     rows = np.concatenate((
         np.stack((a0, a1 - c), 1), np.stack((a0, a1 + c), 1),
         np.stack((kappa * a0, kappa * a1 - c), 1), np.stack((kappa * a0, kappa * a1 + c), 1),
@@ -389,8 +523,49 @@ def _rows(owner, d, dist, h, share, heading, v_max, w_max, dt, params):
     row_owner = np.tile(owner, 4)
     # Rows that every point of the box satisfies cannot bind: drop them.
     binding = rhs > -(np.abs(rows[:, 0]) + np.abs(rows[:, 1])) + _TOL
+    if relaxed:
+        binding &= np.tile(safe, 4)
     degenerate = np.unique(owner[~safe])
     return rows[binding], rhs[binding], row_owner[binding], degenerate
+
+
+def _recovery_rows(bars: _Barriers, n, v_max, w_max, dt, params):
+    """The body rows of the robots outside the safe set (some ``h < 0``): bounds on
+    ``x1 = v / v_max`` that keep every body clear over the period (module docstring,
+    "Outside the safe set"). Returns rows, rhs, row owners (as :func:`_rows`; at most two
+    rows per robot: the lower bound, then the upper) and ``recovering`` (N,) bool."""
+    out = bars.h <= -_H_ROUND
+    owner = bars.owner[out]
+    recovering = np.zeros(n, bool)
+    recovering[owner] = True
+    if not len(owner):
+        return np.zeros((0, 2)), np.zeros(0), np.zeros(0, int), recovering
+    bd = bars.body_d[out]
+    bdist = np.hypot(bd[:, 0], bd[:, 1])
+    allow = params.body_rate * bars.share[out] * np.maximum(bdist - bars.body_big[out], 0.0) / (dt * v_max)
+    safe = bdist > 1e-12
+    nz = np.where(safe[:, None], bd / np.where(safe, bdist, 1.0)[:, None], 0.0)
+    e = bars.heading[owner]
+    ce = np.minimum(np.maximum(nz[:, 0] * e[:, 0] + nz[:, 1] * e[:, 1], -1.0), 1.0)
+    se = np.sqrt(1.0 - ce * ce)
+    sweep = params.heading_sweep(w_max, dt)
+    cos_a, sin_a = math.cos(sweep), math.sin(sweep)
+    # worst approach rate per unit of forward / backward speed over the heading sweep
+    fwd = np.where(ce <= -cos_a, 1.0, np.maximum(se * sin_a - ce * cos_a, 0.0))
+    bwd = np.where(ce >= cos_a, 1.0, np.maximum(ce * cos_a + se * sin_a, 0.0))
+    hi = np.where(safe, np.where(fwd > 0.0, allow / np.where(fwd > 0.0, fwd, 1.0), np.inf), 0.0)
+    lo = np.where(safe, np.where(bwd > 0.0, -allow / np.where(bwd > 0.0, bwd, 1.0), -np.inf), 0.0)
+    upper = np.full(n, np.inf)
+    lower = np.full(n, -np.inf)
+    np.minimum.at(upper, owner, hi)
+    np.maximum.at(lower, owner, lo)
+    robots = np.flatnonzero(recovering)
+    # row (1, 0) . x >= lower, then (-1, 0) . x >= -upper, per robot; non-binding ones dropped
+    rows = np.tile(np.array([[1.0, 0.0], [-1.0, 0.0]]), (len(robots), 1))
+    rhs = np.stack((lower[robots], -upper[robots]), 1).ravel()
+    row_owner = np.repeat(robots, 2)
+    binding = rhs > -1.0 + _TOL
+    return rows[binding], rhs[binding], row_owner[binding], recovering
 
 
 def _box_rows():
@@ -516,7 +691,7 @@ _JIT_FILTER = None  # the compiled filter once imported; False forces NumPy (tes
 def _filter_compiled(filter_commands, poses, commands, r, walls, v_max, w_max, dt, params, wall_radius):
     """barrier_filter's assembly and QP in one compiled pass (``_cbf_jit.filter_commands``):
     the same barriers, rows and solver, robot by robot. Returns ``(filtered, failed,
-    clearance, n_constraints)``."""
+    clearance, n_constraints, recovering)``."""
     n = poses.shape[0]
     radius = params.search_radius(float(r.max()), v_max, w_max, dt)
     if n <= _JIT_BRUTE_N:
@@ -524,43 +699,65 @@ def _filter_compiled(filter_commands, poses, commands, r, walls, v_max, w_max, d
     else:  # look-ahead points within the search radius
         p = poses[:, :2] + params.lookahead * np.stack((np.cos(poses[:, 2]), np.sin(poses[:, 2])), axis=1)
         pairs = _tree_pairs(p, radius)
+    sweep = params.heading_sweep(w_max, dt)
     c = np.ascontiguousarray  # one compiled signature
     return filter_commands(
         c(poses, dtype=float), c(commands, dtype=float), c(r, dtype=float), c(walls, dtype=float).reshape(-1, 2, 2),
         c(pairs, dtype=np.intp), float(v_max), float(w_max), float(dt), float(params.gamma),
         float(params.lookahead), float(params.safety_margin), float(params.wall_margin),
         float(wall_radius), float(radius),
-        float(params.point_speed(v_max, w_max) * dt), _kappa(w_max, dt), _TOL, _H_ROUND)
+        float(params.point_speed(v_max, w_max) * dt), _kappa(w_max, dt), _TOL, _H_ROUND, _OVERSHOOT,
+        _RECOVERY_SPEED * params.point_speed(v_max, w_max),
+        float(params.body_rate), float(params.body_pair_distance(0.0, 0.0)),
+        float(params.body_wall_distance(0.0, wall_radius)), math.cos(sweep), math.sin(sweep))
 
 
 def _filter_numpy(poses, commands, r, walls, v_max, w_max, dt, params, wall_radius):
     """barrier_filter in NumPy, all robots at once: ``(filtered, failed, clearance,
-    n_constraints)``."""
+    n_constraints, recovering)``."""
     n = poses.shape[0]
     limits = np.array([v_max, w_max], dtype=float)
-    owner, d, dist, h, share, heading = _barriers(poses, r, walls, v_max, w_max, dt, params, wall_radius)
+    bars = _barriers(poses, r, walls, v_max, w_max, dt, params, wall_radius)
     clearance = np.full(n, np.inf)
-    if len(owner):
-        big_d = np.sqrt(np.maximum(dist * dist - h, 0.0))
-        np.minimum.at(clearance, owner, dist - big_d)
-    rows, rhs, row_owner, degenerate = _rows(owner, d, dist, h, share, heading, v_max, w_max, dt, params)
+    if len(bars.owner):
+        big_d = np.sqrt(np.maximum(bars.dist * bars.dist - bars.h, 0.0))
+        np.minimum.at(clearance, bars.owner, bars.dist - big_d)
+    body = _recovery_rows(bars, n, v_max, w_max, dt, params)
+    recovering = body[3]
+
+    def problem(relaxed):
+        rows, rhs, row_owner, degenerate = _rows(bars, v_max, w_max, dt, params, relaxed)
+        return (np.concatenate((rows, body[0])), np.concatenate((rhs, body[1])),
+                np.concatenate((row_owner, body[2])), degenerate)
 
     x_nom = commands / limits
-    # Robots whose nominal command already satisfies every row keep it bit for bit.
-    ok_nom = _feasible(rows, rhs, row_owner, x_nom, _TOL) if n else np.zeros(0, bool)
-    ok_nom[degenerate] = False
-    todo = np.flatnonzero(~ok_nom)
     filtered = commands.copy()
     failed = np.zeros(n, bool)
-    if len(todo):
-        solve = _solve_osqp if params.solver == "osqp" else _solve_active_set
-        x, ok = solve(rows, rhs, row_owner, todo, x_nom[todo], n)
-        ok &= ~np.isin(todo, degenerate)
-        # Defined fallback: stop. Its half of every barrier rate is 0, safe whenever h >= 0.
-        x = np.where(ok[:, None], np.clip(x, -1.0, 1.0), 0.0)
-        filtered[todo] = x * limits
-        failed[todo] = ~ok
-    return filtered, failed, clearance, int(len(owner))
+    solve = _solve_osqp if params.solver == "osqp" else _solve_active_set
+    # First the barrier rates (robots outside the safe set must recover at rate gamma);
+    # where that is infeasible, the relaxed problem (x = 0 always meets it).
+    todo = np.arange(n)
+    for relaxed in (False, True):
+        rows, rhs, row_owner, degenerate = problem(relaxed)
+        # Robots whose nominal command already satisfies every row keep it bit for bit.
+        ok_nom = _feasible(rows, rhs, row_owner, x_nom, _TOL)[todo] if n else np.zeros(0, bool)
+        if not relaxed:
+            ok_nom[np.isin(todo, degenerate)] = False
+        todo = todo[~ok_nom]
+        if not relaxed:  # look-ahead points that coincide have no rate rows: relax at once
+            todo, skip = todo[~np.isin(todo, degenerate)], todo[np.isin(todo, degenerate)]
+        if len(todo):
+            x, ok = solve(rows, rhs, row_owner, todo, x_nom[todo], n)
+            filtered[todo[ok]] = np.clip(x[ok], -1.0, 1.0) * limits
+            todo = todo[~ok]
+        if not relaxed:
+            todo = np.sort(np.concatenate((todo, skip)))
+        if not len(todo):
+            break
+    # Defined fallback: stop (the relaxed problem failed only if the solver did).
+    filtered[todo] = 0.0
+    failed[todo] = True
+    return filtered, failed, clearance, int(len(bars.owner)), recovering
 
 
 def _solve_active_set(rows, rhs, row_owner, robots, x0, n):
@@ -658,10 +855,10 @@ def barrier_filter(poses, commands, *, radii, walls=None, v_max, w_max, dt, para
     wall_radius = float(wall_radius)
     jit = _compiled_filter() if params.solver == "active_set" and len(poses) else None
     if jit is not None:
-        filtered, failed, clearance, n_constraints = _filter_compiled(
+        filtered, failed, clearance, n_constraints, recovering = _filter_compiled(
             jit, poses, commands, r, walls, v_max, w_max, dt, params, wall_radius)
     else:
-        filtered, failed, clearance, n_constraints = _filter_numpy(
+        filtered, failed, clearance, n_constraints, recovering = _filter_numpy(
             poses, commands, r, walls, v_max, w_max, dt, params, wall_radius)
     diff = (filtered - commands) / np.array([v_max, w_max], dtype=float)
     report = FilterReport(
@@ -670,5 +867,6 @@ def barrier_filter(poses, commands, *, radii, walls=None, v_max, w_max, dt, para
         failed=failed,
         n_constraints=n_constraints,
         clearance=clearance,
+        recovering=recovering,
     )
     return filtered, report
