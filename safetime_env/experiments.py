@@ -19,6 +19,13 @@ metric                         meaning
 ``shield_limited``             fraction of packets whose safe time was below L
 ``filter_interventions``       fraction of commands the barrier filter changed
 ``filter_failures``            number of commands where the QP failed (stop fallback)
+``filter_recovering``          fraction of commands filtered from outside the barrier's safe
+                               set (some ``h < 0``: after open-loop runs, starts, noise)
+``longest_standstill``         longest stretch (s) any robot's tracked speed stayed below
+                               5 % of ``v_max`` (whatever the reason: outages included)
+``longest_filter_hold``        longest stretch (s) any robot, receiving its packets, was held
+                               below 5 % of ``v_max`` by a barrier filter (the shield's, or
+                               the policy's own: its ``last_report``) that changed its command
 ``loss_rate``                  fraction of packets lost (channel truth)
 =============================  ==========================================================
 
@@ -56,6 +63,9 @@ class EpisodeMetrics:
     shield_limited: float
     filter_interventions: float
     filter_failures: int
+    filter_recovering: float
+    longest_standstill: float
+    longest_filter_hold: float
     loss_rate: float
     mean_reward: float
 
@@ -117,18 +127,36 @@ def run_episode(env, policy, seed: int, steps: int | None = None, on_step=None) 
     filtered = 0
     failures = 0
     lost = 0
+    recovering = 0
     reward_sum = 0.0
     k = 0
+    slow = 0.05 * sc.v_max
+    still = np.zeros(n)  # consecutive steps below `slow`, per robot
+    held = np.zeros(n)  # ... held there by a filter while connected
+    longest_still = longest_held = 0.0
+    agents = base.possible_agents
     while env.agents and (steps is None or k < steps):
         actions = policy.act(observations, base.host_view())
         observations, rewards, _, _, infos = env.step(actions)
         k += 1
-        st = np.array([infos[a]["safe_time"] for a in base.possible_agents])
+        st = np.array([infos[a]["safe_time"] for a in agents])
         safe_sum += float(np.sum(st))
         limited += int(np.sum(st < horizon))
-        filtered += sum(bool(infos[a].get("filter_active", False)) for a in base.possible_agents)
-        failures += sum(bool(infos[a].get("filter_failed", False)) for a in base.possible_agents)
-        lost += sum(not infos[a]["link"] for a in base.possible_agents)
+        active = np.array([bool(infos[a].get("filter_active", False)) for a in agents])
+        filtered += int(active.sum())
+        failures += sum(bool(infos[a].get("filter_failed", False)) for a in agents)
+        recovering += sum(bool(infos[a].get("filter_recovering", False)) for a in agents)
+        link = np.array([infos[a]["link"] for a in agents])
+        lost += int((~link).sum())
+        own = getattr(policy, "last_report", None)  # a controller's own barrier filter
+        if own is not None and len(own.active) == n:
+            active = active | own.active | own.failed
+            recovering += int(own.recovering.sum())
+        host = base.host_view()
+        still = np.where(np.abs(host.velocities[:, 0]) < slow, still + 1, 0)
+        held = np.where(link & active & (np.abs(host.last_commands[:, 0]) < slow), held + 1, 0)
+        longest_still = max(longest_still, float(still.max(initial=0)))
+        longest_held = max(longest_held, float(held.max(initial=0)))
         reward_sum += float(sum(rewards.values()))
         if on_step is not None:
             on_step(env)
@@ -153,6 +181,9 @@ def run_episode(env, policy, seed: int, steps: int | None = None, on_step=None) 
         shield_limited=limited / packets,
         filter_interventions=filtered / packets,
         filter_failures=int(failures),
+        filter_recovering=recovering / packets,
+        longest_standstill=longest_still * sc.dt,
+        longest_filter_hold=longest_held * sc.dt,
         loss_rate=lost / packets,
         mean_reward=reward_sum / packets,
     )

@@ -42,7 +42,9 @@ argument            default      meaning
 
 Per-agent info added to the env's: ``shield_fallback`` (the fallback's name),
 ``filter_active`` (the filter changed this robot's command), ``filter_correction`` (norm
-of the change of the normalized action), ``filter_failed`` (the QP failed and the defined
+of the change of the normalized action), ``filter_recovering`` (the robot started the step
+outside the filter's safe set, some ``h < 0``: the filter kept its body clear and led it
+back), ``filter_failed`` (the QP failed and the defined
 fallback, stop, was used), ``safe_time_limiter`` (index of the robot that limits this
 one's safe time, -1 none, -2 a wall). The env's own info already holds ``safe_time``
 (what was sent) and ``collisions_open_loop`` (the number Theorem 3 promises is zero).
@@ -119,7 +121,8 @@ class SafeTimeShield(BaseParallelWrapper):
     def reset(self, seed=None, options=None):
         self.last_report = None
         observations, infos = self.env.reset(seed=seed, options=options)
-        self._add_infos(infos, self._all_false, self._all_zero, self._all_false, self._no_limiter)
+        self._add_infos(infos, self._all_false, self._all_zero, self._all_false, self._all_false,
+                        self._no_limiter)
         return observations, infos
 
     def step(self, actions):
@@ -128,7 +131,7 @@ class SafeTimeShield(BaseParallelWrapper):
         commands, _ = base.actions_to_commands(actions)
         n = len(host.agents)
 
-        active = failed = self._all_false
+        active = failed = recovering = self._all_false
         correction = self._all_zero
         if self.filter == "cbf":
             filtered, report = self._barrier_filter(
@@ -137,6 +140,7 @@ class SafeTimeShield(BaseParallelWrapper):
                 params=self.filter_params.with_tracking_noise(host.tracking_noise, host.heading_noise, 4.0),
             )
             active, correction, failed = report.active, report.correction, report.failed
+            recovering = report.recovering
             # Keep the caller's action for robots the filter left alone (bit for bit).
             limits = np.array([host.v_max, host.w_max])
             new_actions = dict(actions)
@@ -178,20 +182,22 @@ class SafeTimeShield(BaseParallelWrapper):
         base.set_safe_times(times, ellipses)
 
         observations, rewards, terminations, truncations, infos = self.env.step(actions)
-        self._add_infos(infos, active, correction, failed, limiter)
+        self._add_infos(infos, active, correction, failed, recovering, limiter)
         return observations, rewards, terminations, truncations, infos
 
-    def _add_infos(self, infos, active, correction, failed, limiter):
+    def _add_infos(self, infos, active, correction, failed, recovering, limiter):
         index = self._agent_index
         name = self.fallback_name
-        active, correction, failed, limiter = (active.tolist(), correction.tolist(), failed.tolist(),
-                                               limiter.tolist())  # Python scalars, one call each
+        active, correction, failed, recovering, limiter = (
+            active.tolist(), correction.tolist(), failed.tolist(), recovering.tolist(),
+            limiter.tolist())  # Python scalars, one call each
         for agent, info in infos.items():
             i = index[agent]
             info["shield_fallback"] = name
             info["filter_active"] = active[i]
             info["filter_correction"] = correction[i]
             info["filter_failed"] = failed[i]
+            info["filter_recovering"] = recovering[i]
             info["safe_time_limiter"] = limiter[i]
 
     def __str__(self):
