@@ -25,7 +25,10 @@ metric                         meaning
                                5 % of ``v_max`` (whatever the reason: outages included)
 ``longest_filter_hold``        longest stretch (s) any robot, receiving its packets, was held
                                below 5 % of ``v_max`` by a barrier filter (the shield's, or
-                               the policy's own: its ``last_report``) that changed its command
+                               the policy's own: its ``last_report``) that changed its command,
+                               with no robot stopped by an outage (mode ``stopped``) within
+                               ``2 r + 0.3`` m of it (queueing behind one is not the filter's
+                               doing)
 ``loss_rate``                  fraction of packets lost (channel truth)
 =============================  ==========================================================
 
@@ -154,6 +157,11 @@ def run_episode(env, policy, seed: int, steps: int | None = None, on_step=None) 
             recovering += int(own.recovering.sum())
         host = base.host_view()
         still = np.where(np.abs(host.velocities[:, 0]) < slow, still + 1, 0)
+        stopped = np.array([infos[a]["mode"] == "stopped" for a in agents])
+        if stopped.any():  # robots next to one stopped by its outage queue, not held
+            gap = host.poses[:, None, :2] - host.poses[stopped][None, :, :2]
+            near = np.hypot(gap[..., 0], gap[..., 1]) < 2.0 * host.radii.max() + 0.3
+            active = active & ~(near.any(axis=1) & ~stopped)
         held = np.where(link & active & (np.abs(host.last_commands[:, 0]) < slow), held + 1, 0)
         longest_still = max(longest_still, float(still.max(initial=0)))
         longest_held = max(longest_held, float(held.max(initial=0)))

@@ -55,13 +55,16 @@ Field                 Default     Meaning
                                   >= r + wall_radius + clearance from every wall; route
                                   waypoints keep the same wall margin
 ``wall_radius``       0.0         half thickness of the wall segments (as in the World)
+``lookahead``         0.05        look-ahead distance (m) of the barrier filter whose
+                                  safe set the starts are placed in (the default of
+                                  ``BarrierParams``); 0: bodies only
 ====================  ==========  =====================================================
 
 Derived (properties): ``bounds``, ``walls`` (M, 2, 2), ``waypoints`` (W, 2) (ring) and
 ``routes`` (N, W, 2) (ring: the same loop for every robot; box: None, see
 ``initial_conditions``), ``loop_length``, ``corridor_width``, ``max_robots``,
 ``substep_dt`` (h = dt / substeps), ``wall_margin`` (r + wall_radius + clearance),
-``box_side``.
+``box_side``, ``lookahead_clearance``, ``lookahead_spacing``.
 
 How many robots fit a ring: robots start on the centreline at least
 ``d = sqrt(2) * (2 r + clearance)`` apart along it, since two points at arc distance d
@@ -74,9 +77,17 @@ jitter along and across the corridor, heading along the patrol direction, the ne
 waypoint ahead of each robot; box: uniform random positions (random sequential
 adsorption), uniform random headings, uniform random routes, next waypoint 0. Both are
 rejection-checked: no two robots closer than ``2 r + clearance``, none closer than
-``wall_margin`` to a wall.
+``wall_margin`` to a wall. Starts also lie in the safe set of a barrier filter with
+look-ahead ``l = lookahead`` (DESIGN E10: no robot starts where its filter must recover):
+look-ahead points ``z + l e(phi)`` at least ``2 r + 2 l + g`` apart and ``r + l +
+wall_radius + g`` from every wall, ``g = lookahead_clearance = clearance + 8
+(tracking_noise + l heading_noise)`` (the filter's margins, grown for 4 sigma of tracking
+error on each robot). A ring keeps that when its robots are at least
+``lookahead_spacing`` apart along the loop (up to 25 in the corridor, 15 on the testbed); a
+denser ring, or a box too dense for it, starts with bodies apart only (the filter then
+starts those robots recovering).
 
-Version history: v0 (initial).
+Version history: v0 (initial); v1: starts in the barrier filter's safe set (``lookahead``).
 """
 
 from __future__ import annotations
@@ -161,6 +172,7 @@ class Scenario:
     n_waypoints: int = 8
     clearance: float = 0.02
     wall_radius: float = 0.0
+    lookahead: float = 0.05
 
     # ------------------------------------------------------------------ validation
     def __post_init__(self) -> None:
@@ -181,7 +193,7 @@ class Scenario:
             if not _is_real(v) or not math.isfinite(v) or v <= 0:
                 raise ValueError(f"{k} must be a finite number > 0, got {v!r}")
             setf(k, float(v))
-        for k in ("tracking_noise", "heading_noise", "clearance", "wall_radius"):
+        for k in ("tracking_noise", "heading_noise", "clearance", "wall_radius", "lookahead"):
             v = getattr(self, k)
             if not _is_real(v) or not math.isfinite(v) or v < 0:
                 raise ValueError(f"{k} must be a finite number >= 0, got {v!r}")
@@ -333,6 +345,35 @@ class Scenario:
             return False
         return bool(np.all(_point_segment_distance(pos, self.walls) >= self.wall_margin))
 
+    def _lookahead_points(self, pos: np.ndarray, phi: np.ndarray) -> np.ndarray:
+        return pos + self.lookahead * np.stack((np.cos(phi), np.sin(phi)), axis=1)
+
+    def _lookahead_conflicts(self, pos: np.ndarray, phi: np.ndarray) -> np.ndarray:
+        """Indices of robots to move so that every look-ahead point is at least ``2 r + 2 l
+        + g`` from another's and ``r + l + wall_radius + g`` from a wall (``g`` the
+        ``lookahead_clearance``: the safe set of a barrier filter with look-ahead ``l`` and
+        margins up to ``g``): those near a wall and one robot of every close pair."""
+        if self.lookahead == 0.0:
+            return np.zeros(0, dtype=np.intp)
+        p = self._lookahead_points(pos, phi)
+        gap = self.lookahead_clearance
+        near_wall = _point_segment_distance(p, self.walls).min(axis=1) < self.radius + self.lookahead + self.wall_radius + gap
+        pairs = cKDTree(p).query_pairs(2.0 * (self.radius + self.lookahead) + gap, output_type="ndarray")
+        return np.union1d(np.flatnonzero(near_wall), pairs.max(axis=1, initial=-1)).astype(np.intp)
+
+    @property
+    def lookahead_clearance(self) -> float:
+        """Gap (m) kept between look-ahead points at placement: ``clearance + 8
+        (tracking_noise + lookahead heading_noise)``, the growth of a filter's margins for
+        4 sigma of tracking error on each robot."""
+        return self.clearance + 8.0 * (self.tracking_noise + self.lookahead * self.heading_noise)
+
+    @property
+    def lookahead_spacing(self) -> float:
+        """Ring: the arc spacing at which evenly spaced robots on the centreline, headed
+        along it, keep their look-ahead points apart (``sqrt 2 (2 r + 2 l + clearance)``)."""
+        return math.sqrt(2.0) * (2.0 * (self.radius + self.lookahead) + self.lookahead_clearance)
+
     def _ring_initial(self, rng):
         wp = self.waypoints
         n, n_wp = self.n_robots, len(wp)
@@ -352,12 +393,15 @@ class Scenario:
             p = p + lat[:, None] * np.stack((-u[:, 1], u[:, 0]), axis=1)  # left = inwards
             return p, np.arctan2(u[:, 1], u[:, 0]), (k + 1) % n_wp
 
+        # Look-ahead points apart too (in the barrier filter's safe set) if the team is
+        # sparse enough for that; a denser team starts with bodies apart only.
+        spread = gap >= self.lookahead_spacing
         for _ in range(_RING_ATTEMPTS):
             phase = rng.uniform(0.0, length)
             along = rng.uniform(-1.0, 1.0, n) * along_max
             lat = rng.uniform(-1.0, 1.0, n) * lat_max
             p, phi, nxt = place(phase, along, lat)
-            if self._placement_ok(p):
+            if self._placement_ok(p) and not (spread and len(self._lookahead_conflicts(p, phi))):
                 break
         else:
             # Evenly spaced on the centreline always fits (that is how max_robots is set).
@@ -372,16 +416,23 @@ class Scenario:
         x0, y0, x1, y1 = self.bounds
         lo, hi = np.array([x0 + m, y0 + m]), np.array([x1 - m, y1 - m])
         pos = rng.uniform(lo, hi, size=(n, 2))
+        phi = rng.uniform(-math.pi, math.pi, size=n)
         d_min = 2.0 * self.radius + self.clearance
-        for _ in range(_BOX_ROUNDS):
+        # Random sequential adsorption of the bodies and, for the first half of the rounds,
+        # of the look-ahead points too (a box too dense for those keeps bodies apart only):
+        # each round redraws one robot of every offending pair, and those near a wall.
+        spread = self.lookahead > 0
+        for k in range(_BOX_ROUNDS):
             pairs = cKDTree(pos).query_pairs(d_min, output_type="ndarray")
-            if len(pairs) == 0:
-                break
             redo = np.unique(pairs.max(axis=1))
+            if spread and k < _BOX_ROUNDS // 2:
+                redo = np.union1d(redo, self._lookahead_conflicts(pos, phi))
+            if len(redo) == 0:
+                break
             pos[redo] = rng.uniform(lo, hi, size=(len(redo), 2))
+            phi[redo] = rng.uniform(-math.pi, math.pi, size=len(redo))
         else:  # pragma: no cover - excluded by the packing check of __post_init__
             raise RuntimeError(f"could not place {n} robots in scenario {self.name!r}")
-        phi = rng.uniform(-math.pi, math.pi, size=n)
         routes = rng.uniform(lo, hi, size=(n, self.n_waypoints, 2))
         return np.column_stack((pos, phi)), routes, np.zeros(n, dtype=np.int64)
 

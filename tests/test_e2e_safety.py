@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import itertools
 
+import numpy as np
 import pytest
 
 from safetime_env.agents import PatrolController, RandomPolicy
@@ -62,3 +63,40 @@ def test_hold_collides_on_the_same_grid(scenario):
         episode(scenario, dt, "patrol", "bursts+host outages", seed, fallback="hold")
         for dt, seed in itertools.product(DTS, SEEDS)))
     assert contacts > 0
+
+
+BURSTY = {"kind": "gilbert_elliott", "mean_loss": 0.4, "mean_burst": 10.0}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scenario,n", [("corridor", 4), ("corridor", 8), ("testbed", 4), ("testbed", 6),
+                                        ("arena", 20), ("arena", 60)])
+def test_the_filter_freezes_nobody(scenario, n):
+    """Liveness of the filter: on a perfect link and under 40 % bursty loss, no stop
+    fallback and no connected robot held still by a filter for more than 5 s (queueing
+    behind a robot that its outage stopped is not the filter's doing: metrics say so)."""
+    for policy, channel, seed in itertools.product(("patrol", "random+cbf"), (None, BURSTY), (0, 1)):
+        m = episode(scenario, 0.2, policy, channel, seed, n=n, seconds=60.0)
+        assert m.filter_failures <= 0.001 * m.steps * m.robots, (policy, channel, seed, m)
+        assert m.longest_filter_hold <= 5.0, (policy, channel, seed, m)
+        assert m.collisions + m.wall_collisions == 0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scenario,n", [("arena", 20), ("arena", 60), ("testbed", 4), ("testbed", 8),
+                                        ("corridor", 4), ("corridor", 12)])
+def test_the_patrol_does_not_deadlock(scenario, n):
+    """On a perfect link no patrol robot stands still for more than 10 s (v1 left 10-19
+    of the arena's 20 robots standing for longer), and the team keeps visiting waypoints."""
+    for seed in (0, 1, 2):
+        m = episode(scenario, 0.2, "patrol", None, seed, n=n, seconds=80.0)
+        assert m.longest_standstill <= 10.0, (seed, m)
+        assert m.waypoints_per_robot_minute > (2.0 if scenario == "arena" else 15.0), (seed, m)
+
+
+def test_without_the_deadlock_remedies_the_arena_gridlocks():
+    """The control for the test above: the v0 patrol (no right-hand rule, pure pursuit's
+    crawl at 90 degrees) leaves arena robots standing for longer than 10 s."""
+    env = make_env("arena", fallback="safe_time", n_robots=20, channel=None, max_cycles=400)
+    m = run_episode(env, PatrolController(circulate=0.0, spin_angle=np.pi / 2), seed=0)
+    assert m.longest_standstill > 10.0

@@ -266,3 +266,30 @@ def test_initial_conditions_start_without_contact_in_the_world(name, n):
     out = w.run(np.zeros((sc.substeps, n, 2)), sc.substep_dt)
     assert not out.any
     np.testing.assert_array_equal(w.poses, poses)
+
+
+@pytest.mark.parametrize("name,sizes,noise", [
+    ("corridor", (1, 4, 12, 25), 0.0), ("testbed", (4, 8, 15), 0.0), ("testbed", (4, 8), 0.005),
+    ("arena", (2, 20, 60, 300), 0.0), ("arena", (20,), 0.005)])
+def test_starts_lie_in_the_barrier_filters_safe_set(name, sizes, noise):
+    """E10: no robot starts where its filter must recover (some h < 0): with the filter's
+    default parameters, grown for the tracking noise as the shield grows them, every start
+    is in its safe set, for every team that the spacing allows; a denser ring starts with
+    bodies apart only, and lookahead=0 is the v0 placement (bodies only)."""
+    from safetime_env.wrappers.cbf import BarrierParams, barrier_filter
+
+    for n in sizes:
+        sc = make_scenario(name, n_robots=n, tracking_noise=noise)
+        params = BarrierParams().with_tracking_noise(noise, 0.0, 4.0)
+        for seed in range(25):
+            poses, _, _ = sc.initial_conditions(np.random.default_rng(seed))
+            check_placement(sc, poses)
+            _, report = barrier_filter(poses, np.zeros((n, 2)), radii=sc.radius, walls=sc.walls,
+                                       v_max=sc.v_max, w_max=sc.w_max, dt=sc.dt, params=params)
+            assert not report.recovering.any(), (n, seed)
+    if name != "arena":  # the densest ring still places its bodies
+        dense = make_scenario(name, n_robots=make_scenario(name).max_robots)
+        poses, _, _ = dense.initial_conditions(np.random.default_rng(0))
+        check_placement(dense, poses)
+    with pytest.raises(ValueError, match="lookahead"):
+        make_scenario(name, lookahead=-0.1)
