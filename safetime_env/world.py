@@ -96,7 +96,7 @@ from ._checks import as_walls
 from .unicycle import chord_velocity, sinc
 
 __all__ = ["World", "StepContacts", "ROBOT_COLLISION_TYPE", "WALL_COLLISION_TYPE",
-           "COLLISION_SLOP", "PROJECTION_ITERATIONS"]
+           "COLLISION_SLOP", "PROJECTION_ITERATIONS", "wall_geometry"]
 
 #: pymunk collision types of the robot circles and the wall segments.
 ROBOT_COLLISION_TYPE = 1
@@ -252,7 +252,7 @@ class _ContactRecorder:
         return rr, rw
 
 
-def _wall_geometry(walls: np.ndarray) -> tuple[np.ndarray, ...]:
+def wall_geometry(walls: np.ndarray) -> tuple[np.ndarray, ...]:
     """Per-wall constants of the projection: ``a``, ``ab = b - a``, ``|ab|^2``, the divisor
     (``|ab|^2``, or 1 for a degenerate segment) and the unit normal used when a centre lies
     exactly on the segment. Computed once per World, indexed per contact."""
@@ -278,7 +278,7 @@ def _project(pos, radii, rr, rw, geometry, wall_radius):
 
     ``pos`` (N, 2) is updated in place; ``rr`` (P, 2) robot pairs, ``rw`` (Q, 2) [robot,
     wall], both sorted (so the float sums do not depend on pymunk's pair order);
-    ``geometry`` is :func:`_wall_geometry` of all walls. Returns True when some body moved.
+    ``geometry`` is :func:`wall_geometry` of all walls. Returns True when some body moved.
 
     The first sweep doubles as the check: a pair pymunk reports but that is already within
     the slop (a held contact) costs one distance evaluation. When no body is in two of the
@@ -356,7 +356,7 @@ def _project_one(pos, radii, i, j, n_robots, wall_geometry, wall_radius) -> bool
     wall ``j - n_robots``, in Python floats: the same IEEE operations in the same order as
     the vectorized sweep (so bit for bit its result), without numpy's per-call cost, which
     dominates for the usual single contact. ``radii`` is a list of floats and
-    ``wall_geometry`` the rows of :func:`_wall_geometry` as tuples of floats."""
+    ``wall_geometry`` the rows of :func:`wall_geometry` as tuples of floats."""
     xi, yi = pos[i].tolist()
     if j < n_robots:
         xj, yj = pos[j].tolist()
@@ -468,7 +468,7 @@ class World:
         if not np.isfinite(wall_radius) or wall_radius < 0:
             raise ValueError(f"wall_radius must be finite and >= 0, got {wall_radius}")
         self._wall_radius = wall_radius
-        self._wall_geometry = _wall_geometry(self._walls)
+        self._wall_geometry = wall_geometry(self._walls)
         # The same constants as Python floats, for the single-contact path.
         self._wall_geometry_rows = [tuple(row) for row in np.column_stack(
             self._wall_geometry).tolist()] if self.n_walls else []
