@@ -227,10 +227,18 @@ class PatrolController:
         side_i = self._free_side(p[j], tangent, big, host)
         side_j = self._free_side(p[i], -tangent, big, host)
         # Go round a neighbour only if it is ahead (towards where the robot is going: the
-        # cosine of its bearing, 0 behind), keep away from every neighbour (radial).
+        # cosine of its bearing, 0 behind) and does not already move that way (following a
+        # robot that drives on is better than overtaking it: two abreast jam a corridor);
+        # keep away from every neighbour (radial).
         speed = np.maximum(np.hypot(u[:, 0], u[:, 1]), 1e-12)
-        ahead_i = np.maximum(-(n * u[i]).sum(axis=1) / speed[i], 0.0)
-        ahead_j = np.maximum((n * u[j]).sum(axis=1) / speed[j], 0.0)
+        goal = u / speed[:, None]
+        poses = np.asarray(host.poses, dtype=float)
+        heading = np.stack((np.cos(poses[:, 2]), np.sin(poses[:, 2])), axis=1)
+        going = np.asarray(host.velocities, dtype=float)[:, 0:1] * heading / host.v_max  # (N, 2)
+        follow_i = np.clip((going[j] * goal[i]).sum(axis=1), 0.0, 1.0)
+        follow_j = np.clip((going[i] * goal[j]).sum(axis=1), 0.0, 1.0)
+        ahead_i = np.maximum(-(n * goal[i]).sum(axis=1), 0.0) * (1.0 - follow_i)
+        ahead_j = np.maximum((n * goal[j]).sum(axis=1), 0.0) * (1.0 - follow_j)
         scale = (w * self.circulate * host.v_max)[:, None]
         np.add.at(out, i, scale * ((ahead_i * side_i)[:, None] * tangent + self.radial * n))
         np.add.at(out, j, -scale * ((ahead_j * side_j)[:, None] * tangent + self.radial * n))

@@ -234,9 +234,11 @@ def _adjacency(pairs, n):
 
 @njit(**_JIT)
 def _kernel(poses, commands, radii, v_max, w_max, horizon, walls, margin, wall_margin, tol,
-            max_iter, t_star, pairs):
+            max_iter, t_star, pairs, group_lo, group_hi):
     """All safe times. ``pairs`` (P, 2): the candidate neighbour pairs (unordered, e.g.
-    from a cKDTree), or the single row ``(-1, -1)``: test all pairs. Returns ``(times, limiter,
+    from a cKDTree), or the single row ``(-1, -1)``: test all pairs of robots ``i`` and
+    ``j`` with ``group_lo[i] <= j < group_hi[i]`` (independent scenes of a vector env are
+    groups of consecutive robots; one scene: 0 and N). Returns ``(times, limiter,
     wall, axes, n_pairs, n_iter)``, ``axes`` (N, 2) the corrected semi-axes of the limiting
     neighbour's ellipse at ``times`` (reachability.reachable_ellipse; NaN unless limited by
     a robot)."""
@@ -300,7 +302,7 @@ def _kernel(poses, commands, radii, v_max, w_max, horizon, walls, margin, wall_m
         # robot candidates: the disc bound T0 = (d0 - rho) / (|v| + v_max) below L; start
         # at the larger of T0 and the circle bound (safetime._certified_robots)
         if everyone:
-            lo, hi = 0, n
+            lo, hi = group_lo[i], group_hi[i]
         else:
             lo, hi = pair_start[i], pair_start[i + 1]
         for q in range(lo, hi):

@@ -880,7 +880,8 @@ def _certified_jit(poses, commands, radii, v_max, w_max, horizon, walls, margin,
     times, limiter, wall, axes, n_pairs, n_iter = jit._kernel(
         c(poses, dtype=float), c(commands, dtype=float), c(radii, dtype=float), float(v_max),
         float(w_max), float(horizon), c(walls, dtype=float).reshape(-1, 2, 2), float(margin),
-        float(wall_margin), float(tol), int(max_iter), T_STAR, c(pairs, dtype=np.intp))
+        float(wall_margin), float(tol), int(max_iter), T_STAR, c(pairs, dtype=np.intp),
+        np.zeros(n, dtype=np.intp), np.full(n, n, dtype=np.intp))
     if not detailed:
         return times
     disc = np.where(limiter >= 0, v_max * times, np.nan)

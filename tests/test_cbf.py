@@ -314,7 +314,8 @@ def test_active_set_agrees_with_osqp():
         xa, xo, x0 = a[ok] / LIMITS, o[ok] / LIMITS, nominal[ok] / LIMITS
         obj_a, obj_o = np.sum((xa - x0) ** 2, 1), np.sum((xo - x0) ** 2, 1)
         assert np.all(obj_a <= obj_o + 1e-5)
-        np.testing.assert_allclose(xa, xo, atol=1e-4)
+        # (a near tie between the two speed bands, point 8, may pick the other band's
+        # optimum, as far from the nominal: compared by objective above, and counted here)
         close += int(np.sum(np.abs(xa - xo).max(1) < 1e-6))
         compared += int(ok.sum())
         assert np.all(np.abs(a[ro.failed] / LIMITS) < 0.05)
@@ -370,7 +371,17 @@ def test_wall_radius_is_wall_margin_added():
 
 
 def _reference(poses, nominal, walls, params):
-    """Per-robot loops, rows written out from the docstring, solved by qpsolvers/OSQP."""
+    """Per-robot loops, rows written out from the docstring, solved by qpsolvers/OSQP in
+    both speed bands (point 8), the solution closer to the nominal kept."""
+    bands = [_reference_band(poses, nominal, walls, params, slow) for slow in (1.0, cbf._SLOW)]
+    (x_f, fail_f), (x_s, fail_s) = bands
+    x0 = nominal / LIMITS
+    d_f = np.where(fail_f, np.inf, np.sum((x_f / LIMITS - x0) ** 2, 1))
+    d_s = np.where(fail_s, np.inf, np.sum((x_s / LIMITS - x0) ** 2, 1))
+    return np.where((d_s < d_f)[:, None], x_s, x_f), fail_f & fail_s
+
+
+def _reference_band(poses, nominal, walls, params, slow):
     n = len(poses)
     l = params.lookahead
     s = params.point_speed(V, W)
@@ -399,7 +410,7 @@ def _reference(poses, nominal, walls, params):
         for d, h, share in barriers:
             nn = d / np.linalg.norm(d)
             ne, npp = nn @ e, nn @ ep
-            c = (max(ne, 0) * l * W + abs(npp) * V) * W * DT / 2
+            c = (max(ne, 0) * l * W + abs(npp) * V * slow) * W * DT / 2
             rhs = -params.gamma * share * h / (2 * np.linalg.norm(d))
             for k_ in (1.0, kappa):
                 for sgn in (1.0, -1.0):
@@ -407,16 +418,17 @@ def _reference(poses, nominal, walls, params):
                     g_rows.append([-k_ * V * ne, -(k_ * l * W * npp - sgn * c)])
                     h_rhs.append(-rhs)
         x0 = nominal[i] / LIMITS
+        box = np.array([slow, 1.0])
         g = np.array(g_rows) if g_rows else None
         hh = np.array(h_rhs) if h_rhs else None
-        if g is not None and np.all(g @ x0 <= hh + 1e-13) and np.all(np.abs(x0) <= 1):
+        if g is not None and np.all(g @ x0 <= hh + 1e-13) and np.all(np.abs(x0) <= box):
             out[i] = nominal[i]
             continue
         if g is None:
-            out[i] = np.clip(x0, -1, 1) * LIMITS
+            out[i] = np.clip(x0, -box, box) * LIMITS
             continue
         x = qpsolvers.solve_qp(sparse.identity(2, format="csc"), -x0, sparse.csc_matrix(g), hh,
-                               lb=-np.ones(2), ub=np.ones(2), solver="osqp",
+                               lb=-box, ub=box, solver="osqp",
                                eps_abs=1e-10, eps_rel=1e-10, polishing=True, max_iter=50000)
         if x is None:
             failed[i] = True

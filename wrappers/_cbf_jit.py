@@ -22,7 +22,7 @@ import math
 import numpy as np
 from numba import njit
 
-from safetime_env._safetime_jit import _adjacency
+from safetime_env._safetime_jit import _adjacency  # noqa: PLC2701 (shared compiled helper; moves in issue 13)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -118,11 +118,11 @@ def _body_bound(bdx, bdy, big, share, hx, hy, body_rate, dt, v_max, cos_a, sin_a
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _assemble(rows, rhs, k, ra0, ra1, rc, rb, bar, kappa, tol, h_round, relaxed, bounds):
+def _assemble(rows, rhs, k, ra0, ra1, rc, rb, bar, kappa, tol, h_round, relaxed, bounds, slow):
     """The robot's problem in ``rows``, ``rhs`` (problem 0): the box, the binding rows of
     its ``k`` barriers by kind ((a0, a1 -+ c), kappa (a0, a1) -+ c: ``cbf._rows``; with
-    ``relaxed`` a violated barrier's rate is 0 and a degenerate one is left out), then its
-    body rows (``cbf._recovery_rows``). Returns the number of rows."""
+    ``relaxed`` a violated barrier has none), then its body rows (``cbf._recovery_rows``),
+    then, for the slow band (``slow < 1``), the band's box. Returns the number of rows."""
     rows[0, 0, 0] = 1.0
     rows[0, 0, 1] = 0.0
     rows[0, 1, 0] = -1.0
@@ -139,11 +139,8 @@ def _assemble(rows, rhs, k, ra0, ra1, rc, rb, bar, kappa, tol, h_round, relaxed,
         sign = -1.0 if kind % 2 == 0 else 1.0
         for q in range(k):
             b = rb[q]
-            if relaxed:
-                if not bar[q, 2] > 1e-12:
-                    continue
-                if bar[q, 3] <= -h_round:
-                    b = 0.0
+            if relaxed and bar[q, 3] <= -h_round:
+                continue
             a0 = scale * ra0[q] if kind >= 2 else ra0[q]
             a1 = (scale * ra1[q] if kind >= 2 else ra1[q]) + sign * rc[q]
             if b > -(abs(a0) + abs(a1)) + tol:
@@ -161,6 +158,14 @@ def _assemble(rows, rhs, k, ra0, ra1, rc, rb, bar, kappa, tol, h_round, relaxed,
         rows[0, m, 1] = 0.0
         rhs[0, m] = -bounds[1]
         m += 1
+    if slow < 1.0:
+        rows[0, m, 0] = 1.0
+        rows[0, m, 1] = 0.0
+        rhs[0, m] = -slow
+        rows[0, m + 1, 0] = -1.0
+        rows[0, m + 1, 1] = 0.0
+        rhs[0, m + 1] = -slow
+        m += 2
     return m
 
 
@@ -178,17 +183,19 @@ def _meets(rows, rhs, m, x, y, tol):
 @njit(cache=True, nogil=True, error_model="numpy")
 def filter_commands(poses, commands, radii, walls, pairs, v_max, w_max, dt, gamma, l,
                     safety_margin, wall_margin, wall_radius, search_radius, reach, kappa, tol,
-                    h_round, overshoot, recovery_cap, body_rate, body_pair, body_wall, cos_a, sin_a):
+                    h_round, overshoot, recovery_cap, body_rate, body_pair, body_wall, cos_a, sin_a,
+                    group_lo, group_hi, slow):
     """The whole of ``cbf.barrier_filter`` after its input checks, robot by robot: the
     barriers (``cbf._barriers``), their four rows each (``cbf._rows``, same order: by row
     kind, then barrier) and the body rows of a robot outside the safe set
     (``cbf._recovery_rows``), the nominal's feasibility and, if needed, the QP; where the
     rate rows make it infeasible, the relaxed problem. ``pairs`` (P, 2): candidate
-    look-ahead pairs (a cKDTree's), or the single row (-1, -1) for all. ``overshoot``,
+    look-ahead pairs (a cKDTree's), or the single row (-1, -1) for all pairs of robots
+    ``i``, ``j`` with ``group_lo[i] <= j < group_hi[i]`` (one scene: 0 and N). ``overshoot``,
     ``recovery_cap``: of the distance rate outside the safe set; ``body_pair``,
     ``body_wall``: what the body rows keep beyond the radii; ``cos_a``, ``sin_a``: of the
-    heading sweep. Returns ``(filtered (N, 2), failed (N,), clearance (N,), n_constraints,
-    recovering (N,))``."""
+    heading sweep; ``slow``: the slow band's share of ``v_max`` (``cbf._SLOW``). Returns
+    ``(filtered (N, 2), failed (N,), clearance (N,), n_constraints, recovering (N,))``."""
     n = poses.shape[0]
     m_walls = walls.shape[0]
     filtered = commands.copy()
@@ -216,10 +223,12 @@ def filter_commands(poses, commands, radii, walls, pairs, v_max, w_max, dt, gamm
     ra1 = np.empty(cap)
     rc = np.empty(cap)
     rb = np.empty(cap)
-    rows = np.empty((1, 6 + 4 * cap, 2))
-    rhs = np.empty((1, 6 + 4 * cap))
-    viol = np.zeros(6 + 4 * cap, dtype=np.bool_)
-    an2 = np.zeros(6 + 4 * cap)
+    rcs = np.empty(cap)        # c of the slow band
+    rows = np.empty((1, 8 + 4 * cap, 2))
+    rhs = np.empty((1, 8 + 4 * cap))
+    viol = np.zeros(8 + 4 * cap, dtype=np.bool_)
+    an2 = np.zeros(8 + 4 * cap)
+    v_slow = slow * v_max
     bounds = np.empty(2)       # body rows: [lower, upper] on v / v_max
     n_constraints = 0
     r2 = search_radius * search_radius
@@ -228,7 +237,7 @@ def filter_commands(poses, commands, radii, walls, pairs, v_max, w_max, dt, gamm
         bounds[0] = -math.inf
         bounds[1] = math.inf
         if everyone:
-            lo, hi = 0, n
+            lo, hi = group_lo[i], group_hi[i]
         else:
             lo, hi = start[i], start[i + 1]
         for q in range(lo, hi):
@@ -287,6 +296,7 @@ def filter_commands(poses, commands, radii, walls, pairs, v_max, w_max, dt, gamm
             ra0[q] = v_max * ne
             ra1[q] = l * w_max * nperp
             rc[q] = (max(ne, 0.0) * l * w_max + abs(nperp) * v_max) * (0.5 * w_max * dt)
+            rcs[q] = (max(ne, 0.0) * l * w_max + abs(nperp) * v_slow) * (0.5 * w_max * dt)
             h = bar[q, 3]
             if h > -h_round:
                 rb[q] = -gamma * bar[q, 4] * max(h, 0.0) / (2.0 * den)
@@ -298,14 +308,34 @@ def filter_commands(poses, commands, radii, walls, pairs, v_max, w_max, dt, gamm
         for relaxed in (False, True):
             if not relaxed and degenerate:
                 continue  # coincident look-ahead points have no rate rows: relax at once
-            m = _assemble(rows, rhs, k, ra0, ra1, rc, rb, bar, kappa, tol, h_round, relaxed, bounds)
+            m = _assemble(rows, rhs, k, ra0, ra1, rc, rb, bar, kappa, tol, h_round, relaxed, bounds, 1.0)
             if _meets(rows, rhs, m, x, y, tol):
                 found = True  # the nominal meets every row (the box within tol): kept bit for bit
                 break
-            found, fx, fy = _solve_one(rows, rhs, 0, m, x, y, tol, viol, an2)
-            if found:
-                filtered[i, 0] = min(max(fx, -1.0), 1.0) * v_max
-                filtered[i, 1] = min(max(fy, -1.0), 1.0) * w_max
+            m = _assemble(rows, rhs, k, ra0, ra1, rcs, rb, bar, kappa, tol, h_round, relaxed, bounds, slow)
+            if _meets(rows, rhs, m, x, y, tol):
+                found = True
+                break
+            # both bands (cbf._filter_numpy): the closer solution, the full band on a tie
+            ok_s, sx, sy = _solve_one(rows, rhs, 0, m, x, y, tol, viol, an2)
+            m = _assemble(rows, rhs, k, ra0, ra1, rc, rb, bar, kappa, tol, h_round, relaxed, bounds, 1.0)
+            ok_f, fx, fy = _solve_one(rows, rhs, 0, m, x, y, tol, viol, an2)
+            best = math.inf
+            if ok_f:
+                fx = min(max(fx, -1.0), 1.0)
+                fy = min(max(fy, -1.0), 1.0)
+                best = (fx - x) ** 2 + (fy - y) ** 2
+            if ok_s:
+                sx = min(max(sx, -1.0), 1.0)
+                sy = min(max(sy, -1.0), 1.0)
+                if (sx - x) ** 2 + (sy - y) ** 2 < best:
+                    fx = sx
+                    fy = sy
+                    best = 0.0
+            if ok_f or ok_s:
+                filtered[i, 0] = fx * v_max
+                filtered[i, 1] = fy * w_max
+                found = True
                 break
         if not found:  # the defined fallback: stop (only if the solver failed)
             filtered[i, 0] = 0.0

@@ -159,14 +159,24 @@ own, on the robots' centres ``z``:
    (D + 1 mm - ||d||), sigma s / 4)``, so that the look-ahead point gets back over ``D`` in
    finitely many periods at no more than a quarter of its top speed ``s`` (the command
    closest to the nominal that leads back into the safe set). If it is infeasible (boxed
-   in on two sides)
-   or a violated barrier has coincident look-ahead points (no normal), the relaxed
-   problem: the violated barriers' rate rows only ask ``h`` not to decrease (``b = 0``;
-   coincident ones are left out), the body rows stay. ``x = 0`` meets every row of the
-   relaxed problem, so it is always feasible: no robot is frozen by an infeasible filter,
-   and the stop fallback (``FilterReport.failed``) is left for a solver that fails.
-   Robots that start a period outside the safe set are reported in
+   in on two sides) or a violated barrier has coincident look-ahead points (no normal),
+   the relaxed problem: the violated barriers keep their body rows only (safety needs no
+   more; a rate row "do not get deeper" would forbid a queue of robots closer than ``D``
+   to creep on, since each must assume the one ahead may have stopped). ``x = 0`` meets
+   every row of the relaxed problem, so it is always feasible: no robot is frozen by an
+   infeasible filter, and the stop fallback (``FilterReport.failed``) is left for a
+   solver that fails. Robots that start a period outside the safe set are reported in
    ``FilterReport.recovering``.
+
+8. Two speed bands. Point 2 bounds the bilinear term ``(n . e_perp) v sin(a)^2 / a`` by
+   ``|n . e_perp| v_max |a|``; at a large ``w_max dt`` (2.2 rad at ``dt = 0.35`` s) that
+   bound exceeds what turning gains, and a robot whose look-ahead point is at a wall's
+   barrier, asked to turn away from it, is held still although turning in place is
+   safe. Restricted to ``|v| <= SLOW v_max`` (``SLOW = 0.1``) the same derivation gives
+   ``c`` with ``SLOW v_max`` in place of ``v_max``: a second sound problem whose feasible
+   set contains slow turns. Each problem is solved over both bands (the band's box
+   ``|x1| <= SLOW`` is two more rows); the command closest to the nominal wins (the full
+   band on a tie), and a nominal that meets either band is kept as it is.
 
 Solvers. ``"osqp"`` stacks the robots whose nominal command violates a row into ONE
 block-diagonal sparse QP, built from index arrays, and calls OSQP (if the joint problem
@@ -190,7 +200,8 @@ tested states (``tests/test_cbf.py`` runs every test on both); ``"osqp"`` stays 
 
 Version history: v0 (initial); v1: the compiled path, ``wall_radius``; v2: sound and
 feasible from every collision-free state (body rows and the relaxed problem, points 6-7;
-``FilterReport.recovering``; ``failed`` only when a solver fails).
+``FilterReport.recovering``; ``failed`` only when a solver fails), two speed bands (point 8),
+``scene_size``.
 """
 
 from __future__ import annotations
@@ -204,7 +215,8 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from safetime_env._checks import as_walls
-from safetime_env.safetime import _ALL_PAIRS, _JIT_BRUTE_N, _tree_pairs, default_backend
+from safetime_env.neighbours import check_scene_size, scene_pairs, scene_tree_pairs
+from safetime_env.safetime import default_backend
 
 __all__ = ["BarrierParams", "FilterReport", "barrier_filter", "SOLVERS"]
 
@@ -219,6 +231,9 @@ _H_ROUND = 1e-9
 # largest recovery speed asked of it, as a fraction of the point's top speed (point 7).
 _OVERSHOOT = 1e-3
 _RECOVERY_SPEED = 0.25
+# The slow band |v| <= _SLOW v_max (point 8): where a large w_max dt makes the full band's
+# bound on the bilinear v omega term block turning, the slow band still lets a robot turn.
+_SLOW = 0.1
 # Active-set solver: candidates per robot per chunk (memory), candidates per check block.
 _CHUNK = 200_000
 _BLOCK = 16
@@ -400,7 +415,7 @@ class _Barriers(NamedTuple):
     body_big: np.ndarray  # (K,) the centre distance the recovery rows keep
 
 
-def _barriers(poses, r, walls, v_max, w_max, dt, params, wall_radius=0.0) -> _Barriers:
+def _barriers(poses, r, walls, v_max, w_max, dt, params, wall_radius=0.0, scene_size=None) -> _Barriers:
     """Every barrier constraint, vectorized.
 
     ``d`` points from the other robot (or the wall's closest point) to the owner's
@@ -417,7 +432,7 @@ def _barriers(poses, r, walls, v_max, w_max, dt, params, wall_radius=0.0) -> _Ba
     owners, ds, hs, bigs, shares, body_ds, body_bigs = [], [], [], [], [], [], []
     if n > 1:
         radius = params.search_radius(float(r.max()), v_max, w_max, dt)
-        pairs = cKDTree(p).query_pairs(radius, output_type="ndarray")
+        pairs = scene_tree_pairs(p, radius, n if scene_size is None else scene_size)
         if len(pairs):
             i, j = pairs[:, 0], pairs[:, 1]
             d = p[i] - p[j]
@@ -485,13 +500,14 @@ def _arc_terms(ne, nperp, l, v_max, w_max, dt):
     return _kappa(w_max, dt), c
 
 
-def _rows(bars: _Barriers, v_max, w_max, dt, params, relaxed=False):
+def _rows(bars: _Barriers, v_max, w_max, dt, params, relaxed=False, slow=1.0):
     """Four linear rows ``a . x >= b`` per barrier, in normalized-command coordinates.
 
     ``min(y, kappa y) - c |x2| >= -gamma share h / (2 ||d||)`` with ``y = n . u`` (see the
-    module docstring), written as the 4 rows it is the intersection of. ``relaxed``: the
-    barriers already violated (``h < 0``) only ask ``h`` not to decrease (``b = 0``), and
-    those whose look-ahead points coincide are left out (their body rows stay).
+    module docstring), written as the 4 rows it is the intersection of; ``slow`` < 1: the
+    rows of the slow band ``|x1| <= slow`` (``c`` with ``slow v_max``, point 2). A violated
+    barrier (``h < 0``) asks for a distance rate instead (point 7); ``relaxed``: violated
+    barriers have no rate rows (their body rows stay).
     Returns rows (4K, 2), rhs (4K,), row owners (4K,), degenerate owners (d = 0).
     """
     owner, d, dist, h, share = bars.owner, bars.d, bars.dist, bars.h, bars.share
@@ -503,7 +519,7 @@ def _rows(bars: _Barriers, v_max, w_max, dt, params, relaxed=False):
     nperp = -nrm[:, 0] * e[:, 1] + nrm[:, 1] * e[:, 0]
     a0 = v_max * ne
     a1 = l * w_max * nperp
-    kappa, c = _arc_terms(ne, nperp, l, v_max, w_max, dt)
+    kappa, c = _arc_terms(ne, nperp, l, slow * v_max, w_max, dt)
     # A robot held exactly on a barrier ends up with h ~ -1e-12 from rounding; read that
     # as 0 so that stopping stays feasible (the distance error is ~1e-9 m, inside margins).
     h = np.where(h > -_H_ROUND, np.maximum(h, 0.0), h)
@@ -511,10 +527,10 @@ def _rows(bars: _Barriers, v_max, w_max, dt, params, relaxed=False):
     # Outside the barrier (h < 0) the rate is asked of the distance instead, which stays
     # finite as ||d|| -> 0: ||d|| grows at gamma share (D + overshoot - ||d||), at most at a
     # quarter of the look-ahead point's top speed (share), so it gets back over D in
-    # finitely many periods (point 7); relaxed: it only may not shrink.
+    # finitely many periods (point 7).
     cap = _RECOVERY_SPEED * params.point_speed(v_max, w_max)
     recover = np.minimum(params.gamma * share * ((bars.big - dist) + _OVERSHOOT), share * cap)
-    b = np.where(h < 0.0, 0.0 if relaxed else recover, b)
+    b = np.where(h < 0.0, recover, b)
     rows = np.concatenate((
         np.stack((a0, a1 - c), 1), np.stack((a0, a1 + c), 1),
         np.stack((kappa * a0, kappa * a1 - c), 1), np.stack((kappa * a0, kappa * a1 + c), 1),
@@ -524,7 +540,7 @@ def _rows(bars: _Barriers, v_max, w_max, dt, params, relaxed=False):
     # Rows that every point of the box satisfies cannot bind: drop them.
     binding = rhs > -(np.abs(rows[:, 0]) + np.abs(rows[:, 1])) + _TOL
     if relaxed:
-        binding &= np.tile(safe, 4)
+        binding &= np.tile(h >= 0.0, 4)
     degenerate = np.unique(owner[~safe])
     return rows[binding], rhs[binding], row_owner[binding], degenerate
 
@@ -688,17 +704,15 @@ def _compiled_filter():
 _JIT_FILTER = None  # the compiled filter once imported; False forces NumPy (tests)
 
 
-def _filter_compiled(filter_commands, poses, commands, r, walls, v_max, w_max, dt, params, wall_radius):
+def _filter_compiled(filter_commands, poses, commands, r, walls, v_max, w_max, dt, params, wall_radius,
+                     scene_size):
     """barrier_filter's assembly and QP in one compiled pass (``_cbf_jit.filter_commands``):
     the same barriers, rows and solver, robot by robot. Returns ``(filtered, failed,
     clearance, n_constraints, recovering)``."""
-    n = poses.shape[0]
     radius = params.search_radius(float(r.max()), v_max, w_max, dt)
-    if n <= _JIT_BRUTE_N:
-        pairs = _ALL_PAIRS
-    else:  # look-ahead points within the search radius
-        p = poses[:, :2] + params.lookahead * np.stack((np.cos(poses[:, 2]), np.sin(poses[:, 2])), axis=1)
-        pairs = _tree_pairs(p, radius)
+    # look-ahead points within the search radius, or all pairs of small scenes
+    p = poses[:, :2] + params.lookahead * np.stack((np.cos(poses[:, 2]), np.sin(poses[:, 2])), axis=1)
+    pairs, lo, hi = scene_pairs(p, radius, scene_size)
     sweep = params.heading_sweep(w_max, dt)
     c = np.ascontiguousarray  # one compiled signature
     return filter_commands(
@@ -709,15 +723,15 @@ def _filter_compiled(filter_commands, poses, commands, r, walls, v_max, w_max, d
         float(params.point_speed(v_max, w_max) * dt), _kappa(w_max, dt), _TOL, _H_ROUND, _OVERSHOOT,
         _RECOVERY_SPEED * params.point_speed(v_max, w_max),
         float(params.body_rate), float(params.body_pair_distance(0.0, 0.0)),
-        float(params.body_wall_distance(0.0, wall_radius)), math.cos(sweep), math.sin(sweep))
+        float(params.body_wall_distance(0.0, wall_radius)), math.cos(sweep), math.sin(sweep), lo, hi, _SLOW)
 
 
-def _filter_numpy(poses, commands, r, walls, v_max, w_max, dt, params, wall_radius):
+def _filter_numpy(poses, commands, r, walls, v_max, w_max, dt, params, wall_radius, scene_size):
     """barrier_filter in NumPy, all robots at once: ``(filtered, failed, clearance,
     n_constraints, recovering)``."""
     n = poses.shape[0]
     limits = np.array([v_max, w_max], dtype=float)
-    bars = _barriers(poses, r, walls, v_max, w_max, dt, params, wall_radius)
+    bars = _barriers(poses, r, walls, v_max, w_max, dt, params, wall_radius, scene_size)
     clearance = np.full(n, np.inf)
     if len(bars.owner):
         big_d = np.sqrt(np.maximum(bars.dist * bars.dist - bars.h, 0.0))
@@ -725,31 +739,49 @@ def _filter_numpy(poses, commands, r, walls, v_max, w_max, dt, params, wall_radi
     body = _recovery_rows(bars, n, v_max, w_max, dt, params)
     recovering = body[3]
 
-    def problem(relaxed):
-        rows, rhs, row_owner, degenerate = _rows(bars, v_max, w_max, dt, params, relaxed)
-        return (np.concatenate((rows, body[0])), np.concatenate((rhs, body[1])),
-                np.concatenate((row_owner, body[2])), degenerate)
+    def problem(relaxed, slow):
+        rows, rhs, row_owner, degenerate = _rows(bars, v_max, w_max, dt, params, relaxed, slow)
+        parts = [(rows, rhs, row_owner), body[:3]]
+        if slow < 1.0:  # the band's own box, |x1| <= slow
+            parts.append((np.tile(np.array([[1.0, 0.0], [-1.0, 0.0]]), (n, 1)), np.full(2 * n, -slow),
+                          np.repeat(np.arange(n), 2)))
+        return (np.concatenate([q[0] for q in parts]), np.concatenate([q[1] for q in parts]),
+                np.concatenate([q[2] for q in parts]), degenerate)
 
     x_nom = commands / limits
     filtered = commands.copy()
     failed = np.zeros(n, bool)
     solve = _solve_osqp if params.solver == "osqp" else _solve_active_set
-    # First the barrier rates (robots outside the safe set must recover at rate gamma);
-    # where that is infeasible, the relaxed problem (x = 0 always meets it).
+    # First the full problem (robots outside the safe set must recover), then, where that
+    # is infeasible, the relaxed one (x = 0 always meets it); each over two sound bands,
+    # |x1| <= 1 and |x1| <= SLOW, the command closest to the nominal of either (point 8).
     todo = np.arange(n)
     for relaxed in (False, True):
-        rows, rhs, row_owner, degenerate = problem(relaxed)
-        # Robots whose nominal command already satisfies every row keep it bit for bit.
-        ok_nom = _feasible(rows, rhs, row_owner, x_nom, _TOL)[todo] if n else np.zeros(0, bool)
+        bands = [problem(relaxed, slow) for slow in (1.0, _SLOW)]
+        degenerate = bands[0][3]
+        # Robots whose nominal command already satisfies every row of a band keep it bit
+        # for bit.
+        ok_nom = np.zeros(len(todo), bool)
+        for rows, rhs, row_owner, _ in bands:
+            ok_nom |= _feasible(rows, rhs, row_owner, x_nom, _TOL)[todo] if n else np.zeros(0, bool)
         if not relaxed:
             ok_nom[np.isin(todo, degenerate)] = False
         todo = todo[~ok_nom]
         if not relaxed:  # look-ahead points that coincide have no rate rows: relax at once
             todo, skip = todo[~np.isin(todo, degenerate)], todo[np.isin(todo, degenerate)]
         if len(todo):
-            x, ok = solve(rows, rhs, row_owner, todo, x_nom[todo], n)
-            filtered[todo[ok]] = np.clip(x[ok], -1.0, 1.0) * limits
-            todo = todo[~ok]
+            best = np.full(len(todo), np.inf)
+            choice = np.zeros((len(todo), 2))
+            for rows, rhs, row_owner, _ in bands:
+                x, ok = solve(rows, rhs, row_owner, todo, x_nom[todo], n)
+                x = np.clip(x, -1.0, 1.0)
+                d2 = np.where(ok, np.sum((x - x_nom[todo]) ** 2, axis=1), np.inf)
+                better = d2 < best  # ties: the first band (full speed range)
+                choice[better] = x[better]
+                best[better] = d2[better]
+            found = np.isfinite(best)
+            filtered[todo[found]] = choice[found] * limits
+            todo = todo[~found]
         if not relaxed:
             todo = np.sort(np.concatenate((todo, skip)))
         if not len(todo):
@@ -843,23 +875,26 @@ def _solve_osqp(rows, rhs, row_owner, robots, x0, n):
 
 
 def barrier_filter(poses, commands, *, radii, walls=None, v_max, w_max, dt, params=BarrierParams(),
-                   wall_radius=0.0):
+                   wall_radius=0.0, scene_size=None):
     """Filter nominal unicycle commands so that Definition 15 holds over the next period.
 
     See the module docstring for the constraints and the discrete-time argument.
-    Returns ``(filtered (N, 2), FilterReport)``.
+    ``scene_size``: robots ``k S ... (k + 1) S - 1`` form independent scenes that share the
+    walls and never meet (the copies of a vector env); each gets what it would get alone
+    (:mod:`safetime_env.neighbours`). Returns ``(filtered (N, 2), FilterReport)``.
     """
     poses, commands, r, walls = _check_inputs(poses, commands, radii, walls, v_max, w_max, dt, params)
+    scene_size = check_scene_size(scene_size, poses.shape[0])
     if not (_is_real(wall_radius) and wall_radius >= 0):
         raise ValueError(f"wall_radius must be a finite number >= 0, got {wall_radius!r}")
     wall_radius = float(wall_radius)
     jit = _compiled_filter() if params.solver == "active_set" and len(poses) else None
     if jit is not None:
         filtered, failed, clearance, n_constraints, recovering = _filter_compiled(
-            jit, poses, commands, r, walls, v_max, w_max, dt, params, wall_radius)
+            jit, poses, commands, r, walls, v_max, w_max, dt, params, wall_radius, scene_size)
     else:
         filtered, failed, clearance, n_constraints, recovering = _filter_numpy(
-            poses, commands, r, walls, v_max, w_max, dt, params, wall_radius)
+            poses, commands, r, walls, v_max, w_max, dt, params, wall_radius, scene_size)
     diff = (filtered - commands) / np.array([v_max, w_max], dtype=float)
     report = FilterReport(
         active=np.any(filtered != commands, axis=1),
