@@ -1,22 +1,49 @@
 # Set-up is part of every target: a fresh clone needs nothing but `make test` or `make demo`.
+# What gets installed is requirements/lock.txt (exact versions and hashes, made by `make lock`),
+# never whatever the package index serves today; pyproject.toml keeps the library's ranges.
 PYTHON ?= python3
 VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed-stamp
+LOCK   := requirements/lock.txt
+# The extras that make installs; the lock is compiled for exactly these (tests/test_lock.py reads this line).
+EXTRAS := dev,render,control,train,ray,bench,fast
+# The lock's own tool, in a venv of its own so that it never enters the lock.
+LOCK_VENV  ?= .venv-lock
+PIP_TOOLS  ?= pip-tools==7.6.2
+# `make lock` refreshes every pin to the newest release in range; `make lock LOCK_UPGRADE=`
+# only re-resolves what pyproject.toml changed and keeps the other pins.
+LOCK_UPGRADE ?= --upgrade
 export SDL_VIDEODRIVER ?= dummy
 export MPLBACKEND ?= Agg
 
-.PHONY: test demo bench install clean
+.PHONY: test demo bench install lock clean
 
-$(STAMP): pyproject.toml Makefile
+# A new lock gets a new venv: installing over an old one would keep packages the lock dropped.
+# --no-deps everywhere: the lock is complete (pip check proves it), so pip resolves nothing;
+# --no-build-isolation: the package is built with the lock's setuptools, not today's.
+$(STAMP): $(LOCK) pyproject.toml Makefile
+	$(PYTHON) -c "import sys, re; want = re.search(r'with Python (\d+\.\d+)', open('$(LOCK)').read()).group(1); \
+	have = '%d.%d' % sys.version_info[:2]; \
+	sys.exit(0 if have == want else f'$(LOCK) is for Python {want}, but $(PYTHON) is {have}: pass PYTHON=python{want}')"
+	rm -rf $(VENV)
 	$(PYTHON) -m venv $(VENV)
-	# torch first and pinned: the CPU build of 2.13.0 is on this machine's disk, while an
-	# unpinned torch (pulled in by stable-baselines3) would download a 5.5 GB CUDA build.
-	$(PY) -m pip install -q "torch==2.13.0"
-	$(PY) -m pip install -q -e ".[dev,render,control,train,ray,bench,fast]"
+	$(PY) -m pip install -q --no-deps --require-hashes -r $(LOCK)
+	$(PY) -m pip install -q --no-deps --no-build-isolation -e .
+	$(PY) -m pip check
 	touch $(STAMP)
 
 install: $(STAMP)
+
+# torch is held at the CPU build 2.13.0 (requirements/constraints.in): this machine's pip
+# configuration finds it on disk, while the newest torch would bring a multi-GB CUDA build
+# and its nvidia-* packages. The check after compiling refuses such a lock.
+lock:
+	test -x $(LOCK_VENV)/bin/pip-compile || { $(PYTHON) -m venv $(LOCK_VENV) && $(LOCK_VENV)/bin/pip install -q "$(PIP_TOOLS)"; }
+	$(LOCK_VENV)/bin/pip-compile -q $(LOCK_UPGRADE) --extra $(EXTRAS) --all-build-deps --allow-unsafe \
+		--strip-extras --generate-hashes --no-emit-index-url --no-emit-find-links \
+		--constraint requirements/constraints.in --output-file $(LOCK) pyproject.toml
+	! grep -iE '^(nvidia-|triton==)' $(LOCK) || { echo "$(LOCK) pulls a CUDA build of torch: see requirements/constraints.in"; exit 1; }
 
 test: $(STAMP)
 	$(PY) -m pytest -q -n 2 --durations=15
@@ -30,4 +57,4 @@ bench: $(STAMP)
 	$(PY) benchmarks/bench_shield.py
 
 clean:
-	rm -rf $(VENV) build dist *.egg-info out
+	rm -rf $(VENV) $(LOCK_VENV) build dist *.egg-info out

@@ -22,8 +22,10 @@ State                 ``Box(-1, 1, (8 N,), float32)`` (:meth:`PatrolEnv.state`)
 Episode end           truncation at ``max_cycles`` steps; no termination
 ====================  ==================================================================
 
-Actions outside [-1, 1] are clipped (counted in ``info["clipped"]``); NaN or inf, a wrong
-shape, an unknown or a missing agent raise ``ValueError`` naming the agent.
+Actions outside [-1, 1] are clipped (counted in ``info["clipped"]``); NaN or inf, a shape
+other than ``(2,)`` (also ``(2, 1)``), bool, complex or string values, an unknown or a
+missing agent raise ``ValueError`` naming the agent. The AEC env (:func:`env`,
+:func:`to_aec`) checks each action when it is given (:meth:`PatrolEnv.check_action`).
 
 **Observations** (all scaled to [-1, 1]; only what the host knows: tracking and what it
 sent, never whether a packet arrived, E7). ``D`` is the workspace diagonal, ``rho`` the
@@ -86,9 +88,14 @@ argument               default              meaning
                                             unknown name is a ``ValueError``
 =====================  ===================  ==============================================
 
-``reset(seed=..., options={"poses": (N, 3)})`` places the robots at given poses.
+``reset(seed=..., options={"poses": (N, 3)})`` places the robots at given poses. Every
+argument is checked before anything changes: a bad value is a ``ValueError`` naming it
+(``True`` and ``"1"`` are not numbers, ``max_cycles`` is an integer, rewards are finite),
+and a refused ``reset`` leaves the env as it was, RNG streams included. ``host_view()``,
+``state()``, ``render()`` and ``step()`` before the first ``reset()`` are a
+``RuntimeError``.
 
-Version history: v0 (initial).
+Version history: v0 (initial); v1: strict argument checks, :func:`to_aec`.
 """
 
 from __future__ import annotations
@@ -98,16 +105,18 @@ from typing import Any
 import gymnasium
 import numpy as np
 from gymnasium.utils import seeding
-from pettingzoo import ParallelEnv
-from pettingzoo.utils import OrderEnforcingWrapper, parallel_to_aec
+from pettingzoo import AECEnv, ParallelEnv
+from pettingzoo.utils import OrderEnforcingWrapper
+from pettingzoo.utils.conversions import parallel_to_aec_wrapper
 
 from . import comms, firmware
+from ._checks import REAL_KINDS, as_int, as_real, as_real_array
 from .host import HostView
 from .scenarios import Scenario, make_scenario
 from .unicycle import chord
 from .world import World
 
-__all__ = ["PatrolEnv", "env", "parallel_env", "raw_env", "DEFAULT_CHANNEL", "metadata"]
+__all__ = ["PatrolEnv", "PatrolAECEnv", "to_aec", "env", "parallel_env", "raw_env", "DEFAULT_CHANNEL", "metadata"]
 
 #: The default dropout: Gilbert-Elliott bursts, 20 % of packets lost, mean burst 5 packets.
 DEFAULT_CHANNEL = {"kind": "gilbert_elliott", "mean_loss": 0.2, "mean_burst": 5.0}
@@ -164,28 +173,23 @@ class PatrolEnv(ParallelEnv):
         sc = self.scenario
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
-        for name, value in (("n_neighbours", n_neighbours), ("n_waypoints_obs", n_waypoints_obs), ("n_rays", n_rays)):
-            if int(value) != value or value < 0:
-                raise ValueError(f"{name} must be a non-negative integer, got {value!r}")
-        for name, value in (("ray_range", ray_range), ("waypoint_radius", waypoint_radius)):
-            if not np.isfinite(value) or value <= 0:
-                raise ValueError(f"{name} must be positive and finite, got {value!r}")
-        if max_cycles is not None and (int(max_cycles) != max_cycles or max_cycles < 1):
-            raise ValueError(f"max_cycles must be a positive integer, got {max_cycles!r}")
+        # Every argument is checked before the channel or the world is built.
+        self.n_neighbours = as_int("n_neighbours", n_neighbours, 0)
+        self.n_waypoints_obs = as_int("n_waypoints_obs", n_waypoints_obs, 0)
+        self.n_rays = as_int("n_rays", n_rays, 0)
+        self.ray_range = as_real("ray_range", ray_range, low=0.0, low_open=True)
+        self.waypoint_radius = as_real("waypoint_radius", waypoint_radius, low=0.0, low_open=True)
+        self.max_cycles = sc.max_cycles if max_cycles is None else as_int("max_cycles", max_cycles, 1)
+        self.neighbour_range = (2.0 * sc.horizon * sc.v_max if neighbour_range is None
+                                else as_real("neighbour_range", neighbour_range, low=0.0, low_open=True))
+        if not np.isfinite(self.neighbour_range) or self.neighbour_range <= 0:  # from the scenario
+            raise ValueError(f"neighbour_range 2 L v_max must be positive and finite, got {self.neighbour_range!r}")
+        # Finite, else every reward of the episode is NaN or inf (any sign is a valid design).
+        self.waypoint_bonus = as_real("waypoint_bonus", waypoint_bonus)
+        self.collision_penalty = as_real("collision_penalty", collision_penalty)
 
         self.channel = comms.make_channel(DEFAULT_CHANNEL if channel == "default" else channel)
         self.render_mode = render_mode
-        self.max_cycles = int(max_cycles if max_cycles is not None else sc.max_cycles)
-        self.n_neighbours = int(n_neighbours)
-        self.n_waypoints_obs = int(n_waypoints_obs)
-        self.n_rays = int(n_rays)
-        self.ray_range = float(ray_range)
-        self.neighbour_range = float(neighbour_range if neighbour_range is not None else 2.0 * sc.horizon * sc.v_max)
-        if not np.isfinite(self.neighbour_range) or self.neighbour_range <= 0:
-            raise ValueError(f"neighbour_range must be positive and finite, got {neighbour_range!r}")
-        self.waypoint_radius = float(waypoint_radius)
-        self.waypoint_bonus = float(waypoint_bonus)
-        self.collision_penalty = float(collision_penalty)
 
         n = sc.n_robots
         self.possible_agents = [f"robot_{i}" for i in range(n)]
@@ -231,6 +235,7 @@ class PatrolEnv(ParallelEnv):
         self.state_space = gymnasium.spaces.Box(-1.0, 1.0, (8 * n,), np.float32)
         self._pending_safe_times = None
         self._pending_ellipses = None
+        self._has_episode = False  # set by the first reset(); host_view() etc. need one
 
     # ------------------------------------------------------------------ spaces
     def observation_space(self, agent):
@@ -247,26 +252,36 @@ class PatrolEnv(ParallelEnv):
 
     # ------------------------------------------------------------------ reset
     def reset(self, seed: int | None = None, options: dict | None = None):
-        if seed is not None or self.np_random is None:
-            self.np_random, self.np_random_seed = seeding.np_random(seed)
+        # Every check comes before the first change: a refused reset leaves the env, its
+        # RNG streams included, exactly as it was (the next step continues the old episode).
+        if seed is not None and (isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer))
+                                 or seed < 0):
+            raise ValueError(f"seed must be None or an integer >= 0, got {seed!r}")
+        if options is not None and not isinstance(options, dict):
+            raise ValueError(f"options must be a dict or None, got {type(options).__name__}")
         options = dict(options or {})
         poses_option = options.pop("poses", None)
+        sc = self.scenario
+        n = sc.n_robots
+        if poses_option is not None:
+            given = as_real_array("options['poses']", poses_option)
+            if given.shape != (n, 3) or not np.all(np.isfinite(given)):
+                raise ValueError(f"options['poses'] must be a finite ({n}, 3) array, got shape {given.shape}")
         if options:
             # A warning, not an error: PettingZoo's own parallel_api_test resets with an
             # arbitrary options dict and requires the env to accept it.
             gymnasium.logger.warn(f"patrol_v0 ignores unknown reset options {sorted(options)}; known: ['poses']")
+        if seed is not None or self.np_random is None:
+            self.np_random, self.np_random_seed = seeding.np_random(int(seed) if seed is not None else None)
         # Independent streams: the loss pattern does not depend on noise or team layout,
         # so every fallback of an ablation sees the same channel for the same seed.
         entropy = self.np_random.integers(0, 2**63 - 1, size=3)
         self._rng_scene, self._rng_channel, self._rng_noise = (np.random.default_rng(int(e)) for e in entropy)
 
-        sc = self.scenario
-        n = sc.n_robots
+        # drawn even when poses are given: the routes, and the streams after, stay the same
         poses, routes, next_wp = sc.initial_conditions(self._rng_scene)
         if poses_option is not None:
-            poses = np.array(poses_option, dtype=float)
-            if poses.shape != (n, 3) or not np.all(np.isfinite(poses)):
-                raise ValueError(f"options['poses'] must be a finite ({n}, 3) array, got shape {poses.shape}")
+            poses = given.copy()
         self._routes = np.asarray(routes, dtype=float)
         self._next_wp = np.asarray(next_wp, dtype=np.int64).copy()
         self._update_waypoints_ahead()
@@ -296,9 +311,14 @@ class PatrolEnv(ParallelEnv):
         self._times = {key: np.zeros(n) for key in ("outage_time", "open_loop_time", "moving_outage_time")}
         self._was_moving = np.zeros(n, dtype=bool)
 
+        self._has_episode = True
         observations = self._observations()
         infos = self._infos(np.zeros(n), np.zeros(n, dtype=bool))
         return observations, infos
+
+    def _require_episode(self, method: str) -> None:
+        if not self._has_episode:
+            raise RuntimeError(f"{method}() called before reset(); call reset(seed=...) first")
 
     # ------------------------------------------------------------------ host side
     def set_safe_times(self, safe_times, ellipses=None) -> None:
@@ -323,6 +343,7 @@ class PatrolEnv(ParallelEnv):
 
     def host_view(self) -> HostView:
         """What the host knows before sending the next packets (E7); see :class:`HostView`."""
+        self._require_episode("host_view")
         sc = self.scenario
         return HostView(
             agents=tuple(self.possible_agents),
@@ -345,6 +366,25 @@ class PatrolEnv(ParallelEnv):
             wall_radius=sc.wall_radius,
         )
 
+    def check_action(self, agent: str, action: Any) -> np.ndarray:
+        """One agent's action -> float64 ``(2,)``, unclipped; a ValueError naming the agent
+        for anything but two real numbers: other shapes (also ``(2, 1)``, ``(1, 2)``),
+        bool, complex, strings, objects. (Range and finiteness are checked by
+        :meth:`actions_to_commands`, which clips and names every non-finite action.)"""
+        self._check_agent(agent)
+        # NumPy would turn [True, 0.5] into floats: look at the elements of a plain sequence
+        if isinstance(action, (list, tuple)) and any(isinstance(x, (bool, np.bool_)) for x in action):
+            raise ValueError(f"action of {agent} must be two real numbers, got {action!r}")
+        try:
+            a = np.asarray(action)
+        except (TypeError, ValueError):
+            raise ValueError(f"action of {agent} must be two real numbers, got {action!r}") from None
+        if a.dtype.kind not in REAL_KINDS:
+            raise ValueError(f"action of {agent} must be two real numbers, got dtype {a.dtype}")
+        if a.shape != (2,):
+            raise ValueError(f"action of {agent} must have shape (2,), got {a.shape}")
+        return a.astype(np.float64)
+
     def actions_to_commands(self, actions) -> tuple[np.ndarray, np.ndarray]:
         """Validate a full action dict -> ``(commands (N, 2) in m/s and rad/s, clipped (N,) bool)``."""
         if not isinstance(actions, dict):
@@ -359,21 +399,15 @@ class PatrolEnv(ParallelEnv):
         n = self.scenario.n_robots
         raw = None
         if self.agents == self.possible_agents:  # the whole team, in index order
-            try:
-                # One conversion for the team; anything but N plain (2,) actions falls
-                # through to the per-agent loop below, which names the culprit.
-                stacked = np.array([actions[agent] for agent in self.agents], dtype=np.float64)
-            except (TypeError, ValueError):
-                stacked = None
-            if stacked is not None and stacked.shape == (n, 2):
-                raw = stacked
+            values = [actions[agent] for agent in self.agents]
+            # One conversion for the team when every action is a real (2,) array (what
+            # policies return); anything else goes through check_action, which names the culprit.
+            if all(type(a) is np.ndarray and a.shape == (2,) and a.dtype.kind in REAL_KINDS for a in values):
+                raw = np.array(values, dtype=np.float64)
         if raw is None:
             raw = np.zeros((n, 2))
             for agent in self.agents:
-                a = np.asarray(actions[agent], dtype=np.float64)
-                if a.size != 2:
-                    raise ValueError(f"action of {agent} must have shape (2,), got {a.shape}")
-                raw[self._index[agent]] = a.reshape(2)
+                raw[self._index[agent]] = self.check_action(agent, actions[agent])
         if (np.abs(raw) <= 1.0).all():  # all in range (so finite): nothing to clip
             return raw * self._limits, np.zeros(n, dtype=bool)
         if not np.isfinite(raw).all():
@@ -385,7 +419,8 @@ class PatrolEnv(ParallelEnv):
     # ------------------------------------------------------------------ step
     def step(self, actions):
         if not self.agents:
-            raise RuntimeError("step() called on a finished episode; call reset() first")
+            when = "after the episode ended (truncation)" if self._has_episode else "before reset()"
+            raise RuntimeError(f"step() called {when}; call reset() first")
         sc = self.scenario
         n = sc.n_robots
         commands, clipped = self.actions_to_commands(actions)
@@ -684,6 +719,7 @@ class PatrolEnv(ParallelEnv):
 
     # ------------------------------------------------------------------ state, render, close
     def state(self) -> np.ndarray:
+        self._require_episode("state")
         sc = self.scenario
         n = sc.n_robots
         pose = self._world.poses
@@ -698,6 +734,7 @@ class PatrolEnv(ParallelEnv):
 
     def render_frame(self):
         """The :class:`safetime_env.render.Frame` of the current step (no pygame needed)."""
+        self._require_episode("render_frame")
         from .render import Frame
 
         sc = self.scenario
@@ -758,12 +795,38 @@ def parallel_env(**kwargs) -> PatrolEnv:
     return PatrolEnv(**kwargs)
 
 
-def raw_env(**kwargs):
-    """The AEC version (``parallel_to_aec`` of :class:`PatrolEnv`, order-enforced)."""
-    return parallel_to_aec(PatrolEnv(**kwargs))
+class PatrolAECEnv(parallel_to_aec_wrapper):
+    """PettingZoo's AEC view of :class:`PatrolEnv` that checks each action when it is given.
+
+    PettingZoo's converter buffers the actions of a cycle and steps the parallel env with the
+    last one, so a bad action would only fail then, and stay in the buffer to fail again at
+    every later step. Here :meth:`PatrolEnv.check_action` refuses it at once, naming the
+    agent, and nothing is buffered: the same agent may act again with a valid action.
+    """
+
+    def step(self, action):
+        agent = self.agent_selection
+        if not (self.terminations[agent] or self.truncations[agent]):  # dead steps take None
+            self.env.unwrapped.check_action(agent, action)
+        super().step(action)
 
 
-def env(**kwargs):
+def to_aec(parallel: ParallelEnv) -> OrderEnforcingWrapper:
+    """The order-enforced AEC view (:class:`PatrolAECEnv`) of a ``patrol_v0`` parallel env,
+    bare or wrapped: ``to_aec(SafeTimeShield(parallel_env()))`` is the shielded AEC env."""
+    if isinstance(parallel, AECEnv):
+        raise ValueError("to_aec needs a parallel env (patrol_v0.parallel_env(), possibly wrapped), "
+                         f"got the AEC env {parallel}")
+    if not isinstance(getattr(parallel, "unwrapped", None), PatrolEnv):
+        raise ValueError(f"to_aec needs a patrol_v0 parallel env, got {type(parallel).__name__}")
+    return OrderEnforcingWrapper(PatrolAECEnv(parallel))
+
+
+def raw_env(**kwargs) -> OrderEnforcingWrapper:
+    """The AEC version: :func:`to_aec` of :class:`PatrolEnv` (order-enforced, as before)."""
+    return to_aec(PatrolEnv(**kwargs))
+
+
+def env(**kwargs) -> OrderEnforcingWrapper:
     """The AEC version with PettingZoo's order-enforcing wrapper, as PettingZoo's ``env()``."""
-    aec = raw_env(**kwargs)
-    return aec if isinstance(aec, OrderEnforcingWrapper) else OrderEnforcingWrapper(aec)
+    return raw_env(**kwargs)

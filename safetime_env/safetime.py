@@ -57,7 +57,8 @@ argument        shape / type                meaning
                                             Same function: they agree to ~1e-15 s
 ==============  ==========================  ===================================================
 
-Bad input raises ``ValueError`` naming the argument.
+Bad input raises ``ValueError`` naming the argument; ``True``, ``"0.3"`` and complex
+values are not numbers here (``float()`` would take the first two).
 
 How the certified kernel works (and why it is never late, DESIGN E2)
 ====================================================================
@@ -110,6 +111,13 @@ point-to-segment distance (the segment is static: speed ``|v_i|``). Pairs run ve
 in lock-step over flat arrays, finished pairs are compacted away, and a pair whose
 certified ``mu`` exceeds robot i's best finished value is dropped (it cannot lower the
 minimum of Eq 48; ties finish, so the limiter is the smallest index attaining it). A pair's result does not depend on the other pairs in the call.
+*Bounded memory.* The march holds about 0.6 kB per pair, and robots stacked at one point
+have N (N - 1) pairs (2.6 GB at N = 2,000 in one piece): beyond ``_PAIR_CHUNK`` pairs
+(a cheap grid bound, then an exact count, decide) the pairs are generated and marched in
+chunks of consecutive robots, folded into each robot's minimum and limiter, so that the
+peak memory stays bounded (about 175 MB for 2,000 stacked robots) and the results are the
+same (only ``n_iterations``, then the most of any chunk, may differ). The thesis method's
+pairs are chunked the same way.
 The compiled backend (``backend="numba"``, :mod:`safetime_env._safetime_jit`) runs the
 same pairs, each robot's in the order of their certified starts, one at a time.
 
@@ -132,7 +140,7 @@ in mu, so an Armijo step can jump over the first entry into a later region with 
 (E2); robots have no size (E3); walls are ignored (E4).
 
 Version history: v0 (initial); v1: the compiled backend (numba), ``backend=``;
-``wall_radius=`` (thick walls).
+``wall_radius=`` (thick walls); v2: strict number checks, pairs in bounded chunks.
 """
 
 from __future__ import annotations
@@ -142,7 +150,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ._checks import as_walls
+from ._checks import as_real, as_real_array, as_walls
 from .reachability import T_STAR, reachable_ellipse, thesis_reachable_ellipse
 from .unicycle import chord
 
@@ -201,8 +209,9 @@ class SafeTimeReport:
     ``method``          str       ``"certified"`` or ``"thesis"``
     ``n_pairs``         int       robot-robot and robot-wall pairs examined
     ``n_iterations``    int       the most march steps any pair took (NumPy: lock-step
-                                  iterations; numba, whose sorted schedule drops more pairs
-                                  early, may report fewer for the same times)
+                                  iterations, the most of any chunk of pairs; numba, whose
+                                  sorted schedule drops more pairs early, may report fewer
+                                  for the same times)
     ==================  ========  ==========================================================
     """
 
@@ -220,30 +229,16 @@ class SafeTimeReport:
 
 
 def _positive(name, x):
-    try:
-        x = float(x)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a real number, got {x!r}") from None
-    if not np.isfinite(x) or x <= 0.0:
-        raise ValueError(f"{name} must be finite and > 0, got {x!r}")
-    return x
+    # as_real refuses True, "0.3" and 1j, which float() would take as numbers
+    return as_real(name, x, low=0.0, low_open=True)
 
 
 def _nonneg(name, x):
-    try:
-        x = float(x)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a real number, got {x!r}") from None
-    if not np.isfinite(x) or x < 0.0:
-        raise ValueError(f"{name} must be finite and >= 0, got {x!r}")
-    return x
+    return as_real(name, x, low=0.0)
 
 
 def _array(name, x, shape_tail):
-    try:
-        a = np.asarray(x, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a numeric array") from None
+    a = as_real_array(name, x)
     if a.size == 0 and a.ndim <= 1 + len(shape_tail):
         a = a.reshape((0,) + shape_tail)  # [] or np.zeros((0, k)): no robots
     if a.ndim != 1 + len(shape_tail) or a.shape[1:] != shape_tail:
@@ -264,10 +259,9 @@ def _validate(poses, commands, v_max, w_max, radius, horizon, walls, margin, met
     w_max = _positive("w_max", w_max)
     horizon = _nonneg("horizon", horizon)
     margin = _nonneg("margin", margin)
-    try:
-        r = np.asarray(radius, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError("radius must be a number or an (N,) array") from None
+    if isinstance(radius, (bool, np.bool_)):
+        raise ValueError(f"radius must be a number or an (N,) array, got the bool {radius!r}")
+    r = as_real_array("radius", radius)
     if r.ndim == 0:
         r = np.full(n, float(r))
     elif r.shape != (n,):
@@ -385,24 +379,79 @@ def _ellipse_gap(ux, uy, a, b, iters=_NEWTON_STEPS):
 _BRUTE_N = 48
 
 
-def _robot_pairs(xy, reach_radius):
-    """Ordered pairs (i, j), i != j, within ``reach_radius`` of each other (cKDTree, or all
-    pairs for small N)."""
+#: Most ordered pairs that the NumPy kernels hold at once. The certified march keeps about
+#: 0.6 kB per pair (its 13 state rows and the evaluator's temporaries), the thesis method
+#: 48 Armijo trials per pair, so more pairs (robots stacked at one point have N (N - 1):
+#: 2.6 GB at N = 2,000 in one piece) are generated and marched chunk by chunk, and the
+#: peak memory stays bounded by the chunk whatever N. A pair's result does not depend on
+#: the other pairs of its march, so the chunks give the same times and limiters.
+_PAIR_CHUNK = 1 << 18
+_THESIS_PAIR_CHUNK = 1 << 14
+
+
+def _pair_count_bound(xy, radius) -> int:
+    """An upper bound of the ordered pairs ``i != j`` within ``radius`` of each other, in
+    O(N): such a pair lies in the same or in adjacent cells of a grid of side ``>= radius``
+    (coarsened to at most 4 N cells, so that spread-out robots cost no more)."""
     n = xy.shape[0]
-    if n <= _BRUTE_N:
+    x, y = xy[:, 0], xy[:, 1]  # 1-D reductions: far cheaper than over axis 0 of a strided view
+    x0, y0 = x.min(), y.min()
+    ex, ey = x.max() - x0, y.max() - y0
+    side = float(radius)
+    while (ex // side + 1.0) * (ey // side + 1.0) > 4.0 * n:
+        side *= 2.0
+    w, h = int(ex // side) + 1, int(ey // side) + 1
+    # (non-negative, so the truncation of astype is the floor; the minimum guards rounding)
+    cx = np.minimum(((x - x0) / side).astype(np.int64), w - 1)
+    cy = np.minimum(((y - y0) / side).astype(np.int64), h - 1)
+    counts = np.bincount(cx * h + cy, minlength=w * h).reshape(w, h)
+    padded = np.pad(counts, 1)
+    around = sum(padded[1 + dx:1 + dx + w, 1 + dy:1 + dy + h] for dx in (-1, 0, 1) for dy in (-1, 0, 1))
+    return int((counts * around).sum()) - n
+
+
+def _pair_chunks(xy, reach_radius, chunk, brute_n=_BRUTE_N):
+    """Ordered pairs ``(I, J)``, ``i != j``, within ``reach_radius`` of each other, in
+    chunks of at most ``chunk`` pairs (one chunk when they fit, as before chunking; a robot
+    with more than ``chunk`` neighbours has its own chunk, linear in N). Up to ``brute_n``
+    robots all pairs are tested directly (cheaper than a cKDTree, same pairs)."""
+    n = xy.shape[0]
+    if n <= brute_n:
         iu, ju = np.triu_indices(n, 1)
         ddx = xy[iu, 0] - xy[ju, 0]
         ddy = xy[iu, 1] - xy[ju, 1]
         hit = ddx * ddx + ddy * ddy <= reach_radius * reach_radius
         iu, ju = iu[hit], ju[hit]
-        return np.concatenate((iu, ju)), np.concatenate((ju, iu))
-    pairs = cKDTree(xy).query_pairs(reach_radius, output_type="ndarray")
-    if pairs.size == 0:
-        e = np.zeros(0, dtype=np.intp)
-        return e, e
-    I = np.concatenate((pairs[:, 0], pairs[:, 1]))
-    J = np.concatenate((pairs[:, 1], pairs[:, 0]))
-    return I, J
+        yield np.concatenate((iu, ju)), np.concatenate((ju, iu))
+        return
+    tree = cKDTree(xy)
+    # Bounds of the count, cheapest first; the exact count (self pairs included) only when
+    # both fail, i.e. when there are many pairs indeed.
+    if (n * (n - 1) <= chunk or _pair_count_bound(xy, reach_radius) <= chunk
+            or tree.count_neighbors(tree, reach_radius) - n <= chunk):
+        pairs = tree.query_pairs(reach_radius, output_type="ndarray")
+        if pairs.size == 0:
+            e = np.zeros(0, dtype=np.intp)
+            yield e, e
+            return
+        yield np.concatenate((pairs[:, 0], pairs[:, 1])), np.concatenate((pairs[:, 1], pairs[:, 0]))
+        return
+    # Too many pairs for one piece: blocks of consecutive robots with at most `chunk`
+    # neighbours in all, each block's pairs found by a tree of its own against the whole
+    # team (the same pairs: distance <= radius, as query_pairs).
+    counts = tree.query_ball_point(xy, reach_radius, return_length=True) - 1
+    ends = np.cumsum(counts)
+    start = 0
+    while start < n:
+        stop = max(int(np.searchsorted(ends, (ends[start - 1] if start else 0) + chunk, side="right")),
+                   start + 1)
+        found = cKDTree(xy[start:stop]).sparse_distance_matrix(tree, reach_radius, output_type="ndarray")
+        I = found["i"].astype(np.intp) + start
+        J = found["j"].astype(np.intp)
+        del found
+        other = I != J
+        yield I[other], J[other]
+        start = stop
 
 
 def _march(S, rows, evaluate, tol, horizon, max_iter, val, best):
@@ -501,17 +550,50 @@ def _robot_evaluator(v_max, w_max, horizon):
     return evaluate
 
 
-def _certified_robots(poses, commands, radii, v_max, w_max, horizon, margin, tol, max_iter, best):
-    """Pairwise safe times for robots; updates ``best`` (N,) in place. Returns ``(I, J, val,
-    n_iter)``, ``val`` = final certified value per ordered pair (``inf`` where dropped)."""
+def _certified_robots(poses, commands, radii, v_max, w_max, horizon, margin, tol, max_iter, best,
+                      detailed=True):
+    """Pairwise safe times for robots; updates ``best`` (N,) in place. Returns
+    ``(robot_best, limiter, n_pairs, n_iter)``: per robot the least certified pair value
+    (``inf`` if none) and the smallest neighbour index attaining it (only if ``detailed``),
+    the pairs examined and the most lock-step iterations of a chunk."""
+    n = poses.shape[0]
     speed = np.abs(commands[:, 0])
     reach = (speed.max() + v_max) * horizon + 2.0 * radii.max() + margin
-    I, J = _robot_pairs(poses[:, :2], reach)
-    if I.size == 0:
-        return I, J, np.zeros(0), 0
     # per-robot columns gathered once for i and once for j (fewer numpy calls at small N)
     rob = np.stack((poses[:, 0], poses[:, 1], poses[:, 2], radii, speed,
                     np.abs(poses[:, :2]).max(axis=1)))
+    robot_best = np.full(n, np.inf)
+    limiter = np.full(n, np.iinfo(np.intp).max, dtype=np.intp)
+    n_pairs = it = 0
+    for I, J in _pair_chunks(poses[:, :2], reach, _PAIR_CHUNK):
+        I, J, val, it_c = _march_robot_pairs(I, J, rob, commands, v_max, w_max, horizon, margin, tol,
+                                             max_iter, best)
+        n_pairs += I.size
+        it = max(it, it_c)
+        if detailed and I.size:
+            _merge_minimum(robot_best, limiter, I, J, val)
+    return robot_best, limiter, n_pairs, it
+
+
+def _merge_minimum(best_val, best_arg, owner, other, val):
+    """Fold the pairs ``(owner, other, val)`` into the per-robot minimum ``best_val`` and the
+    smallest ``other`` attaining it ``best_arg`` (in place; chunk by chunk gives the same as
+    all pairs at once)."""
+    chunk_val = np.full(best_val.shape, np.inf)
+    np.minimum.at(chunk_val, owner, val)
+    chunk_arg = _argmin_index(best_val.size, owner, other, val, chunk_val)
+    tie = chunk_val == best_val
+    best_arg[tie] = np.minimum(best_arg[tie], chunk_arg[tie])
+    lower = chunk_val < best_val
+    best_arg[lower] = chunk_arg[lower]
+    best_val[lower] = chunk_val[lower]
+
+
+def _march_robot_pairs(I, J, rob, commands, v_max, w_max, horizon, margin, tol, max_iter, best):
+    """One chunk of ordered pairs: ``(I, J, val, n_iter)`` after the disc-bound filter,
+    ``val`` = final certified value per pair (``inf`` where dropped)."""
+    if I.size == 0:
+        return I, J, np.zeros(0), 0
     ri = rob[:, I]
     rj = rob[:, J]
     dx = ri[0] - rj[0]
@@ -696,15 +778,12 @@ def _certified_impl(poses, commands, radii, v_max, w_max, horizon, walls, margin
                     max_iter, detailed):
     n = poses.shape[0]
     best = np.full(n, horizon)   # Eq 48, updated as pairs finish
-    I, J, val, it_r = _certified_robots(poses, commands, radii, v_max, w_max, horizon, margin,
-                                        tol, max_iter, best)
+    robot_best, jr, n_robot_pairs, it_r = _certified_robots(
+        poses, commands, radii, v_max, w_max, horizon, margin, tol, max_iter, best, detailed)
     IW, W, wval, it_w = _certified_walls(poses, commands, radii, horizon, walls, wall_margin, tol,
                                          max_iter, best)
     if not detailed:
         return best
-    robot_best = np.full(n, np.inf)
-    if I.size:
-        np.minimum.at(robot_best, I, val)
     wall_best = np.full(n, np.inf)
     if IW.size:
         np.minimum.at(wall_best, IW, wval)
@@ -713,7 +792,6 @@ def _certified_impl(poses, commands, radii, v_max, w_max, horizon, walls, margin
     wall = np.full(n, -1, dtype=np.intp)
     by_robot = (robot_best <= wall_best) & (robot_best < horizon)
     by_wall = (wall_best < robot_best) & (wall_best < horizon)
-    jr = _argmin_index(n, I, J, val, robot_best)
     jw = _argmin_index(n, IW, W, wval, wall_best)
     limiter[by_robot] = jr[by_robot]
     limiter[by_wall] = -2
@@ -725,7 +803,7 @@ def _certified_impl(poses, commands, radii, v_max, w_max, horizon, walls, margin
         axes[by_robot, 0] = a
         axes[by_robot, 1] = b
         disc[by_robot] = v_max * times[by_robot]
-    return SafeTimeReport(times, limiter, wall, axes, disc, "certified", int(I.size + IW.size),
+    return SafeTimeReport(times, limiter, wall, axes, disc, "certified", int(n_robot_pairs + IW.size),
                           int(max(it_r, it_w)))
 
 
@@ -746,60 +824,22 @@ def _thesis_J(ux0, uy0, psi, v, w, mu, v_max, w_max):
 
 def _thesis(poses, commands, v_max, w_max, horizon):
     n = poses.shape[0]
-    times = np.full(n, horizon)
     limiter = np.full(n, -1, dtype=np.intp)
     r_nb = 2.0 * horizon * v_max  # Def 12
-    I = J = np.zeros(0, dtype=np.intp)
+    pair_best = np.full(n, np.inf)
+    pair_arg = np.full(n, np.iinfo(np.intp).max, dtype=np.intp)
+    P = it = 0
     if n > 1 and r_nb > 0:
-        pairs = cKDTree(poses[:, :2]).query_pairs(r_nb, output_type="ndarray")
-        if pairs.size:
-            I = np.concatenate((pairs[:, 0], pairs[:, 1]))
-            J = np.concatenate((pairs[:, 1], pairs[:, 0]))
-            dx = poses[I, 0] - poses[J, 0]
-            dy = poses[I, 1] - poses[J, 1]
-            keep = np.hypot(dx, dy) < r_nb  # strict, as printed
-            I, J, dx, dy = I[keep], J[keep], dx[keep], dy[keep]
-    P = I.size
-    it = 0
-    if P:
-        cj, sj = np.cos(poses[J, 2]), np.sin(poses[J, 2])
-        prm = [cj * dx + sj * dy, -sj * dx + cj * dy, poses[I, 2] - poses[J, 2],
-               commands[I, 0], commands[I, 1]]
-        s_ij = np.zeros(P)
-        mu0 = min(_TH_MU0, horizon)
-        mu = np.full(P, mu0)
-        Jmu = _thesis_J(*prm, mu, v_max, w_max)
-        act = np.flatnonzero(Jmu > 1.0)       # J(mu_0) <= 1: no feasible start, s_ij = 0
-        mu, Jmu = mu[act], Jmu[act]
-        halve = _TH_BETA ** np.arange(_TH_HALVINGS)
-        while act.size and it < _TH_MAX_ITER:
-            it += 1
-            p = [x[act] for x in prm]
-            lo = np.maximum(mu - _TH_GRAD_H, 0.0)
-            hi = np.minimum(mu + _TH_GRAD_H, horizon)
-            g = (_thesis_J(*p, hi, v_max, w_max) - _thesis_J(*p, lo, v_max, w_max)) / (hi - lo)
-            # Armijo trial steps s beta^m with s = L / |J'|: the first trial spans the horizon
-            gam = (horizon / np.maximum(np.abs(g), 1e-300))[:, None] * halve[None, :]
-            trial = np.clip(mu[:, None] - gam * g[:, None], 0.0, horizon)
-            pc = [x[:, None] for x in p]
-            Jt = _thesis_J(*pc, trial, v_max, w_max)
-            ok = (Jt > 1.0) & (Jt <= Jmu[:, None] + _TH_SIGMA * g[:, None] * (trial - mu[:, None]))
-            anyok = ok.any(axis=1)
-            first = np.argmax(ok, axis=1)
-            new = np.where(anyok, trial[np.arange(act.size), first], mu)
-            Jnew = np.where(anyok, Jt[np.arange(act.size), first], Jmu)
-            stop = ~anyok | (g >= 0.0) | (np.abs(new - mu) < _TH_MIN_STEP)
-            mu = np.where(g >= 0.0, mu, new)
-            Jmu = np.where(g >= 0.0, Jmu, Jnew)
-            s_ij[act[stop]] = mu[stop]
-            keep = ~stop
-            act, mu, Jmu = act[keep], mu[keep], Jmu[keep]
-        s_ij[act] = mu  # iteration cap
-        s_ij = np.minimum(s_ij, horizon)
-        np.minimum.at(times, I, s_ij)
-        cand = _argmin_index(n, I, J, s_ij, times)
-        lim = times < horizon
-        limiter[lim] = cand[lim]
+        # the pairs come from the tree whatever N (brute_n=0), chunk by chunk
+        for I, J in _pair_chunks(poses[:, :2], r_nb, _THESIS_PAIR_CHUNK, brute_n=0):
+            I, J, s_ij, it_c = _thesis_pairs(I, J, poses, commands, v_max, w_max, horizon)
+            P += I.size
+            it = max(it, it_c)  # a pair's iterations do not depend on the others
+            if I.size:
+                _merge_minimum(pair_best, pair_arg, I, J, s_ij)
+    times = np.minimum(pair_best, horizon)
+    lim = times < horizon
+    limiter[lim] = pair_arg[lim]
     axes = np.full((n, 2), np.nan)
     disc = np.full(n, np.nan)
     by = limiter >= 0
@@ -809,6 +849,55 @@ def _thesis(poses, commands, v_max, w_max, horizon):
         disc[by] = np.inf
     return SafeTimeReport(times, limiter, np.full(n, -1, dtype=np.intp), axes, disc, "thesis",
                           int(P), int(it))
+
+
+def _thesis_pairs(I, J, poses, commands, v_max, w_max, horizon):
+    """Def 17 on one chunk of ordered pairs: ``(I, J, s_ij, n_iter)`` for the pairs closer
+    than ``2 L v_max`` (strictly, as printed)."""
+    if I.size == 0:
+        return I, J, np.zeros(0), 0
+    dx = poses[I, 0] - poses[J, 0]
+    dy = poses[I, 1] - poses[J, 1]
+    keep = np.hypot(dx, dy) < 2.0 * horizon * v_max  # strict, as printed
+    I, J, dx, dy = I[keep], J[keep], dx[keep], dy[keep]
+    P = I.size
+    it = 0
+    if P == 0:
+        return I, J, np.zeros(0), 0
+    cj, sj = np.cos(poses[J, 2]), np.sin(poses[J, 2])
+    prm = [cj * dx + sj * dy, -sj * dx + cj * dy, poses[I, 2] - poses[J, 2],
+           commands[I, 0], commands[I, 1]]
+    s_ij = np.zeros(P)
+    mu0 = min(_TH_MU0, horizon)
+    mu = np.full(P, mu0)
+    Jmu = _thesis_J(*prm, mu, v_max, w_max)
+    act = np.flatnonzero(Jmu > 1.0)       # J(mu_0) <= 1: no feasible start, s_ij = 0
+    mu, Jmu = mu[act], Jmu[act]
+    halve = _TH_BETA ** np.arange(_TH_HALVINGS)
+    while act.size and it < _TH_MAX_ITER:
+        it += 1
+        p = [x[act] for x in prm]
+        lo = np.maximum(mu - _TH_GRAD_H, 0.0)
+        hi = np.minimum(mu + _TH_GRAD_H, horizon)
+        g = (_thesis_J(*p, hi, v_max, w_max) - _thesis_J(*p, lo, v_max, w_max)) / (hi - lo)
+        # Armijo trial steps s beta^m with s = L / |J'|: the first trial spans the horizon
+        gam = (horizon / np.maximum(np.abs(g), 1e-300))[:, None] * halve[None, :]
+        trial = np.clip(mu[:, None] - gam * g[:, None], 0.0, horizon)
+        pc = [x[:, None] for x in p]
+        Jt = _thesis_J(*pc, trial, v_max, w_max)
+        ok = (Jt > 1.0) & (Jt <= Jmu[:, None] + _TH_SIGMA * g[:, None] * (trial - mu[:, None]))
+        anyok = ok.any(axis=1)
+        first = np.argmax(ok, axis=1)
+        new = np.where(anyok, trial[np.arange(act.size), first], mu)
+        Jnew = np.where(anyok, Jt[np.arange(act.size), first], Jmu)
+        stop = ~anyok | (g >= 0.0) | (np.abs(new - mu) < _TH_MIN_STEP)
+        mu = np.where(g >= 0.0, mu, new)
+        Jmu = np.where(g >= 0.0, Jmu, Jnew)
+        s_ij[act[stop]] = mu[stop]
+        keep = ~stop
+        act, mu, Jmu = act[keep], mu[keep], Jmu[keep]
+    s_ij[act] = mu  # iteration cap
+    return I, J, np.minimum(s_ij, horizon), it
 
 
 # ----------------------------------------------------------------------- compiled backend

@@ -153,3 +153,75 @@ def test_numpy_only_process_never_imports_numba():
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "ok"
+
+
+def _assert_same_report(a, b):
+    assert np.array_equal(a.times, b.times) and np.array_equal(a.limiter, b.limiter)
+    assert np.array_equal(a.wall, b.wall) and a.n_pairs == b.n_pairs
+    np.testing.assert_array_equal(a.limiter_axes, b.limiter_axes)
+    np.testing.assert_array_equal(a.limiter_disc, b.limiter_disc)
+
+
+@pytest.mark.parametrize("n,side,n_walls", [(60, 1.0, 3), (90, 6.0, 5), (300, 12.0, 10), (200, 0.4, 2)])
+@pytest.mark.parametrize("method", ["certified", "thesis"])
+def test_numpy_kernel_in_chunks_gives_the_same_report(monkeypatch, n, side, n_walls, method):
+    """Pairs marched chunk by chunk (bounded memory) give exactly the one-piece result."""
+    rng = np.random.default_rng(n)
+    for _ in range(3):
+        poses, cmds, radii, walls = _scene(rng, n, side, n_walls)
+        kw = dict(radius=radii, walls=walls, margin=0.01, backend="numpy", method=method, **KW)
+        whole = safe_times_detailed(poses, cmds, **kw)
+        monkeypatch.setattr(kernel, "_PAIR_CHUNK", 97)
+        monkeypatch.setattr(kernel, "_THESIS_PAIR_CHUNK", 97)
+        chunked = safe_times_detailed(poses, cmds, **kw)
+        monkeypatch.undo()
+        _assert_same_report(whole, chunked)
+        assert np.array_equal(safe_times(poses, cmds, **kw), whole.times)
+        assert (whole.limiter >= 0).any()  # the scenes bind
+
+
+def test_pair_chunks_list_every_pair_once_and_bound_the_count():
+    rng = np.random.default_rng(11)
+    for xy in (rng.uniform(0, 3.0, (400, 2)), np.zeros((300, 2)), rng.uniform(0, 1e-9, (100, 2)),
+               np.r_[rng.uniform(0, 5.0, (200, 2)), [[1e6, 1e6]]]):
+        n = len(xy)
+        expected = {(i, j) for i in range(n) for j in range(n)
+                    if i != j and np.hypot(*(xy[i] - xy[j])) <= 1.0}
+        assert kernel._pair_count_bound(xy, 1.0) >= len(expected)
+        for chunk in (kernel._PAIR_CHUNK, 500, 1):
+            seen = []
+            for I, J in kernel._pair_chunks(xy, 1.0, chunk):
+                assert I.size <= max(chunk, n - 1)
+                seen += list(zip(I.tolist(), J.tolist()))
+            assert len(seen) == len(set(seen)) and set(seen) == expected
+
+
+def test_numpy_kernel_memory_is_bounded_for_robots_stacked_at_one_point():
+    """2,000 robots at one point: 4 million pairs, 2.6 GB in one piece; in chunks the peak
+    stays below 400 MB (NumPy reports its allocations to tracemalloc)."""
+    import tracemalloc
+
+    n = 2000
+    poses = np.zeros((n, 3))
+    poses[:, 2] = np.linspace(-np.pi, np.pi, n)
+    cmds = np.c_[np.full(n, 0.2), np.zeros(n)]
+    tracemalloc.start()
+    try:
+        rep = safe_times_detailed(poses, cmds, radius=0.05, backend="numpy", **KW)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 400e6, f"peak {peak / 1e6:.0f} MB"
+    assert rep.n_pairs == n * (n - 1) and np.all(rep.times == 0.0)
+    assert np.array_equal(rep.limiter, np.r_[1, np.zeros(n - 1, dtype=int)])  # smallest index attaining 0
+
+
+def test_stacked_robots_in_chunks_equal_one_piece(monkeypatch):
+    n = 600  # 359,400 pairs: two chunks of the default size
+    rng = np.random.default_rng(4)
+    poses = np.c_[rng.normal(0.0, 0.05, (n, 2)), rng.uniform(-np.pi, np.pi, n)]
+    cmds = np.c_[rng.uniform(-VM, VM, n), rng.uniform(-WM, WM, n)]
+    chunked = safe_times_detailed(poses, cmds, radius=0.0, backend="numpy", **KW)
+    monkeypatch.setattr(kernel, "_PAIR_CHUNK", n * n)
+    whole = safe_times_detailed(poses, cmds, radius=0.0, backend="numpy", **KW)
+    _assert_same_report(whole, chunked)

@@ -35,10 +35,17 @@ argument            default      meaning
                                  moves an open-loop path (length <= v_max L) and a
                                  neighbour's set (radius <= v_max L) by at most d times
                                  that (tracked pose errors are bounded at 4 sigma)
-``filter_params``   ``None``     :class:`~safetime_env.wrappers.cbf.BarrierParams`; its
-                                 margins grow for tracking noise each step
-                                 (``with_tracking_noise``, 4 sigma)
+``filter_params``   ``None``     :class:`~safetime_env.wrappers.cbf.BarrierParams` (or
+                                 a dict of its fields); its margins grow for tracking
+                                 noise each step (``with_tracking_noise``, 4 sigma);
+                                 only with ``filter="cbf"``
 ==================  ===========  ======================================================
+
+Refused with a ``ValueError`` that says what to pass instead: an AEC env (wrap the parallel
+env, then :func:`safetime_env.patrol_v0.to_aec`), an env that is already shielded (the
+outer shield would send the inner one's safe times under its own name), a non-number
+``margin`` (``"0.1"``, ``True``), ``filter_params`` of the wrong type or without the filter.
+``step()`` before ``reset()`` is a ``RuntimeError``.
 
 Per-agent info added to the env's: ``shield_fallback`` (the fallback's name),
 ``filter_active`` (the filter changed this robot's command), ``filter_correction`` (norm
@@ -53,11 +60,14 @@ Version history: v0 (initial).
 from __future__ import annotations
 
 import numbers
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
+from pettingzoo import AECEnv, ParallelEnv
 from pettingzoo.utils.wrappers import BaseParallelWrapper
 
+from safetime_env._checks import as_real
 from safetime_env.safetime import _safe_times_trusted, safe_times
 
 __all__ = ["SafeTimeShield", "FALLBACKS"]
@@ -66,36 +76,65 @@ FALLBACKS = ("safe_time", "thesis", "stop", "hold")
 FILTERS = (None, "cbf")
 
 
+def _check_env(env) -> None:
+    """Refuse what the shield cannot wrap, saying what to pass instead."""
+    if isinstance(env, AECEnv):
+        raise ValueError(
+            "env must be a parallel env: SafeTimeShield wraps patrol_v0.parallel_env(...), not the AEC "
+            "patrol_v0.env(); for an AEC view of the shielded env use "
+            "patrol_v0.to_aec(SafeTimeShield(patrol_v0.parallel_env(...)))")
+    layer = env
+    while layer is not None:  # the wrapper chain, outermost first
+        if isinstance(layer, SafeTimeShield):
+            raise ValueError(
+                f"env is already shielded ({layer}): the outer shield would send the inner one's safe "
+                "times under its own name; pass the unshielded env instead, e.g. shield.env or "
+                "patrol_v0.parallel_env(...), with the fallback and filter you want")
+        inner = getattr(layer, "env", None)
+        layer = inner if inner is not layer else None
+    base = getattr(env, "unwrapped", None)
+    for hook in ("host_view", "set_safe_times", "actions_to_commands"):
+        if not hasattr(base, hook):
+            raise ValueError(f"env must be a patrol_v0 parallel environment (its unwrapped env has no {hook}()), "
+                             f"got {type(env).__name__}")
+
+
 class SafeTimeShield(BaseParallelWrapper):
     """Host-side safety layer; see the module docstring."""
 
-    def __init__(self, env, fallback: str | float = "safe_time", filter: str | None = None,
+    def __init__(self, env: ParallelEnv, fallback: str | float = "safe_time", filter: str | None = None,
                  margin: float | None = None, filter_params: Any = None):
-        super().__init__(env)
+        _check_env(env)
         if isinstance(fallback, numbers.Real) and not isinstance(fallback, bool):
             if not np.isfinite(fallback) or fallback < 0:
                 raise ValueError(f"fallback timeout must be a finite number of seconds >= 0, got {fallback!r}")
             fallback = float(fallback)
-        elif fallback not in FALLBACKS:
+        elif not isinstance(fallback, str) or fallback not in FALLBACKS:
             raise ValueError(f"fallback must be one of {FALLBACKS} or a number of seconds, got {fallback!r}")
-        if filter not in FILTERS:
+        if filter is not None and (not isinstance(filter, str) or filter not in FILTERS):
             raise ValueError(f"filter must be one of {FILTERS}, got {filter!r}")
-        if margin is not None and (not np.isfinite(margin) or margin < 0):
-            raise ValueError(f"margin must be finite and >= 0, got {margin!r}")
-        base = env.unwrapped
-        for hook in ("host_view", "set_safe_times", "actions_to_commands"):
-            if not hasattr(base, hook):
-                raise ValueError(f"env must be a patrol_v0 environment (its unwrapped env has no {hook}())")
-        self.fallback = fallback
-        self.filter = filter
-        self.filter_params = filter_params
-        self._margin = margin
+        if margin is not None:
+            margin = as_real("margin", margin, low=0.0)
         if filter == "cbf":
             from .cbf import BarrierParams, barrier_filter
 
             self._barrier_filter = barrier_filter
-            if self.filter_params is None:
-                self.filter_params = BarrierParams()
+            if filter_params is None:
+                filter_params = BarrierParams()
+            elif isinstance(filter_params, Mapping):
+                filter_params = BarrierParams.from_dict(filter_params)  # unknown keys are errors
+            elif not isinstance(filter_params, BarrierParams):
+                raise ValueError("filter_params must be None, a BarrierParams or a dict of its fields, "
+                                 f"got {filter_params!r} ({type(filter_params).__name__})")
+        elif filter_params is not None:
+            raise ValueError(f"filter_params is only used with filter='cbf' (filter is {filter!r}); "
+                             "pass filter='cbf' or drop filter_params")
+        super().__init__(env)
+        base = env.unwrapped
+        self.fallback = fallback
+        self.filter = filter
+        self.filter_params = filter_params
+        self._margin = margin
         self.last_report = None
         self._agent_index = {agent: i for i, agent in enumerate(base.possible_agents)}
         n = len(base.possible_agents)
@@ -117,13 +156,16 @@ class SafeTimeShield(BaseParallelWrapper):
         return 8.0 * (float(sc.tracking_noise) + float(sc.heading_noise) * sc.v_max * sc.horizon)
 
     def reset(self, seed=None, options=None):
-        self.last_report = None
         observations, infos = self.env.reset(seed=seed, options=options)
+        self.last_report = None  # after the env's reset: a refused reset changes nothing
         self._add_infos(infos, self._all_false, self._all_zero, self._all_false, self._no_limiter)
         return observations, infos
 
     def step(self, actions):
         base = self.env.unwrapped
+        if not base.agents:
+            raise RuntimeError("SafeTimeShield.step() called before reset() or after the episode ended; "
+                               "call reset() first")
         host = base.host_view()
         commands, _ = base.actions_to_commands(actions)
         n = len(host.agents)
