@@ -20,7 +20,8 @@ grid axis           values (defaults of :func:`default_grid`)
                     every fallback of a cell sees the same loss pattern
 ==================  ================================================================
 
-Version history: v0 (initial).
+Version history: v0 (initial); v1: :func:`check_tasks` before any episode, outputs staged
+(:mod:`safetime_env.outputs`), the hazard claims counted over every policy.
 """
 
 from __future__ import annotations
@@ -37,8 +38,12 @@ from typing import Any
 
 import numpy as np
 
+from ._checks import as_int, as_real
+from .outputs import StagedFiles
+from .progress import progress_bar
+
 __all__ = [
-    "Dropout", "Task", "DROPOUTS", "default_grid", "make_tasks", "run_task", "run_ablation",
+    "Dropout", "Task", "DROPOUTS", "default_grid", "make_tasks", "check_tasks", "run_task", "run_ablation",
     "summarize", "check_claims", "write_outputs", "METRICS",
 ]
 
@@ -126,11 +131,69 @@ def make_tasks(grid: dict[str, Sequence] | None = None, seeds: int | Iterable[in
             raise ValueError(f"unknown policy {p!r}; known: patrol, random, model")
     if "model" in policies and model_path is None:
         raise ValueError("policy 'model' needs model_path")
-    seed_list = list(range(seeds)) if isinstance(seeds, int) else list(seeds)
+    for fb in full["fallback"]:
+        _check_fallback(fb)
+    for flt in full["filter"]:
+        if flt not in (None, "cbf"):
+            raise ValueError(f"unknown filter {flt!r}; known: None (or 'none'), 'cbf'")
+    seed_list = _seed_list(seeds)
+    max_cycles = as_int("max_cycles", max_cycles, 1)
+    if n_robots is not None:
+        n_robots = as_int("n_robots", n_robots, 1)
+    if not seed_list or not full["fallback"] or not full["filter"] or not dropouts or not policies:
+        raise ValueError("the grid is empty: every axis and the seeds need at least one value")
     return [
         Task(fb, flt, d, p, s, scenario=scenario, n_robots=n_robots, max_cycles=max_cycles, model_path=model_path)
         for fb, flt, d, p, s in itertools.product(full["fallback"], full["filter"], dropouts, policies, seed_list)
     ]
+
+
+def _check_fallback(fb) -> None:
+    from .wrappers.safety import FALLBACKS
+
+    if isinstance(fb, str):
+        if fb not in FALLBACKS:
+            raise ValueError(f"unknown fallback {fb!r}; known: {', '.join(FALLBACKS)} or a timeout in seconds")
+    else:
+        as_real("fallback timeout", fb, low=0.0)
+
+
+def _seed_list(seeds) -> list[int]:
+    if isinstance(seeds, (int, np.integer)) and not isinstance(seeds, bool):
+        return list(range(as_int("seeds", seeds, 1)))
+    try:
+        out = [as_int("seeds", s, 0) for s in seeds]
+    except TypeError:
+        raise ValueError(f"seeds must be a count >= 1 or integers >= 0, got {seeds!r}") from None
+    if len(set(out)) != len(out):
+        raise ValueError(f"seeds must not repeat, got {out}")
+    return out
+
+
+def check_tasks(tasks: Sequence[Task]) -> None:
+    """Build every distinct env and policy of ``tasks`` once (no episode): a bad setting is
+    a ValueError here, naming it, before any episode runs (and not in a worker)."""
+    from .experiments import make_env, make_policy
+
+    if not tasks:
+        raise ValueError("no tasks: the grid is empty")
+    envs, policies = set(), set()
+    for t in tasks:
+        key = (t.scenario, t.n_robots, t.max_cycles, str(t.fallback), t.filter,
+               json.dumps(t.env_options, sort_keys=True, default=repr))
+        if key not in envs:
+            envs.add(key)
+            kwargs = dict(t.env_options)
+            if t.n_robots is not None:
+                kwargs["n_robots"] = t.n_robots
+            make_env(t.scenario, fallback=t.fallback, filter=t.filter, channel=t.dropout.spec,
+                     max_cycles=t.max_cycles, **kwargs).close()
+        if (t.policy, t.model_path) not in policies:
+            policies.add((t.policy, t.model_path))
+            try:
+                make_policy(t.policy, seed=0, model_path=t.model_path)
+            except (OSError, ValueError, KeyError, RuntimeError) as err:
+                raise ValueError(f"policy {t.policy!r} (model_path {t.model_path!r}) cannot be loaded: {err}") from None
 
 
 def run_task(task: Task) -> dict[str, Any]:
@@ -160,7 +223,7 @@ def _local_map(tasks: Sequence[Task], workers: int, progress: bool) -> list[dict
     from concurrent.futures import ProcessPoolExecutor
     import multiprocessing as mp
 
-    bar = _progress(len(tasks), progress)
+    bar = progress_bar(len(tasks), "ablation episodes", "ep", progress)
     results: list[dict | None] = [None] * len(tasks)
     try:
         if workers <= 1:
@@ -181,38 +244,26 @@ def _local_map(tasks: Sequence[Task], workers: int, progress: bool) -> list[dict
     return results  # type: ignore[return-value]
 
 
-def _progress(total: int, enabled: bool):
-    try:
-        from tqdm.auto import tqdm
-    except ImportError:  # pragma: no cover - tqdm comes with the train/render extras
-        enabled = False
-    if enabled:
-        return tqdm(total=total, desc="ablation episodes", unit="ep")
-
-    class _Null:
-        def update(self, n):
-            pass
-
-        def close(self):
-            pass
-
-    return _Null()
-
-
 def run_ablation(tasks: Sequence[Task], *, workers: int | None = None, progress: bool = True,
-                 ray_address: str | None = None, mapper: Callable | None = None) -> list[dict]:
+                 ray_address: str | None = None, mapper: Callable | None = None, check: bool = True) -> list[dict]:
     """Run every task; records come back in task order whatever the executor.
 
     ``ray_address`` (``"auto"``, ``"ray://..."`` or ``"local"``) runs the tasks as Ray tasks
     (needs the ``ray`` extra); otherwise local processes (``workers`` defaults to the cores).
+    The tasks are checked first (:func:`check_tasks`; ``check=False`` skips it, for callers
+    that just did).
     """
+    if workers is not None:
+        workers = as_int("workers", workers, 1)
+    if check:
+        check_tasks(tasks)
     if mapper is not None:
         return list(mapper(tasks))
     if ray_address is not None:
         from .distributed import ray_map
 
         return ray_map(tasks, address=ray_address, progress=progress)
-    workers = (os.cpu_count() or 1) if workers is None else int(workers)
+    workers = (os.cpu_count() or 1) if workers is None else workers
     return _local_map(tasks, workers, progress)
 
 
@@ -271,33 +322,40 @@ def check_claims(rows: Sequence[dict]) -> list[dict]:
     if any(r["fallback"] == "safe_time" for r in rows):
         add("Theorem 3: no contact while a robot runs open-loop under safe_time", open_loop == 0,
             f"{open_loop} open-loop contacts")
-    hold = [r for r in rows if r["fallback"] == "hold" and r["policy"] == "patrol"]
-    if hold:
-        total = sum(r["collisions_open_loop"] for r in hold)
-        add("hazard: hold (no timeout) collides open-loop", total > 0, f"{total} open-loop contacts")
-    thesis = [r for r in rows if r["fallback"] == "thesis" and r["policy"] == "patrol"]
-    if thesis:
-        total = sum(r["collisions_open_loop"] for r in thesis)
-        add("the printed thesis method collides open-loop somewhere in the grid", total > 0, f"{total} open-loop contacts")
+    # The hazards are claims that something happens somewhere in the grid: every policy's
+    # cells are evidence (the random policy's open-loop contacts as much as the patrol's).
+    for fallback, claim in (("hold", "hazard: hold (no timeout) collides open-loop"),
+                            ("thesis", "the printed thesis method collides open-loop somewhere in the grid")):
+        cells = [r for r in rows if r["fallback"] == fallback]
+        if cells:
+            by_policy = {}
+            for r in cells:
+                by_policy[r["policy"]] = by_policy.get(r["policy"], 0) + r["collisions_open_loop"]
+            total = sum(by_policy.values())
+            add(claim, total > 0, f"{total} open-loop contacts ("
+                + ", ".join(f"{p} {c}" for p, c in sorted(by_policy.items())) + ")")
     return claims
 
 
 def write_outputs(records: Sequence[dict], out_dir: str | os.PathLike, plots: bool = True) -> dict[str, Path]:
     """``ablation.csv`` (one row per episode), ``ablation.json`` (records, per-cell summary,
     claims) and PNG plots of each key metric against the loss rate, one line per fallback."""
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    if not records:
+        raise ValueError("records is empty: nothing to write")
     rows = summarize(records)
     claims = check_claims(rows)
+    # Staged: every file is written whole before any earlier one is replaced.
+    with StagedFiles(out_dir) as files:
+        with open(files.path("ablation.csv"), "w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=list(records[0]))
+            writer.writeheader()
+            writer.writerows(records)
+        with open(files.path("ablation.json"), "w") as f:
+            json.dump({"records": list(records), "cells": rows, "claims": claims}, f, indent=1, default=_json_default)
+        plot_names = _plots(rows, files) if plots else {}
+    out = files.directory
     paths = {"csv": out / "ablation.csv", "json": out / "ablation.json"}
-    with open(paths["csv"], "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(records[0]))
-        writer.writeheader()
-        writer.writerows(records)
-    with open(paths["json"], "w") as f:
-        json.dump({"records": list(records), "cells": rows, "claims": claims}, f, indent=1, default=_json_default)
-    if plots:
-        paths.update(_plots(rows, out))
+    paths.update({key: out / name for key, name in plot_names.items()})
     return paths
 
 
@@ -307,7 +365,7 @@ def _json_default(o):
     raise TypeError(f"not JSON serializable: {type(o).__name__}")
 
 
-def _plots(rows: Sequence[dict], out: Path) -> dict[str, Path]:
+def _plots(rows: Sequence[dict], files: StagedFiles) -> dict[str, str]:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -335,10 +393,10 @@ def _plots(rows: Sequence[dict], out: Path) -> dict[str, Path]:
             ax.grid(alpha=0.3)
         axes[0].legend(fontsize=7, title="fallback / filter")
         fig.suptitle(f"safety-shield ablation, policy = {policy}")
-        path = out / f"ablation_{policy}.png"
-        fig.savefig(path, dpi=110)
+        name = f"ablation_{policy}.png"
+        fig.savefig(files.path(name), dpi=110, format="png")
         plt.close(fig)
-        paths[f"plot_{policy}"] = path
+        paths[f"plot_{policy}"] = name
     return paths
 
 

@@ -6,45 +6,160 @@ command           what it does
 ``demo``          the corridor patrol under bursty dropout with the shield: a GIF with the
                   Figure 14-16 overlays and a summary table against the naive fallbacks
 ``ablate``        the safety-shield ablation grid in parallel: CSV, JSON, plots, a table
-                  and the check of the thesis's three claims
+                  and the check of the thesis's claims (``--check``: exit 1 if one fails)
 ``bench``         the safe-time scaling study (Figure 13, up to N = 10,000): table and PNG
 ``train``         PPO with parameter sharing (SB3 + SuperSuit), with or without the shield
 ``evaluate``      the cross evaluation of trained models (with / without the shield)
 ================  ==========================================================================
 
-Version history: v0 (initial).
+Every command checks all of its arguments before any work (building the envs and loading
+the models it will use): a bad value is a usage error, exit code 2, with argparse's
+message naming the option and no traceback. Results are written only after the work has
+succeeded, each file whole to a temporary file in its directory and then renamed over the
+old one (:mod:`safetime_env.outputs`): a failed or refused run leaves earlier results as
+they were. ``evaluate`` keys the models by unique labels (``--label``, else the file stem,
+or the folders where stems collide: ``a/model.zip b/model.zip`` are ``a`` and ``b``).
+``demo``, ``ablate``, ``evaluate`` and ``bench`` show progress on stderr (tqdm, if
+installed; ``--quiet`` hides it).
+
+Version history: v0 (initial); v1: argument checks before any work, staged outputs,
+unique model labels, ``ablate --check``, progress, documented options.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
+import math
 import os
 import sys
 import time
+from collections import Counter
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
-__all__ = ["main"]
+from .ablation import DROPOUTS
+from .outputs import StagedFiles, check_output_dir
+from .scenarios import list_scenarios
+
+__all__ = ["main", "build_parser", "model_labels"]
 
 #: The demo's dropout: bursts of about 10 packets (2 s) losing 30 %, plus host-wide outages.
 DEMO_CHANNEL = {"kind": "compose", "models": [
     {"kind": "gilbert_elliott", "mean_loss": 0.3, "mean_burst": 10.0},
     {"kind": "host_outages", "mean_gap": 15.0, "mean_duration": 3.0},
 ]}
+#: The shield's named fallbacks (a number of seconds is a fixed timeout).
+FALLBACK_NAMES = ("safe_time", "thesis", "stop", "hold")
+FILTER_NAMES = ("none", "cbf")
+POLICY_NAMES = ("patrol", "random")
 
 
-def _fallback(value: str):
-    try:
-        return float(value)
-    except ValueError:
+# ------------------------------------------------------------------ argument types
+def _integer(low: int) -> Callable[[str], int]:
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be an integer >= {low}, got {text!r}") from None
+        if value < low:
+            raise argparse.ArgumentTypeError(f"must be an integer >= {low}, got {text!r}")
         return value
 
-
-def _filter(value: str):
-    return None if value in ("none", "None", "") else value
+    return parse
 
 
-def _summary_table(rows: list[tuple[str, object]]) -> str:
+def _fallback(text: str) -> str | float:
+    """A named fallback or a timeout in seconds (a finite number >= 0)."""
+    if text in FALLBACK_NAMES:
+        return text
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"unknown fallback {text!r}; known: {', '.join(FALLBACK_NAMES)} or a timeout in seconds") from None
+    if not math.isfinite(value) or value < 0:
+        raise argparse.ArgumentTypeError(f"a timeout must be a finite number of seconds >= 0, got {text!r}")
+    return value
+
+
+def _filter(name: str) -> str | None:
+    return None if name == "none" else name
+
+
+class _Formatter(argparse.HelpFormatter):
+    """argparse's help with every option's default (choices show in the metavar or the text)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        if "default" in text or action.default is argparse.SUPPRESS or not action.option_strings:
+            return text
+        if isinstance(action, (argparse._StoreTrueAction, argparse._StoreFalseAction)):
+            return f"{text} (default: off)" if action.default is False else f"{text} (default: on)"
+        default = action.default
+        if isinstance(default, (list, tuple)):
+            default = " ".join(map(str, default))
+        return f"{text} (default: {default})"
+
+
+# ------------------------------------------------------------------ checks before any work
+def _needs(parser: argparse.ArgumentParser, what: str, *modules: str) -> None:
+    missing = [m for m in modules if importlib.util.find_spec(m) is None]
+    if missing:
+        parser.error(f"{what} needs {', '.join(missing)}, which is not installed (pip install 'safetime_env[...]')")
+
+
+def _out_dir(parser: argparse.ArgumentParser, value: str) -> Path:
+    try:
+        return check_output_dir(value, "--out")
+    except ValueError as err:
+        parser.error(str(err))
+
+
+def _probe_env(parser: argparse.ArgumentParser, option: str, **kwargs: Any) -> None:
+    """Build (and close) the env a command will use: its own checks name what is wrong."""
+    from .experiments import make_env
+
+    try:
+        make_env(**kwargs).close()
+    except ValueError as err:
+        parser.error(f"{option}: {err}")
+
+
+def model_labels(paths: Sequence[str | os.PathLike]) -> list[str]:
+    """Unique labels for model paths: the file stem (a directory's name), or where those
+    collide the shortest tail of the folders that tells them apart (``a/model.zip`` and
+    ``b/model.zip`` are ``a`` and ``b``), else the full path. The same file twice is a
+    ValueError."""
+    resolved = [Path(p).resolve() for p in paths]
+    twice = sorted(str(p) for p, k in Counter(resolved).items() if k > 1)
+    if twice:
+        raise ValueError(f"models given more than once: {twice}")
+
+    def label(p: Path, depth: int) -> str:
+        if depth == 0:
+            return p.stem if p.is_file() else p.name
+        folders = [a.name for a in p.parents if a.name][:depth]
+        if len(folders) < depth:  # no more folders: the full path is unique
+            return str(p)
+        return "/".join(reversed(folders))
+
+    depth = [0] * len(resolved)
+    labels = [label(p, 0) for p in resolved]
+    while True:
+        counts = Counter(labels)
+        colliding = [k for k, name in enumerate(labels) if counts[name] > 1]
+        if not colliding:
+            return labels
+        for k in colliding:
+            depth[k] += 1
+            labels[k] = label(resolved[k], depth[k])
+
+
+# ------------------------------------------------------------------ commands
+def _summary_table(rows: list[tuple[str, Any]]) -> str:
     keys = ["collisions", "wall_collisions", "collisions_open_loop", "waypoints_per_robot_minute",
             "stops_per_robot_minute", "open_loop_fraction", "moving_outage_fraction", "loss_rate"]
     head = ["shield", *keys]
@@ -55,213 +170,335 @@ def _summary_table(rows: list[tuple[str, object]]) -> str:
     return "\n".join(lines)
 
 
-def cmd_demo(args) -> int:
+def cmd_demo(args: argparse.Namespace) -> int:
+    parser = args.parser
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
-    from tqdm.auto import tqdm
+    _needs(parser, "demo", "pygame", "imageio")
+    out = _out_dir(parser, args.out)
+    others = [fb for fb in dict.fromkeys(args.compare) if str(fb) != str(args.fallback)]
+    env_kwargs = dict(scenario=args.scenario, filter=_filter(args.filter), channel=DEMO_CHANNEL, max_cycles=args.steps)
+    for fb in [args.fallback, *others]:
+        _probe_env(parser, "--fallback" if fb is args.fallback else "--compare", fallback=fb, **env_kwargs)
 
     from .agents import PatrolController
     from .experiments import make_env, run_episode
+    from .progress import progress_bar
     from .render import save_gif, save_png
 
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    fallback = _fallback(args.fallback)
-    env = make_env(args.scenario, fallback=fallback, filter=_filter(args.filter), channel=DEMO_CHANNEL,
-                   max_cycles=args.steps, render_mode="rgb_array")
+    env = make_env(fallback=args.fallback, render_mode="rgb_array", **env_kwargs)
     frames = []
-    bar = tqdm(total=args.steps, desc=f"demo ({args.scenario}, {fallback})", unit="step", disable=args.quiet)
-
-    def grab(e):
-        frames.append(e.render())
-        bar.update(1)
-
     t0 = time.perf_counter()
-    metrics = run_episode(env, PatrolController(), seed=args.seed, on_step=grab)
-    bar.close()
-    env.close()
-    gif = save_gif(frames, out / "demo.gif", fps=args.fps)
-    # A still of the busiest moment: the frame with the most robots without a link.
-    png = save_png(frames[len(frames) // 2], out / "demo_frame.png")
-    rows = [(str(fallback), metrics)]
-    for other in args.compare:
-        other_fb = _fallback(other)
-        if str(other_fb) == str(fallback):
-            continue
-        e = make_env(args.scenario, fallback=other_fb, filter=_filter(args.filter), channel=DEMO_CHANNEL,
-                     max_cycles=args.steps)
-        rows.append((str(other_fb), run_episode(e, PatrolController(), seed=args.seed)))
+    with progress_bar(args.steps * (1 + len(others)), f"demo ({args.scenario}, {args.fallback})", "step",
+                      not args.quiet) as bar:
+        def grab(e):
+            frames.append(e.render())
+            bar.update(1)
+
+        metrics = run_episode(env, PatrolController(), seed=args.seed, on_step=grab)
+        env.close()
+        rows = [(str(args.fallback), metrics)]
+        for fb in others:
+            e = make_env(fallback=fb, **env_kwargs)
+            rows.append((str(fb), run_episode(e, PatrolController(), seed=args.seed, on_step=lambda _: bar.update(1))))
+            e.close()
     table = _summary_table(rows)
-    (out / "demo_summary.md").write_text(table + "\n")
-    print(f"\nwrote {gif} ({len(frames)} frames) and {png} in {time.perf_counter() - t0:.1f} s")
+    with StagedFiles(out) as files:
+        save_gif(frames, files.path("demo.gif"), fps=args.fps)
+        # A still from the middle of the run.
+        save_png(frames[len(frames) // 2], files.path("demo_frame.png"))
+        files.path("demo_summary.md").write_text(table + "\n")
+    print(f"\nwrote {out / 'demo.gif'} ({len(frames)} frames) and {out / 'demo_frame.png'} "
+          f"in {time.perf_counter() - t0:.1f} s")
     print(f"scenario {args.scenario}, patrol controller, {args.steps} steps of {env.unwrapped.scenario.dt} s, "
           f"seed {args.seed}, dropout: 30 % loss in bursts of ~10 packets + host-wide outages\n")
     print(table)
     return 0
 
 
-def cmd_ablate(args) -> int:
-    from .ablation import check_claims, format_table, make_tasks, run_ablation, summarize, write_outputs
+def cmd_ablate(args: argparse.Namespace) -> int:
+    from .ablation import check_claims, check_tasks, format_table, make_tasks, run_ablation, summarize, write_outputs
 
-    grid = {
-        "fallback": [_fallback(f) for f in args.fallbacks],
-        "filter": [_filter(f) for f in args.filters],
-        "dropout": list(args.dropouts) if args.dropouts else None,
-        "policy": list(args.policies),
-    }
-    grid = {k: v for k, v in grid.items() if v is not None}
-    if args.quick:
-        grid.setdefault("dropout", ["ge_loss0.3_burst1", "ge_loss0.3_burst25"])
-    tasks = make_tasks(grid, seeds=args.seeds, scenario=args.scenario, n_robots=args.n_robots,
-                       max_cycles=args.steps, model_path=args.model)
+    parser = args.parser
+    out = _out_dir(parser, args.out)
+    if args.ray is not None and args.workers is not None:
+        parser.error("--workers sets local processes; with --ray the cluster decides (drop one of them)")
+    if args.ray is not None:
+        _needs(parser, "--ray", "ray")
+    if not args.no_plots:
+        _needs(parser, "the plots (or pass --no-plots)", "matplotlib")
+    grid = {"fallback": list(dict.fromkeys(args.fallbacks)),
+            "filter": [_filter(f) for f in dict.fromkeys(args.filters)],
+            "policy": list(dict.fromkeys(args.policies))}
+    if args.dropouts:
+        grid["dropout"] = list(dict.fromkeys(args.dropouts))
+    elif args.quick:
+        grid["dropout"] = ["ge_loss0.3_burst1", "ge_loss0.3_burst25"]
+    _probe_env(parser, "--scenario/--n-robots/--steps", scenario=args.scenario, n_robots=args.n_robots,
+               max_cycles=args.steps, fallback=None)
+    if args.model is not None:
+        from .experiments import make_policy
+
+        try:
+            make_policy("model", model_path=args.model)
+        except Exception as err:  # noqa: BLE001 - any failure to load is this argument's fault
+            parser.error(f"--model: cannot load {args.model!r}: {type(err).__name__}: {err}")
+    try:
+        tasks = make_tasks(grid, seeds=args.seeds, scenario=args.scenario, n_robots=args.n_robots,
+                           max_cycles=args.steps, model_path=args.model)
+        check_tasks(tasks)  # every env of the grid once: any other bad combination fails here
+    except ValueError as err:
+        parser.error(str(err))
+
+    workers = args.workers or os.cpu_count() or 1
     print(f"{len(tasks)} episodes ({len(tasks) // args.seeds} cells x {args.seeds} seeds), "
-          f"{args.steps} steps each, on {'Ray at ' + args.ray if args.ray else f'{args.workers or os.cpu_count()} local processes'}")
+          f"{args.steps} steps each, on {'Ray at ' + args.ray if args.ray else f'{workers} local processes'}")
     t0 = time.perf_counter()
-    records = run_ablation(tasks, workers=args.workers, progress=not args.quiet, ray_address=args.ray)
+    records = run_ablation(tasks, workers=workers, progress=not args.quiet, ray_address=args.ray, check=False)
     seconds = time.perf_counter() - t0
-    paths = write_outputs(records, args.out, plots=not args.no_plots)
+    paths = write_outputs(records, out, plots=not args.no_plots)
     rows = summarize(records)
     print(format_table(rows))
     print()
-    failed = 0
-    for c in check_claims(rows):
+    claims = check_claims(rows)
+    for c in claims:
         print(f"[{'holds' if c['holds'] else 'FAILS'}] {c['claim']}: {c['detail']}")
-        failed += not c["holds"]
     print(f"\n{len(records)} episodes in {seconds:.1f} s; wrote " + ", ".join(str(p) for p in paths.values()))
+    failed = [c for c in claims if not c["holds"]]
+    if args.check and (failed or not claims):
+        print(f"safetime ablate --check: {len(failed)} of {len(claims)} claims fail" if claims else
+              "safetime ablate --check: no claim applies to this grid (it needs e.g. the safe_time fallback)",
+              file=sys.stderr)
+        return 1
     return 0
 
 
-def cmd_bench(args) -> int:
+def cmd_bench(args: argparse.Namespace) -> int:
+    parser = args.parser
+    out = _out_dir(parser, args.out)
+    _needs(parser, "bench", "matplotlib")
     from .scaling import format_scaling_table, plot_scaling, run_scaling
 
-    rows = run_scaling(quick=args.quick, max_n=args.max_n)
+    rows = run_scaling(quick=args.quick, max_n=args.max_n, progress=not args.quiet)
     print(format_scaling_table(rows))
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    path = plot_scaling(rows, out / "scaling.png")
-    (out / "scaling.json").write_text(json.dumps(rows, indent=1))
-    print(f"\nwrote {path} and {out / 'scaling.json'}")
+    with StagedFiles(out) as files:
+        plot_scaling(rows, files.path("scaling.png"))
+        files.path("scaling.json").write_text(json.dumps(rows, indent=1))
+    print(f"\nwrote {out / 'scaling.png'} and {out / 'scaling.json'}")
     return 0
 
 
-def cmd_train(args) -> int:
+def cmd_train(args: argparse.Namespace) -> int:
+    parser = args.parser
+    _out_dir(parser, args.out)
+    shield = not args.no_shield
+    if args.backend == "rllib":
+        _needs(parser, "--backend rllib", "ray")
+    elif args.address is not None:
+        parser.error("--address is for --backend rllib (a Ray cluster); the sb3 backend runs here")
+    _needs(parser, "train", "stable_baselines3", "supersuit", "torch")
+    _probe_env(parser, "--scenario/--n-robots", scenario=args.scenario, n_robots=args.n_robots,
+               fallback="safe_time" if shield else None)
     if args.backend == "rllib":
         from .distributed import rllib_train
 
-        result = rllib_train(total_timesteps=args.timesteps, seed=args.seed, shield=not args.no_shield,
+        result = rllib_train(total_timesteps=args.timesteps, seed=args.seed, shield=shield,
                              out_dir=args.out, scenario=args.scenario, n_robots=args.n_robots,
                              address=args.address, num_env_runners=args.num_env_runners,
                              progress=not args.quiet)
     else:
-        from .training import train
+        from .training import TrainConfig, train
 
-        result = train(total_timesteps=args.timesteps, seed=args.seed, shield=not args.no_shield, out_dir=args.out,
+        try:
+            TrainConfig(total_timesteps=args.timesteps, seed=args.seed, shield=shield, scenario=args.scenario,
+                        n_robots=args.n_robots, n_envs=args.n_envs)
+        except ValueError as err:
+            parser.error(str(err))
+        result = train(total_timesteps=args.timesteps, seed=args.seed, shield=shield, out_dir=args.out,
                        scenario=args.scenario, n_robots=args.n_robots, n_envs=args.n_envs,
                        progress_bar=not args.quiet)
     print(f"saved {result.model_path} (logs in {result.log_dir}) after {result.seconds:.1f} s")
     return 0
 
 
-def cmd_evaluate(args) -> int:
-    from .training import cross_evaluate, summarize, write_records
-
-    models = {}
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    parser = args.parser
+    out = _out_dir(parser, args.out)
     for m in args.models:
-        path = Path(m)
-        if not path.exists():
-            raise SystemExit(f"safetime evaluate: no model at {m}")
-        name = path.stem if path.is_file() else path.name
-        if path.is_dir() and not (path / "model.zip").exists():
-            from .distributed import load_policy  # an RLlib checkpoint directory
+        if not Path(m).exists():
+            parser.error(f"models: no model at {m!r}")
+    if args.label is not None:
+        if len(args.label) != len(args.models):
+            parser.error(f"--label: {len(args.label)} labels for {len(args.models)} models (one --label per model)")
+        repeated = sorted(name for name, k in Counter(args.label).items() if k > 1)
+        if repeated or any(not name for name in args.label):
+            parser.error(f"--label: labels must be unique and not empty, got {args.label}")
+        labels = list(args.label)
+    else:
+        try:
+            labels = model_labels(args.models)
+        except ValueError as err:
+            parser.error(f"models: {err}")
+    _probe_env(parser, "--scenario/--n-robots/--steps", scenario=args.scenario, n_robots=args.n_robots,
+               max_cycles=args.steps, fallback="safe_time")
+    _needs(parser, "evaluate", "stable_baselines3", "torch")
 
-            models[name] = load_policy(str(path))
-        else:
-            models[name] = str(path)
+    from .distributed import load_policy
+    from .training import cross_evaluate, summarize, trained_with_shield, write_records
+
+    models, trained = {}, {}
+    for label, m in zip(labels, args.models):
+        try:  # every model loads before the first episode
+            models[label] = load_policy(m)
+        except Exception as err:  # noqa: BLE001 - any failure to load is this argument's fault
+            parser.error(f"models: cannot load {m!r}: {type(err).__name__}: {err}")
+        trained[label] = trained_with_shield(m)
+    for label, m in zip(labels, args.models):
+        print(f"model {label!r}: {m}")
     records = cross_evaluate(models, seeds=list(range(args.seeds)), scenario=args.scenario, n_robots=args.n_robots,
-                             max_cycles=args.steps)
-    out = Path(args.out)
-    paths = [write_records(records, out / "evaluation.csv"), write_records(records, out / "evaluation.json")]
+                             max_cycles=args.steps, progress=not args.quiet, trained=trained)
+    with StagedFiles(out) as files:
+        write_records(records, files.path("evaluation.csv"))
+        write_records(records, files.path("evaluation.json"))
     keys = ["collisions", "wall_collisions", "collisions_open_loop", "waypoints_per_robot_minute",
             "stops_per_robot_minute", "mean_reward"]
     print("| model | trained with shield | evaluated with shield | episodes | " + " | ".join(keys) + " |")
     print("|" + "---|" * (4 + len(keys)))
-    trained = {r["model"]: r.get("trained_with_shield") for r in records}
     for row in summarize(records):
         vals = [str(row["model"]), str(trained[row["model"]]), str(row["evaluated_with_shield"]), str(row["episodes"])]
         vals += [f"{row[k]:.3f}" for k in keys]
         print("| " + " | ".join(vals) + " |")
-    print("\nwrote " + ", ".join(str(p) for p in paths))
+    print(f"\nwrote {out / 'evaluation.csv'}, {out / 'evaluation.json'}")
     return 0
 
 
+class _RawFormatter(_Formatter, argparse.RawDescriptionHelpFormatter):
+    """The top-level help: its description is a table, kept as written."""
+
+
+DESCRIPTION = """\
+The safety-shield testbed from the command line; `safetime COMMAND --help` describes
+each command and every option (with its default and choices).
+
+  demo      the corridor patrol under bursty dropout with the shield: a GIF and a
+            summary table against the naive fallbacks
+  ablate    the safety-shield ablation grid in parallel: CSV, JSON, plots, a table
+            and the thesis's claims (--check: exit code 1 when one fails)
+  bench     the safe-time scaling study (Figure 13, up to N = 10,000)
+  train     PPO with parameter sharing (SB3 or RLlib), with or without the shield
+  evaluate  the cross evaluation of trained models, with and without the shield
+
+Arguments are checked before any work (usage errors exit with 2); results replace
+earlier files only once complete. After `make`, run it as .venv/bin/safetime (or
+`source .venv/bin/activate` first)."""
+
+
+# ------------------------------------------------------------------ the parser
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="safetime", description=__doc__.split("\n")[0])
-    sub = p.add_subparsers(dest="command", required=True)
+    scenarios = list(list_scenarios())
+    p = argparse.ArgumentParser(prog="safetime", formatter_class=_RawFormatter, description=DESCRIPTION)
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    d = sub.add_parser("demo", help="corridor patrol under dropout with the shield: GIF + summary")
-    d.add_argument("--scenario", default="corridor", choices=["corridor", "testbed", "arena"])
-    d.add_argument("--out", default="out/demo")
-    d.add_argument("--steps", type=int, default=300, help="host periods (0.2 s each)")
-    d.add_argument("--seed", type=int, default=0)
-    d.add_argument("--fallback", default="safe_time")
-    d.add_argument("--filter", default="none")
-    d.add_argument("--fps", type=int, default=10)
-    d.add_argument("--compare", nargs="*", default=["stop", "hold"], help="fallbacks for the summary table")
-    d.add_argument("--quiet", action="store_true")
-    d.set_defaults(func=cmd_demo)
+    def command(name: str, func: Callable, help: str, description: str) -> argparse.ArgumentParser:
+        c = sub.add_parser(name, help=help, description=description, formatter_class=_Formatter)
+        c.set_defaults(func=func, parser=c)
+        return c
 
-    a = sub.add_parser("ablate", help="the safety-shield ablation grid")
-    a.add_argument("--fallbacks", nargs="+", default=["stop", "hold", "0.5", "thesis", "safe_time"])
-    a.add_argument("--filters", nargs="+", default=["none", "cbf"])
-    a.add_argument("--dropouts", nargs="+", default=None, help="names from safetime_env.ablation.DROPOUTS")
-    a.add_argument("--policies", nargs="+", default=["patrol", "random"])
-    a.add_argument("--model", default=None, help="a trained SB3 model.zip to add as a policy")
-    a.add_argument("--seeds", type=int, default=5)
-    a.add_argument("--steps", type=int, default=150)
-    a.add_argument("--scenario", default="corridor")
-    a.add_argument("--n-robots", type=int, default=None)
-    a.add_argument("--workers", type=int, default=None)
+    d = command("demo", cmd_demo, "corridor patrol under dropout with the shield: GIF + summary",
+                "The patrol controller under bursty dropout (30 % loss in bursts of about 10 packets plus "
+                "host-wide outages) with the shield: demo.gif (the thesis's Figures 14-16), demo_frame.png and "
+                "demo_summary.md (the run against the --compare fallbacks) in --out.")
+    d.add_argument("--scenario", default="corridor", choices=scenarios, help="the preset testbed")
+    d.add_argument("--out", default="out/demo", help="directory for demo.gif, demo_frame.png, demo_summary.md")
+    d.add_argument("--steps", type=_integer(1), default=300, help="host periods (0.2 s each)")
+    d.add_argument("--seed", type=_integer(0), default=0, help="seed of the episode (channel, scene)")
+    d.add_argument("--fallback", type=_fallback, default="safe_time", metavar="FALLBACK",
+                   help=f"the shield's fallback: {', '.join(FALLBACK_NAMES)} or a timeout in seconds")
+    d.add_argument("--filter", default="none", choices=FILTER_NAMES, help="barrier filter on the commands")
+    d.add_argument("--fps", type=_integer(1), default=10, help="frames per second of the GIF")
+    d.add_argument("--compare", nargs="*", type=_fallback, default=["stop", "hold"], metavar="FALLBACK",
+                   help="fallbacks run with the same seed for the summary table (same values as --fallback)")
+    d.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    a = command("ablate", cmd_ablate, "the safety-shield ablation grid",
+                "Every (fallback x filter x dropout x policy x seed) episode, in parallel: ablation.csv, "
+                "ablation.json, ablation_<policy>.png in --out, a table and the thesis's claims. With --check "
+                "the exit code is 1 when a claim fails (or none applies), for scripts.")
+    a.add_argument("--fallbacks", nargs="+", type=_fallback, default=["stop", "hold", 0.5, "thesis", "safe_time"],
+                   metavar="FALLBACK", help=f"fallbacks of the grid: {', '.join(FALLBACK_NAMES)} or timeouts in seconds")
+    a.add_argument("--filters", nargs="+", default=["none", "cbf"], choices=FILTER_NAMES, help="barrier filters")
+    drop = a.add_mutually_exclusive_group()
+    drop.add_argument("--dropouts", nargs="+", default=None, choices=sorted(DROPOUTS), metavar="DROPOUT",
+                      help=f"channel settings, of {', '.join(sorted(DROPOUTS))} (default: all six)")
+    drop.add_argument("--quick", action="store_true",
+                      help="only the short and long outage dropouts (ge_loss0.3_burst1, ge_loss0.3_burst25)")
+    a.add_argument("--policies", nargs="+", default=list(POLICY_NAMES), choices=POLICY_NAMES,
+                   help="policies (--model adds 'model')")
+    a.add_argument("--model", default=None, help="a trained SB3 model.zip or RLlib checkpoint to add as the "
+                   "policy 'model' (default: none)")
+    a.add_argument("--seeds", type=_integer(1), default=5, help="seeds 0 .. SEEDS-1 per cell")
+    a.add_argument("--steps", type=_integer(1), default=150, help="host periods per episode (0.2 s each)")
+    a.add_argument("--scenario", default="corridor", choices=scenarios, help="the preset testbed")
+    a.add_argument("--n-robots", type=_integer(1), default=None,
+                   help="team size (default: the scenario's)")
+    a.add_argument("--workers", type=_integer(1), default=None,
+                   help="local worker processes (default: the number of cores)")
     a.add_argument("--ray", nargs="?", const="auto", default=None, metavar="ADDRESS",
-                   help="run the episodes as Ray tasks (needs the ray extra): auto, ray://host:port or local")
-    a.add_argument("--out", default="out/ablation")
-    a.add_argument("--quick", action="store_true", help="only the short and long outage settings")
-    a.add_argument("--no-plots", action="store_true")
-    a.add_argument("--quiet", action="store_true")
-    a.set_defaults(func=cmd_ablate)
+                   help="run the episodes as Ray tasks (needs the ray extra): auto, ray://host:port or local "
+                        "(default: local processes; bare --ray means auto)")
+    a.add_argument("--out", default="out/ablation", help="directory for the CSV, JSON and plots")
+    a.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    a.add_argument("--check", action="store_true", help="exit with 1 when a claim fails (or none applies)")
+    a.add_argument("--quiet", action="store_true", help="no progress bar")
 
-    b = sub.add_parser("bench", help="safe-time scaling study (Figure 13 and up to N = 10,000)")
-    b.add_argument("--out", default="out/bench")
-    b.add_argument("--max-n", type=int, default=10_000)
-    b.add_argument("--quick", action="store_true")
-    b.set_defaults(func=cmd_bench)
+    b = command("bench", cmd_bench, "safe-time scaling study (Figure 13 and up to N = 10,000)",
+                "Median time of one safe-time call of the certified kernel (compiled and NumPy) and of the "
+                "thesis's method, Figure 13's sweep and fixed density up to --max-n robots: a table, "
+                "scaling.png and scaling.json in --out.")
+    b.add_argument("--out", default="out/bench", help="directory for scaling.png and scaling.json")
+    b.add_argument("--max-n", type=_integer(1), default=10_000, help="largest team timed")
+    b.add_argument("--quick", action="store_true", help="a test-sized run (its times mean little)")
+    b.add_argument("--quiet", action="store_true", help="no progress bar")
 
-    t = sub.add_parser("train", help="PPO with parameter sharing")
-    t.add_argument("--backend", choices=["sb3", "rllib"], default="sb3")
-    t.add_argument("--timesteps", type=int, default=200_000)
-    t.add_argument("--seed", type=int, default=0)
+    t = command("train", cmd_train, "PPO with parameter sharing",
+                "Train one PPO policy shared by every robot, with the shield (safe_time) or on the bare env: "
+                "model.zip, config.json and logs/ in --out (RLlib: checkpoint/ and logs/).")
+    t.add_argument("--backend", choices=["sb3", "rllib"], default="sb3", help="Stable-Baselines3 here, or RLlib")
+    t.add_argument("--timesteps", type=_integer(1), default=200_000, help="robot-steps of experience")
+    t.add_argument("--seed", type=_integer(0), default=0, help="seed of PPO and of the envs")
     t.add_argument("--no-shield", action="store_true", help="train on the bare env (stop on loss)")
-    t.add_argument("--scenario", default="corridor")
-    t.add_argument("--n-robots", type=int, default=4)
-    t.add_argument("--n-envs", type=int, default=4)
-    t.add_argument("--address", default=None, help="rllib: a Ray cluster address (auto, ray://...)")
-    t.add_argument("--num-env-runners", type=int, default=1)
-    t.add_argument("--out", default="out/train")
-    t.add_argument("--quiet", action="store_true")
-    t.set_defaults(func=cmd_train)
+    t.add_argument("--scenario", default="corridor", choices=scenarios, help="the preset testbed")
+    t.add_argument("--n-robots", type=_integer(1), default=4, help="team size")
+    t.add_argument("--n-envs", type=_integer(1), default=4, help="sb3: env copies (each with N robots)")
+    t.add_argument("--address", default=None,
+                   help="rllib: a Ray cluster address, auto or ray://host:port (default: a local Ray)")
+    t.add_argument("--num-env-runners", type=_integer(0), default=1, help="rllib: env runner actors")
+    t.add_argument("--out", default="out/train", help="directory for the model and the logs")
+    t.add_argument("--quiet", action="store_true", help="no progress bar")
 
-    e = sub.add_parser("evaluate", help="cross evaluation with / without the shield")
-    e.add_argument("models", nargs="+", help="model.zip files (or RLlib checkpoints)")
-    e.add_argument("--seeds", type=int, default=5)
-    e.add_argument("--steps", type=int, default=300)
-    e.add_argument("--scenario", default="corridor")
-    e.add_argument("--n-robots", type=int, default=4)
-    e.add_argument("--out", default="out/evaluate")
-    e.set_defaults(func=cmd_evaluate)
+    e = command("evaluate", cmd_evaluate, "cross evaluation with / without the shield",
+                "Every model with and without the shield on the same seeds: evaluation.csv and evaluation.json "
+                "in --out (one record per model, mode and seed; 'model' is its label) and a summary table.")
+    e.add_argument("models", nargs="+", metavar="MODEL",
+                   help="model.zip files, directories train wrote, or RLlib checkpoints")
+    e.add_argument("--label", action="append", default=None, metavar="LABEL",
+                   help="a label per model, in order, the option repeated once per model (default: the "
+                        "file stems, or the folders where stems collide)")
+    e.add_argument("--seeds", type=_integer(1), default=5, help="seeds 0 .. SEEDS-1 per model and mode")
+    e.add_argument("--steps", type=_integer(1), default=300, help="host periods per episode (0.2 s each)")
+    e.add_argument("--scenario", default="corridor", choices=scenarios, help="the preset testbed")
+    e.add_argument("--n-robots", type=_integer(1), default=4, help="team size")
+    e.add_argument("--out", default="out/evaluate", help="directory for evaluation.csv and evaluation.json")
+    e.add_argument("--quiet", action="store_true", help="no progress bar")
     return p
 
 
-def main(argv=None) -> int:
+def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    return int(args.func(args) or 0)
+    try:
+        return int(args.func(args) or 0)
+    except KeyboardInterrupt:
+        print("safetime: interrupted; earlier results are unchanged", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -112,7 +112,7 @@ RLlib's files; :class:`RLlibPolicy` restores only the ``MultiRLModule`` from it 
 cluster needed) and acts per agent from its own observation (decentralized execution),
 the mean action by default, clipped to the action box as RLlib's env runners do.
 
-Version history: v0 (initial).
+Version history: v0 (initial); v1: checkpoints and logs staged (:mod:`safetime_env.outputs`).
 """
 
 from __future__ import annotations
@@ -123,6 +123,8 @@ import json
 import math
 import numbers
 import os
+import shutil
+import tempfile
 import time
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
@@ -132,6 +134,8 @@ from typing import Any
 import numpy as np
 
 from .experiments import torch_threads as _torch_threads
+from .outputs import StagedFiles, check_output_dir, replace_directory
+from .progress import progress_bar
 
 __all__ = [
     "ENV_NAME", "SHIELDED_ENV_NAME", "SHARED_MODULE", "POLICY_META", "ray_session", "ray_map",
@@ -195,25 +199,7 @@ def ray_session(address: str | None = "auto", num_cpus: int | None = None) -> It
 
 
 def _bar(total: int, enabled: bool, desc: str, unit: str):
-    if enabled:
-        try:
-            from tqdm.auto import tqdm
-
-            return tqdm(total=total, desc=desc, unit=unit)
-        except ImportError:  # tqdm comes with the train extra; without it, no bar
-            pass
-
-    class _Null:
-        def update(self, n=1):
-            pass
-
-        def set_postfix_str(self, s):
-            pass
-
-        def close(self):
-            pass
-
-    return _Null()
+    return progress_bar(total, desc, unit, enabled)
 
 
 def ray_map(tasks: Sequence, *, address: str = "auto", progress: bool = True) -> list[dict]:
@@ -531,10 +517,9 @@ def rllib_train(*, total_timesteps: int, seed: int, shield: bool, out_dir, scena
     agents = list(probe.possible_agents)
     probe.close()
 
-    out = Path(out_dir)
+    out = check_output_dir(out_dir, "out_dir")
     ckpt_dir = (out / "checkpoint").resolve()
     log_dir = (out / "logs").resolve()
-    log_dir.mkdir(parents=True, exist_ok=True)
     modules = [SHARED_MODULE] if shared else agents
     meta = {
         "format": "safetime_rllib_policy/v0", "env_name": SHIELDED_ENV_NAME if shield else ENV_NAME,
@@ -573,15 +558,17 @@ def rllib_train(*, total_timesteps: int, seed: int, shield: bool, out_dir, scena
                 os.rmdir(algo.logdir)
     train_seconds = time.perf_counter() - t_start
 
-    with open(log_dir / "progress.csv", "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(history[0]))
-        writer.writeheader()
-        writer.writerows(history)
     with _torch_threads(torch_threads):
         evaluation = _evaluate(ckpt_dir, env_config, shield, eval_episodes, eval_seed)
-    (log_dir / "evaluation.json").write_text(json.dumps(
-        {"env_config": env_config, "shielded": shield, "train_seconds": train_seconds, **evaluation},
-        indent=1, default=str))
+    # both logs replace an earlier run's only when complete (safetime_env.outputs)
+    with StagedFiles(log_dir) as files:
+        with open(files.path("progress.csv"), "w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=list(history[0]))
+            writer.writeheader()
+            writer.writerows(history)
+        files.path("evaluation.json").write_text(json.dumps(
+            {"env_config": env_config, "shielded": shield, "train_seconds": train_seconds, **evaluation},
+            indent=1, default=str))
     last = history[-1]
     return RLlibTrainResult(
         model_path=ckpt_dir, log_dir=log_dir, seconds=train_seconds, setup_seconds=setup_seconds,
@@ -592,9 +579,16 @@ def rllib_train(*, total_timesteps: int, seed: int, shield: bool, out_dir, scena
 
 
 def _save(algo, ckpt_dir: Path, meta: dict) -> None:
-    ckpt_dir.mkdir(parents=True, exist_ok=True)
-    algo.save(str(ckpt_dir))
-    (ckpt_dir / POLICY_META).write_text(json.dumps(meta, indent=1, default=str))
+    # a complete checkpoint beside the old one, then swapped in: a run that dies while
+    # saving leaves the previous checkpoint whole
+    ckpt_dir.parent.mkdir(parents=True, exist_ok=True)
+    staged = Path(tempfile.mkdtemp(prefix=f".{ckpt_dir.name}.", dir=ckpt_dir.parent))
+    try:
+        algo.save(str(staged))
+        (staged / POLICY_META).write_text(json.dumps(meta, indent=1, default=str))
+        replace_directory(staged, ckpt_dir)
+    finally:
+        shutil.rmtree(staged, ignore_errors=True)
 
 
 def _evaluate(ckpt_dir: Path, env_config: dict, shield: bool, episodes: int, seed0: int) -> dict:

@@ -14,7 +14,7 @@ Figure 13 sweep         N = 1, 6, ..., 86 in a fixed box of side sqrt(86 / 2) = 
 fixed density           N = 100, 1,000, 10,000 at 2 robots/m^2 (side sqrt(N / 2))
 ======================  ===================================================================
 
-Version history: v0 (initial).
+Version history: v0 (initial); v1: ``max_n`` (an integer >= 1) bounds every case, ``progress``.
 """
 
 from __future__ import annotations
@@ -24,6 +24,8 @@ import time
 import numpy as np
 from scipy.spatial import cKDTree
 
+from ._checks import as_int
+from .progress import progress_bar
 from .safetime import BACKENDS, default_backend, safe_times
 
 __all__ = ["V_MAX", "W_MAX", "HORIZON", "RADIUS", "DENSITY", "random_scene", "run_case", "run_scaling",
@@ -93,21 +95,26 @@ def run_case(rng, n: int, side: float, scenes: int, reps: int, thesis: bool) -> 
     return row
 
 
-def run_scaling(quick: bool = False, max_n: int = 10_000, seed: int = 0) -> list[dict]:
-    """All cases of the study; ``quick`` is a test-sized run (its times mean little)."""
+def run_scaling(quick: bool = False, max_n: int = 10_000, seed: int = 0, progress: bool = False) -> list[dict]:
+    """All cases of the study with at most ``max_n`` robots; ``quick`` is a test-sized run
+    (its times mean little); ``progress``: a bar over the cases (tqdm)."""
+    max_n = as_int("max_n", max_n, 1)
+    seed = as_int("seed", seed, 0)
     rng = np.random.default_rng(seed)
     if quick:
         fig13, dense, scenes, reps = (1, 6, 16), (100, 1000), 1, 3
     else:
         fig13, dense, scenes, reps = tuple(range(1, 87, 5)), (100, 1000, 10000), 3, 21
-    cases = [(n, FIG13_SIDE, f"Fig13 box {FIG13_SIDE:.2f} m") for n in fig13]
+    cases = [(n, FIG13_SIDE, f"Fig13 box {FIG13_SIDE:.2f} m") for n in fig13 if n <= max_n]
     cases += [(n, float(np.sqrt(n / DENSITY)), f"{DENSITY:g}/m^2, {np.sqrt(n / DENSITY):.1f} m")
               for n in dense if n <= max_n]
     rows = []
-    for n, side, label in cases:
-        row = run_case(rng, n, side, scenes, reps if n < 10000 else max(3, reps // 4), n <= THESIS_MAX_N)
-        row["label"] = label
-        rows.append(row)
+    with progress_bar(len(cases), "scaling cases", "case", progress) as bar:
+        for n, side, label in cases:
+            row = run_case(rng, n, side, scenes, reps if n < 10000 else max(3, reps // 4), n <= THESIS_MAX_N)
+            row["label"] = label
+            rows.append(row)
+            bar.update(1)
     return rows
 
 
@@ -157,6 +164,6 @@ def plot_scaling(rows: list[dict], path) -> str:
             ax.set_xscale("log")
             ax.set_yscale("log")
         ax.legend()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=110, format="png")
     plt.close(fig)
     return str(path)

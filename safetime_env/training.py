@@ -99,7 +99,9 @@ evaluated_with_shield, seed) with :data:`RECORD_KEYS` then every field of
 ``make_env(fallback="safe_time", filter=filter)``; "without" is the bare env,
 ``make_env(fallback=None)`` (stop on loss).
 
-Version history: v0 (initial).
+Version history: v0 (initial); v1: outputs staged (:mod:`safetime_env.outputs`): a failed run keeps
+the earlier ``model.zip``, ``config.json`` and ``logs/``; :func:`cross_evaluate` loads every
+model before the first episode, ``progress=``, ``trained=``; :func:`trained_with_shield`.
 """
 
 from __future__ import annotations
@@ -111,6 +113,8 @@ import inspect
 import json
 import math
 import os
+import shutil
+import tempfile
 import time
 import warnings
 from collections.abc import Iterable, Mapping
@@ -130,11 +134,13 @@ from supersuit.vector.sb3_vector_wrapper import SB3VecEnvWrapper
 from . import comms
 from .experiments import EpisodeMetrics, make_env, run_episode
 from .experiments import torch_threads as _torch_threads
+from .outputs import StagedFiles, check_output_dir, replace_directory, write_text
+from .progress import progress_bar
 
 __all__ = [
     "DEFAULT_PPO_KWARGS", "METRIC_KEYS", "RECORD_KEYS", "PatrolVecEnv", "TrainConfig", "TrainResult",
     "cross_evaluate", "evaluate", "load_model", "make_vec_env", "read_records", "summarize", "train",
-    "tensorboard_available", "write_records",
+    "tensorboard_available", "trained_with_shield", "write_records",
 ]
 
 #: PPO hyperparameters used unless ``ppo_kwargs`` overrides them. ``n_steps`` is per SB3 env
@@ -437,42 +443,55 @@ def train(*, total_timesteps: int, seed: int, shield: bool, out_dir: str | os.Pa
                          n_robots=n_robots, channel=channel, max_cycles=max_cycles, filter=filter, n_envs=n_envs,
                          num_cpus=num_cpus, ppo_kwargs=dict(ppo_kwargs or {}), torch_threads=torch_threads)
     formats, notes = _resolve_log_formats(log_formats)
-    out = Path(out_dir)
+    out = check_output_dir(out_dir, "out_dir")
     out.mkdir(parents=True, exist_ok=True)
     log_dir = out / "logs"
     model_path = out / "model.zip"
-    # The with block closes the vector env even on errors (SuperSuit's workers would outlive the run).
-    with _torch_threads(config.torch_threads), make_vec_env(
-            config.n_envs, config.seed, shield=config.shield, filter=config.filter, num_cpus=config.num_cpus,
-            **config.env_arguments) as vec:
-        # VecMonitor: per-robot episode returns and lengths in the logs (rollout/ep_rew_mean).
-        model = PPO("MlpPolicy", VecMonitor(vec), seed=config.seed, device="cpu", verbose=0, **config.ppo_arguments)
-        logger = configure(str(log_dir), list(formats))
-        model.set_logger(logger)
-        if notes:
-            (log_dir / "notes.txt").write_text("\n".join(notes) + "\n")
-        try:
-            with warnings.catch_warnings():
-                # SB3's bar is tqdm.rich, which warns that it is experimental on every run.
-                warnings.filterwarnings("ignore", message="rich is experimental")
-                start = time.perf_counter()
-                model.learn(total_timesteps=config.total_timesteps, progress_bar=bool(progress_bar))
-                seconds = time.perf_counter() - start
-        finally:
-            logger.close()
-        model.save(str(model_path))
-        timesteps = int(model.num_timesteps)
-    result = TrainResult(model_path=model_path, log_dir=log_dir, config_path=out / "config.json", seconds=seconds,
-                         timesteps=timesteps, log_formats=formats, notes=notes, config=config)
-    import stable_baselines3
-    import torch
+    # The logs of this run go to a temporary directory beside the old ones and replace them,
+    # with model.zip and config.json, only once training has succeeded: a failed run
+    # leaves an earlier run's outputs as they were.
+    staged_logs = Path(tempfile.mkdtemp(prefix=".logs.", dir=out))
+    try:
+        # The with block closes the vector env even on errors (SuperSuit's workers would outlive the run).
+        with _torch_threads(config.torch_threads), make_vec_env(
+                config.n_envs, config.seed, shield=config.shield, filter=config.filter, num_cpus=config.num_cpus,
+                **config.env_arguments) as vec:
+            # VecMonitor: per-robot episode returns and lengths in the logs (rollout/ep_rew_mean).
+            model = PPO("MlpPolicy", VecMonitor(vec), seed=config.seed, device="cpu", verbose=0,
+                        **config.ppo_arguments)
+            logger = configure(str(staged_logs), list(formats))
+            model.set_logger(logger)
+            if notes:
+                (staged_logs / "notes.txt").write_text("\n".join(notes) + "\n")
+            try:
+                with warnings.catch_warnings():
+                    # SB3's bar is tqdm.rich, which warns that it is experimental on every run.
+                    warnings.filterwarnings("ignore", message="rich is experimental")
+                    start = time.perf_counter()
+                    model.learn(total_timesteps=config.total_timesteps, progress_bar=bool(progress_bar))
+                    seconds = time.perf_counter() - start
+            finally:
+                logger.close()
+            timesteps = int(model.num_timesteps)
+            result = TrainResult(model_path=model_path, log_dir=log_dir, config_path=out / "config.json",
+                                 seconds=seconds, timesteps=timesteps, log_formats=formats, notes=notes,
+                                 config=config)
+            import stable_baselines3
+            import torch
 
-    from . import __version__
+            from . import __version__
 
-    meta = {"config": config.to_dict(), "ppo_arguments": config.ppo_arguments, "result": result.to_dict(),
-            "versions": {"safetime_env": __version__, "stable_baselines3": stable_baselines3.__version__,
-                         "supersuit": getattr(supersuit, "__version__", "unknown"), "torch": torch.__version__}}
-    result.config_path.write_text(json.dumps(meta, indent=2, default=_json_default) + "\n")
+            meta = {"config": config.to_dict(), "ppo_arguments": config.ppo_arguments, "result": result.to_dict(),
+                    "versions": {"safetime_env": __version__, "stable_baselines3": stable_baselines3.__version__,
+                                 "supersuit": getattr(supersuit, "__version__", "unknown"),
+                                 "torch": torch.__version__}}
+            with StagedFiles(out) as files:
+                model.save(str(files.path(model_path.name)))
+                files.path(result.config_path.name).write_text(json.dumps(meta, indent=2, default=_json_default)
+                                                               + "\n")
+        replace_directory(staged_logs, log_dir)
+    finally:
+        shutil.rmtree(staged_logs, ignore_errors=True)  # gone already after a success
     return result
 
 
@@ -487,7 +506,7 @@ def load_model(path: str | os.PathLike) -> PPO:
     return PPO.load(str(p), device="cpu")
 
 
-def _trained_with_shield(path) -> bool | None:
+def trained_with_shield(path: str | os.PathLike) -> bool | None:
     """From the ``config.json`` that :func:`train` writes beside the model, if any."""
     p = Path(path)
     cfg = (p if p.is_dir() else p.parent) / "config.json"
@@ -502,7 +521,7 @@ def _as_policy(name, model, deterministic=True):
     from .agents import SB3Policy
 
     if isinstance(model, (str, os.PathLike)):
-        return SB3Policy(load_model(model), deterministic=deterministic), _trained_with_shield(model)
+        return SB3Policy(load_model(model), deterministic=deterministic), trained_with_shield(model)
     if callable(getattr(model, "act", None)) and callable(getattr(model, "reset", None)):
         return model, None
     if callable(getattr(model, "predict", None)):
@@ -522,8 +541,8 @@ def _as_seeds(seeds) -> list[int]:
     return out
 
 
-def _evaluate_policy(name, policy, trained_with_shield, seeds, shield, scenario, n_robots, channel, max_cycles,
-                     filter, env_kwargs) -> list[dict[str, Any]]:
+def _evaluate_policy(name, policy, trained, seeds, shield, scenario, n_robots, channel, max_cycles,
+                     filter, env_kwargs, on_episode=None) -> list[dict[str, Any]]:
     env = make_env(scenario, fallback="safe_time" if shield else None, filter=filter if shield else None,
                    n_robots=n_robots, channel=channel, max_cycles=max_cycles, **env_kwargs)
     base = env.unwrapped
@@ -533,11 +552,13 @@ def _evaluate_policy(name, policy, trained_with_shield, seeds, shield, scenario,
         for seed in seeds:
             metrics = run_episode(env, policy, seed)
             records.append({
-                "model": name, "trained_with_shield": trained_with_shield, "evaluated_with_shield": bool(shield),
+                "model": name, "trained_with_shield": trained, "evaluated_with_shield": bool(shield),
                 "fallback": "safe_time" if shield else "none", "filter": (filter if shield else None) or "none",
                 "seed": seed, "scenario": base.scenario.name, "n_robots": base.scenario.n_robots,
                 "max_cycles": base.max_cycles, "channel": channel_json, **metrics.to_dict(),
             })
+            if on_episode is not None:
+                on_episode()
     finally:
         env.close()
     return records
@@ -568,12 +589,14 @@ def evaluate(model, *, seeds, shield: bool = True, name: str | None = None, scen
 def cross_evaluate(models: Mapping[str, Any], seeds, *, modes: Iterable[bool] = (True, False),
                    scenario: str = "corridor", n_robots: int | None = 4, channel: Any = "default",
                    max_cycles: int | None = None, filter: str | None = None, deterministic: bool = True,
-                   torch_threads: int | None = 1, **env_kwargs) -> list[dict[str, Any]]:
+                   torch_threads: int | None = 1, progress: bool = False,
+                   trained: Mapping[str, bool | None] | None = None, **env_kwargs) -> list[dict[str, Any]]:
     """Every model of ``{name: path | SB3 model | Policy}`` evaluated in every mode on the same seeds.
 
     ``modes``: ``True`` = with the shield (``safe_time``, plus ``filter``), ``False`` = the
     bare env (stop on loss). Records are ordered model, mode, seed. ``trained_with_shield``
-    comes from the model's ``config.json`` (``None`` if unknown).
+    comes from a path's ``config.json`` or, for models given as objects, from
+    ``trained[name]`` (``None`` if unknown). ``progress``: a bar over the episodes (tqdm).
     """
     if not isinstance(models, Mapping) or not models:
         raise ValueError("models must be a non-empty dict {name: model path | SB3 model | Policy}")
@@ -581,13 +604,21 @@ def cross_evaluate(models: Mapping[str, Any], seeds, *, modes: Iterable[bool] = 
     if not modes or any(not isinstance(m, (bool, np.bool_)) for m in modes):
         raise ValueError(f"modes must be a non-empty list of True (shield) / False (bare env), got {modes!r}")
     seeds = _as_seeds(seeds)
+    trained = dict(trained or {})
+    unknown = sorted(set(trained) - set(models))
+    if unknown:
+        raise ValueError(f"trained names models that are not evaluated: {unknown}")
+    policies = {}
+    for name, model in models.items():  # every model loads before the first episode
+        policy, from_config = _as_policy(name, model, deterministic)
+        policies[name] = (policy, from_config if from_config is not None else trained.get(name))
     records = []
-    for name, model in models.items():
-        policy, trained = _as_policy(name, model, deterministic)
-        for shield in modes:
-            with _torch_threads(torch_threads):
-                records += _evaluate_policy(str(name), policy, trained, seeds, bool(shield), scenario, n_robots,
-                                            channel, max_cycles, filter, env_kwargs)
+    with progress_bar(len(models) * len(modes) * len(seeds), "evaluation episodes", "ep", progress) as bar:
+        for name, (policy, trained_flag) in policies.items():
+            for shield in modes:
+                with _torch_threads(torch_threads):
+                    records += _evaluate_policy(str(name), policy, trained_flag, seeds, bool(shield), scenario,
+                                                n_robots, channel, max_cycles, filter, env_kwargs, bar.update)
     return records
 
 
@@ -630,18 +661,17 @@ def _encode(value):
 
 
 def write_records(records: Iterable[Mapping[str, Any]], path: str | os.PathLike) -> Path:
-    """Write records as CSV (``.csv``) or JSON (``.json``, a list of objects); returns the path."""
+    """Write records as CSV (``.csv``) or JSON (``.json``, a list of objects), atomically (an
+    earlier file is replaced only by a complete new one); returns the path."""
     p = Path(path)
     records = [dict(r) for r in records]
     if p.suffix not in (".csv", ".json"):
         raise ValueError(f"path must end in .csv or .json, got {str(path)!r}")
-    p.parent.mkdir(parents=True, exist_ok=True)
     if p.suffix == ".json":
-        p.write_text(json.dumps([{k: _encode(v) for k, v in r.items()} for r in records], indent=1,
-                                allow_nan=False) + "\n")
-        return p
+        return write_text(p, json.dumps([{k: _encode(v) for k, v in r.items()} for r in records], indent=1,
+                                        allow_nan=False) + "\n")
     keys = list(dict.fromkeys(k for r in records for k in r))
-    with p.open("w", newline="") as fh:
+    with StagedFiles(p.parent) as files, files.path(p.name).open("w", newline="") as fh:
         writer = csv.DictWriter(fh, fieldnames=keys)
         writer.writeheader()
         for r in records:

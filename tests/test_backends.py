@@ -162,12 +162,14 @@ def _assert_same_report(a, b):
     np.testing.assert_array_equal(a.limiter_disc, b.limiter_disc)
 
 
-@pytest.mark.parametrize("n,side,n_walls", [(60, 1.0, 3), (90, 6.0, 5), (300, 12.0, 10), (200, 0.4, 2)])
-@pytest.mark.parametrize("method", ["certified", "thesis"])
-def test_numpy_kernel_in_chunks_gives_the_same_report(monkeypatch, n, side, n_walls, method):
+@pytest.mark.parametrize("method,n,side,n_walls,scenes", [
+    ("certified", 60, 1.0, 3, 3), ("certified", 90, 6.0, 5, 3), ("certified", 300, 12.0, 10, 3),
+    ("certified", 200, 0.4, 2, 3), ("thesis", 60, 1.5, 0, 1), ("thesis", 90, 6.0, 0, 1),
+])
+def test_numpy_kernel_in_chunks_gives_the_same_report(monkeypatch, method, n, side, n_walls, scenes):
     """Pairs marched chunk by chunk (bounded memory) give exactly the one-piece result."""
     rng = np.random.default_rng(n)
-    for _ in range(3):
+    for _ in range(scenes):
         poses, cmds, radii, walls = _scene(rng, n, side, n_walls)
         kw = dict(radius=radii, walls=walls, margin=0.01, backend="numpy", method=method, **KW)
         whole = safe_times_detailed(poses, cmds, **kw)

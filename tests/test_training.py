@@ -251,3 +251,37 @@ def test_without_tensorboard_training_logs_csv_and_says_so(monkeypatch):
     assert formats == ("csv",) and "tensorboard" in notes[0]
     with pytest.raises(ValueError, match="tensorboard"):
         _resolve_log_formats(("csv", "tensorboard"))
+
+
+def _files(directory: Path) -> dict[str, bytes]:
+    return {str(f.relative_to(directory)): f.read_bytes() for f in sorted(directory.rglob("*")) if f.is_file()}
+
+
+def test_a_failed_training_run_keeps_the_earlier_outputs(tiny, tmp_path, monkeypatch):
+    out = tmp_path / "run"
+    first = train(total_timesteps=512, seed=1, shield=True, out_dir=out, **TINY)
+    before = _files(out)
+    assert {"model.zip", "config.json", "logs/progress.csv"} <= set(before)
+
+    def broken(self, *args, **kwargs):
+        raise RuntimeError("training diverged")
+
+    monkeypatch.setattr(PPO, "learn", broken)
+    with pytest.raises(RuntimeError, match="diverged"):
+        train(total_timesteps=512, seed=2, shield=True, out_dir=out, **TINY)
+    assert _files(out) == before and sorted(p.name for p in out.iterdir()) == ["config.json", "logs", "model.zip"]
+    monkeypatch.undo()
+    second = train(total_timesteps=512, seed=2, shield=False, out_dir=out, **TINY)  # a success replaces all three
+    assert second.model_path == first.model_path and json.loads(second.config_path.read_text())["config"]["seed"] == 2
+    assert sorted(p.name for p in out.iterdir()) == ["config.json", "logs", "model.zip"]
+    assert (out / "logs" / "progress.csv").read_bytes() != before["logs/progress.csv"]
+
+
+def test_write_records_replaces_a_file_only_when_complete(tmp_path):
+    path = tmp_path / "records.json"
+    path.write_text("earlier\n")
+    with pytest.raises(TypeError):
+        write_records([{"model": object()}], path)  # not JSON: fails while writing
+    assert path.read_text() == "earlier\n" and [p.name for p in tmp_path.iterdir()] == ["records.json"]
+    write_records([{"model": "m", "seed": 0}], path)
+    assert read_records(path) == [{"model": "m", "seed": 0}]
