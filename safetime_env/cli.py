@@ -89,26 +89,28 @@ def _filter(name: str) -> str | None:
     return None if name == "none" else name
 
 
-class _Formatter(argparse.HelpFormatter):
-    """argparse's help with every option's default (choices show in the metavar or the text)."""
-
-    def _get_help_string(self, action: argparse.Action) -> str:
-        text = action.help or ""
-        if "default" in text or action.default is argparse.SUPPRESS or not action.option_strings:
-            return text
-        if isinstance(action, (argparse._StoreTrueAction, argparse._StoreFalseAction)):
-            return f"{text} (default: off)" if action.default is False else f"{text} (default: on)"
-        default = action.default
-        if isinstance(default, (list, tuple)):
-            default = " ".join(map(str, default))
-        return f"{text} (default: {default})"
+def _option(parser: Any, *flags: str, help: str,
+            **kwargs: Any) -> None:
+    """``add_argument`` with the default spelled out in the help (unless the help already
+    says it): every option of ``--help`` shows what it does and its default."""
+    if "default" not in help:
+        default = kwargs.get("default")
+        if kwargs.get("action") == "store_true":
+            shown = "off"
+        elif isinstance(default, (list, tuple)):
+            shown = " ".join(map(str, default))
+        else:
+            shown = str(default)
+        help = f"{help} (default: {shown})"
+    parser.add_argument(*flags, help=help, **kwargs)
 
 
 # ------------------------------------------------------------------ checks before any work
-def _needs(parser: argparse.ArgumentParser, what: str, *modules: str) -> None:
+def _needs(parser: argparse.ArgumentParser, what: str, extra: str, *modules: str) -> None:
     missing = [m for m in modules if importlib.util.find_spec(m) is None]
     if missing:
-        parser.error(f"{what} needs {', '.join(missing)}, which is not installed (pip install 'safetime_env[...]')")
+        parser.error(f"{what} needs {', '.join(missing)}, which is not installed "
+                     f"(pip install 'safetime_env[{extra}]')")
 
 
 def _out_dir(parser: argparse.ArgumentParser, value: str) -> Path:
@@ -173,7 +175,7 @@ def _summary_table(rows: list[tuple[str, Any]]) -> str:
 def cmd_demo(args: argparse.Namespace) -> int:
     parser = args.parser
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
-    _needs(parser, "demo", "pygame", "imageio")
+    _needs(parser, "demo", "render", "pygame", "imageio")
     out = _out_dir(parser, args.out)
     others = [fb for fb in dict.fromkeys(args.compare) if str(fb) != str(args.fallback)]
     env_kwargs = dict(scenario=args.scenario, filter=_filter(args.filter), channel=DEMO_CHANNEL, max_cycles=args.steps)
@@ -223,9 +225,9 @@ def cmd_ablate(args: argparse.Namespace) -> int:
     if args.ray is not None and args.workers is not None:
         parser.error("--workers sets local processes; with --ray the cluster decides (drop one of them)")
     if args.ray is not None:
-        _needs(parser, "--ray", "ray")
+        _needs(parser, "--ray", "ray", "ray")
     if not args.no_plots:
-        _needs(parser, "the plots (or pass --no-plots)", "matplotlib")
+        _needs(parser, "the plots (or pass --no-plots)", "render", "matplotlib")
     grid = {"fallback": list(dict.fromkeys(args.fallbacks)),
             "filter": [_filter(f) for f in dict.fromkeys(args.filters)],
             "policy": list(dict.fromkeys(args.policies))}
@@ -275,7 +277,7 @@ def cmd_ablate(args: argparse.Namespace) -> int:
 def cmd_bench(args: argparse.Namespace) -> int:
     parser = args.parser
     out = _out_dir(parser, args.out)
-    _needs(parser, "bench", "matplotlib")
+    _needs(parser, "bench", "render", "matplotlib")
     from .scaling import format_scaling_table, plot_scaling, run_scaling
 
     rows = run_scaling(quick=args.quick, max_n=args.max_n, progress=not args.quiet)
@@ -292,10 +294,10 @@ def cmd_train(args: argparse.Namespace) -> int:
     _out_dir(parser, args.out)
     shield = not args.no_shield
     if args.backend == "rllib":
-        _needs(parser, "--backend rllib", "ray")
+        _needs(parser, "--backend rllib", "ray", "ray")
     elif args.address is not None:
         parser.error("--address is for --backend rllib (a Ray cluster); the sb3 backend runs here")
-    _needs(parser, "train", "stable_baselines3", "supersuit", "torch")
+    _needs(parser, "train", "train", "stable_baselines3", "supersuit", "torch")
     _probe_env(parser, "--scenario/--n-robots", scenario=args.scenario, n_robots=args.n_robots,
                fallback="safe_time" if shield else None)
     if args.backend == "rllib":
@@ -340,7 +342,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
             parser.error(f"models: {err}")
     _probe_env(parser, "--scenario/--n-robots/--steps", scenario=args.scenario, n_robots=args.n_robots,
                max_cycles=args.steps, fallback="safe_time")
-    _needs(parser, "evaluate", "stable_baselines3", "torch")
+    _needs(parser, "evaluate", "train", "stable_baselines3", "torch")
 
     from .distributed import load_policy
     from .training import cross_evaluate, summarize, trained_with_shield, write_records
@@ -371,10 +373,6 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
-class _RawFormatter(_Formatter, argparse.RawDescriptionHelpFormatter):
-    """The top-level help: its description is a table, kept as written."""
-
-
 DESCRIPTION = """\
 The safety-shield testbed from the command line; `safetime COMMAND --help` describes
 each command and every option (with its default and choices).
@@ -395,11 +393,12 @@ earlier files only once complete. After `make`, run it as .venv/bin/safetime (or
 # ------------------------------------------------------------------ the parser
 def build_parser() -> argparse.ArgumentParser:
     scenarios = list(list_scenarios())
-    p = argparse.ArgumentParser(prog="safetime", formatter_class=_RawFormatter, description=DESCRIPTION)
+    p = argparse.ArgumentParser(prog="safetime", formatter_class=argparse.RawDescriptionHelpFormatter,
+                                description=DESCRIPTION)
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     def command(name: str, func: Callable, help: str, description: str) -> argparse.ArgumentParser:
-        c = sub.add_parser(name, help=help, description=description, formatter_class=_Formatter)
+        c = sub.add_parser(name, help=help, description=description)
         c.set_defaults(func=func, parser=c)
         return c
 
@@ -407,88 +406,88 @@ def build_parser() -> argparse.ArgumentParser:
                 "The patrol controller under bursty dropout (30 % loss in bursts of about 10 packets plus "
                 "host-wide outages) with the shield: demo.gif (the thesis's Figures 14-16), demo_frame.png and "
                 "demo_summary.md (the run against the --compare fallbacks) in --out.")
-    d.add_argument("--scenario", default="corridor", choices=scenarios, help="the preset testbed")
-    d.add_argument("--out", default="out/demo", help="directory for demo.gif, demo_frame.png, demo_summary.md")
-    d.add_argument("--steps", type=_integer(1), default=300, help="host periods (0.2 s each)")
-    d.add_argument("--seed", type=_integer(0), default=0, help="seed of the episode (channel, scene)")
-    d.add_argument("--fallback", type=_fallback, default="safe_time", metavar="FALLBACK",
+    _option(d, "--scenario", default="corridor", choices=scenarios, help="the preset testbed")
+    _option(d, "--out", default="out/demo", help="directory for demo.gif, demo_frame.png, demo_summary.md")
+    _option(d, "--steps", type=_integer(1), default=300, help="host periods (0.2 s each)")
+    _option(d, "--seed", type=_integer(0), default=0, help="seed of the episode (channel, scene)")
+    _option(d, "--fallback", type=_fallback, default="safe_time", metavar="FALLBACK",
                    help=f"the shield's fallback: {', '.join(FALLBACK_NAMES)} or a timeout in seconds")
-    d.add_argument("--filter", default="none", choices=FILTER_NAMES, help="barrier filter on the commands")
-    d.add_argument("--fps", type=_integer(1), default=10, help="frames per second of the GIF")
-    d.add_argument("--compare", nargs="*", type=_fallback, default=["stop", "hold"], metavar="FALLBACK",
+    _option(d, "--filter", default="none", choices=FILTER_NAMES, help="barrier filter on the commands")
+    _option(d, "--fps", type=_integer(1), default=10, help="frames per second of the GIF")
+    _option(d, "--compare", nargs="*", type=_fallback, default=["stop", "hold"], metavar="FALLBACK",
                    help="fallbacks run with the same seed for the summary table (same values as --fallback)")
-    d.add_argument("--quiet", action="store_true", help="no progress bar")
+    _option(d, "--quiet", action="store_true", help="no progress bar")
 
     a = command("ablate", cmd_ablate, "the safety-shield ablation grid",
                 "Every (fallback x filter x dropout x policy x seed) episode, in parallel: ablation.csv, "
                 "ablation.json, ablation_<policy>.png in --out, a table and the thesis's claims. With --check "
                 "the exit code is 1 when a claim fails (or none applies), for scripts.")
-    a.add_argument("--fallbacks", nargs="+", type=_fallback, default=["stop", "hold", 0.5, "thesis", "safe_time"],
+    _option(a, "--fallbacks", nargs="+", type=_fallback, default=["stop", "hold", 0.5, "thesis", "safe_time"],
                    metavar="FALLBACK", help=f"fallbacks of the grid: {', '.join(FALLBACK_NAMES)} or timeouts in seconds")
-    a.add_argument("--filters", nargs="+", default=["none", "cbf"], choices=FILTER_NAMES, help="barrier filters")
+    _option(a, "--filters", nargs="+", default=["none", "cbf"], choices=FILTER_NAMES, help="barrier filters")
     drop = a.add_mutually_exclusive_group()
-    drop.add_argument("--dropouts", nargs="+", default=None, choices=sorted(DROPOUTS), metavar="DROPOUT",
+    _option(drop, "--dropouts", nargs="+", default=None, choices=sorted(DROPOUTS), metavar="DROPOUT",
                       help=f"channel settings, of {', '.join(sorted(DROPOUTS))} (default: all six)")
-    drop.add_argument("--quick", action="store_true",
+    _option(drop, "--quick", action="store_true",
                       help="only the short and long outage dropouts (ge_loss0.3_burst1, ge_loss0.3_burst25)")
-    a.add_argument("--policies", nargs="+", default=list(POLICY_NAMES), choices=POLICY_NAMES,
+    _option(a, "--policies", nargs="+", default=list(POLICY_NAMES), choices=POLICY_NAMES,
                    help="policies (--model adds 'model')")
-    a.add_argument("--model", default=None, help="a trained SB3 model.zip or RLlib checkpoint to add as the "
+    _option(a, "--model", default=None, help="a trained SB3 model.zip or RLlib checkpoint to add as the "
                    "policy 'model' (default: none)")
-    a.add_argument("--seeds", type=_integer(1), default=5, help="seeds 0 .. SEEDS-1 per cell")
-    a.add_argument("--steps", type=_integer(1), default=150, help="host periods per episode (0.2 s each)")
-    a.add_argument("--scenario", default="corridor", choices=scenarios, help="the preset testbed")
-    a.add_argument("--n-robots", type=_integer(1), default=None,
+    _option(a, "--seeds", type=_integer(1), default=5, help="seeds 0 .. SEEDS-1 per cell")
+    _option(a, "--steps", type=_integer(1), default=150, help="host periods per episode (0.2 s each)")
+    _option(a, "--scenario", default="corridor", choices=scenarios, help="the preset testbed")
+    _option(a, "--n-robots", type=_integer(1), default=None,
                    help="team size (default: the scenario's)")
-    a.add_argument("--workers", type=_integer(1), default=None,
+    _option(a, "--workers", type=_integer(1), default=None,
                    help="local worker processes (default: the number of cores)")
-    a.add_argument("--ray", nargs="?", const="auto", default=None, metavar="ADDRESS",
+    _option(a, "--ray", nargs="?", const="auto", default=None, metavar="ADDRESS",
                    help="run the episodes as Ray tasks (needs the ray extra): auto, ray://host:port or local "
                         "(default: local processes; bare --ray means auto)")
-    a.add_argument("--out", default="out/ablation", help="directory for the CSV, JSON and plots")
-    a.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
-    a.add_argument("--check", action="store_true", help="exit with 1 when a claim fails (or none applies)")
-    a.add_argument("--quiet", action="store_true", help="no progress bar")
+    _option(a, "--out", default="out/ablation", help="directory for the CSV, JSON and plots")
+    _option(a, "--no-plots", action="store_true", help="skip the PNG plots")
+    _option(a, "--check", action="store_true", help="exit with 1 when a claim fails (or none applies)")
+    _option(a, "--quiet", action="store_true", help="no progress bar")
 
     b = command("bench", cmd_bench, "safe-time scaling study (Figure 13 and up to N = 10,000)",
                 "Median time of one safe-time call of the certified kernel (compiled and NumPy) and of the "
                 "thesis's method, Figure 13's sweep and fixed density up to --max-n robots: a table, "
                 "scaling.png and scaling.json in --out.")
-    b.add_argument("--out", default="out/bench", help="directory for scaling.png and scaling.json")
-    b.add_argument("--max-n", type=_integer(1), default=10_000, help="largest team timed")
-    b.add_argument("--quick", action="store_true", help="a test-sized run (its times mean little)")
-    b.add_argument("--quiet", action="store_true", help="no progress bar")
+    _option(b, "--out", default="out/bench", help="directory for scaling.png and scaling.json")
+    _option(b, "--max-n", type=_integer(1), default=10_000, help="largest team timed")
+    _option(b, "--quick", action="store_true", help="a test-sized run (its times mean little)")
+    _option(b, "--quiet", action="store_true", help="no progress bar")
 
     t = command("train", cmd_train, "PPO with parameter sharing",
                 "Train one PPO policy shared by every robot, with the shield (safe_time) or on the bare env: "
                 "model.zip, config.json and logs/ in --out (RLlib: checkpoint/ and logs/).")
-    t.add_argument("--backend", choices=["sb3", "rllib"], default="sb3", help="Stable-Baselines3 here, or RLlib")
-    t.add_argument("--timesteps", type=_integer(1), default=200_000, help="robot-steps of experience")
-    t.add_argument("--seed", type=_integer(0), default=0, help="seed of PPO and of the envs")
-    t.add_argument("--no-shield", action="store_true", help="train on the bare env (stop on loss)")
-    t.add_argument("--scenario", default="corridor", choices=scenarios, help="the preset testbed")
-    t.add_argument("--n-robots", type=_integer(1), default=4, help="team size")
-    t.add_argument("--n-envs", type=_integer(1), default=4, help="sb3: env copies (each with N robots)")
-    t.add_argument("--address", default=None,
+    _option(t, "--backend", choices=["sb3", "rllib"], default="sb3", help="Stable-Baselines3 here, or RLlib")
+    _option(t, "--timesteps", type=_integer(1), default=200_000, help="robot-steps of experience")
+    _option(t, "--seed", type=_integer(0), default=0, help="seed of PPO and of the envs")
+    _option(t, "--no-shield", action="store_true", help="train on the bare env (stop on loss)")
+    _option(t, "--scenario", default="corridor", choices=scenarios, help="the preset testbed")
+    _option(t, "--n-robots", type=_integer(1), default=4, help="team size")
+    _option(t, "--n-envs", type=_integer(1), default=4, help="sb3: env copies (each with N robots)")
+    _option(t, "--address", default=None,
                    help="rllib: a Ray cluster address, auto or ray://host:port (default: a local Ray)")
-    t.add_argument("--num-env-runners", type=_integer(0), default=1, help="rllib: env runner actors")
-    t.add_argument("--out", default="out/train", help="directory for the model and the logs")
-    t.add_argument("--quiet", action="store_true", help="no progress bar")
+    _option(t, "--num-env-runners", type=_integer(0), default=1, help="rllib: env runner actors")
+    _option(t, "--out", default="out/train", help="directory for the model and the logs")
+    _option(t, "--quiet", action="store_true", help="no progress bar")
 
     e = command("evaluate", cmd_evaluate, "cross evaluation with / without the shield",
                 "Every model with and without the shield on the same seeds: evaluation.csv and evaluation.json "
                 "in --out (one record per model, mode and seed; 'model' is its label) and a summary table.")
     e.add_argument("models", nargs="+", metavar="MODEL",
                    help="model.zip files, directories train wrote, or RLlib checkpoints")
-    e.add_argument("--label", action="append", default=None, metavar="LABEL",
+    _option(e, "--label", action="append", default=None, metavar="LABEL",
                    help="a label per model, in order, the option repeated once per model (default: the "
                         "file stems, or the folders where stems collide)")
-    e.add_argument("--seeds", type=_integer(1), default=5, help="seeds 0 .. SEEDS-1 per model and mode")
-    e.add_argument("--steps", type=_integer(1), default=300, help="host periods per episode (0.2 s each)")
-    e.add_argument("--scenario", default="corridor", choices=scenarios, help="the preset testbed")
-    e.add_argument("--n-robots", type=_integer(1), default=4, help="team size")
-    e.add_argument("--out", default="out/evaluate", help="directory for evaluation.csv and evaluation.json")
-    e.add_argument("--quiet", action="store_true", help="no progress bar")
+    _option(e, "--seeds", type=_integer(1), default=5, help="seeds 0 .. SEEDS-1 per model and mode")
+    _option(e, "--steps", type=_integer(1), default=300, help="host periods per episode (0.2 s each)")
+    _option(e, "--scenario", default="corridor", choices=scenarios, help="the preset testbed")
+    _option(e, "--n-robots", type=_integer(1), default=4, help="team size")
+    _option(e, "--out", default="out/evaluate", help="directory for evaluation.csv and evaluation.json")
+    _option(e, "--quiet", action="store_true", help="no progress bar")
     return p
 
 

@@ -27,7 +27,7 @@ field                  shape       meaning
                                    keep ``r_i + wall_radius`` from each segment
 =====================  ==========  ======================================================
 
-Version history: v0 (initial).
+Version history: v0 (initial); v1: :meth:`HostView.actions_to_commands` checks each action.
 """
 
 from __future__ import annotations
@@ -35,6 +35,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
+from ._checks import as_real_array
 
 __all__ = ["HostView"]
 
@@ -76,6 +78,14 @@ class HostView:
         return {agent: scaled[i] for i, agent in enumerate(self.agents)}
 
     def actions_to_commands(self, actions: dict) -> np.ndarray:
-        """The inverse of :meth:`commands_to_actions` (clipped to the limits), (N, 2)."""
-        a = np.stack([np.asarray(actions[agent], dtype=np.float64).reshape(2) for agent in self.agents])
-        return np.clip(a, -1.0, 1.0) * np.array([self.v_max, self.w_max])
+        """The inverse of :meth:`commands_to_actions` (clipped to the limits), (N, 2); each
+        action must be two real numbers of shape ``(2,)`` (a ValueError names the agent)."""
+        rows = []
+        for agent in self.agents:
+            if agent not in actions:
+                raise ValueError(f"missing action for {agent}")
+            a = as_real_array(f"action of {agent}", actions[agent])
+            if a.shape != (2,):
+                raise ValueError(f"action of {agent} must have shape (2,), got {a.shape}")
+            rows.append(a)
+        return np.clip(np.stack(rows), -1.0, 1.0) * np.array([self.v_max, self.w_max])

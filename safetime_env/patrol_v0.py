@@ -179,7 +179,7 @@ class PatrolEnv(ParallelEnv):
         self.n_rays = as_int("n_rays", n_rays, 0)
         self.ray_range = as_real("ray_range", ray_range, low=0.0, low_open=True)
         self.waypoint_radius = as_real("waypoint_radius", waypoint_radius, low=0.0, low_open=True)
-        self.max_cycles = sc.max_cycles if max_cycles is None else as_int("max_cycles", max_cycles, 1)
+        self.max_cycles = int(sc.max_cycles) if max_cycles is None else as_int("max_cycles", max_cycles, 1)
         self.neighbour_range = (2.0 * sc.horizon * sc.v_max if neighbour_range is None
                                 else as_real("neighbour_range", neighbour_range, low=0.0, low_open=True))
         if not np.isfinite(self.neighbour_range) or self.neighbour_range <= 0:  # from the scenario

@@ -328,3 +328,14 @@ def test_progress_degrades_without_tqdm(monkeypatch, capsys):
         bar.update(1)
         bar.set_postfix_str("x")
     assert "progress is not shown" in capsys.readouterr().err
+
+
+def test_a_missing_extra_is_a_usage_error_naming_it(monkeypatch, tmp_path, capsys):
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "matplotlib" else real(name, *a))
+    with pytest.raises(SystemExit) as exit_:
+        main(["bench", "--quick", "--out", str(tmp_path / "b")])
+    assert exit_.value.code == 2 and "safetime_env[render]" in capsys.readouterr().err
+    assert not (tmp_path / "b").exists()

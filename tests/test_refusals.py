@@ -203,3 +203,16 @@ def test_safe_times_refuses_arrays_of_bools_strings_and_complex_numbers(name, ar
     args[name] = array
     with pytest.raises(ValueError, match=name):
         safe_times(args["poses"], args["commands"], v_max=0.254, w_max=6.28, radius=0.05, horizon=2.0)
+
+
+def test_host_view_actions_to_commands_is_as_strict():
+    env = patrol_v0.parallel_env()
+    env.reset(seed=0)
+    host = env.host_view()
+    good = host.commands_to_actions(np.zeros((4, 2)))
+    assert np.array_equal(host.actions_to_commands(good), np.zeros((4, 2)))
+    for bad in (np.zeros((2, 1)), np.array(["0", "0"]), np.array([True, False])):
+        with pytest.raises(ValueError, match="robot_1"):
+            host.actions_to_commands({**good, "robot_1": bad})
+    with pytest.raises(ValueError, match="robot_3"):
+        host.actions_to_commands({a: v for a, v in good.items() if a != "robot_3"})

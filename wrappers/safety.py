@@ -54,7 +54,8 @@ fallback, stop, was used), ``safe_time_limiter`` (index of the robot that limits
 one's safe time, -1 none, -2 a wall). The env's own info already holds ``safe_time``
 (what was sent) and ``collisions_open_loop`` (the number Theorem 3 promises is zero).
 
-Version history: v0 (initial).
+Version history: v0 (initial); v1: refuses AEC and shielded envs, non-number margins, stray
+``filter_params``; ``filter_params`` may be a dict.
 """
 
 from __future__ import annotations
