@@ -35,7 +35,12 @@ hence safety, never depends on them):
   the range to 1 at ``D_ij``. Where a wall leaves no lane on the right of the neighbour
   (a wall within ``D_w`` of a point ``D_ij / 2`` or ``D_ij`` that way) the robot passes
   on the left; where neither side has a lane (a robot across a narrow corridor) it only
-  queues.
+  queues. A neighbour that already drives the way the robot wants to go is followed, not
+  overtaken (its tangent is weighted by one minus its speed along the robot's goal
+  direction, over ``v_max``), and the whole rule fades out near walls (from 1 where the
+  look-ahead point has ``D_ij + 2 D_w`` of room to 0 at ``D_w``): in a corridor packed
+  with robots its pushes would wedge them two abreast (the testbed with 20 robots
+  gridlocked).
 * Keep right (``bias``): the goal term is rotated clockwise by ``bias`` radians; with
   ``max_bias > bias`` the rotation of a robot that stays stalled (filtered speed below a
   quarter of its nominal speed) grows by ``bias`` per step up to ``max_bias`` (off by
@@ -59,7 +64,7 @@ argument           default       meaning
 ``bias``           0.3           rightward rotation (rad) of a constrained robot's nominal
 ``max_bias``       ``None``      cap of the growing rotation of a stalled robot (rad, at
                                  most pi); ``None``: ``bias`` (no growth)
-``noise_sigmas``   3.0           margins grow by this many sigmas of the tracked
+``noise_sigmas``   4.0           margins grow by this many sigmas of the tracked
                                  look-ahead point (``host.tracking_noise`` plus
                                  ``lookahead * host.heading_noise``; twice for a robot
                                  pair, once for a wall)
@@ -91,7 +96,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from safetime_env.host import HostView
+from safetime_env.host import TRACKING_SIGMAS, HostView
 from safetime_env.wrappers.cbf import BarrierParams, FilterReport, barrier_filter
 
 __all__ = ["PatrolController", "STEERING"]
@@ -104,7 +109,7 @@ class PatrolController:
 
     def __init__(self, gain: float = 1.5, lookahead: float | None = None,
                  barrier: BarrierParams | None = None, avoid: bool = True, bias: float = 0.3,
-                 max_bias: float | None = None, noise_sigmas: float = 3.0,
+                 max_bias: float | None = None, noise_sigmas: float = TRACKING_SIGMAS,
                  steering: str = "pursuit", carrot: float = 0.4, overshoot: float = 0.1,
                  circulate: float = 2.0, circulate_range: float = 0.15, radial: float = 0.5,
                  spin_angle: float = np.pi / 3):
@@ -240,9 +245,23 @@ class PatrolController:
         ahead_i = np.maximum(-(n * goal[i]).sum(axis=1), 0.0) * (1.0 - follow_i)
         ahead_j = np.maximum((n * goal[j]).sum(axis=1), 0.0) * (1.0 - follow_j)
         scale = (w * self.circulate * host.v_max)[:, None]
-        np.add.at(out, i, scale * ((ahead_i * side_i)[:, None] * tangent + self.radial * n))
-        np.add.at(out, j, -scale * ((ahead_j * side_j)[:, None] * tangent + self.radial * n))
+        open_ = self._openness(p, host)
+        np.add.at(out, i, (scale * open_[i, None]) * ((ahead_i * side_i)[:, None] * tangent + self.radial * n))
+        np.add.at(out, j, -(scale * open_[j, None]) * ((ahead_j * side_j)[:, None] * tangent + self.radial * n))
         return out
+
+    def _openness(self, p: np.ndarray, host: HostView) -> np.ndarray:
+        """(N,) how much room the look-ahead points ``p`` have for the right-hand rule: 0 at
+        a wall's barrier distance ``D_w``, growing linearly to 1 at ``D_w + D_ij + D_w``
+        (room for a robot to pass between it and the wall). In a corridor packed with
+        robots the rule's pushes would wedge them two abreast; there they only queue."""
+        walls = np.asarray(host.walls, dtype=float).reshape(-1, 2, 2)
+        if not len(walls):
+            return np.ones(len(p))
+        r_max = float(np.max(host.radii))
+        d_w = float(self.barrier.wall_distance(r_max)) + host.wall_radius
+        d_ij = float(self.barrier.pair_distance(r_max, r_max))
+        return np.clip((_wall_distance(p, walls) - d_w) / (d_ij + d_w), 0.0, 1.0)
 
     def _free_side(self, obstacle: np.ndarray, tangent: np.ndarray, big: np.ndarray,
                    host: HostView) -> np.ndarray:

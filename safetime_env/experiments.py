@@ -21,8 +21,8 @@ metric                         meaning
 ``filter_failures``            number of commands where the QP failed (stop fallback)
 ``filter_recovering``          fraction of commands filtered from outside the barrier's safe
                                set (some ``h < 0``: after open-loop runs, starts, noise)
-``longest_standstill``         longest stretch (s) any robot's tracked speed stayed below
-                               5 % of ``v_max`` (whatever the reason: outages included)
+``longest_standstill``         longest stretch (s) any robot's true speed stayed below 5 %
+                               of ``v_max`` (whatever the reason: outages included)
 ``longest_filter_hold``        longest stretch (s) any robot, receiving its packets, was held
                                below 5 % of ``v_max`` by a barrier filter (the shield's, or
                                the policy's own: its ``last_report``) that changed its command,
@@ -156,7 +156,8 @@ def run_episode(env, policy, seed: int, steps: int | None = None, on_step=None) 
             active = active | own.active | own.failed
             recovering += int(own.recovering.sum())
         host = base.host_view()
-        still = np.where(np.abs(host.velocities[:, 0]) < slow, still + 1, 0)
+        # the true speed (metrics may read the truth; the host's estimate is noisy)
+        still = np.where(np.abs(base.state().reshape(n, 8)[:, 4]) < 0.05, still + 1, 0)
         stopped = np.array([infos[a]["mode"] == "stopped" for a in agents])
         if stopped.any():  # robots next to one stopped by its outage queue, not held
             gap = host.poses[:, None, :2] - host.poses[stopped][None, :, :2]

@@ -37,8 +37,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._checks import as_real_array
+from .scenarios import TRACKING_SIGMAS  # the bound on tracking error the host's margins assume
 
-__all__ = ["HostView"]
+__all__ = ["HostView", "TRACKING_SIGMAS"]
 
 
 @dataclass(frozen=True)

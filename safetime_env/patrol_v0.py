@@ -111,7 +111,7 @@ from pettingzoo.utils.conversions import parallel_to_aec_wrapper
 
 from . import comms, firmware
 from ._checks import REAL_KINDS, as_int, as_real, as_real_array
-from .host import HostView
+from .host import TRACKING_SIGMAS, HostView
 from .scenarios import Scenario, make_scenario
 from .unicycle import chord
 from .world import World
@@ -537,10 +537,13 @@ class PatrolEnv(ParallelEnv):
         if sigma <= 0 and sigma_heading <= 0:
             return poses
         tracked = poses.copy()
+        # Gaussian errors truncated at TRACKING_SIGMAS: the bound every margin assumes
         if sigma > 0:
-            tracked[:, :2] += self._rng_noise.normal(0.0, sigma, size=(len(poses), 2))
+            bound = TRACKING_SIGMAS * sigma
+            tracked[:, :2] += np.clip(self._rng_noise.normal(0.0, sigma, size=(len(poses), 2)), -bound, bound)
         if sigma_heading > 0:  # drawn after the positions: position-only runs stay as they were
-            tracked[:, 2] += self._rng_noise.normal(0.0, sigma_heading, size=len(poses))
+            bound = TRACKING_SIGMAS * sigma_heading
+            tracked[:, 2] += np.clip(self._rng_noise.normal(0.0, sigma_heading, size=len(poses)), -bound, bound)
         return tracked
 
     def _estimate_velocity(self, previous, current) -> np.ndarray:

@@ -39,7 +39,10 @@ Field                 Default     Meaning
 ``radius``            (required)  robot radius, m
 ``dt``                0.2         host period, s (5 Hz)
 ``substeps``          5           physics sub-steps per host period
-``tracking_noise``    0.0         std of the tracked position noise, m (0 = exact)
+``tracking_noise``    0.0         std of the tracked position noise, m (0 = exact);
+                                  the error is Gaussian truncated at
+                                  ``TRACKING_SIGMAS`` = 4 sigma (a bounded error, which
+                                  every margin covering it assumes)
 ``heading_noise``     0.0         std of the tracked heading noise, rad (0 = exact); the
                                   shield's default margin grows by ``8 heading_noise
                                   v_max horizon`` (a heading off by d moves an open-loop
@@ -99,7 +102,13 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-__all__ = ["Scenario", "make_scenario", "list_scenarios"]
+__all__ = ["Scenario", "make_scenario", "list_scenarios", "TRACKING_SIGMAS"]
+
+#: The bound on tracking error, in standard deviations: the env draws tracked poses with
+#: Gaussian errors truncated at this many sigmas (a motion-capture system's error is
+#: bounded), and every margin that covers tracking error (the shield's safe-time margin,
+#: the barrier filters', the placement of starts) assumes it.
+TRACKING_SIGMAS = 4.0
 
 _LAYOUTS = ("ring", "box")
 # Largest fraction of the usable box area covered by the placement discs (radius
@@ -366,7 +375,7 @@ class Scenario:
         """Gap (m) kept between look-ahead points at placement: ``clearance + 8
         (tracking_noise + lookahead heading_noise)``, the growth of a filter's margins for
         4 sigma of tracking error on each robot."""
-        return self.clearance + 8.0 * (self.tracking_noise + self.lookahead * self.heading_noise)
+        return self.clearance + 2.0 * TRACKING_SIGMAS * (self.tracking_noise + self.lookahead * self.heading_noise)
 
     @property
     def lookahead_spacing(self) -> float:

@@ -83,15 +83,21 @@ def test_the_filter_freezes_nobody(scenario, n):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("scenario,n", [("arena", 20), ("arena", 60), ("testbed", 4), ("testbed", 8),
-                                        ("corridor", 4), ("corridor", 12)])
-def test_the_patrol_does_not_deadlock(scenario, n):
-    """On a perfect link no patrol robot stands still for more than 10 s (v1 left 10-19
-    of the arena's 20 robots standing for longer), and the team keeps visiting waypoints."""
+@pytest.mark.parametrize("scenario,n,dt,rate", [
+    ("arena", 20, 0.2, 4.0), ("arena", 60, 0.2, 2.0), ("testbed", 4, 0.2, 20.0), ("testbed", 8, 0.2, 20.0),
+    ("corridor", 4, 0.2, 15.0), ("corridor", 12, 0.2, 15.0),
+    ("corridor", 47, 0.2, 4.0), ("testbed", 20, 0.2, 4.0),  # dense rings (47: the corridor's maximum)
+    ("testbed", 4, 0.4, 15.0), ("arena", 20, 0.4, 4.0)])  # the longest host period
+def test_the_patrol_does_not_deadlock(scenario, n, dt, rate):
+    """On a perfect link no patrol robot stands still for more than 10 s (v0 left 10-19
+    of the arena's 20 robots standing for longer; rings packed to their maximum jammed;
+    the testbed froze at dt >= 0.35 even with one robot), and the team keeps visiting
+    waypoints (``rate`` per robot-minute: a lone robot makes about 9 in the arena, 19 in
+    the corridor, 26 on the testbed)."""
     for seed in (0, 1, 2):
-        m = episode(scenario, 0.2, "patrol", None, seed, n=n, seconds=80.0)
+        m = episode(scenario, dt, "patrol", None, seed, n=n, seconds=60.0)
         assert m.longest_standstill <= 10.0, (seed, m)
-        assert m.waypoints_per_robot_minute > (2.0 if scenario == "arena" else 15.0), (seed, m)
+        assert m.waypoints_per_robot_minute > rate, (seed, m)
 
 
 def test_without_the_deadlock_remedies_the_arena_gridlocks():

@@ -215,6 +215,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from safetime_env._checks import as_walls
+from safetime_env.host import TRACKING_SIGMAS
 from safetime_env.neighbours import check_scene_size, scene_pairs, scene_tree_pairs
 from safetime_env.safetime import default_backend
 
@@ -286,7 +287,7 @@ class BarrierParams:
             raise ValueError(f"unknown BarrierParams keys: {unknown} (known: {sorted(names)})")
         return cls(**d)
 
-    def with_tracking_noise(self, position_std: float, heading_std: float = 0.0, sigmas: float = 3.0,
+    def with_tracking_noise(self, position_std: float, heading_std: float = 0.0, sigmas: float = TRACKING_SIGMAS,
                             ) -> "BarrierParams":
         """Margins grown for tracking noise: ``e = sigmas (position_std + lookahead
         heading_std)`` bounds the error of a tracked look-ahead point (a heading off by d

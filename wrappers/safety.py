@@ -71,6 +71,7 @@ from pettingzoo import AECEnv, ParallelEnv
 from pettingzoo.utils.wrappers import BaseParallelWrapper
 
 from safetime_env._checks import as_real
+from safetime_env.host import TRACKING_SIGMAS
 from safetime_env.safetime import _safe_times_trusted, safe_times
 
 __all__ = ["SafeTimeShield", "FALLBACKS"]
@@ -156,7 +157,7 @@ class SafeTimeShield(BaseParallelWrapper):
         if self._margin is not None:
             return self._margin
         sc = self.env.unwrapped.scenario
-        return 8.0 * (float(sc.tracking_noise) + float(sc.heading_noise) * sc.v_max * sc.horizon)
+        return 2.0 * TRACKING_SIGMAS * (float(sc.tracking_noise) + float(sc.heading_noise) * sc.v_max * sc.horizon)
 
     def reset(self, seed=None, options=None):
         observations, infos = self.env.reset(seed=seed, options=options)
@@ -180,7 +181,7 @@ class SafeTimeShield(BaseParallelWrapper):
             filtered, report = self._barrier_filter(
                 host.poses, commands, radii=host.radii, walls=host.walls, v_max=host.v_max,
                 w_max=host.w_max, dt=host.dt, wall_radius=host.wall_radius,
-                params=self.filter_params.with_tracking_noise(host.tracking_noise, host.heading_noise, 4.0),
+                params=self.filter_params.with_tracking_noise(host.tracking_noise, host.heading_noise),
             )
             active, correction, failed = report.active, report.correction, report.failed
             recovering = report.recovering
