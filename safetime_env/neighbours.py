@@ -55,12 +55,15 @@ def check_scene_size(scene_size, n: int) -> int:
 
 
 def scene_pairs(points: np.ndarray, radius: float, scene_size: int,
-                brute_force_n: int = BRUTE_FORCE_N) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                brute_force_n: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """What a compiled kernel loops over for ``points`` (N, 2) in scenes of ``scene_size``:
     ``(ALL_PAIRS, lo, hi)`` (robot ``i`` meets every ``j`` in ``[lo[i], hi[i])``, its scene)
     for scenes of at most ``brute_force_n`` robots, else ``(pairs, lo, hi)`` with the pairs
-    each scene's own tree finds within ``radius``, offset to global indices."""
+    each scene's own tree finds within ``radius``, offset to global indices
+    (``brute_force_n=None``: ``BRUTE_FORCE_N``)."""
     n = points.shape[0]
+    if brute_force_n is None:
+        brute_force_n = BRUTE_FORCE_N
     lo = (np.arange(n, dtype=np.intp) // scene_size) * scene_size
     hi = lo + scene_size
     if scene_size <= brute_force_n:

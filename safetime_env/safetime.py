@@ -151,6 +151,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ._checks import as_real, as_real_array, as_walls
+from .neighbours import check_scene_size, scene_pairs
 from .reachability import T_STAR, reachable_ellipse, thesis_reachable_ellipse
 from .unicycle import chord
 
@@ -940,62 +941,63 @@ def default_backend() -> str:
     return _DEFAULT_BACKEND
 
 
-#: Above this many robots the compiled kernels (this one and the barrier filter's) take
-#: their candidate pairs from a cKDTree (here Def 12, grown by the radii); below, they test
-#: all pairs (cheaper, same pairs).
-_JIT_BRUTE_N = 64
-_ALL_PAIRS = np.full((1, 2), -1, dtype=np.intp)  # the compiled kernels' flag for "every pair"
-
-
-def _tree_pairs(xy, radius):
-    """Unordered pairs (P, 2) of points within ``radius`` (exact), as the compiled kernels
-    take them: a sliding-midpoint cKDTree without node compaction is cheaper to build."""
-    tree = cKDTree(xy, balanced_tree=False, compact_nodes=False)
-    pairs = tree.query_pairs(radius, output_type="ndarray").astype(np.intp, copy=False)
-    return pairs if pairs.shape[0] else np.zeros((0, 2), dtype=np.intp)
-
-
 def _certified_jit(poses, commands, radii, v_max, w_max, horizon, walls, margin, wall_margin, tol,
-                   max_iter, detailed=True):
+                   max_iter, detailed=True, scene_size=None):
     jit = _jit_module()
     n = poses.shape[0]
-    if n <= _JIT_BRUTE_N:
-        pairs = _ALL_PAIRS
-    else:
-        reach = (np.abs(commands[:, 0]).max() + v_max) * horizon + 2.0 * radii.max() + margin
-        pairs = _tree_pairs(poses[:, :2], reach)
+    # Def 12's neighbour radius, grown by the radii (all pairs of small scenes instead)
+    reach = (np.abs(commands[:, 0]).max() + v_max) * horizon + 2.0 * radii.max() + margin
+    pairs, lo, hi = scene_pairs(poses[:, :2], reach, n if scene_size is None else scene_size)
     # C-contiguous float64 and plain scalars: one compiled signature for every caller
     c = np.ascontiguousarray
     times, limiter, wall, axes, n_pairs, n_iter = jit._kernel(
         c(poses, dtype=float), c(commands, dtype=float), c(radii, dtype=float), float(v_max),
         float(w_max), float(horizon), c(walls, dtype=float).reshape(-1, 2, 2), float(margin),
-        float(wall_margin), float(tol), int(max_iter), T_STAR, c(pairs, dtype=np.intp),
-        np.zeros(n, dtype=np.intp), np.full(n, n, dtype=np.intp))
+        float(wall_margin), float(tol), int(max_iter), T_STAR, c(pairs, dtype=np.intp), lo, hi)
     if not detailed:
         return times
     disc = np.where(limiter >= 0, v_max * times, np.nan)
     return SafeTimeReport(times, limiter, wall, axes, disc, "certified", int(n_pairs), int(n_iter))
 
 
+def _by_scene(kernel, poses, commands, radii, *args, scene_size):
+    """A NumPy kernel run on each scene alone, the reports joined (limiter indices made
+    global): what each scene gets on its own, bit for bit."""
+    parts = [kernel(poses[k:k + scene_size], commands[k:k + scene_size], radii[k:k + scene_size], *args)
+             for k in range(0, poses.shape[0], scene_size)]
+    limiter = np.concatenate([np.where(p.limiter >= 0, p.limiter + k * scene_size, p.limiter)
+                              for k, p in enumerate(parts)])
+    join = lambda field: np.concatenate([getattr(p, field) for p in parts])  # noqa: E731
+    return SafeTimeReport(join("times"), limiter, join("wall"), join("limiter_axes"), join("limiter_disc"),
+                          parts[0].method, sum(p.n_pairs for p in parts),
+                          max(p.n_iterations for p in parts))
+
+
 # ------------------------------------------------------------------------------ public API
 
 
 def _run(poses, commands, v_max, w_max, radius, horizon, walls, margin, wall_radius, method, tol,
-         max_iter, backend, detailed):
-    (poses, commands, v_max, w_max, radii, horizon, walls, margin, method, tol,
-     max_iter) = _validate(poses, commands, v_max, w_max, radius, horizon, walls, margin,
-                           method, tol, max_iter)
-    wall_margin = margin + _nonneg("wall_radius", wall_radius)  # walls are capsules (E4)
-    if backend is None:
-        backend = default_backend()
-    elif not isinstance(backend, str) or backend not in BACKENDS:
-        raise ValueError(f"backend must be None or one of {BACKENDS}, got {backend!r}")
-    elif backend == "numba":
-        try:
-            _jit_module()
-        except ImportError as err:
-            raise ValueError(f"backend='numba' needs numba ({err}): pip install "
-                             "'safetime_env[fast]', or use backend='numpy'") from None
+         max_iter, backend, detailed, scene_size=None, check=True):
+    if check:
+        (poses, commands, v_max, w_max, radii, horizon, walls, margin, method, tol,
+         max_iter) = _validate(poses, commands, v_max, w_max, radius, horizon, walls, margin,
+                               method, tol, max_iter)
+        wall_margin = margin + _nonneg("wall_radius", wall_radius)  # walls are capsules (E4)
+        scene_size = check_scene_size(scene_size, poses.shape[0])
+        if backend is None:
+            backend = default_backend()
+        elif not isinstance(backend, str) or backend not in BACKENDS:
+            raise ValueError(f"backend must be None or one of {BACKENDS}, got {backend!r}")
+        elif backend == "numba":
+            try:
+                _jit_module()
+            except ImportError as err:
+                raise ValueError(f"backend='numba' needs numba ({err}): pip install "
+                                 "'safetime_env[fast]', or use backend='numpy'") from None
+    else:
+        radii, wall_margin = radius, margin + wall_radius
+        scene_size = poses.shape[0] if scene_size is None else scene_size
+        backend = default_backend() if backend is None else backend
     n = poses.shape[0]
     if n == 0 or horizon == 0.0:
         return SafeTimeReport(np.full(n, horizon), np.full(n, -1, dtype=np.intp),
@@ -1003,48 +1005,49 @@ def _run(poses, commands, v_max, w_max, radius, horizon, walls, margin, wall_rad
                               np.full(n, np.nan), method, 0, 0)
     if method == "thesis":
         with np.errstate(all="ignore"):  # J = inf at mu -> 0 is part of the method
+            if scene_size < n:  # (point robots: the radii are not the method's)
+                return _by_scene(lambda p, c, _r, *a: _thesis(p, c, *a), poses, commands, radii,
+                                 v_max, w_max, horizon, scene_size=scene_size)
             return _thesis(poses, commands, v_max, w_max, horizon)
-    kernel = _certified_jit if backend == "numba" else _certified
-    return kernel(poses, commands, radii, v_max, w_max, horizon, walls, margin, wall_margin, tol,
-                  max_iter, detailed)
-
-
-def _safe_times_trusted(poses, commands, radii, v_max, w_max, horizon, walls, margin, wall_radius=0.0):
-    """:func:`safe_times_detailed` with the default backend and tolerances, *without* the
-    input checks: for callers whose arrays are valid by construction (the shield: the env's
-    host view and its own validated commands; ``radii`` (N,), ``walls`` (M, 2, 2))."""
-    n = poses.shape[0]
-    if n == 0 or horizon == 0.0:
-        return _run(poses, commands, v_max, w_max, radii, horizon, walls, margin, wall_radius,
-                    "certified", TOL, MAX_ITER, None, True)
-    kernel = _certified_jit if default_backend() == "numba" else _certified
-    return kernel(poses, commands, radii, v_max, w_max, horizon, walls, margin, margin + wall_radius,
-                  TOL, MAX_ITER)
+    if backend == "numba":
+        return _certified_jit(poses, commands, radii, v_max, w_max, horizon, walls, margin, wall_margin,
+                              tol, max_iter, detailed, scene_size)
+    if scene_size < n:
+        report = _by_scene(_certified, poses, commands, radii, v_max, w_max, horizon, walls, margin,
+                           wall_margin, tol, max_iter, True, scene_size=scene_size)
+        return report if detailed else report.times
+    return _certified(poses, commands, radii, v_max, w_max, horizon, walls, margin, wall_margin, tol,
+                      max_iter, detailed)
 
 
 def safe_times_detailed(poses, commands, *, v_max, w_max, radius, horizon, walls=None,
                         margin=0.0, wall_radius=0.0, method="certified", tol=TOL, max_iter=MAX_ITER,
-                        backend=None):
+                        backend=None, scene_size=None, check=True) -> SafeTimeReport:
     """Safe times and what limits them, as a :class:`SafeTimeReport`.
 
     Same arguments as :func:`safe_times` (see the module docstring). ``times`` equals
-    :func:`safe_times`'s result.
+    :func:`safe_times`'s result. ``check=False`` skips the input checks, for callers whose
+    arrays are valid by construction (the shield: the env's host view and its own validated
+    commands: float (N, 3) poses, (N, 2) commands, (N,) radii, (M, 2, 2) walls, finite
+    scalars); anything else is then undefined behaviour.
     """
     return _run(poses, commands, v_max, w_max, radius, horizon, walls, margin, wall_radius, method,
-                tol, max_iter, backend, True)
+                tol, max_iter, backend, True, scene_size, check)
 
 
 def safe_times(poses, commands, *, v_max, w_max, radius, horizon, walls=None, margin=0.0,
-               wall_radius=0.0, method="certified", tol=TOL, max_iter=MAX_ITER, backend=None):
+               wall_radius=0.0, method="certified", tol=TOL, max_iter=MAX_ITER, backend=None,
+               scene_size=None) -> np.ndarray:
     """Safe time of every robot (Eq 48), ``(N,)`` seconds in ``[0, horizon]``.
 
     ``method="certified"`` (default) returns a certified lower bound of the first time robot
     i's open-loop arc comes within ``r_i + r_j + margin`` of the set that robot j can reach
     (corrected ellipse ∩ disc), or within ``r_i + wall_radius + margin`` of a wall segment.
     ``method="thesis"`` is Def 17 as printed (unsound baseline). ``backend`` picks the
-    certified kernel's implementation (``None``: :func:`default_backend`). See the module
-    docstring.
+    certified kernel's implementation (``None``: :func:`default_backend`). ``scene_size``:
+    robots ``k S ... (k + 1) S - 1`` form independent scenes sharing the walls (the copies
+    of a vector env): each gets exactly what it would get alone. See the module docstring.
     """
     out = _run(poses, commands, v_max, w_max, radius, horizon, walls, margin, wall_radius, method,
-               tol, max_iter, backend, False)
+               tol, max_iter, backend, False, scene_size)
     return out.times if isinstance(out, SafeTimeReport) else out

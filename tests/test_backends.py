@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from safetime_env import neighbours
 from safetime_env import safetime as kernel
 from safetime_env.safetime import safe_times, safe_times_detailed
 
@@ -73,13 +74,13 @@ def test_backends_agree_on_edge_cases():
 
 
 def test_compiled_tree_path_equals_all_pairs(monkeypatch):
-    """Above _JIT_BRUTE_N robots the compiled kernel takes neighbours from a cKDTree; the
-    pairs, hence the times, are the same as testing all pairs."""
+    """Above neighbours.BRUTE_FORCE_N robots the compiled kernel takes neighbours from a
+    cKDTree; the pairs, hence the times, are the same as testing all pairs."""
     rng = np.random.default_rng(7)
     poses, cmds, radii, walls = _scene(rng, 90, 6.0, 5)
     kw = dict(radius=radii, walls=walls, backend="numba", **KW)
     brute = safe_times_detailed(poses, cmds, **kw)
-    monkeypatch.setattr(kernel, "_JIT_BRUTE_N", 0)
+    monkeypatch.setattr(neighbours, "BRUTE_FORCE_N", 0)
     tree = safe_times_detailed(poses, cmds, **kw)
     assert np.array_equal(brute.times, tree.times) and np.array_equal(brute.limiter, tree.limiter)
     assert brute.n_pairs == tree.n_pairs
@@ -108,11 +109,11 @@ def test_unknown_backend_is_an_error(backend):
 
 
 def test_shield_fast_path_equals_the_public_call():
-    """The shield's unchecked entry point (_safe_times_trusted) returns the public result."""
+    """The shield's unchecked call (check=False) returns the checked call's result."""
     rng = np.random.default_rng(3)
     poses, cmds, radii, walls = _scene(rng, 12, 2.0, 4)
     pub = safe_times_detailed(poses, cmds, radius=radii, walls=walls, margin=0.01, **KW)
-    fast = kernel._safe_times_trusted(poses, cmds, radii, VM, WM, H, walls, 0.01)
+    fast = safe_times_detailed(poses, cmds, radius=radii, walls=walls, margin=0.01, check=False, **KW)
     assert np.array_equal(pub.times, fast.times) and np.array_equal(pub.limiter, fast.limiter)
 
 

@@ -72,7 +72,7 @@ from pettingzoo.utils.wrappers import BaseParallelWrapper
 
 from safetime_env._checks import as_real
 from safetime_env.host import TRACKING_SIGMAS
-from safetime_env.safetime import _safe_times_trusted, safe_times
+from safetime_env.safetime import safe_times, safe_times_detailed
 
 __all__ = ["SafeTimeShield", "FALLBACKS"]
 
@@ -201,8 +201,10 @@ class SafeTimeShield(BaseParallelWrapper):
         ellipses = None
         if self.fallback == "safe_time":
             # the host view and the validated commands are valid by construction
-            report = _safe_times_trusted(host.poses, commands, host.radii, host.v_max, host.w_max,
-                                         host.horizon, host.walls, self.margin, host.wall_radius)
+            report = safe_times_detailed(
+                host.poses, commands, v_max=host.v_max, w_max=host.w_max, radius=host.radii,
+                horizon=host.horizon, walls=host.walls, margin=self.margin,
+                wall_radius=host.wall_radius, check=False)
             times, limiter = report.times, report.limiter
             # overlay for the renderer: the limiting neighbour's set [cx, cy, a, b, angle]
             ellipses = np.empty((n, 5))
