@@ -74,6 +74,16 @@ argument               default              meaning
                                             (``None`` = perfect link)
 ``max_cycles``         scenario default     steps per episode
 ``render_mode``        ``None``             ``"human"`` or ``"rgb_array"``
+``render_routes``      ``"auto"``           what the picture shows of the routes:
+                                            ``"next"`` (each robot's next waypoint),
+                                            ``"all"`` (full routes too) or ``"auto"``
+                                            (full routes unless the scene is crowded;
+                                            :class:`safetime_env.render.Renderer`)
+``render_fps``         ``None``             frame rate the frames will be played at (an
+                                            integer); the picture's header then states
+                                            the playback speed ``render_fps * dt`` ("2x
+                                            real time"), and human mode plays at it
+                                            (default: ``metadata["render_fps"]`` = 5)
 ``n_neighbours``       3                    K
 ``n_waypoints_obs``    2                    W
 ``n_rays``             8                    R
@@ -87,6 +97,12 @@ argument               default              meaning
 =====================  ===================  ==============================================
 
 ``reset(seed=..., options={"poses": (N, 3)})`` places the robots at given poses.
+
+Pictures: :meth:`PatrolEnv.render_frame` fills a :class:`safetime_env.render.Frame` from
+the current state (it only reads it: rendering never changes a trajectory). The header
+states the fallback's meaning from :attr:`PatrolEnv.render_fallback`, a
+:class:`safetime_env.render.Fallback`: ``Fallback("stop")`` for the bare env (it sends
+safe time 0); :class:`~safetime_env.wrappers.SafeTimeShield` sets its own.
 
 Version history: v0 (initial).
 """
@@ -103,6 +119,7 @@ from pettingzoo.utils import OrderEnforcingWrapper, parallel_to_aec
 
 from . import comms, firmware
 from .host import HostView
+from .render import ROUTE_MODES, Fallback
 from .scenarios import Scenario, make_scenario
 from .unicycle import chord
 from .world import World
@@ -141,6 +158,8 @@ class PatrolEnv(ParallelEnv):
         channel: Any = "default",
         max_cycles: int | None = None,
         render_mode: str | None = None,
+        render_routes: str = "auto",
+        render_fps: int | None = None,
         n_neighbours: int = 3,
         n_waypoints_obs: int = 2,
         n_rays: int = 8,
@@ -172,6 +191,11 @@ class PatrolEnv(ParallelEnv):
                 raise ValueError(f"{name} must be positive and finite, got {value!r}")
         if max_cycles is not None and (int(max_cycles) != max_cycles or max_cycles < 1):
             raise ValueError(f"max_cycles must be a positive integer, got {max_cycles!r}")
+        if render_routes not in ROUTE_MODES:
+            raise ValueError(f"render_routes must be one of {ROUTE_MODES}, got {render_routes!r}")
+        if render_fps is not None and (isinstance(render_fps, bool) or not isinstance(render_fps, (int, np.integer))
+                                       or render_fps <= 0):
+            raise ValueError(f"render_fps must be a positive integer or None, got {render_fps!r}")
 
         self.channel = comms.make_channel(DEFAULT_CHANNEL if channel == "default" else channel)
         self.render_mode = render_mode
@@ -217,7 +241,12 @@ class PatrolEnv(ParallelEnv):
         self._ray_e1 = np.tile(self._walls[:, 1, 1] - self._walls[:, 0, 1], tile)
         self._world = World(self._walls, self._radii, wall_radius=sc.wall_radius)
         self._renderer = None
-        self.render_title = ""  # appended to the frame title, e.g. the shield's fallback
+        self.render_routes = render_routes
+        self.render_fps = None if render_fps is None else int(render_fps)
+        if render_fps is not None:  # what wrappers that record videos read
+            self.metadata = {**metadata, "render_fps": self.render_fps}
+        self.render_title = ""  # appended to the frame title, e.g. the shield's name
+        self.render_fallback = Fallback("stop")  # the bare env sends safe time 0
         self.np_random, self.np_random_seed = seeding.np_random(None)
 
         obs_dim = 9 + 2 * self.n_waypoints_obs + 7 * self.n_neighbours + self.n_rays
@@ -231,6 +260,17 @@ class PatrolEnv(ParallelEnv):
         self.state_space = gymnasium.spaces.Box(-1.0, 1.0, (8 * n,), np.float32)
         self._pending_safe_times = None
         self._pending_ellipses = None
+
+    @property
+    def render_fallback(self) -> Fallback:
+        """What the picture says a robot does on packet loss (the shield sets it)."""
+        return self._render_fallback
+
+    @render_fallback.setter
+    def render_fallback(self, value: Fallback) -> None:
+        if not isinstance(value, Fallback):
+            raise ValueError(f"render_fallback must be a safetime_env.render.Fallback, got {type(value).__name__}")
+        self._render_fallback = value
 
     # ------------------------------------------------------------------ spaces
     def observation_space(self, agent):
@@ -282,10 +322,13 @@ class PatrolEnv(ParallelEnv):
         self._sent_safe_times = np.zeros(n)
         self._link = np.ones(n, dtype=bool)
         self._modes = np.full(n, firmware.STOPPED, dtype=np.int8)
-        self._ellipses_packet = np.full((n, 5), np.nan)  # overlay attached to the last received packet
-        self._ellipses_set = False  # some packet ever carried an overlay (else all rows stay NaN)
+        # Overlay attached to the last received packet of each robot (pictures only)
+        self._ellipses_packet = np.full((n, 5), np.nan)
+        self._limit_walls_packet = np.full(n, -1, dtype=np.int64)
+        self._overlay_set = False  # some packet ever carried an overlay
         self._pending_safe_times = None
         self._pending_ellipses = None
+        self._pending_limit_walls = None
         self._tracked = self._track(self._world.poses)
         self._tracked_vel = np.zeros((n, 2))
         self._prev_dist = self._distance_to_target()
@@ -301,12 +344,15 @@ class PatrolEnv(ParallelEnv):
         return observations, infos
 
     # ------------------------------------------------------------------ host side
-    def set_safe_times(self, safe_times, ellipses=None) -> None:
+    def set_safe_times(self, safe_times, ellipses=None, limit_walls=None) -> None:
         """Write the safe times into the packets of the NEXT step only (the shield's hook).
 
-        ``safe_times`` (N,) seconds, ``>= 0``, ``inf`` allowed ("hold"); ``ellipses`` an
-        optional (N, 5) ``[cx, cy, a, b, angle]`` of the set that limits each robot, drawn
-        by the renderer. Without a call the host sends 0 (stop on loss).
+        ``safe_times`` (N,) seconds, ``>= 0``, ``inf`` allowed ("hold"). For pictures
+        only, what limits each packet's safe time: ``ellipses`` an optional (N, 5)
+        ``[cx, cy, a, b, angle]`` of the limiting neighbour's set (NaN row: none),
+        ``limit_walls`` an optional (N,) index of the limiting wall segment (-1: none).
+        The overlay travels with its packet: a robot that runs a packet open-loop shows
+        that packet's overlay. Without a call the host sends 0 (stop on loss).
         """
         s = np.asarray(safe_times, dtype=float)
         n = self.scenario.n_robots
@@ -320,6 +366,14 @@ class PatrolEnv(ParallelEnv):
             if e.shape != (n, 5):
                 raise ValueError(f"ellipses must have shape ({n}, 5), got {e.shape}")
             self._pending_ellipses = e.copy()
+        if limit_walls is not None:
+            w = np.asarray(limit_walls)
+            m = len(self._walls)
+            if w.shape != (n,) or (w.size and not np.issubdtype(w.dtype, np.integer)):
+                raise ValueError(f"limit_walls must be ({n},) integers, got shape {w.shape} dtype {w.dtype}")
+            if ((w < -1) | (w >= m)).any():
+                raise ValueError(f"limit_walls must be -1 (none) or a wall index in [0, {m}), got {w.tolist()}")
+            self._pending_limit_walls = w.astype(np.int64)
 
     def host_view(self) -> HostView:
         """What the host knows before sending the next packets (E7); see :class:`HostView`."""
@@ -404,13 +458,18 @@ class PatrolEnv(ParallelEnv):
         # bookkeeping of what the host sent (its memory, E7)
         self._sent_commands = commands
         self._sent_safe_times = safe
-        if self._pending_ellipses is not None:
-            self._ellipses_packet[delivered] = self._pending_ellipses[delivered]
-            self._ellipses_set = True
-        elif self._ellipses_set:
-            self._ellipses_packet[delivered] = np.nan
+        # A delivered packet replaces its robot's overlay (none if it carried none); a lost
+        # one leaves the overlay of the packet the robot keeps running.
+        # (Without any overlay ever sent, e.g. the bare env, the rows stay empty: no work.)
+        if self._pending_ellipses is not None or self._pending_limit_walls is not None or self._overlay_set:
+            self._overlay_set = True
+            self._ellipses_packet[delivered] = (np.nan if self._pending_ellipses is None
+                                                else self._pending_ellipses[delivered])
+            self._limit_walls_packet[delivered] = (-1 if self._pending_limit_walls is None
+                                                   else self._pending_limit_walls[delivered])
         self._pending_safe_times = None
         self._pending_ellipses = None
+        self._pending_limit_walls = None
         self._link = delivered
         self._modes = sub_modes[-1].astype(np.int8)
         self._cycle += 1
@@ -714,12 +773,14 @@ class PatrolEnv(ParallelEnv):
             dx, dy, _ = chord(pose[idx, 2:3], cmd[:, 0:1], cmd[:, 1:2], mu[idx])
             paths[idx, :, 0] = pose[idx, 0:1] + dx
             paths[idx, :, 1] = pose[idx, 1:2] + dy
+        # The overlay travels with the packet: the set that limited the packet this robot
+        # runs (set_safe_times), shown as long as it runs it open-loop.
         ellipses = np.where(moving[:, None], self._ellipses_packet, np.nan)
-        waypoints = np.unique(self._routes.reshape(-1, 2), axis=0)
+        limit_walls = np.where(moving, self._limit_walls_packet, -1)
         return Frame(
             bounds=tuple(float(b) for b in self._bounds),
             walls=self._walls,
-            waypoints=waypoints,
+            waypoints=np.zeros((0, 2)),  # the routes carry them
             poses=pose,
             radii=self._radii,
             link=self._link,
@@ -728,8 +789,13 @@ class PatrolEnv(ParallelEnv):
             safe_times=np.where(self._link, self._sent_safe_times, self._fw.safe_time),
             paths=paths,
             ellipses=ellipses,
+            limit_walls=limit_walls,
             time=self._time,
             title=f"patrol_v0 {sc.name}" + (f"  {self.render_title}" if self.render_title else ""),
+            routes=self._routes,
+            next_waypoint=self._next_wp,
+            horizon=sc.horizon,
+            fallback=self.render_fallback,
         )
 
     def render(self):
@@ -739,7 +805,10 @@ class PatrolEnv(ParallelEnv):
         if self._renderer is None:
             from .render import Renderer
 
-            self._renderer = Renderer(self.render_mode, fps=self.metadata["render_fps"])
+            fps = self.metadata["render_fps"]
+            # A window plays at fps; rgb_array frames only have a speed once we know their fps.
+            speed = fps * self.scenario.dt if (self.render_fps is not None or self.render_mode == "human") else None
+            self._renderer = Renderer(self.render_mode, fps=fps, routes=self.render_routes, playback_speed=speed)
         return self._renderer.render(self.render_frame())
 
     def close(self):

@@ -5,41 +5,79 @@ simulates or decides anything; the environment fills a Frame from its own state.
 pygame is imported only when a :class:`Renderer` is built, imageio only inside
 :func:`save_gif` / :func:`save_png`, so ``import safetime_env.render`` needs neither.
 
+Colours say one thing each: green, red and dark red are the link states of robots and
+nothing else; waypoints and routes are purple, hollow; the limiting neighbour's set is
+blue. A reader never has to tell a waypoint from a robot that missed its packet.
+
 What is drawn (thesis section 4.6)
 ==================================  =====================================================
 element                             look
 ==================================  =====================================================
 walls                               thick dark grey segments
-waypoints                           small red squares
+next waypoint of each robot         hollow purple diamond (not a circle: circles are
+                                    robots and the red rings where open-loop paths end)
+route (``routes="all"``)            thin light purple closed polyline through the route's
+                                    waypoints, hollow purple squares on them
+``Frame.waypoints``                 hollow purple squares (always drawn)
 robot, packet received this step    green disc with a black heading tick
-robot, no packet this step          red disc
-robot in mode ``stopped``           dark red disc, black ring and a ``STOP`` tag
-safe time sent this step            ``"1.32 s"`` beside the robot; ``inf`` as ``"inf"``;
-                                    NaN draws nothing
+robot, no packet this step          red disc (it runs its last command open-loop)
+robot in mode ``stopped``           dark red disc, thick black ring; ``STOP`` beside it
+                                    where there is room
+safe time                           ``"1.32 s"`` beside the robot (``inf`` as ``"inf"``,
+                                    NaN draws nothing); which robots are labelled: see
+                                    *Labels* below
 open-loop path (unlinked robots)    red polyline (NaN-padded), a red ring where it ends
 limiting neighbour set (open-loop)  blue rotated ellipse ``[cx, cy, a, b, angle]``
-                                    (48-point polygon, faint blue fill)
-title / time / legend               top-left / top-right ``t = 12.4 s`` / bottom strip
+                                    (48-point polygon, faint blue fill under everything,
+                                    outline over the robots so that a set smaller than
+                                    the neighbour's disc still shows)
+limiting wall (open-loop)           the wall segment drawn over in blue
+header                              title and the fallback's meaning (``Frame.fallback``)
+                                    top-left; ``t = 12.4 s`` and the playback speed
+                                    (``"2x real time"``) top-right
+legend                              bottom strip, with a metre scale bar
 ==================================  =====================================================
 
-Frame fields (N robots, M walls, W waypoints, K path points)
-============  ==========  ===============================================================
-field         shape       meaning
-============  ==========  ===============================================================
-``bounds``    (4,)        world ``xmin, ymin, xmax, ymax`` (m)
-``walls``     (M, 2, 2)   segments ``[[x0, y0], [x1, y1]]``
-``waypoints`` (W, 2)      waypoint positions
-``poses``     (N, 3)      ``[x, y, phi]``
-``radii``     (N,)        robot radii (m)
-``link``      (N,) bool   packet received this step
-``modes``     (N,) int    0 closed_loop, 1 open_loop, 2 stopped (``firmware`` codes)
-``safe_times``(N,)        seconds sent this step (``inf`` allowed, NaN = not shown)
-``paths``     (N, K, 2)   remaining open-loop path of each robot, NaN-padded
-``ellipses``  (N, 5)      limiting neighbour set of robot i, NaN row = none
-``time``      scalar      simulation time (s), drawn top-right
-``title``     str         drawn top-left
-``labels``    N strings   optional per-robot labels (or empty)
-============  ==========  ===============================================================
+Labels
+------
+Text is placed, never just dropped on top of things: each robot's text block tries
+sixteen boxes around it (the side away from its heading first) and takes the first that
+stays inside the world area and overlaps no other label, no waypoint marker and no
+robot, preferring boxes that cross no wall; a block that fits nowhere is left out
+(:attr:`Renderer.last_dropped_labels`). The boxes drawn are
+:attr:`Renderer.last_label_boxes`. Which robots carry a safe time: with a per-robot
+fallback (``safe_time``, ``thesis``) the robots running open-loop (the safe time of the
+packet they run) and the connected robots whose safe time is below the horizon (the
+rest have ``L``, said once in the header); with a constant fallback (``stop``, ``hold``,
+a timeout) none, the header states it; with ``fallback=None`` (a hand-made frame) every
+robot whose safe time is not NaN. Placement order: open-loop robots, then the lowest
+safe times, then ``STOP`` tags, then ``Frame.labels``.
+
+Frame fields (N robots, M walls, W waypoints, P route waypoints, K path points)
+=================  ==========  ==========================================================
+field              shape       meaning
+=================  ==========  ==========================================================
+``bounds``         (4,)        world ``xmin, ymin, xmax, ymax`` (m)
+``walls``          (M, 2, 2)   segments ``[[x0, y0], [x1, y1]]``
+``waypoints``      (W, 2)      extra waypoint markers, always drawn (may be empty)
+``poses``          (N, 3)      ``[x, y, phi]``
+``radii``          (N,)        robot radii (m)
+``link``           (N,) bool   packet received this step
+``modes``          (N,) int    0 closed_loop, 1 open_loop, 2 stopped (``firmware`` codes)
+``safe_times``     (N,)        seconds: sent this step, or run open-loop (``inf`` allowed,
+                               NaN = not shown)
+``paths``          (N, K, 2)   remaining open-loop path of each robot, NaN-padded
+``ellipses``       (N, 5)      limiting neighbour set of robot i, NaN row = none
+``time``           scalar      simulation time (s), drawn top-right
+``title``          str         drawn top-left
+``labels``         N strings   optional per-robot labels (or empty)
+``routes``         (N, P, 2)   each robot's cyclic route (default: none, ``(N, 0, 2)``)
+``next_waypoint``  (N,) int    index into ``routes[i]`` of robot i's next waypoint
+``horizon``        scalar      the cap L on safe times (s, ``inf`` = none): safe times
+                               below it are "limited" and labelled
+``fallback``       Fallback    what a robot does on packet loss (or None: unknown)
+``limit_walls``    (N,) int    the wall segment that limits robot i (-1 = none; default)
+=================  ==========  ==========================================================
 
 Renderer arguments
 ==================  =======================  ============================================
@@ -49,38 +87,60 @@ argument            default                  meaning
                                              ``"rgb_array"`` (returns ``(H, W, 3)`` uint8)
 ``size``            ``(800, 560)``           picture ``(width, height)`` in pixels
 ``fps``             ``5``                    frame rate of the window (5 Hz host)
+``routes``          ``"auto"``               ``"next"``: only each robot's next waypoint;
+                                             ``"all"``: full routes too; ``"auto"``: full
+                                             routes unless the scene is crowded (more
+                                             than 12 robots or 24 distinct waypoints)
+``playback_speed``  ``None``                 how many times real time the frames will be
+                                             played at (``fps * dt`` of a GIF), stated
+                                             top-right; None states nothing
 ==================  =======================  ============================================
 
-World to pixels (y up, aspect kept, centred in the area between title and legend)::
+World to pixels (y up, aspect kept, centred in the area between header and legend)::
 
     s  = min((W_area - 2 m) / (xmax - xmin), (H_area - 2 m) / (ymax - ymin))
     px = cx + s (x - (xmin + xmax) / 2),   py = cy - s (y - (ymin + ymax) / 2)
 
 Ellipse polygon: ``c + R(angle) [a cos t, b sin t]`` for 48 values of t.
 
-Version history: v0 (initial).
+Version history: v0 (initial); v1: purple hollow waypoints and routes, placed labels,
+scale bar, the fallback's meaning and the playback speed in the header, ellipse outlines
+over the robots.
 """
 
 from __future__ import annotations
 
 import math
+import numbers
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from ._files import replacing
+
 __all__ = [
     "RENDER_MODES",
+    "ROUTE_MODES",
+    "FALLBACK_KINDS",
+    "Fallback",
     "Frame",
+    "LabelBox",
+    "ScaleBar",
     "Renderer",
     "ellipse_polygons",
+    "playback_text",
+    "resolve_routes",
+    "check_frames",
     "save_gif",
     "save_png",
-    "WHITE", "WALL", "GREEN", "RED", "DARK_RED", "BLUE", "LIGHT_BLUE", "TEXT",
+    "WHITE", "WALL", "GREEN", "RED", "DARK_RED", "BLUE", "LIGHT_BLUE", "TEXT", "PURPLE",
+    "LIGHT_PURPLE", "BLACK", "LINK_COLOURS",
 ]
 
 RENDER_MODES = ("human", "rgb_array")
+ROUTE_MODES = ("auto", "next", "all")
 
 # Colours (RGB). Tests compare pixels against these exact values.
 WHITE = (255, 255, 255)
@@ -93,11 +153,95 @@ LIGHT_BLUE = (222, 230, 255)
 TEXT = (20, 20, 20)
 GREY = (110, 110, 110)
 BLACK = (0, 0, 0)
+# Waypoints: a hue (about 280 degrees) far from the link states' green and reds, and
+# from the blue of the reachable sets.
+PURPLE = (120, 50, 170)
+LIGHT_PURPLE = (195, 160, 215)
+#: The colours that mean a link state; nothing else is drawn in them.
+LINK_COLOURS = (GREEN, RED, DARK_RED)
 
 #: Vertices of each drawn ellipse polygon.
 ELLIPSE_POINTS = 48
+#: ``routes="auto"`` draws full routes up to this many robots and distinct waypoints.
+AUTO_ROUTES_MAX_ROBOTS = 12
+AUTO_ROUTES_MAX_WAYPOINTS = 24
 
 _CLOSED_LOOP, _OPEN_LOOP, _STOPPED = 0, 1, 2  # same codes as firmware.py (not imported: layering)
+
+FALLBACK_KINDS = ("stop", "hold", "timeout", "safe_time", "thesis")
+
+
+@dataclass(frozen=True)
+class Fallback:
+    """What a robot does when its packets stop arriving, as the picture states it.
+
+    ``kind`` is one of :data:`FALLBACK_KINDS` (the shield's fallbacks; ``"timeout"`` is
+    a fixed number of seconds, given as ``timeout``). The bare environment sends safe
+    time 0: ``Fallback("stop")``.
+    """
+
+    kind: str
+    timeout: float | None = None
+
+    def __post_init__(self):
+        if self.kind not in FALLBACK_KINDS:
+            raise ValueError(f"Fallback kind must be one of {FALLBACK_KINDS}, got {self.kind!r}")
+        if self.kind == "timeout":
+            t = self.timeout
+            if (isinstance(t, bool) or not isinstance(t, numbers.Real) or not math.isfinite(t)
+                    or t < 0):
+                raise ValueError(f"Fallback timeout must be a finite number of seconds >= 0, got {t!r}")
+            object.__setattr__(self, "timeout", float(t))
+        elif self.timeout is not None:
+            raise ValueError(f"Fallback timeout is only for kind 'timeout', got kind {self.kind!r} "
+                             f"with timeout {self.timeout!r}")
+
+    @property
+    def per_robot(self) -> bool:
+        """Safe times differ robot by robot (worth a label), or are one constant."""
+        return self.kind in ("safe_time", "thesis")
+
+    def describe(self) -> str:
+        """One line for the picture's header."""
+        if self.kind == "timeout":
+            if self.timeout == 0:
+                return "on loss: stop at once (timeout 0 s)"
+            return f"on loss: run on for {self.timeout:g} s, then stop"
+        return {
+            "stop": "on loss: stop at once",
+            "hold": "on loss: run on until the link returns (no timeout)",
+            "safe_time": "on loss: run on for the certified safe time, then stop",
+            "thesis": "on loss: run on for the thesis's safe time (unsound), then stop",
+        }[self.kind]
+
+
+@dataclass(frozen=True)
+class LabelBox:
+    """A text block the renderer placed: ``rect`` is ``(x, y, width, height)`` in pixels."""
+
+    robot: int
+    rect: tuple[int, int, int, int]
+    text: str
+
+
+@dataclass(frozen=True)
+class ScaleBar:
+    """The scale bar drawn in the legend: ``metres`` long, from pixel column ``x0`` to
+    ``x1`` on row ``y`` (``x1 - x0`` = ``metres`` times the scale, rounded)."""
+
+    metres: float
+    x0: int
+    x1: int
+    y: int
+
+
+def playback_text(speed: float) -> str:
+    """``2.0`` -> ``"2x real time"``, ``1.0`` -> ``"real time"``, ``0.5`` -> ``"0.5x real time"``."""
+    if isinstance(speed, bool) or not isinstance(speed, numbers.Real) or not math.isfinite(speed) or speed <= 0:
+        raise ValueError(f"playback_speed must be a positive finite number, got {speed!r}")
+    if abs(speed - 1.0) < 1e-9:
+        return "real time"
+    return f"{speed:.3g}x real time"
 
 
 def _as_array(name, value, dtype, tail):
@@ -144,6 +288,11 @@ class Frame:
     time: float = 0.0
     title: str = ""
     labels: tuple = field(default=())
+    routes: np.ndarray | None = None
+    next_waypoint: np.ndarray | None = None
+    horizon: float = math.inf
+    fallback: Fallback | None = None
+    limit_walls: np.ndarray | None = None
 
     def __post_init__(self):
         def put(name, value):
@@ -223,9 +372,63 @@ class Frame:
             raise ValueError(f"labels has {len(labels)} entries, poses has {n}")
         put("labels", labels)
 
+        routes = np.zeros((n, 0, 2)) if self.routes is None else np.array(self.routes, dtype=float)
+        if routes.ndim != 3 or routes.shape[0] != n or routes.shape[2] != 2:
+            raise ValueError(f"routes must have shape ({n}, P, 2), got {routes.shape}")
+        if not np.isfinite(routes).all():
+            raise ValueError("routes must be finite")
+        put("routes", routes)
+        p = routes.shape[1]
+        if self.next_waypoint is None:
+            if p:
+                raise ValueError("next_waypoint must be given with routes")
+            nxt = np.full(n, -1, dtype=np.int64)
+        else:
+            raw = np.asarray(self.next_waypoint)
+            if raw.size and not np.issubdtype(raw.dtype, np.integer):
+                raise ValueError(f"next_waypoint must be integers, got dtype {raw.dtype}")
+            nxt = per_robot("next_waypoint", raw, np.int64)
+            if p and ((nxt < 0) | (nxt >= p)).any():
+                raise ValueError(f"next_waypoint must lie in [0, {p}) (the routes' length), got "
+                                 f"{nxt.tolist()}")
+        put("next_waypoint", nxt)
+
+        try:
+            horizon = float(self.horizon)
+        except (TypeError, ValueError):
+            raise ValueError(f"horizon must be a number of seconds > 0 or inf, got {self.horizon!r}") from None
+        if not horizon > 0:  # NaN fails too
+            raise ValueError(f"horizon must be a number of seconds > 0 or inf, got {self.horizon!r}")
+        put("horizon", horizon)
+        if self.limit_walls is None:
+            lw = np.full(n, -1, dtype=np.int64)
+        else:
+            raw = np.asarray(self.limit_walls)
+            if raw.size and not np.issubdtype(raw.dtype, np.integer):
+                raise ValueError(f"limit_walls must be integers, got dtype {raw.dtype}")
+            lw = per_robot("limit_walls", raw, np.int64)
+            if ((lw < -1) | (lw >= len(walls))).any():
+                raise ValueError(f"limit_walls must be -1 (none) or an index into walls "
+                                 f"[0, {len(walls)}), got {lw.tolist()}")
+        put("limit_walls", lw)
+        if self.fallback is not None and not isinstance(self.fallback, Fallback):
+            raise ValueError(f"fallback must be a safetime_env.render.Fallback or None, got "
+                             f"{type(self.fallback).__name__}")
+
     @property
     def n_robots(self) -> int:
         return int(self.poses.shape[0])
+
+    def shown_safe_times(self) -> np.ndarray:
+        """(N,) bool: robots whose safe time the picture labels (module docstring, *Labels*)."""
+        st = self.safe_times
+        finite_or_inf = ~np.isnan(st)
+        if self.fallback is None:
+            return finite_or_inf
+        if not self.fallback.per_robot:
+            return np.zeros(self.n_robots, dtype=bool)
+        open_loop = (self.modes == _OPEN_LOOP) & ~self.link
+        return finite_or_inf & (open_loop | (self.link & (st < self.horizon)))
 
 
 def _format_safe_time(s: float) -> str:
@@ -243,16 +446,51 @@ def _finite_runs(points: np.ndarray):
     return [slice(a, b) for a, b in zip(edges[::2], edges[1::2])]
 
 
+def _nice_length(limit: float) -> float:
+    """The largest 1, 2 or 5 times a power of ten that is <= ``limit`` (> 0)."""
+    k = math.floor(math.log10(limit))
+    for m in (5.0, 2.0, 1.0):
+        v = m * 10.0 ** k
+        if v <= limit * (1 + 1e-12):
+            return v
+    return 10.0 ** k  # pragma: no cover - 1 * 10^k <= limit always
+
+
+def _format_metres(m: float) -> str:
+    return f"{m:g} m" if m >= 0.01 else f"{m * 1000:g} mm"
+
+
+def resolve_routes(mode: str, frame: Frame) -> str:
+    """``"next"`` or ``"all"``: what ``mode`` (one of :data:`ROUTE_MODES`) draws for ``frame``."""
+    if mode != "auto":
+        return mode
+    p = frame.routes.shape[1]
+    if p == 0:
+        return "next"
+    distinct = len(np.unique(frame.routes.reshape(-1, 2), axis=0))
+    crowded = frame.n_robots > AUTO_ROUTES_MAX_ROBOTS or distinct > AUTO_ROUTES_MAX_WAYPOINTS
+    return "next" if crowded else "all"
+
+
 class Renderer:
     """Draws :class:`Frame` objects with pygame (see the module docstring).
 
     ``rgb_array`` draws on an off-screen ``pygame.Surface`` and never initializes
     ``pygame.display``; ``human`` opens a window on the first :meth:`render`.
+
+    After each :meth:`render`: :attr:`last_label_boxes` (the text blocks placed, pairwise
+    disjoint), :attr:`last_dropped_labels` (robots whose text found no free place),
+    :attr:`last_waypoint_boxes` (the waypoint markers' bounding boxes),
+    :attr:`last_ellipses` (robots whose limiting neighbour's set was drawn),
+    :attr:`last_limit_walls` (``(robot, wall)`` pairs: limiting walls drawn),
+    :attr:`last_routes` (``"next"`` or ``"all"``: what was drawn of the routes) and
+    :attr:`last_scale_bar`.
     """
 
     metadata = {"render_modes": list(RENDER_MODES)}
 
-    def __init__(self, render_mode: str, size: tuple = (800, 560), fps: int = 5):
+    def __init__(self, render_mode: str, size: tuple = (800, 560), fps: int = 5,
+                 routes: str = "auto", playback_speed: float | None = None):
         if render_mode not in RENDER_MODES:
             raise ValueError(f"render_mode must be one of {RENDER_MODES}, got {render_mode!r}")
         try:
@@ -264,9 +502,14 @@ class Renderer:
             raise ValueError(f"size must be two integers (width >= 160, height >= 120), got {size!r}")
         if isinstance(fps, bool) or not isinstance(fps, (int, np.integer)) or fps <= 0:
             raise ValueError(f"fps must be a positive integer, got {fps!r}")
+        if routes not in ROUTE_MODES:
+            raise ValueError(f"routes must be one of {ROUTE_MODES}, got {routes!r}")
+        self._playback = None if playback_speed is None else playback_text(playback_speed)
         self.render_mode = render_mode
         self.size = (w, h)
         self.fps = int(fps)
+        self.routes = routes
+        self.playback_speed = None if playback_speed is None else float(playback_speed)
 
         os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
         import pygame  # lazy: only a Renderer needs it
@@ -287,16 +530,29 @@ class Renderer:
         self._margin = max(6, round(unit / 40))  # world margin inside the drawing area
         self._wall_width = max(2, round(unit / 110))
         self._line_width = max(2, round(unit / 190))
-        self._legend = self._layout_legend()
-        legend_h = len(self._legend) * (self._font_small.get_linesize() + pad) + pad
-        title_h = self._font_title.get_linesize() + 2 * pad
-        self._area = (0, title_h, w, h - title_h - legend_h)  # x, y, width, height
+        self._marker_half = max(3, round(unit / 120))  # half side of a waypoint square
+        self._ring_radius = max(5, round(unit / 64))  # half diagonal of a next-waypoint diamond
+        self._scale_room = max(60, w // 6)  # longest scale bar, pixels
+        # The legend's height is reserved for every item, so the world area (and with it
+        # every pixel position) is the same in every frame of a video.
+        legend_rows = self._layout_legend(self._legend_items(routes_drawn=True))
+        legend_h = len(legend_rows) * (self._font_small.get_linesize() + pad) + pad
+        header_h = self._font_title.get_linesize() + self._font_small.get_linesize() + 2 * pad
+        self._area = (0, header_h, w, h - header_h - legend_h)  # x, y, width, height
+
+        self.last_label_boxes: tuple[LabelBox, ...] = ()
+        self.last_dropped_labels: tuple[int, ...] = ()
+        self.last_waypoint_boxes: tuple[tuple[int, int, int, int], ...] = ()
+        self.last_ellipses: tuple[int, ...] = ()
+        self.last_limit_walls: tuple[tuple[int, int], ...] = ()
+        self.last_routes: str | None = None
+        self.last_scale_bar: ScaleBar | None = None
 
     # ---- geometry -------------------------------------------------------------------
     @property
     def world_rect(self) -> tuple:
         """``(x, y, width, height)`` in pixels of the area the world is drawn in (between
-        the title strip and the legend); world drawing is clipped to it."""
+        the header and the legend); world drawing is clipped to it."""
         return self._area
 
     def scale(self, bounds=None) -> float:
@@ -376,38 +632,65 @@ class Renderer:
         s = self.scale(f.bounds)
         n = f.n_robots
         rint = lambda a: np.rint(a).astype(int)  # noqa: E731
+        centres = self.to_pixels(f.poses[:, :2])
+        rpx = np.maximum(3.0, f.radii * s)
+        c_int, r_int = rint(centres), np.maximum(2, rint(rpx))
 
         # Limiting neighbour sets of open-loop robots: faint fill under everything.
         show_ell = (f.modes == _OPEN_LOOP) & np.isfinite(f.ellipses).all(axis=1)
+        self.last_ellipses = tuple(int(i) for i in np.flatnonzero(show_ell))
         polys = rint(self.to_pixels(np.nan_to_num(ellipse_polygons(f.ellipses[show_ell]))))
         for poly in polys:
             pg.draw.polygon(surf, LIGHT_BLUE, poly.tolist())
+
+        routes = resolve_routes(self.routes, f)
+        self.last_routes = routes
+        has_routes = f.routes.shape[1] > 0
+        if has_routes and routes == "all":
+            for route in np.unique(f.routes.reshape(n, -1), axis=0):  # shared loops once
+                pts = rint(self.to_pixels(route.reshape(-1, 2)))
+                if len(pts) >= 2:
+                    pg.draw.lines(surf, LIGHT_PURPLE, True, pts.tolist(), 1)
 
         for seg in rint(self.to_pixels(f.walls)):
             pg.draw.line(surf, WALL, seg[0].tolist(), seg[1].tolist(), self._wall_width)
             for end in seg:  # round caps so corners join
                 pg.draw.circle(surf, WALL, end.tolist(), self._wall_width // 2)
 
-        half = max(3, round(min(self.size) / 120))
-        for c in rint(self.to_pixels(f.waypoints)):
-            pg.draw.rect(surf, RED, pg.Rect(int(c[0]) - half, int(c[1]) - half, 2 * half + 1, 2 * half + 1))
-
-        centres = self.to_pixels(f.poses[:, :2])
-        rpx = np.maximum(3.0, f.radii * s)
+        # Waypoints: hollow purple squares (route and extra waypoints), hollow diamonds
+        # (each robot's next one).
+        boxes = []
+        half = self._marker_half
+        squares = f.waypoints
+        if has_routes and routes == "all":
+            squares = np.concatenate((squares, f.routes.reshape(-1, 2)))
+        for c in rint(self.to_pixels(np.unique(squares, axis=0))) if len(squares) else ():
+            rect = pg.Rect(int(c[0]) - half, int(c[1]) - half, 2 * half + 1, 2 * half + 1)
+            pg.draw.rect(surf, PURPLE, rect, 2)
+            boxes.append(rect)
+        if has_routes and n:
+            rr = self._ring_radius
+            nxt = rint(self.to_pixels(f.routes[np.arange(n), f.next_waypoint]))
+            for c in np.unique(nxt, axis=0):
+                x, y = int(c[0]), int(c[1])
+                pg.draw.polygon(surf, PURPLE, [(x, y - rr), (x + rr, y), (x, y + rr), (x - rr, y)], 2)
+                boxes.append(pg.Rect(x - rr, y - rr, 2 * rr + 1, 2 * rr + 1))
+        self.last_waypoint_boxes = tuple(tuple(int(v) for v in b) for b in boxes)
 
         # Open-loop paths of robots without a packet this step.
+        ghosts, path_segments = [], []
         for i in np.flatnonzero(~f.link):
             runs = _finite_runs(f.paths[i])
             for run in runs:
                 seg = rint(self.to_pixels(f.paths[i][run]))
                 if len(seg) >= 2:
                     pg.draw.lines(surf, RED, False, seg.tolist(), self._line_width)
+                    path_segments += list(zip(seg[:-1].tolist(), seg[1:].tolist()))
             if runs:  # ghost of the robot where the path ends (where it will stop)
                 end = rint(self.to_pixels(f.paths[i][runs[-1].stop - 1]))
-                pg.draw.circle(surf, RED, end.tolist(), max(2, round(rpx[i])), 1)
-
-        for poly in polys:
-            pg.draw.polygon(surf, BLUE, poly.tolist(), self._line_width)
+                rg = max(2, round(rpx[i]))
+                pg.draw.circle(surf, RED, end.tolist(), rg, 1)
+                ghosts.append(pg.Rect(int(end[0]) - rg - 1, int(end[1]) - rg - 1, 2 * rg + 3, 2 * rg + 3))
 
         # Robots: disc, black rim, heading tick that leaves the centre pixel uncovered.
         colour = np.where(f.link[:, None], np.array(GREEN),
@@ -415,7 +698,6 @@ class Renderer:
         heading = np.stack([np.cos(f.poses[:, 2]), -np.sin(f.poses[:, 2])], axis=-1)  # pixel frame
         tick0 = rint(centres + 0.35 * rpx[:, None] * heading)
         tick1 = rint(centres + rpx[:, None] * heading)
-        c_int, r_int = rint(centres), np.maximum(2, rint(rpx))
         for i in range(n):
             c, r = c_int[i].tolist(), int(r_int[i])
             pg.draw.circle(surf, tuple(int(v) for v in colour[i]), c, r)
@@ -423,65 +705,175 @@ class Renderer:
             pg.draw.circle(surf, BLACK, c, r + (1 if stopped else 0), 2 if stopped else 1)
             pg.draw.line(surf, BLACK, tick0[i].tolist(), tick1[i].tolist(), max(2, self._line_width))
 
-        # Text beside robots: safe time, then label / STOP below it.
-        w, h = self.size
-        for i in range(n):
+        # Outlines over the robots: a set still inside its robot's disc stays visible.
+        for poly in polys:
+            pg.draw.polygon(surf, BLUE, poly.tolist(), self._line_width)
+        # Walls that limit an open-loop robot's safe time, drawn over in blue.
+        limited = np.flatnonzero((f.modes == _OPEN_LOOP) & (f.limit_walls >= 0))
+        self.last_limit_walls = tuple((int(i), int(f.limit_walls[i])) for i in limited)
+        wall_px = rint(self.to_pixels(f.walls))
+        for k in np.unique(f.limit_walls[limited]):
+            a, b = wall_px[k]
+            pg.draw.line(surf, BLUE, a.tolist(), b.tolist(), self._wall_width)
+
+        self._draw_labels(f, c_int, r_int, heading, boxes + ghosts, path_segments)
+        surf.set_clip(None)
+        self._draw_header(f)
+        self._draw_legend(s, routes_drawn=has_routes and routes == "all")
+
+    # ---- labels ---------------------------------------------------------------------
+    def _label_blocks(self, f: Frame):
+        """``(priority, robot, [(font, text, colour), ...])`` for every robot with text,
+        in placement order."""
+        shown = f.shown_safe_times()
+        open_loop = (f.modes == _OPEN_LOOP) & ~f.link
+        blocks = []
+        for i in range(f.n_robots):
             lines = []
-            txt = _format_safe_time(f.safe_times[i])
-            if txt:
-                lines.append((self._font, txt, TEXT))
+            if shown[i]:
+                lines.append((self._font, _format_safe_time(f.safe_times[i]), TEXT))
             if f.modes[i] == _STOPPED:
                 lines.append((self._font_small, "STOP", DARK_RED))
-            if f.labels:
+            if f.labels and f.labels[i]:
                 lines.append((self._font_small, f.labels[i], GREY))
             if not lines:
                 continue
+            if shown[i] and open_loop[i]:
+                prio = 0
+            elif shown[i]:
+                prio = 1
+            elif f.modes[i] == _STOPPED:
+                prio = 2
+            else:
+                prio = 3
+            st = f.safe_times[i]
+            blocks.append(((prio, st if shown[i] else math.inf, i), i, lines))
+        blocks.sort(key=lambda b: b[0])
+        return blocks
+
+    def _draw_labels(self, f: Frame, c_int, r_int, heading, marker_boxes, path_segments):
+        pg, surf = self._pg, self._surface
+        area = pg.Rect(*self._area)
+        # Hard obstacles: every robot's disc, every waypoint marker and every end-of-path
+        # ring; walls and open-loop paths only if no other place is left (text over a
+        # line stays readable).
+        obstacles = [pg.Rect(int(c[0]) - int(r) - 1, int(c[1]) - int(r) - 1, 2 * int(r) + 3, 2 * int(r) + 3)
+                     for c, r in zip(c_int, r_int)]
+        obstacles += list(marker_boxes)
+        half_wall = self._wall_width // 2 + 1
+        walls = np.rint(self.to_pixels(f.walls)).astype(int).tolist() if len(f.walls) else []
+        walls += path_segments
+        placed, dropped, out = [], [], []
+        gap = 3
+        diag = 1.0 / math.sqrt(2.0)
+        dirs = [(1, 0), (-1, 0), (0, -1), (0, 1), (diag, -diag), (-diag, -diag), (diag, diag), (-diag, diag)]
+        for _, i, lines in self._label_blocks(f):
             imgs = [font.render(t, True, col) for font, t, col in lines]
             tw = max(im.get_width() for im in imgs)
             th = sum(im.get_height() for im in imgs)
-            # Beside the robot, on the side it is not heading to (its path goes there).
-            right = c_int[i, 0] + r_int[i] + 4
-            left = c_int[i, 0] - r_int[i] - 4 - tw
-            x = left if np.cos(f.poses[i, 2]) > 0.5 else right
-            if x + tw > w - 2:
-                x = left
-            if x < 2:
-                x = right
-            y = int(np.clip(c_int[i, 1] - th // 2, 0, h - th))
+            cx, cy, r = int(c_int[i, 0]), int(c_int[i, 1]), int(r_int[i])
+            cands = []
+            for ring, extra in enumerate((0, th)):
+                for dx, dy in dirs:
+                    d = r + gap + extra
+                    # the box's nearest edge (or corner, diagonally) d pixels from the centre
+                    x = cx + dx * d + (0 if dx > 0.1 else -tw if dx < -0.1 else -tw / 2)
+                    y = cy + dy * d + (0 if dy > 0.1 else -th if dy < -0.1 else -th / 2)
+                    away = dx * heading[i, 0] + dy * heading[i, 1]  # < 0: behind the robot
+                    cands.append((ring, away, pg.Rect(round(x), round(y), tw, th)))
+            cands.sort(key=lambda c: (c[0], c[1]))
+            chosen = None
+            for allow_walls in (False, True):
+                for _, _, rect in cands:
+                    if not area.contains(rect) or rect.collidelist(obstacles) >= 0 or rect.collidelist(placed) >= 0:
+                        continue
+                    if not allow_walls and any(rect.inflate(2 * half_wall, 2 * half_wall).clipline(a, b)
+                                               for a, b in walls):
+                        continue
+                    chosen = rect
+                    break
+                if chosen is not None:
+                    break
+            if chosen is None:
+                dropped.append(i)
+                continue
+            placed.append(chosen)
+            y = chosen.y
             for im in imgs:
-                surf.blit(im, (int(x), y))
+                surf.blit(im, (chosen.x, y))
                 y += im.get_height()
+            out.append(LabelBox(i, (chosen.x, chosen.y, chosen.w, chosen.h),
+                                "\n".join(t for _, t, _ in lines)))
+        self.last_label_boxes = tuple(out)
+        self.last_dropped_labels = tuple(dropped)
 
-        surf.set_clip(None)
-        self._draw_header(f)
-        self._draw_legend()
+    # ---- header and legend ----------------------------------------------------------
+    def _fit(self, font, text: str, width: int) -> str:
+        """``text`` shortened with an ellipsis to at most ``width`` pixels."""
+        if font.size(text)[0] <= width:
+            return text
+        while text and font.size(text + "...")[0] > width:
+            text = text[:-1]
+        return text + "..." if text else ""
 
     def _draw_header(self, f: Frame):
         surf, pad, w = self._surface, self._pad, self.size[0]
         t_img = self._font_title.render(f"t = {f.time:.1f} s", True, TEXT)
         surf.blit(t_img, (w - pad - t_img.get_width(), pad))
+        room = w - 4 * pad - t_img.get_width()
         if f.title:
-            surf.blit(self._font_title.render(f.title, True, TEXT), (pad, pad))
+            surf.blit(self._font_title.render(self._fit(self._font_title, f.title, room), True, TEXT), (pad, pad))
+        y2 = pad + self._font_title.get_linesize()
+        right = 0
+        if self._playback:
+            p_img = self._font_small.render(self._playback, True, TEXT)
+            right = p_img.get_width()
+            surf.blit(p_img, (w - pad - right, y2))
+        if f.fallback is not None:
+            text = f.fallback.describe()
+            if f.fallback.per_robot and math.isfinite(f.horizon):
+                text += f" (at most L = {f.horizon:g} s)"
+            text = self._fit(self._font_small, text, w - 4 * pad - right)
+            surf.blit(self._font_small.render(text, True, GREY), (pad, y2))
 
-    def _layout_legend(self):
-        """Rows of legend items ``(kind, colour, text, width)`` that fit the width."""
-        items = [("disc", GREEN, "packet received"), ("disc", RED, "no packet (open loop)"),
-                 ("disc", DARK_RED, "stopped"), ("line", RED, "open-loop path"),
-                 ("ellipse", BLUE, "neighbour's reachable set"), ("square", RED, "waypoint")]
-        fh = self._font_small.get_height()
-        icon = 2 * fh
+    def _legend_items(self, routes_drawn: bool):
+        items = [("disc", GREEN, "packet received"), ("disc", RED, "no packet: open loop"),
+                 ("stopped", DARK_RED, "stopped"), ("line", RED, "open-loop path, ring: its end"),
+                 ("ellipse", BLUE, "limiting neighbour's reachable set"), ("wall", BLUE, "limiting wall"),
+                 ("next", PURPLE, "next waypoint")]
+        if routes_drawn:
+            items.append(("route", PURPLE, "route"))
+        items.append(("text", TEXT, "safe time (open loop, or < L)"))
+        return items
+
+    def _item_width(self, kind, text):
+        icon = 2 * self._font_small.get_height()
+        if kind == "scale":
+            return self._scale_room + 4 + self._font_small.size("500 mm")[0] + 3 * self._pad
+        if kind == "text":
+            icon = self._font.size("1.3 s")[0]
+        return icon + 4 + self._font_small.size(text)[0] + 3 * self._pad
+
+    def _layout_legend(self, items):
+        """Rows of legend items ``(kind, colour, text, x, width)`` that fit the width, and
+        the scale bar right-aligned in the last row (or a row of its own)."""
         rows, row, used = [], [], self._pad
         for kind, col, text in items:
-            iw = icon + 4 + self._font_small.size(text)[0] + 3 * self._pad
+            iw = self._item_width(kind, text)
             if row and used + iw > self.size[0]:
                 rows.append(row)
                 row, used = [], self._pad
-            row.append((kind, col, text, iw))
+            row.append((kind, col, text, used, iw))
             used += iw
+        sw = self._item_width("scale", "")
+        if used + sw > self.size[0]:
+            rows.append(row)
+            row = []
+        row.append(("scale", BLACK, "", self.size[0] - sw + 2 * self._pad, sw))
         rows.append(row)
         return rows
 
-    def _draw_legend(self):
+    def _draw_legend(self, scale: float, routes_drawn: bool):
         pg, surf, pad = self._pg, self._surface, self._pad
         font = self._font_small
         fh, ls = font.get_height(), font.get_linesize()
@@ -489,26 +881,56 @@ class Renderer:
         y0 = self._area[1] + self._area[3]
         pg.draw.line(surf, (200, 200, 200), (0, y0), (self.size[0], y0), 1)
         y = y0 + pad
-        for row in self._legend:
-            x = pad
+        self.last_scale_bar = None
+        for row in self._layout_legend(self._legend_items(routes_drawn)):
             cy = y + fh // 2
-            for kind, col, text, iw in row:
+            for kind, col, text, x, iw in row:
                 cx = x + icon // 2
                 r = max(3, fh // 2 - 1)
+                tx = x + icon + 4
                 if kind == "disc":
                     pg.draw.circle(surf, col, (cx, cy), r)
                     pg.draw.circle(surf, BLACK, (cx, cy), r, 1)
+                elif kind == "stopped":
+                    pg.draw.circle(surf, col, (cx, cy), r)
+                    pg.draw.circle(surf, BLACK, (cx, cy), r + 1, 2)
                 elif kind == "line":
-                    pg.draw.line(surf, col, (x, cy), (x + icon, cy), self._line_width)
+                    pg.draw.line(surf, col, (x, cy), (x + icon - r - 2, cy), self._line_width)
+                    pg.draw.circle(surf, col, (x + icon - r, cy), r, 1)
                 elif kind == "ellipse":
                     rect = pg.Rect(x, cy - r, icon, 2 * r)
                     pg.draw.ellipse(surf, LIGHT_BLUE, rect)
                     pg.draw.ellipse(surf, col, rect, self._line_width)
+                elif kind == "wall":
+                    pg.draw.line(surf, col, (x, cy), (x + icon, cy), self._wall_width)
+                elif kind == "next":
+                    d = min(r + 1, self._ring_radius)
+                    pg.draw.polygon(surf, col, [(cx, cy - d), (cx + d, cy), (cx, cy + d), (cx - d, cy)], 2)
+                elif kind == "route":
+                    pg.draw.line(surf, LIGHT_PURPLE, (x, cy), (x + icon, cy), 1)
+                    h = min(r, self._marker_half)
+                    pg.draw.rect(surf, col, pg.Rect(cx - h, cy - h, 2 * h + 1, 2 * h + 1), 2)
+                elif kind == "text":
+                    sample = self._font.render("1.3 s", True, TEXT)
+                    surf.blit(sample, (x, cy - sample.get_height() // 2))
+                    tx = x + sample.get_width() + 4
+                if kind == "scale":
+                    self._draw_scale_bar(x, cy, scale)
                 else:
-                    pg.draw.rect(surf, col, pg.Rect(cx - r + 1, cy - r + 1, 2 * r - 1, 2 * r - 1))
-                surf.blit(font.render(text, True, TEXT), (x + icon + 4, y))
-                x += iw
+                    surf.blit(font.render(text, True, TEXT), (tx, y))
             y += ls + pad
+
+    def _draw_scale_bar(self, x: int, cy: int, scale: float):
+        pg, surf = self._pg, self._surface
+        metres = _nice_length(self._scale_room / scale)
+        length = int(round(metres * scale))
+        x1 = x + length
+        pg.draw.line(surf, BLACK, (x, cy), (x1, cy), 2)
+        for end in (x, x1):  # end ticks
+            pg.draw.line(surf, BLACK, (end, cy - 4), (end, cy + 3), 1)
+        label = self._font_small.render(_format_metres(metres), True, TEXT)
+        surf.blit(label, (x1 + 4, cy - label.get_height() // 2))
+        self.last_scale_bar = ScaleBar(metres, int(x), int(x1), int(cy))
 
 
 def _check_image(name, a) -> np.ndarray:
@@ -519,33 +941,42 @@ def _check_image(name, a) -> np.ndarray:
     return a
 
 
-def save_gif(frames, path, fps: float = 5) -> Path:
-    """Write ``frames`` (list of equal ``(H, W, 3)`` uint8 arrays) as an animated GIF that
-    loops forever, ``1/fps`` s per frame. Pillow merges consecutive identical frames into
-    one with the summed duration (the timing is kept). Returns the path."""
+def check_frames(frames) -> list[np.ndarray]:
+    """``frames`` as a non-empty list of equal ``(H, W, 3)`` uint8 arrays, else ValueError
+    naming the bad one."""
     frames = list(frames)
     if not frames:
         raise ValueError("frames must not be empty")
     arrs = [_check_image(f"frames[{k}]", a) for k, a in enumerate(frames)]
     if any(a.shape != arrs[0].shape for a in arrs):
         raise ValueError(f"frames must all have the same shape, got {sorted({a.shape for a in arrs})}")
-    if isinstance(fps, bool) or not np.isfinite(fps) or fps <= 0:
+    return arrs
+
+
+def save_gif(frames, path, fps: float = 5) -> Path:
+    """Write ``frames`` (list of equal ``(H, W, 3)`` uint8 arrays) as an animated GIF that
+    loops forever, ``1/fps`` s per frame. Pillow merges consecutive identical frames into
+    one with the summed duration (the timing is kept). An existing file at ``path`` is
+    replaced only once the new one is complete. Returns the path."""
+    arrs = check_frames(frames)
+    if isinstance(fps, bool) or not isinstance(fps, numbers.Real) or not np.isfinite(fps) or fps <= 0:
         raise ValueError(f"fps must be a positive number, got {fps!r}")
     import imageio.v3 as iio  # lazy
 
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    # pillow plugin: duration in ms per frame, loop=0 = forever
-    iio.imwrite(path, np.stack(arrs), extension=".gif", duration=1000.0 / fps, loop=0)
+    with replacing(path) as tmp:
+        # pillow plugin: duration in ms per frame, loop=0 = forever
+        iio.imwrite(tmp, np.stack(arrs), extension=".gif", duration=1000.0 / fps, loop=0)
     return path
 
 
 def save_png(frame_array, path) -> Path:
-    """Write one ``(H, W, 3)`` uint8 picture as PNG. Returns the path."""
+    """Write one ``(H, W, 3)`` uint8 picture as PNG (replacing ``path`` only once the new
+    file is complete). Returns the path."""
     a = _check_image("frame_array", frame_array)
     import imageio.v3 as iio  # lazy
 
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    iio.imwrite(path, a, extension=".png")
+    with replacing(path) as tmp:
+        iio.imwrite(tmp, a, extension=".png")
     return path

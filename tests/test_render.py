@@ -161,16 +161,23 @@ def test_nan_rows_draw_nothing(renderer):
 
 
 def test_safe_time_text_inf_and_number(renderer):
-    pose = np.array([[1.0, 0.25, np.pi / 2]])  # heading up: text on the right
-    imgs = {s: renderer.render(make_frame(pose, [True], safe_times=np.array([s])))
-            for s in (np.nan, np.inf, 1.32, 0.0)}
+    pose = np.array([[1.0, 0.25, np.pi / 2]])
+    imgs, boxes = {}, {}
+    for s in (np.nan, np.inf, 1.32, 0.0):
+        imgs[s] = renderer.render(make_frame(pose, [True], safe_times=np.array([s])))
+        boxes[s] = renderer.last_label_boxes
     assert R._format_safe_time(np.inf) == "inf" and R._format_safe_time(1.3249) == "1.32 s"
     assert R._format_safe_time(np.nan) == ""
+    assert boxes[np.nan] == ()
     c, r = np.rint(renderer.to_pixels(pose[0, :2])).astype(int)
     for s in (np.inf, 1.32, 0.0):
-        # text lands to the right of the robot, dark pixels that the NaN picture lacks
-        box = (slice(r - 25, r + 10), slice(c + 8, c + 70))
-        diff = (imgs[s][box] != imgs[np.nan][box]).any(axis=-1)
+        (box,) = boxes[s]
+        assert box.robot == 0 and box.text == R._format_safe_time(s)
+        x, y, w, h = box.rect
+        # beside the robot (touching neither its disc nor the world's edge), and the text is
+        # there: dark pixels that the NaN picture lacks
+        assert abs(x + w / 2 - c) < 60 and abs(y + h / 2 - r) < 40
+        diff = (imgs[s][y:y + h, x:x + w] != imgs[np.nan][y:y + h, x:x + w]).any(axis=-1)
         assert diff.sum() > 20, s
     assert not np.array_equal(imgs[np.inf], imgs[1.32])
 
@@ -180,10 +187,17 @@ def test_empty_team_and_waypoints(renderer):
     f = R.Frame(bounds=BOUNDS, walls=[], waypoints=wps, poses=[], radii=[], link=[], modes=[],
                 safe_times=[], paths=[], ellipses=[], time=3.0, title="empty")
     assert f.n_robots == 0 and f.walls.shape == (0, 2, 2) and f.paths.shape == (0, 0, 2)
+    assert f.routes.shape == (0, 0, 2) and f.next_waypoint.shape == (0,)
     img = renderer.render(f)
     assert img.shape == (448, 640, 3)
+    assert len(renderer.last_waypoint_boxes) == 3
+    centres = {(x + bw // 2, y + bh // 2): y for x, y, bw, bh in renderer.last_waypoint_boxes}
     for w in wps:
-        assert px(renderer, img, w) == R.RED
+        c, r = (int(v) for v in np.rint(renderer.to_pixels(w)))
+        assert (c, r) in centres
+        # hollow: a purple outline round a white centre
+        assert px(renderer, img, w) == R.WHITE
+        assert tuple(int(v) for v in img[centres[c, r], c]) == R.PURPLE
 
 
 def test_bad_render_mode_and_arguments():

@@ -46,10 +46,18 @@ of the change of the normalized action), ``filter_recovering`` (the robot starte
 outside the filter's safe set, some ``h < 0``: the filter kept its body clear and led it
 back), ``filter_failed`` (the QP failed and the defined
 fallback, stop, was used), ``safe_time_limiter`` (index of the robot that limits this
-one's safe time, -1 none, -2 a wall). The env's own info already holds ``safe_time``
-(what was sent) and ``collisions_open_loop`` (the number Theorem 3 promises is zero).
+one's safe time, -1 none, -2 a wall; ``safe_time`` and ``thesis`` only). The env's own
+info already holds ``safe_time`` (what was sent) and ``collisions_open_loop`` (the number
+Theorem 3 promises is zero).
 
-Version history: v0 (initial).
+For pictures the shield hands the env, with each packet's safe times, the limiting
+neighbour's set or the limiting wall (``set_safe_times(times, ellipses, limit_walls)``;
+``safe_time`` and ``thesis``) and
+sets ``render_fallback`` (a :class:`safetime_env.render.Fallback`) so that the header
+says what the fallback does.
+
+Version history: v0 (initial); v1: the ``thesis`` fallback reports its limiter and
+overlay too (same safe times).
 """
 
 from __future__ import annotations
@@ -60,7 +68,8 @@ from typing import Any
 import numpy as np
 from pettingzoo.utils.wrappers import BaseParallelWrapper
 
-from safetime_env.safetime import _safe_times_trusted, safe_times
+from safetime_env.render import Fallback
+from safetime_env.safetime import _safe_times_trusted, safe_times_detailed
 
 __all__ = ["SafeTimeShield", "FALLBACKS"]
 
@@ -106,6 +115,9 @@ class SafeTimeShield(BaseParallelWrapper):
         self._all_zero = np.zeros(n)
         self._no_limiter = np.full(n, -1)
         base.render_title = f"shield: {self.fallback_name}" + (f" + {filter}" if filter else "")
+        # the picture states what the fallback does, not the safe time it writes (0, inf)
+        base.render_fallback = (Fallback("timeout", self.fallback) if isinstance(self.fallback, float)
+                                else Fallback(self.fallback))
 
     @property
     def fallback_name(self) -> str:
@@ -154,11 +166,17 @@ class SafeTimeShield(BaseParallelWrapper):
             commands, _ = base.actions_to_commands(actions)
 
         limiter = self._no_limiter
-        ellipses = None
-        if self.fallback == "safe_time":
-            # the host view and the validated commands are valid by construction
-            report = _safe_times_trusted(host.poses, commands, host.radii, host.v_max, host.w_max,
-                                         host.horizon, host.walls, self.margin, host.wall_radius)
+        ellipses = limit_walls = None
+        if self.fallback in ("safe_time", "thesis"):
+            if self.fallback == "safe_time":
+                # the host view and the validated commands are valid by construction
+                report = _safe_times_trusted(host.poses, commands, host.radii, host.v_max, host.w_max,
+                                             host.horizon, host.walls, self.margin, host.wall_radius)
+            else:  # the same times as safe_times(method="thesis"), with what limits them
+                report = safe_times_detailed(
+                    host.poses, commands, v_max=host.v_max, w_max=host.w_max, radius=host.radii,
+                    horizon=host.horizon, walls=host.walls, margin=self.margin, method="thesis",
+                )
             times, limiter = report.times, report.limiter
             # overlay for the renderer: the limiting neighbour's set [cx, cy, a, b, angle]
             ellipses = np.empty((n, 5))
@@ -167,19 +185,15 @@ class SafeTimeShield(BaseParallelWrapper):
             ellipses[:, 2:4] = report.limiter_axes
             ellipses[:, 4] = host.poses[j, 2]
             ellipses[limiter < 0] = np.nan
+            limit_walls = np.where(limiter == -2, report.wall, -1)
             self.last_report = report
-        elif self.fallback == "thesis":
-            times = safe_times(
-                host.poses, commands, v_max=host.v_max, w_max=host.w_max, radius=host.radii,
-                horizon=host.horizon, walls=host.walls, margin=self.margin, method="thesis",
-            )
         elif self.fallback == "stop":
             times = np.zeros(n)
         elif self.fallback == "hold":
             times = np.full(n, np.inf)
         else:
             times = np.full(n, self.fallback)
-        base.set_safe_times(times, ellipses)
+        base.set_safe_times(times, ellipses, limit_walls)
 
         observations, rewards, terminations, truncations, infos = self.env.step(actions)
         self._add_infos(infos, active, correction, failed, recovering, limiter)
