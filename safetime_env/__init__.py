@@ -20,7 +20,7 @@ __version__ = "0.1.0"
 _SUBMODULES = {
     "unicycle", "reachability", "safetime", "comms", "firmware", "world", "scenarios",
     "patrol_v0", "render", "wrappers", "agents", "host", "experiments", "ablation", "training",
-    "scaling", "distributed", "cli",
+    "scaling", "distributed", "cli", "video", "figures",
 }
 
 

@@ -5,6 +5,8 @@ command           what it does
 ================  ==========================================================================
 ``demo``          the corridor patrol under bursty dropout with the shield: a GIF with the
                   Figure 14-16 overlays and a summary table against the naive fallbacks
+``video``         ``stop``, ``hold`` and ``safe_time`` side by side on the same seed and the
+                  same packet losses, with counters under each panel: GIF (and MP4)
 ``ablate``        the safety-shield ablation grid in parallel: CSV, JSON, plots, a table
                   and the check of the thesis's three claims
 ``bench``         the safe-time scaling study (Figure 13, up to N = 10,000): table and PNG
@@ -67,7 +69,7 @@ def cmd_demo(args) -> int:
     out.mkdir(parents=True, exist_ok=True)
     fallback = _fallback(args.fallback)
     env = make_env(args.scenario, fallback=fallback, filter=_filter(args.filter), channel=DEMO_CHANNEL,
-                   max_cycles=args.steps, render_mode="rgb_array")
+                   max_cycles=args.steps, render_mode="rgb_array", render_fps=args.fps)
     frames = []
     bar = tqdm(total=args.steps, desc=f"demo ({args.scenario}, {fallback})", unit="step", disable=args.quiet)
 
@@ -96,6 +98,26 @@ def cmd_demo(args) -> int:
     print(f"scenario {args.scenario}, patrol controller, {args.steps} steps of {env.unwrapped.scenario.dt} s, "
           f"seed {args.seed}, dropout: 30 % loss in bursts of ~10 packets + host-wide outages\n")
     print(table)
+    return 0
+
+
+def cmd_video(args) -> int:
+    os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+    from .video import compare_video
+
+    result = compare_video(Path(args.out) / "compare.gif", args.scenario, [_fallback(f) for f in args.fallbacks],
+                           mp4=not args.no_mp4, progress=not args.quiet, seed=args.seed, steps=args.steps,
+                           channel=DEMO_CHANNEL, filter=_filter(args.filter), fps=args.fps,
+                           note="30 % loss in bursts + host-wide outages")
+    print(f"\nwrote {result.gif}" + (f" and {result.mp4}" if result.mp4 else "") + f" ({result.frames} frames, "
+          f"{result.playback_speed:g}x real time) in {result.seconds:.1f} s")
+    if result.mp4_skipped:
+        print(f"no MP4: {result.mp4_skipped}")
+    print(f"scenario {args.scenario}, patrol controller, {args.steps} steps, seed {args.seed}, the same losses "
+          f"in every panel\n")
+    print("| fallback | contacts | waypoints | stop-and-go |\n|---|---|---|---|")
+    for name, c in zip(result.fallbacks, result.counts):
+        print(f"| {name} | {c.contacts} | {c.waypoints} | {c.stops} |")
     return 0
 
 
@@ -208,6 +230,18 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--compare", nargs="*", default=["stop", "hold"], help="fallbacks for the summary table")
     d.add_argument("--quiet", action="store_true")
     d.set_defaults(func=cmd_demo)
+
+    v = sub.add_parser("video", help="stop, hold and safe_time side by side, same seed and losses: GIF + MP4")
+    v.add_argument("--scenario", default="corridor", choices=["corridor", "testbed", "arena"])
+    v.add_argument("--fallbacks", nargs="+", default=["stop", "hold", "safe_time"])
+    v.add_argument("--filter", default="none")
+    v.add_argument("--out", default="out/video", help="writes compare.gif (and compare.mp4) here")
+    v.add_argument("--steps", type=int, default=300, help="host periods (0.2 s each)")
+    v.add_argument("--seed", type=int, default=0)
+    v.add_argument("--fps", type=int, default=10)
+    v.add_argument("--no-mp4", action="store_true", help="the GIF only")
+    v.add_argument("--quiet", action="store_true")
+    v.set_defaults(func=cmd_video)
 
     a = sub.add_parser("ablate", help="the safety-shield ablation grid")
     a.add_argument("--fallbacks", nargs="+", default=["stop", "hold", "0.5", "thesis", "safe_time"])

@@ -763,6 +763,9 @@ class PatrolEnv(ParallelEnv):
         pose = self._world.poses
         remaining = firmware.open_loop_remaining(self._fw, self._time)
         moving = (~self._link) & (self._modes == firmware.OPEN_LOOP)
+        # "hold" never stops: draw the next L seconds of its path, with no end ring.
+        stops = np.isfinite(remaining)
+        remaining = np.where(stops, remaining, sc.horizon)
         frac = np.linspace(0.0, 1.0, _PATH_POINTS)
         mu = remaining[:, None] * frac[None, :]  # (N, K)
         paths = np.full((sc.n_robots, _PATH_POINTS, 2), np.nan)
@@ -788,6 +791,7 @@ class PatrolEnv(ParallelEnv):
             # A robot without a link acts on the safe time of its last received packet.
             safe_times=np.where(self._link, self._sent_safe_times, self._fw.safe_time),
             paths=paths,
+            path_ends=stops,
             ellipses=ellipses,
             limit_walls=limit_walls,
             time=self._time,

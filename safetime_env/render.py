@@ -77,6 +77,8 @@ field              shape       meaning
                                below it are "limited" and labelled
 ``fallback``       Fallback    what a robot does on packet loss (or None: unknown)
 ``limit_walls``    (N,) int    the wall segment that limits robot i (-1 = none; default)
+``path_ends``      (N,) bool   the robot stops where its path ends: ring drawn there
+                               (default True; False for ``hold``, which never stops)
 =================  ==========  ==========================================================
 
 Renderer arguments
@@ -94,6 +96,9 @@ argument            default                  meaning
 ``playback_speed``  ``None``                 how many times real time the frames will be
                                              played at (``fps * dt`` of a GIF), stated
                                              top-right; None states nothing
+``legend``          ``True``                 False: the bottom strip holds the scale bar
+                                             only (compositions show one shared legend,
+                                             :meth:`Renderer.legend_image`)
 ==================  =======================  ============================================
 
 World to pixels (y up, aspect kept, centred in the area between header and legend)::
@@ -293,6 +298,7 @@ class Frame:
     horizon: float = math.inf
     fallback: Fallback | None = None
     limit_walls: np.ndarray | None = None
+    path_ends: np.ndarray | None = None
 
     def __post_init__(self):
         def put(name, value):
@@ -411,6 +417,14 @@ class Frame:
                 raise ValueError(f"limit_walls must be -1 (none) or an index into walls "
                                  f"[0, {len(walls)}), got {lw.tolist()}")
         put("limit_walls", lw)
+        if self.path_ends is None:
+            ends = np.ones(n, dtype=bool)
+        else:
+            raw = np.asarray(self.path_ends)
+            if raw.size and raw.dtype != bool:
+                raise ValueError(f"path_ends must be boolean, got dtype {raw.dtype}")
+            ends = per_robot("path_ends", raw, bool)
+        put("path_ends", ends)
         if self.fallback is not None and not isinstance(self.fallback, Fallback):
             raise ValueError(f"fallback must be a safetime_env.render.Fallback or None, got "
                              f"{type(self.fallback).__name__}")
@@ -490,7 +504,7 @@ class Renderer:
     metadata = {"render_modes": list(RENDER_MODES)}
 
     def __init__(self, render_mode: str, size: tuple = (800, 560), fps: int = 5,
-                 routes: str = "auto", playback_speed: float | None = None):
+                 routes: str = "auto", playback_speed: float | None = None, legend: bool = True):
         if render_mode not in RENDER_MODES:
             raise ValueError(f"render_mode must be one of {RENDER_MODES}, got {render_mode!r}")
         try:
@@ -504,6 +518,9 @@ class Renderer:
             raise ValueError(f"fps must be a positive integer, got {fps!r}")
         if routes not in ROUTE_MODES:
             raise ValueError(f"routes must be one of {ROUTE_MODES}, got {routes!r}")
+        if not isinstance(legend, bool):
+            raise ValueError(f"legend must be True or False, got {legend!r}")
+        self.legend = legend
         self._playback = None if playback_speed is None else playback_text(playback_speed)
         self.render_mode = render_mode
         self.size = (w, h)
@@ -535,7 +552,7 @@ class Renderer:
         self._scale_room = max(60, w // 6)  # longest scale bar, pixels
         # The legend's height is reserved for every item, so the world area (and with it
         # every pixel position) is the same in every frame of a video.
-        legend_rows = self._layout_legend(self._legend_items(routes_drawn=True))
+        legend_rows = self._layout_legend(self._legend_items(routes_drawn=True) if legend else [], w)
         legend_h = len(legend_rows) * (self._font_small.get_linesize() + pad) + pad
         header_h = self._font_title.get_linesize() + self._font_small.get_linesize() + 2 * pad
         self._area = (0, header_h, w, h - header_h - legend_h)  # x, y, width, height
@@ -686,7 +703,7 @@ class Renderer:
                 if len(seg) >= 2:
                     pg.draw.lines(surf, RED, False, seg.tolist(), self._line_width)
                     path_segments += list(zip(seg[:-1].tolist(), seg[1:].tolist()))
-            if runs:  # ghost of the robot where the path ends (where it will stop)
+            if runs and f.path_ends[i]:  # ghost of the robot where the path ends (where it will stop)
                 end = rint(self.to_pixels(f.paths[i][runs[-1].stop - 1]))
                 rg = max(2, round(rpx[i]))
                 pg.draw.circle(surf, RED, end.tolist(), rg, 1)
@@ -719,7 +736,9 @@ class Renderer:
         self._draw_labels(f, c_int, r_int, heading, boxes + ghosts, path_segments)
         surf.set_clip(None)
         self._draw_header(f)
-        self._draw_legend(s, routes_drawn=has_routes and routes == "all")
+        self.last_scale_bar = self._draw_legend(
+            self._surface, self._area[1] + self._area[3],
+            self._legend_items(has_routes and routes == "all") if self.legend else [], s)
 
     # ---- labels ---------------------------------------------------------------------
     def _label_blocks(self, f: Frame):
@@ -854,35 +873,55 @@ class Renderer:
             icon = self._font.size("1.3 s")[0]
         return icon + 4 + self._font_small.size(text)[0] + 3 * self._pad
 
-    def _layout_legend(self, items):
-        """Rows of legend items ``(kind, colour, text, x, width)`` that fit the width, and
+    def _layout_legend(self, items, width: int, scale_bar: bool = True):
+        """Rows of legend items ``(kind, colour, text, x, width)`` that fit ``width``, and
         the scale bar right-aligned in the last row (or a row of its own)."""
         rows, row, used = [], [], self._pad
         for kind, col, text in items:
             iw = self._item_width(kind, text)
-            if row and used + iw > self.size[0]:
+            if row and used + iw > width:
                 rows.append(row)
                 row, used = [], self._pad
             row.append((kind, col, text, used, iw))
             used += iw
-        sw = self._item_width("scale", "")
-        if used + sw > self.size[0]:
-            rows.append(row)
-            row = []
-        row.append(("scale", BLACK, "", self.size[0] - sw + 2 * self._pad, sw))
+        if scale_bar:
+            sw = self._item_width("scale", "")
+            if row and used + sw > width:
+                rows.append(row)
+                row = []
+            row.append(("scale", BLACK, "", width - sw + 2 * self._pad, sw))
         rows.append(row)
         return rows
 
-    def _draw_legend(self, scale: float, routes_drawn: bool):
-        pg, surf, pad = self._pg, self._surface, self._pad
+    def legend_image(self, width: int) -> np.ndarray:
+        """The legend alone (no scale bar: that belongs to a picture's scale), ``(H,
+        width, 3)`` uint8, for a composition of panels rendered with ``legend=False``
+        that shows one legend for all."""
+        if isinstance(width, bool) or not isinstance(width, (int, np.integer)) or width < 160:
+            raise ValueError(f"width must be an integer >= 160, got {width!r}")
+        items = self._legend_items(routes_drawn=self.routes != "next")
+        rows = self._layout_legend(items, int(width), scale_bar=False)
+        height = len(rows) * (self._font_small.get_linesize() + self._pad) + self._pad
+        surf = self._pg.Surface((int(width), height))
+        surf.fill(WHITE)
+        self._draw_legend(surf, 0, items, None, rows, rule=False)
+        return np.ascontiguousarray(np.transpose(self._pg.surfarray.array3d(surf), (1, 0, 2)), dtype=np.uint8)
+
+    def _draw_legend(self, surf, y0: int, items, scale: float | None, rows=None, rule: bool = True):
+        """Draw the legend rows from pixel row ``y0`` of ``surf``; returns the scale bar
+        drawn (None without ``scale``)."""
+        pg, pad = self._pg, self._pad
         font = self._font_small
         fh, ls = font.get_height(), font.get_linesize()
         icon = 2 * fh
-        y0 = self._area[1] + self._area[3]
-        pg.draw.line(surf, (200, 200, 200), (0, y0), (self.size[0], y0), 1)
+        width = surf.get_width()
+        if rule:
+            pg.draw.line(surf, (200, 200, 200), (0, y0), (width, y0), 1)
         y = y0 + pad
-        self.last_scale_bar = None
-        for row in self._layout_legend(self._legend_items(routes_drawn)):
+        bar = None
+        if rows is None:
+            rows = self._layout_legend(items, width, scale_bar=scale is not None)
+        for row in rows:
             cy = y + fh // 2
             for kind, col, text, x, iw in row:
                 cx = x + icon // 2
@@ -915,13 +954,14 @@ class Renderer:
                     surf.blit(sample, (x, cy - sample.get_height() // 2))
                     tx = x + sample.get_width() + 4
                 if kind == "scale":
-                    self._draw_scale_bar(x, cy, scale)
+                    bar = self._draw_scale_bar(surf, x, cy, scale)
                 else:
                     surf.blit(font.render(text, True, TEXT), (tx, y))
             y += ls + pad
+        return bar
 
-    def _draw_scale_bar(self, x: int, cy: int, scale: float):
-        pg, surf = self._pg, self._surface
+    def _draw_scale_bar(self, surf, x: int, cy: int, scale: float) -> ScaleBar:
+        pg = self._pg
         metres = _nice_length(self._scale_room / scale)
         length = int(round(metres * scale))
         x1 = x + length
@@ -930,7 +970,7 @@ class Renderer:
             pg.draw.line(surf, BLACK, (end, cy - 4), (end, cy + 3), 1)
         label = self._font_small.render(_format_metres(metres), True, TEXT)
         surf.blit(label, (x1 + 4, cy - label.get_height() // 2))
-        self.last_scale_bar = ScaleBar(metres, int(x), int(x1), int(cy))
+        return ScaleBar(metres, int(x), int(x1), int(cy))
 
 
 def _check_image(name, a) -> np.ndarray:
