@@ -20,6 +20,13 @@ grid axis           values (defaults of :func:`default_grid`)
                     every fallback of a cell sees the same loss pattern
 ==================  ================================================================
 
+The figures (:mod:`safetime_env.figures`) plot each metric against the mean loss, which
+three levels cannot show: :func:`figure_tasks` adds, for the same fallbacks, filters,
+policies and seeds, the Gilbert-Elliott settings of :data:`FIGURE_LOSSES` at bursts of
+:data:`FIGURE_BURST` packets that the grid lacks. Those episodes go to the figures
+(and ``ablation_sweep.csv``) only; the table, the per-cell summary and the claims are
+the grid's alone, so adding the figures changes none of their cells.
+
 Version history: v0 (initial).
 """
 
@@ -39,7 +46,8 @@ import numpy as np
 
 __all__ = [
     "Dropout", "Task", "DROPOUTS", "default_grid", "make_tasks", "run_task", "run_ablation",
-    "summarize", "check_claims", "write_outputs", "METRICS",
+    "summarize", "check_claims", "write_outputs", "METRICS", "FIGURE_LOSSES", "FIGURE_BURST",
+    "figure_tasks",
 ]
 
 METRICS = (
@@ -69,6 +77,11 @@ DROPOUTS = {d.name: d for d in (
     _ge(0.1, 10.0), _ge(0.3, 10.0), _ge(0.5, 10.0), _ge(0.3, 1.0), _ge(0.3, 25.0),
     Dropout("host_outages", {"kind": "host_outages", "mean_gap": 12.0, "mean_duration": 3.0}, 0.2, 15.0),
 )}
+
+
+#: The figures' x axis: mean loss rates (Gilbert-Elliott) at bursts of FIGURE_BURST packets.
+FIGURE_LOSSES = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6)
+FIGURE_BURST = 10.0
 
 
 @dataclass(frozen=True)
@@ -131,6 +144,31 @@ def make_tasks(grid: dict[str, Sequence] | None = None, seeds: int | Iterable[in
         Task(fb, flt, d, p, s, scenario=scenario, n_robots=n_robots, max_cycles=max_cycles, model_path=model_path)
         for fb, flt, d, p, s in itertools.product(full["fallback"], full["filter"], dropouts, policies, seed_list)
     ]
+
+
+def figure_tasks(tasks: Sequence[Task], losses: Sequence[float] = FIGURE_LOSSES,
+                 burst: float = FIGURE_BURST) -> list[Task]:
+    """The episodes the figures need beyond ``tasks``: every combination of fallback,
+    filter, policy, seed (and scenario, team size, length, model) that ``tasks`` hold, at
+    each Gilbert-Elliott setting ``(loss, burst)`` that ``tasks`` do not already run."""
+    def combo(t: Task) -> tuple:
+        return (str(t.fallback), t.filter, t.policy, t.seed, t.scenario, t.n_robots, t.max_cycles,
+                t.model_path, tuple(sorted(t.env_options.items())))
+
+    have = {(combo(t), t.dropout.name) for t in tasks}
+    extra, seen = [], set()
+    for t in tasks:
+        key = combo(t)
+        if key in seen:
+            continue
+        seen.add(key)
+        for loss in losses:
+            d = _ge(float(loss), float(burst))
+            if (key, d.name) not in have:
+                extra.append(Task(t.fallback, t.filter, d, t.policy, t.seed, scenario=t.scenario,
+                                  n_robots=t.n_robots, max_cycles=t.max_cycles, model_path=t.model_path,
+                                  env_options=dict(t.env_options)))
+    return extra
 
 
 def run_task(task: Task) -> dict[str, Any]:
@@ -282,64 +320,49 @@ def check_claims(rows: Sequence[dict]) -> list[dict]:
     return claims
 
 
-def write_outputs(records: Sequence[dict], out_dir: str | os.PathLike, plots: bool = True) -> dict[str, Path]:
-    """``ablation.csv`` (one row per episode), ``ablation.json`` (records, per-cell summary,
-    claims) and PNG plots of each key metric against the loss rate, one line per fallback."""
+def write_outputs(records: Sequence[dict], out_dir: str | os.PathLike, plots: bool = True,
+                  sweep_records: Sequence[dict] = ()) -> dict[str, Path]:
+    """``ablation.csv`` (one row per episode of the grid), ``ablation.json`` (records,
+    per-cell summary, claims; ``sweep_records`` too) and, with ``plots``, the figures of
+    :mod:`safetime_env.figures` from the grid's and the sweep's episodes together
+    (``ablation_sweep.csv`` holds the sweep's). Each file replaces an old one only once
+    it is complete."""
+    from ._files import replacing
+
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     rows = summarize(records)
     claims = check_claims(rows)
     paths = {"csv": out / "ablation.csv", "json": out / "ablation.json"}
-    with open(paths["csv"], "w", newline="") as f:
+    _write_csv(records, paths["csv"])
+    if sweep_records:
+        paths["sweep_csv"] = out / "ablation_sweep.csv"
+        _write_csv(sweep_records, paths["sweep_csv"])
+    data = {"records": list(records), "cells": rows, "claims": claims}
+    if sweep_records:
+        data["sweep_records"] = list(sweep_records)
+    with replacing(paths["json"]) as tmp, open(tmp, "w") as f:
+        json.dump(data, f, indent=1, default=_json_default)
+    if plots:
+        from .figures import plot_ablation
+
+        paths.update(plot_ablation(list(records) + list(sweep_records), out))
+    return paths
+
+
+def _write_csv(records: Sequence[dict], path: Path) -> None:
+    from ._files import replacing
+
+    with replacing(path) as tmp, open(tmp, "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=list(records[0]))
         writer.writeheader()
         writer.writerows(records)
-    with open(paths["json"], "w") as f:
-        json.dump({"records": list(records), "cells": rows, "claims": claims}, f, indent=1, default=_json_default)
-    if plots:
-        paths.update(_plots(rows, out))
-    return paths
 
 
 def _json_default(o):
     if isinstance(o, np.generic):
         return o.item()
     raise TypeError(f"not JSON serializable: {type(o).__name__}")
-
-
-def _plots(rows: Sequence[dict], out: Path) -> dict[str, Path]:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    paths = {}
-    sweep = [r for r in rows if r["dropout"].startswith("ge_") and r["nominal_burst"] == 10.0]
-    if not sweep:
-        return paths
-    metrics = [("waypoints_per_robot_minute", "patrol progress (waypoints / robot-minute)"),
-               ("stops_per_robot_minute", "stop-and-go events / robot-minute"),
-               ("collisions_open_loop", "contacts while open-loop (sum over seeds)"),
-               ("moving_outage_fraction", "fraction of outage time spent moving")]
-    for policy in sorted({r["policy"] for r in sweep}):
-        fig, axes = plt.subplots(1, len(metrics), figsize=(5 * len(metrics), 4), constrained_layout=True)
-        for ax, (metric, label) in zip(axes, metrics):
-            for (fb, flt) in sorted({(r["fallback"], r["filter"]) for r in sweep}):
-                pts = sorted((r["nominal_loss"], r[metric]) for r in sweep
-                             if r["policy"] == policy and r["fallback"] == fb and r["filter"] == flt)
-                if pts:
-                    x, y = zip(*pts)
-                    ax.plot(x, y, marker="o", linestyle="-" if flt == "none" else "--", label=f"{fb} / {flt}")
-            ax.set_xlabel("mean packet loss (Gilbert-Elliott, bursts of 10)")
-            ax.set_title(label, fontsize=10)
-            ax.grid(alpha=0.3)
-        axes[0].legend(fontsize=7, title="fallback / filter")
-        fig.suptitle(f"safety-shield ablation, policy = {policy}")
-        path = out / f"ablation_{policy}.png"
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        paths[f"plot_{policy}"] = path
-    return paths
 
 
 def format_table(rows: Sequence[dict], metrics: Sequence[str] = (

@@ -122,7 +122,7 @@ def cmd_video(args) -> int:
 
 
 def cmd_ablate(args) -> int:
-    from .ablation import check_claims, format_table, make_tasks, run_ablation, summarize, write_outputs
+    from .ablation import check_claims, figure_tasks, format_table, make_tasks, run_ablation, summarize, write_outputs
 
     grid = {
         "fallback": [_fallback(f) for f in args.fallbacks],
@@ -135,12 +135,16 @@ def cmd_ablate(args) -> int:
         grid.setdefault("dropout", ["ge_loss0.3_burst1", "ge_loss0.3_burst25"])
     tasks = make_tasks(grid, seeds=args.seeds, scenario=args.scenario, n_robots=args.n_robots,
                        max_cycles=args.steps, model_path=args.model)
-    print(f"{len(tasks)} episodes ({len(tasks) // args.seeds} cells x {args.seeds} seeds), "
+    # the figures' loss sweep: extra episodes for the plots only (the table keeps its cells)
+    sweep = [] if args.no_plots else figure_tasks(tasks)
+    print(f"{len(tasks)} episodes ({len(tasks) // args.seeds} cells x {args.seeds} seeds)"
+          + (f" + {len(sweep)} for the figures' loss sweep" if sweep else "") + ", "
           f"{args.steps} steps each, on {'Ray at ' + args.ray if args.ray else f'{args.workers or os.cpu_count()} local processes'}")
     t0 = time.perf_counter()
-    records = run_ablation(tasks, workers=args.workers, progress=not args.quiet, ray_address=args.ray)
+    everything = run_ablation(tasks + sweep, workers=args.workers, progress=not args.quiet, ray_address=args.ray)
+    records, sweep_records = everything[:len(tasks)], everything[len(tasks):]
     seconds = time.perf_counter() - t0
-    paths = write_outputs(records, args.out, plots=not args.no_plots)
+    paths = write_outputs(records, args.out, plots=not args.no_plots, sweep_records=sweep_records)
     rows = summarize(records)
     print(format_table(rows))
     print()
@@ -148,7 +152,7 @@ def cmd_ablate(args) -> int:
     for c in check_claims(rows):
         print(f"[{'holds' if c['holds'] else 'FAILS'}] {c['claim']}: {c['detail']}")
         failed += not c["holds"]
-    print(f"\n{len(records)} episodes in {seconds:.1f} s; wrote " + ", ".join(str(p) for p in paths.values()))
+    print(f"\n{len(everything)} episodes in {seconds:.1f} s; wrote " + ", ".join(str(p) for p in paths.values()))
     return 0
 
 
