@@ -138,6 +138,7 @@ __all__ = [
     "playback_text",
     "resolve_routes",
     "check_frames",
+    "surface_to_array",
     "save_gif",
     "save_png",
     "WHITE", "WALL", "GREEN", "RED", "DARK_RED", "BLUE", "LIGHT_BLUE", "TEXT", "PURPLE",
@@ -615,9 +616,7 @@ class Renderer:
         self._last_bounds = frame.bounds
         self._draw(frame)
         if self.render_mode == "rgb_array":
-            # surfarray is (W, H, 3); images are (H, W, 3)
-            return np.ascontiguousarray(
-                np.transpose(self._pg.surfarray.array3d(self._surface), (1, 0, 2)), dtype=np.uint8)
+            return surface_to_array(self._surface)
         self._show()
         return None
 
@@ -905,7 +904,7 @@ class Renderer:
         surf = self._pg.Surface((int(width), height))
         surf.fill(WHITE)
         self._draw_legend(surf, 0, items, None, rows, rule=False)
-        return np.ascontiguousarray(np.transpose(self._pg.surfarray.array3d(surf), (1, 0, 2)), dtype=np.uint8)
+        return surface_to_array(surf)
 
     def _draw_legend(self, surf, y0: int, items, scale: float | None, rows=None, rule: bool = True):
         """Draw the legend rows from pixel row ``y0`` of ``surf``; returns the scale bar
@@ -971,6 +970,15 @@ class Renderer:
         label = self._font_small.render(_format_metres(metres), True, TEXT)
         surf.blit(label, (x1 + 4, cy - label.get_height() // 2))
         return ScaleBar(metres, int(x), int(x1), int(cy))
+
+
+def surface_to_array(surface) -> np.ndarray:
+    """A pygame Surface as a writable ``(H, W, 3)`` uint8 image (row-major RGB: one copy,
+    where surfarray's column-major array needs a transpose and a second copy)."""
+    import pygame
+
+    w, h = surface.get_size()
+    return np.frombuffer(pygame.image.tobytes(surface, "RGB"), dtype=np.uint8).reshape(h, w, 3).copy()
 
 
 def _check_image(name, a) -> np.ndarray:

@@ -45,7 +45,7 @@ from typing import Any
 import numpy as np
 
 from ._files import replacing
-from .render import TEXT, WHITE, Renderer, check_frames, playback_text, save_gif
+from .render import TEXT, WHITE, Renderer, check_frames, playback_text, save_gif, surface_to_array
 
 __all__ = ["DEFAULT_FALLBACKS", "PanelCounts", "CompareFrame", "CompareResult", "compare_frames",
            "compare_video", "save_mp4", "mp4_available"]
@@ -129,7 +129,7 @@ class _Text:
                 line = line[:-4] + "..."
             img = self.font.render(line, True, TEXT)
             surf.blit(img, (max(pad, (width - img.get_width()) // 2), pad + k * ls))
-        return np.ascontiguousarray(np.transpose(pg.surfarray.array3d(surf), (1, 0, 2)), dtype=np.uint8)
+        return surface_to_array(surf)
 
 
 def compare_frames(scenario: str = "corridor", fallbacks: Sequence[str | float] = DEFAULT_FALLBACKS, *,
