@@ -32,7 +32,7 @@ import numpy as np
 
 from ._files import replacing
 
-__all__ = ["FALLBACK_STYLE", "FILTER_STYLE", "POLICY_METRICS", "plot_ablation", "series"]
+__all__ = ["FALLBACK_STYLE", "FILTER_STYLE", "POLICY_METRICS", "ablation_figure", "plot_ablation", "series"]
 
 #: colour (Okabe-Ito, readable by colour-blind readers) and marker of each fallback
 FALLBACK_STYLE = {
@@ -112,79 +112,89 @@ def _order(keys):
 
 def plot_ablation(records: Sequence[dict], out_dir: str | os.PathLike, *, burst: float | None = None,
                   dpi: int = 110) -> dict[str, Path]:
-    """Write ``ablation_<policy>.png`` for every policy with Gilbert-Elliott records at
-    ``burst`` packets (default :data:`~safetime_env.ablation.FIGURE_BURST`); returns
-    ``{"plot_<policy>": path}``. Policies with fewer than two loss levels get no figure
-    (a line needs two points)."""
+    """Write ``ablation_<policy>.png`` (:func:`ablation_figure`) for every policy in
+    ``records`` that has a figure; returns ``{"plot_<policy>": path}``. An existing file
+    is replaced only once the new one is written."""
+    out = Path(out_dir)
+    paths: dict[str, Path] = {}
+    for policy in sorted({r["policy"] for r in records}):
+        fig = ablation_figure(records, policy, burst=burst)
+        if fig is None:
+            continue
+        path = out / f"ablation_{policy}.png"
+        with replacing(path) as tmp:
+            fig.savefig(tmp, dpi=dpi, format="png")
+        paths[f"plot_{policy}"] = path
+    return paths
+
+
+def ablation_figure(records: Sequence[dict], policy: str, *, burst: float | None = None):
+    """The :class:`matplotlib.figure.Figure` of ``policy``: the metrics of
+    :data:`POLICY_METRICS` against the mean loss, over the Gilbert-Elliott records at
+    ``burst`` packets (default :data:`~safetime_env.ablation.FIGURE_BURST`); None when
+    fewer than two loss levels are there (a line needs two points)."""
     from matplotlib.figure import Figure
     from matplotlib.lines import Line2D
 
     from .ablation import FIGURE_BURST
 
     burst = FIGURE_BURST if burst is None else float(burst)
-    out = Path(out_dir)
-    paths: dict[str, Path] = {}
-    for policy in sorted({r["policy"] for r in records}):
-        metrics = POLICY_METRICS.get(policy, POLICY_METRICS["random"])
-        data = {m: series(records, policy, m, burst) for m, _ in metrics}
-        keys = sorted({k for d in data.values() for k in d})
-        losses = sorted({x for d in data.values() for s in d.values() for x in s["loss"]})
-        if len(losses) < 2:
-            continue
-        fallbacks, filters = _order(keys)
-        step = min(np.diff(losses)) if len(losses) > 1 else 0.1
-        width = 0.5 * step  # the side-by-side spread of the series at one loss level
-        offsets = {key: (k - (len(keys) - 1) / 2) * width / max(len(keys), 1)
-                   for k, key in enumerate((fb, flt) for fb in fallbacks for flt in filters)}
+    metrics = POLICY_METRICS.get(policy, POLICY_METRICS["random"])
+    data = {m: series(records, policy, m, burst) for m, _ in metrics}
+    keys = sorted({k for d in data.values() for k in d})
+    losses = sorted({x for d in data.values() for s in d.values() for x in s["loss"]})
+    if len(losses) < 2:
+        return None
+    fallbacks, filters = _order(keys)
+    step = min(np.diff(losses))
+    width = 0.5 * step  # the side-by-side spread of the series at one loss level
+    order = [(fb, flt) for fb in fallbacks for flt in filters]
+    offsets = {key: (k - (len(order) - 1) / 2) * width / len(order) for k, key in enumerate(order)}
 
-        fig = Figure(figsize=(13.0, 7.6), layout="constrained")
-        axes = fig.subplots(2, 2).ravel()
-        for ax, (metric, label) in zip(axes, metrics):
-            for k, fb in enumerate(fallbacks):
-                colour, marker = _style(fb, k)
-                for flt in filters:
-                    s = data[metric].get((fb, flt))
-                    if s is None:
-                        continue
-                    dashed = FILTER_STYLE.get(flt, ":") != "-"
-                    ax.errorbar(s["loss"] + offsets[(fb, flt)], s["mean"], yerr=s["std"], color=colour,
-                                marker=marker, markersize=5, linestyle=FILTER_STYLE.get(flt, ":"),
-                                linewidth=1.4, capsize=2, elinewidth=0.8,
-                                markerfacecolor="white" if dashed else colour)
-            ax.set_title(label, fontsize=10)
-            ax.set_xticks(losses)
-            ax.set_xticklabels([f"{x:.0%}" for x in losses])
-            ax.set_xlabel(f"mean packet loss (Gilbert-Elliott, bursts of {burst:g} packets)", fontsize=9)
-            ax.grid(alpha=0.3)
-            if metric.endswith("fraction"):
-                ax.set_ylim(-0.05, 1.05)
-            else:
-                ax.set_ylim(bottom=min(0.0, ax.get_ylim()[0]))
+    fig = Figure(figsize=(13.0, 7.6), layout="constrained")
+    axes = fig.subplots(2, 2).ravel()
+    for ax, (metric, label) in zip(axes, metrics):
+        for k, fb in enumerate(fallbacks):
+            colour, marker = _style(fb, k)
+            for flt in filters:
+                s = data[metric].get((fb, flt))
+                if s is None:
+                    continue
+                style = FILTER_STYLE.get(flt, ":")
+                ax.errorbar(s["loss"] + offsets[(fb, flt)], s["mean"], yerr=s["std"], color=colour,
+                            marker=marker, markersize=5, linestyle=style, linewidth=1.4, capsize=2,
+                            elinewidth=0.8, markerfacecolor="white" if style != "-" else colour,
+                            label=f"{_label(fb)}, filter {flt}")
+        ax.set_title(label, fontsize=10)
+        ax.set_xticks(losses)
+        ax.set_xticklabels([f"{x:.0%}" for x in losses])
+        ax.set_xlabel(f"mean packet loss (Gilbert-Elliott, bursts of {burst:g} packets)", fontsize=9)
+        ax.grid(alpha=0.3)
+        if metric.endswith("fraction"):
+            ax.set_ylim(-0.05, 1.05)
+        else:
+            ax.set_ylim(bottom=min(0.0, ax.get_ylim()[0]))
 
-        # One legend, outside the axes: the fallbacks (colour, marker), then the filters
-        # (line style; hollow markers for cbf).
-        handles = [Line2D([], [], color=_style(fb, k)[0], marker=_style(fb, k)[1], linestyle="-",
-                          label=_label(fb)) for k, fb in enumerate(fallbacks)]
-        handles += [Line2D([], [], color="0.3", linestyle=FILTER_STYLE.get(flt, ":"), marker="o",
-                           markerfacecolor="white" if FILTER_STYLE.get(flt, ":") != "-" else "0.3",
-                           label=f"filter {flt}") for flt in filters]
-        fig.legend(handles=handles, title="fallback, filter", loc="outside right upper", fontsize=9)
+    # One legend, outside the axes: the fallbacks (colour, marker), then the filters
+    # (line style; hollow markers for cbf).
+    handles = [Line2D([], [], color=_style(fb, k)[0], marker=_style(fb, k)[1], linestyle="-",
+                      label=_label(fb)) for k, fb in enumerate(fallbacks)]
+    handles += [Line2D([], [], color="0.3", linestyle=FILTER_STYLE.get(flt, ":"), marker="o",
+                       markerfacecolor="white" if FILTER_STYLE.get(flt, ":") != "-" else "0.3",
+                       label=f"filter {flt}") for flt in filters]
+    fig.legend(handles=handles, title="fallback, filter", loc="outside right upper", fontsize=9)
 
-        seeds = sorted({int(n) for d in data.values() for s in d.values() for n in s["seeds"]})
-        same = [fb for fb in fallbacks if len(filters) > 1 and all(
-            _identical([data[m].get((fb, flt)) for flt in filters]) for m, _ in metrics)]
-        caption = (f"mean over {'/'.join(map(str, seeds))} seeds per point, bars: +-1 standard deviation over "
-                   f"the seeds; series side by side at each loss level")
-        if same:
-            caption += (f"\nno difference between the filters for: {', '.join(map(_label, same))} (identical "
-                        f"numbers in every panel)")
-        fig.suptitle(f"safety-shield ablation, {_POLICY_TITLE.get(policy, policy)}", fontsize=12)
-        fig.supxlabel(caption, fontsize=9)
-        path = out / f"ablation_{policy}.png"
-        with replacing(path) as tmp:
-            fig.savefig(tmp, dpi=dpi, format="png")
-        paths[f"plot_{policy}"] = path
-    return paths
+    seeds = sorted({int(n) for d in data.values() for s in d.values() for n in s["seeds"]})
+    same = [fb for fb in fallbacks if len(filters) > 1 and all(
+        _identical([data[m].get((fb, flt)) for flt in filters]) for m, _ in metrics)]
+    caption = (f"mean over {'/'.join(map(str, seeds))} seeds per point, bars: +-1 standard deviation over "
+               f"the seeds; series side by side at each loss level")
+    if same:
+        caption += (f"\nno difference between the filters for: {', '.join(map(_label, same))} (identical "
+                    f"numbers in every panel)")
+    fig.suptitle(f"safety-shield ablation, {_POLICY_TITLE.get(policy, policy)}", fontsize=12)
+    fig.supxlabel(caption, fontsize=9)
+    return fig
 
 
 def _identical(group) -> bool:
