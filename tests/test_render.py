@@ -278,9 +278,14 @@ def test_save_gif_and_png(tmp_path, renderer):
     assert back.shape[0] == 5 and back.shape[1:3] == frames[0].shape[:2]
     meta = iio.immeta(gif)
     assert meta["loop"] == 0 and meta["duration"] == pytest.approx(200)
-    # GIF palette: the robot colour survives closely
+    # GIF palette: the drawing colours survive exactly, and nearly every other pixel too
     c, r = np.rint(renderer.to_pixels([0.25, 0.25])).astype(int)
-    assert np.abs(back[0, r, c, :3].astype(int) - R.GREEN).max() <= 8
+    assert tuple(int(v) for v in back[0, r, c, :3]) == R.GREEN
+    for k in range(5):
+        for colour in (R.GREEN, R.RED, R.WALL, R.WHITE, R.PURPLE):
+            drawn = (frames[k] == np.array(colour, np.uint8)).all(axis=-1)
+            assert (back[k, ..., :3][drawn] == np.array(colour, np.uint8)).all()
+        assert (back[k, ..., :3] == frames[k]).all(axis=-1).mean() > 0.99
     png = R.save_png(frames[1], tmp_path / "b.png")
     assert np.array_equal(iio.imread(png)[..., :3], frames[1])
     with pytest.raises(ValueError, match="frames"):
