@@ -505,7 +505,7 @@ class Renderer:
 
     metadata = {"render_modes": list(RENDER_MODES)}
 
-    def __init__(self, render_mode: str, size: tuple = (800, 560), fps: int = 5,
+    def __init__(self, render_mode: str, size: tuple[int, int] = (800, 560), fps: int = 5,
                  routes: str = "auto", playback_speed: float | None = None, legend: bool = True):
         if render_mode not in RENDER_MODES:
             raise ValueError(f"render_mode must be one of {RENDER_MODES}, got {render_mode!r}")
@@ -569,19 +569,19 @@ class Renderer:
 
     # ---- geometry -------------------------------------------------------------------
     @property
-    def world_rect(self) -> tuple:
+    def world_rect(self) -> tuple[int, int, int, int]:
         """``(x, y, width, height)`` in pixels of the area the world is drawn in (between
         the header and the legend); world drawing is clipped to it."""
         return self._area
 
-    def scale(self, bounds=None) -> float:
+    def scale(self, bounds: tuple[float, float, float, float] | None = None) -> float:
         """Pixels per metre for world ``bounds`` (default: the last rendered frame's)."""
         b = self._bounds(bounds)
         _, _, aw, ah = self._area
         m = self._margin
         return min((aw - 2 * m) / (b[2] - b[0]), (ah - 2 * m) / (b[3] - b[1]))
 
-    def to_pixels(self, xy, bounds=None) -> np.ndarray:
+    def to_pixels(self, xy, bounds: tuple[float, float, float, float] | None = None) -> np.ndarray:
         """World points ``(..., 2)`` (m) to float pixel coordinates ``(..., 2)`` (column,
         row; row 0 at the top). ``np.rint`` of the result is the pixel the renderer draws.
         ``bounds`` defaults to the last rendered frame's bounds."""
@@ -607,7 +607,7 @@ class Renderer:
         return tuple(float(v) for v in b)
 
     # ---- drawing --------------------------------------------------------------------
-    def render(self, frame: Frame):
+    def render(self, frame: Frame) -> np.ndarray | None:
         """Draw ``frame``; ``rgb_array``: return ``(H, W, 3)`` uint8, ``human``: show it
         in the window (ticking at ``fps``) and return None."""
         if not isinstance(frame, Frame):
@@ -633,7 +633,7 @@ class Renderer:
         pg.display.flip()
         self._clock.tick(self.fps)
 
-    def close(self):
+    def close(self) -> None:
         """Close the window (human mode); idempotent."""
         if self._window is not None:
             self._pg.display.quit()

@@ -149,12 +149,13 @@ def compare_frames(scenario: str = "corridor", fallbacks: Sequence[str | float] 
         raise ValueError(f"fps must be a positive integer, got {fps!r}")
     envs = [make_env(scenario, fallback=fb, filter=filter, channel=channel, max_cycles=int(steps), **env_kwargs)
             for fb in fallbacks]
+    renderers: list[Renderer] = []
     try:
         bases = [e.unwrapped for e in envs]
         dt = bases[0].scenario.dt
         speed = fps * dt
         policies = [make_policy(policy, seed=seed) for _ in fallbacks]
-        renderers = [Renderer("rgb_array", size=panel_size, legend=False) for _ in fallbacks]
+        renderers += [Renderer("rgb_array", size=panel_size, legend=False) for _ in fallbacks]
         observations = []
         for env, pol in zip(envs, policies):
             pol.reset(seed)
@@ -179,8 +180,8 @@ def compare_frames(scenario: str = "corridor", fallbacks: Sequence[str | float] 
                 counts.append(_counts(infos, agents))
                 panels.append(ren.render(base.render_frame()))
             if any(li != links[0] for li in links[1:]):
-                raise RuntimeError(f"the panels' packet losses differ at t = {bases[0]._time:.1f} s: the "
-                                   "channel must not depend on the fallback")
+                raise RuntimeError(f"the panels' packet losses differ at t = {bases[0].host_view().time:.1f} s: "
+                                   "the channel must not depend on the fallback")
             strips = [counter.strip([c.text()], pw, pad=4) for c in counts]
             rows = []
             for k, (p, st) in enumerate(zip(panels, strips)):
@@ -195,17 +196,17 @@ def compare_frames(scenario: str = "corridor", fallbacks: Sequence[str | float] 
                                counter_boxes=tuple((x, hh + ph, pw, sh) for x in xs),
                                playback_speed=speed)
     finally:
+        for ren in renderers:
+            ren.close()
         for env in envs:
             env.close()
 
 
 def mp4_available() -> bool:
     """imageio-ffmpeg (the ``render`` extra) is importable."""
-    try:
-        import imageio_ffmpeg  # noqa: F401
-    except ImportError:
-        return False
-    return True
+    import importlib.util
+
+    return importlib.util.find_spec("imageio_ffmpeg") is not None
 
 
 def save_mp4(frames, path, fps: float) -> Path:
