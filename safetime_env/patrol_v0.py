@@ -369,11 +369,21 @@ class PatrolEnv(ParallelEnv):
         if limit_walls is not None:
             w = np.asarray(limit_walls)
             m = len(self._walls)
-            if w.shape != (n,) or (w.size and not np.issubdtype(w.dtype, np.integer)):
+            if w.shape != (n,) or w.dtype.kind not in "iu":
                 raise ValueError(f"limit_walls must be ({n},) integers, got shape {w.shape} dtype {w.dtype}")
-            if ((w < -1) | (w >= m)).any():
+            # (min / max: the shield calls this every step, and they are the cheap check)
+            if n and (w.min() < -1 or w.max() >= m):
                 raise ValueError(f"limit_walls must be -1 (none) or a wall index in [0, {m}), got {w.tolist()}")
-            self._pending_limit_walls = w.astype(np.int64)
+            self._pending_limit_walls = w.copy()
+
+    def _set_safe_times_trusted(self, safe_times: np.ndarray, ellipses: np.ndarray | None,
+                                limit_walls: np.ndarray | None) -> None:
+        """:meth:`set_safe_times` without its checks, for the shield, whose arrays are valid
+        by construction (the safe-time kernel's (N,) times, (N, 5) overlay and (N,) wall
+        indices): it calls this every step, where the checks would cost ~10 us."""
+        self._pending_safe_times = safe_times.copy()  # the shield's report keeps its own
+        self._pending_ellipses = ellipses
+        self._pending_limit_walls = limit_walls
 
     def host_view(self) -> HostView:
         """What the host knows before sending the next packets (E7); see :class:`HostView`."""

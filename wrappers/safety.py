@@ -94,7 +94,7 @@ class SafeTimeShield(BaseParallelWrapper):
         if margin is not None and (not np.isfinite(margin) or margin < 0):
             raise ValueError(f"margin must be finite and >= 0, got {margin!r}")
         base = env.unwrapped
-        for hook in ("host_view", "set_safe_times", "actions_to_commands"):
+        for hook in ("host_view", "set_safe_times", "_set_safe_times_trusted", "actions_to_commands"):
             if not hasattr(base, hook):
                 raise ValueError(f"env must be a patrol_v0 environment (its unwrapped env has no {hook}())")
         self.fallback = fallback
@@ -185,7 +185,7 @@ class SafeTimeShield(BaseParallelWrapper):
             ellipses[:, 2:4] = report.limiter_axes
             ellipses[:, 4] = host.poses[j, 2]
             ellipses[limiter < 0] = np.nan
-            limit_walls = np.where(limiter == -2, report.wall, -1)
+            limit_walls = report.wall  # -1 unless a wall limits
             self.last_report = report
         elif self.fallback == "stop":
             times = np.zeros(n)
@@ -193,7 +193,8 @@ class SafeTimeShield(BaseParallelWrapper):
             times = np.full(n, np.inf)
         else:
             times = np.full(n, self.fallback)
-        base.set_safe_times(times, ellipses, limit_walls)
+        # valid by construction (kernel output or constants); fresh arrays every step
+        base._set_safe_times_trusted(times, ellipses, limit_walls)
 
         observations, rewards, terminations, truncations, infos = self.env.step(actions)
         self._add_infos(infos, active, correction, failed, recovering, limiter)
