@@ -20,8 +20,16 @@ grid axis           values (defaults of :func:`default_grid`)
                     every fallback of a cell sees the same loss pattern
 ==================  ================================================================
 
+The figures (:mod:`safetime_env.figures`) plot each metric against the mean loss, which
+three levels cannot show: :func:`figure_tasks` adds, for the same fallbacks, filters,
+policies and seeds, the Gilbert-Elliott settings of :data:`FIGURE_LOSSES` at bursts of
+:data:`FIGURE_BURST` packets that the grid lacks. Those episodes go to the figures
+(and ``ablation_sweep.csv``) only; the table, the per-cell summary and the claims are
+the grid's alone, so adding the figures changes none of their cells.
+
 Version history: v0 (initial); v1: :func:`check_tasks` before any episode, outputs staged
-(:mod:`safetime_env.outputs`), the hazard claims counted over every policy.
+(:mod:`safetime_env.outputs`), the hazard claims counted over every policy; the figures'
+sweep (:func:`figure_tasks`, :mod:`safetime_env.figures`).
 """
 
 from __future__ import annotations
@@ -44,7 +52,8 @@ from .progress import progress_bar
 
 __all__ = [
     "Dropout", "Task", "DROPOUTS", "default_grid", "make_tasks", "check_tasks", "run_task", "run_ablation",
-    "summarize", "check_claims", "write_outputs", "METRICS",
+    "summarize", "check_claims", "write_outputs", "METRICS", "FIGURE_LOSSES", "FIGURE_BURST",
+    "figure_tasks",
 ]
 
 METRICS = (
@@ -74,6 +83,11 @@ DROPOUTS = {d.name: d for d in (
     _ge(0.1, 10.0), _ge(0.3, 10.0), _ge(0.5, 10.0), _ge(0.3, 1.0), _ge(0.3, 25.0),
     Dropout("host_outages", {"kind": "host_outages", "mean_gap": 12.0, "mean_duration": 3.0}, 0.2, 15.0),
 )}
+
+
+#: The figures' x axis: mean loss rates (Gilbert-Elliott) at bursts of FIGURE_BURST packets.
+FIGURE_LOSSES = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6)
+FIGURE_BURST = 10.0
 
 
 @dataclass(frozen=True)
@@ -194,6 +208,31 @@ def check_tasks(tasks: Sequence[Task]) -> None:
                 make_policy(t.policy, seed=0, model_path=t.model_path)
             except (OSError, ValueError, KeyError, RuntimeError) as err:
                 raise ValueError(f"policy {t.policy!r} (model_path {t.model_path!r}) cannot be loaded: {err}") from None
+
+
+def figure_tasks(tasks: Sequence[Task], losses: Sequence[float] = FIGURE_LOSSES,
+                 burst: float = FIGURE_BURST) -> list[Task]:
+    """The episodes the figures need beyond ``tasks``: every combination of fallback,
+    filter, policy, seed (and scenario, team size, length, model) that ``tasks`` hold, at
+    each Gilbert-Elliott setting ``(loss, burst)`` that ``tasks`` do not already run."""
+    def combo(t: Task) -> tuple:
+        return (str(t.fallback), t.filter, t.policy, t.seed, t.scenario, t.n_robots, t.max_cycles,
+                t.model_path, tuple(sorted(t.env_options.items())))
+
+    have = {(combo(t), t.dropout.name) for t in tasks}
+    extra, seen = [], set()
+    for t in tasks:
+        key = combo(t)
+        if key in seen:
+            continue
+        seen.add(key)
+        for loss in losses:
+            d = _ge(float(loss), float(burst))
+            if (key, d.name) not in have:
+                extra.append(Task(t.fallback, t.filter, d, t.policy, t.seed, scenario=t.scenario,
+                                  n_robots=t.n_robots, max_cycles=t.max_cycles, model_path=t.model_path,
+                                  env_options=dict(t.env_options)))
+    return extra
 
 
 def run_task(task: Task) -> dict[str, Any]:
@@ -337,67 +376,51 @@ def check_claims(rows: Sequence[dict]) -> list[dict]:
     return claims
 
 
-def write_outputs(records: Sequence[dict], out_dir: str | os.PathLike, plots: bool = True) -> dict[str, Path]:
-    """``ablation.csv`` (one row per episode), ``ablation.json`` (records, per-cell summary,
-    claims) and PNG plots of each key metric against the loss rate, one line per fallback."""
+def write_outputs(records: Sequence[dict], out_dir: str | os.PathLike, plots: bool = True,
+                  sweep_records: Sequence[dict] = ()) -> dict[str, Path]:
+    """``ablation.csv`` (one row per episode of the grid), ``ablation.json`` (records,
+    per-cell summary, claims; ``sweep_records`` too), ``ablation_sweep.csv`` (the sweep's
+    episodes) and, with ``plots``, the figures of :mod:`safetime_env.figures` from the
+    grid's and the sweep's episodes together. Staged: every file is written whole before
+    any earlier one is replaced."""
     if not records:
         raise ValueError("records is empty: nothing to write")
     rows = summarize(records)
     claims = check_claims(rows)
-    # Staged: every file is written whole before any earlier one is replaced.
+    data = {"records": list(records), "cells": rows, "claims": claims}
+    if sweep_records:
+        data["sweep_records"] = list(sweep_records)
     with StagedFiles(out_dir) as files:
-        with open(files.path("ablation.csv"), "w", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=list(records[0]))
-            writer.writeheader()
-            writer.writerows(records)
-        with open(files.path("ablation.json"), "w") as f:
-            json.dump({"records": list(records), "cells": rows, "claims": claims}, f, indent=1, default=_json_default)
-        plot_names = _plots(rows, files) if plots else {}
-    out = files.directory
-    paths = {"csv": out / "ablation.csv", "json": out / "ablation.json"}
-    paths.update({key: out / name for key, name in plot_names.items()})
-    return paths
+        names = {"csv": "ablation.csv", "json": "ablation.json"}
+        _write_csv(records, files.path(names["csv"]))
+        if sweep_records:
+            names["sweep_csv"] = "ablation_sweep.csv"
+            _write_csv(sweep_records, files.path(names["sweep_csv"]))
+        with open(files.path(names["json"]), "w") as f:
+            json.dump(data, f, indent=1, default=_json_default)
+        if plots:
+            from .figures import ablation_figure
+
+            everything = list(records) + list(sweep_records)
+            for policy in sorted({r["policy"] for r in everything}):
+                fig = ablation_figure(everything, policy)
+                if fig is not None:
+                    names[f"plot_{policy}"] = f"ablation_{policy}.png"
+                    fig.savefig(files.path(names[f"plot_{policy}"]), dpi=110, format="png")
+    return {key: files.directory / name for key, name in names.items()}
+
+
+def _write_csv(records: Sequence[dict], path: Path) -> None:
+    with open(path, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(records[0]))
+        writer.writeheader()
+        writer.writerows(records)
 
 
 def _json_default(o):
     if isinstance(o, np.generic):
         return o.item()
     raise TypeError(f"not JSON serializable: {type(o).__name__}")
-
-
-def _plots(rows: Sequence[dict], files: StagedFiles) -> dict[str, str]:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    paths = {}
-    sweep = [r for r in rows if r["dropout"].startswith("ge_") and r["nominal_burst"] == 10.0]
-    if not sweep:
-        return paths
-    metrics = [("waypoints_per_robot_minute", "patrol progress (waypoints / robot-minute)"),
-               ("stops_per_robot_minute", "stop-and-go events / robot-minute"),
-               ("collisions_open_loop", "contacts while open-loop (sum over seeds)"),
-               ("moving_outage_fraction", "fraction of outage time spent moving")]
-    for policy in sorted({r["policy"] for r in sweep}):
-        fig, axes = plt.subplots(1, len(metrics), figsize=(5 * len(metrics), 4), constrained_layout=True)
-        for ax, (metric, label) in zip(axes, metrics):
-            for (fb, flt) in sorted({(r["fallback"], r["filter"]) for r in sweep}):
-                pts = sorted((r["nominal_loss"], r[metric]) for r in sweep
-                             if r["policy"] == policy and r["fallback"] == fb and r["filter"] == flt)
-                if pts:
-                    x, y = zip(*pts)
-                    ax.plot(x, y, marker="o", linestyle="-" if flt == "none" else "--", label=f"{fb} / {flt}")
-            ax.set_xlabel("mean packet loss (Gilbert-Elliott, bursts of 10)")
-            ax.set_title(label, fontsize=10)
-            ax.grid(alpha=0.3)
-        axes[0].legend(fontsize=7, title="fallback / filter")
-        fig.suptitle(f"safety-shield ablation, policy = {policy}")
-        name = f"ablation_{policy}.png"
-        fig.savefig(files.path(name), dpi=110, format="png")
-        plt.close(fig)
-        paths[f"plot_{policy}"] = name
-    return paths
 
 
 def format_table(rows: Sequence[dict], metrics: Sequence[str] = (

@@ -5,6 +5,8 @@ command           what it does
 ================  ==========================================================================
 ``demo``          the corridor patrol under bursty dropout with the shield: a GIF with the
                   Figure 14-16 overlays and a summary table against the naive fallbacks
+``video``         ``stop``, ``hold`` and ``safe_time`` side by side on the same seed and the
+                  same packet losses, with counters under each panel: GIF (and MP4)
 ``ablate``        the safety-shield ablation grid in parallel: CSV, JSON, plots, a table
                   and the check of the thesis's claims (``--check``: exit 1 if one fails)
 ``bench``         the safe-time scaling study (Figure 13, up to N = 10,000): table and PNG
@@ -187,7 +189,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     from .progress import progress_bar
     from .render import save_gif, save_png
 
-    env = make_env(fallback=args.fallback, render_mode="rgb_array", **env_kwargs)
+    env = make_env(fallback=args.fallback, render_mode="rgb_array", render_fps=args.fps, **env_kwargs)
     frames = []
     t0 = time.perf_counter()
     with progress_bar(args.steps * (1 + len(others)), f"demo ({args.scenario}, {args.fallback})", "step",
@@ -217,8 +219,36 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_video(args: argparse.Namespace) -> int:
+    parser = args.parser
+    os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+    _needs(parser, "video", "render", "pygame", "imageio")
+    out = _out_dir(parser, args.out)
+    fallbacks = list(dict.fromkeys(args.fallbacks))
+    for fb in fallbacks:
+        _probe_env(parser, "--fallbacks", scenario=args.scenario, fallback=fb, filter=_filter(args.filter),
+                   channel=DEMO_CHANNEL, max_cycles=args.steps)
+    from .video import compare_video
+
+    result = compare_video(out / "compare.gif", args.scenario, fallbacks, mp4=not args.no_mp4,
+                           progress=not args.quiet, seed=args.seed, steps=args.steps, channel=DEMO_CHANNEL,
+                           filter=_filter(args.filter), fps=args.fps,
+                           note="30 % loss in bursts + host-wide outages")
+    print(f"\nwrote {result.gif}" + (f" and {result.mp4}" if result.mp4 else "") + f" ({result.frames} frames, "
+          f"{result.playback_speed:g}x real time) in {result.seconds:.1f} s")
+    if result.mp4_skipped:
+        print(f"no MP4: {result.mp4_skipped}")
+    print(f"scenario {args.scenario}, patrol controller, {args.steps} steps, seed {args.seed}, the same losses "
+          f"in every panel\n")
+    print("| fallback | contacts | waypoints | stop-and-go |\n|---|---|---|---|")
+    for name, c in zip(result.fallbacks, result.counts):
+        print(f"| {name} | {c.contacts} | {c.waypoints} | {c.stops} |")
+    return 0
+
+
 def cmd_ablate(args: argparse.Namespace) -> int:
-    from .ablation import check_claims, check_tasks, format_table, make_tasks, run_ablation, summarize, write_outputs
+    from .ablation import (check_claims, check_tasks, figure_tasks, format_table, make_tasks, run_ablation,
+                           summarize, write_outputs)
 
     parser = args.parser
     out = _out_dir(parser, args.out)
@@ -251,20 +281,25 @@ def cmd_ablate(args: argparse.Namespace) -> int:
     except ValueError as err:
         parser.error(str(err))
 
+    # the figures' loss sweep: extra episodes for the plots only (the table keeps its cells)
+    sweep = [] if args.no_plots else figure_tasks(tasks)
     workers = args.workers or os.cpu_count() or 1
-    print(f"{len(tasks)} episodes ({len(tasks) // args.seeds} cells x {args.seeds} seeds), "
+    print(f"{len(tasks)} episodes ({len(tasks) // args.seeds} cells x {args.seeds} seeds)"
+          + (f" + {len(sweep)} for the figures' loss sweep" if sweep else "") + ", "
           f"{args.steps} steps each, on {'Ray at ' + args.ray if args.ray else f'{workers} local processes'}")
     t0 = time.perf_counter()
-    records = run_ablation(tasks, workers=workers, progress=not args.quiet, ray_address=args.ray, check=False)
+    everything = run_ablation(tasks + sweep, workers=workers, progress=not args.quiet, ray_address=args.ray,
+                              check=False)
+    records, sweep_records = everything[:len(tasks)], everything[len(tasks):]
     seconds = time.perf_counter() - t0
-    paths = write_outputs(records, out, plots=not args.no_plots)
+    paths = write_outputs(records, out, plots=not args.no_plots, sweep_records=sweep_records)
     rows = summarize(records)
     print(format_table(rows))
     print()
     claims = check_claims(rows)
     for c in claims:
         print(f"[{'holds' if c['holds'] else 'FAILS'}] {c['claim']}: {c['detail']}")
-    print(f"\n{len(records)} episodes in {seconds:.1f} s; wrote " + ", ".join(str(p) for p in paths.values()))
+    print(f"\n{len(everything)} episodes in {seconds:.1f} s; wrote " + ", ".join(str(p) for p in paths.values()))
     failed = [c for c in claims if not c["holds"]]
     if args.check and (failed or not claims):
         print(f"safetime ablate --check: {len(failed)} of {len(claims)} claims fail" if claims else
@@ -417,6 +452,21 @@ def build_parser() -> argparse.ArgumentParser:
     _option(d, "--compare", nargs="*", type=_fallback, default=["stop", "hold"], metavar="FALLBACK",
                    help="fallbacks run with the same seed for the summary table (same values as --fallback)")
     _option(d, "--quiet", action="store_true", help="no progress bar")
+
+    v = command("video", cmd_video, "stop, hold and safe_time side by side, same seed and losses: GIF + MP4",
+                "The patrol controller under the demo's dropout with each --fallbacks fallback, side by side "
+                "on the same seed and the same packet losses, counters of contacts, waypoints and stop-and-go "
+                "under each panel: compare.gif (and compare.mp4 through imageio-ffmpeg) in --out.")
+    _option(v, "--scenario", default="corridor", choices=scenarios, help="the preset testbed")
+    _option(v, "--fallbacks", nargs="+", type=_fallback, default=["stop", "hold", "safe_time"], metavar="FALLBACK",
+            help=f"one panel each: {', '.join(FALLBACK_NAMES)} or a timeout in seconds")
+    _option(v, "--filter", default="none", choices=FILTER_NAMES, help="barrier filter on the commands")
+    _option(v, "--out", default="out/video", help="directory for compare.gif (and compare.mp4)")
+    _option(v, "--steps", type=_integer(1), default=300, help="host periods (0.2 s each)")
+    _option(v, "--seed", type=_integer(0), default=0, help="seed of the episode (channel, scene)")
+    _option(v, "--fps", type=_integer(1), default=10, help="frames per second of the GIF and MP4")
+    _option(v, "--no-mp4", action="store_true", help="the GIF only")
+    _option(v, "--quiet", action="store_true", help="no progress bar")
 
     a = command("ablate", cmd_ablate, "the safety-shield ablation grid",
                 "Every (fallback x filter x dropout x policy x seed) episode, in parallel: ablation.csv, "

@@ -14,6 +14,8 @@ name                       what
                            final ``dir / name`` (same suffix, so writers that pick the
                            format by extension work); on a clean exit every file is moved
                            into place, on an exception every temporary is removed
+``replacing(path)``         context manager: a temporary path for one file, moved over
+                           ``path`` when the block ends cleanly (removed otherwise)
 ``write_text(path, s)``    one text file, atomically
 ``replace_directory``      move a finished directory over an old one, the old one kept
                            until the new one is in place
@@ -26,12 +28,14 @@ Version history: v0 (initial).
 
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 
-__all__ = ["StagedFiles", "write_text", "replace_directory", "check_output_dir"]
+__all__ = ["StagedFiles", "replacing", "write_text", "replace_directory", "check_output_dir"]
 
 
 class StagedFiles:
@@ -122,3 +126,30 @@ def check_output_dir(directory: str | os.PathLike, name: str = "out") -> Path:
     if not os.access(probe, os.W_OK | os.X_OK):
         raise ValueError(f"{name} {str(d)!r} is not writable ({str(probe)!r})")
     return d
+
+
+@contextlib.contextmanager
+def replacing(path: str | os.PathLike) -> Iterator[Path]:
+    """``with replacing("out/a.gif") as tmp: write(tmp)``: write to ``tmp`` (same
+    directory and suffix as ``path``, so writers that pick a format from the suffix still
+    do), then ``os.replace(tmp, path)``. Creates the parent directory."""
+    target = Path(path)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    fd, name = tempfile.mkstemp(dir=target.parent, prefix=f".{target.stem}.", suffix=target.suffix)
+    os.close(fd)
+    tmp = Path(name)
+    try:
+        yield tmp
+        # mkstemp makes the file private (0600); give it the mode a plain open() would
+        # (the old file's, else 0666 minus the umask).
+        os.chmod(tmp, target.stat().st_mode & 0o777 if target.exists() else 0o666 & ~_umask())
+        os.replace(tmp, target)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def _umask() -> int:
+    mask = os.umask(0o022)  # the only way to read it is to set it: put it straight back
+    os.umask(mask)
+    return mask
