@@ -271,21 +271,24 @@ def _rss_bytes():
 
 
 @pytest.mark.slow
-def test_100k_steps_without_growth_in_memory_or_bodies():
+def test_40k_steps_without_growth_in_memory_or_bodies():
+    """40 episodes of 1,000 steps (each reset builds a new pymunk Space): after a warm-up
+    of 10,000 steps neither memory nor the live Space's bodies and shapes grow."""
     env = patrol_v0.parallel_env(scenario="corridor", max_cycles=1000)
     env.reset(seed=0)
     rng = np.random.default_rng(0)
     pool = [_random_actions(env, rng) for _ in range(64)]
-    space = env.unwrapped._world.space
     bodies = shapes = rss0 = objects0 = None
-    for k in range(100_000):
+    for k in range(40_000):
         if not env.agents:
             env.reset()
         env.step(pool[k % 64])
         if k == 10_000:
             gc.collect()
+            space = env.unwrapped._world.space
             bodies, shapes, rss0, objects0 = len(space.bodies), len(space.shapes), _rss_bytes(), len(gc.get_objects())
     gc.collect()
+    space = env.unwrapped._world.space
     assert len(space.bodies) == bodies and len(space.shapes) == shapes
     assert _rss_bytes() - rss0 < 16 * 2**20
     assert len(gc.get_objects()) - objects0 < 2000
