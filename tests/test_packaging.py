@@ -1,5 +1,5 @@
-"""The package installs as its users asked: wrappers/ and agents/ become
-safetime_env.wrappers and safetime_env.agents, never top-level packages."""
+"""The package installs as its users asked: the top-level wrappers/ and agents/ folders are
+safetime_env.wrappers and safetime_env.agents (links to them), never top-level packages."""
 
 from __future__ import annotations
 
@@ -66,3 +66,14 @@ def test_regular_wheel_install_imports(tmp_path):
                          check=True)
     assert 0.0 < float(out.stdout.strip()) < 2.0
     assert any((target / "safetime_env" / "__pycache__").glob("_safetime_jit.*.nbi"))
+
+
+@pytest.mark.parametrize("name,example", [("wrappers", "SafeTimeShield"), ("agents", "PatrolController")])
+def test_top_level_folder_is_not_a_second_copy(name, example):
+    """From the repository's root ``import wrappers`` would load a second copy of the same
+    files (two BarrierParams classes that refuse each other): it fails, saying what to
+    import instead."""
+    out = subprocess.run([sys.executable, "-c", f"import {name}"], capture_output=True, text=True, cwd=ROOT)
+    assert out.returncode != 0 and "ImportError" in out.stderr
+    assert f"import safetime_env.{name}" in out.stderr and example in out.stderr
+    assert (ROOT / name).is_symlink() and (ROOT / name).resolve() == ROOT / "safetime_env" / name

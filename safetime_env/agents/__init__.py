@@ -1,4 +1,5 @@
-"""Policies, installed as ``safetime_env.agents``.
+"""Policies: ``safetime_env.agents`` (the repository's top-level ``agents/`` folder is a
+link to this package, for browsing; import it by its full name).
 
 =====================  ==================================================================
 name                   what
@@ -13,6 +14,11 @@ Version history: v0 (initial).
 """
 
 from __future__ import annotations
+
+if __name__ != "safetime_env.agents":  # e.g. ``import agents`` from the repository's root
+    raise ImportError(
+        "the top-level folder agents/ is a link to safetime_env/agents, the package's own "
+        "subpackage: import safetime_env.agents (e.g. from safetime_env.agents import PatrolController)")
 
 from .base import Policy, SB3Policy
 from .patrol import PatrolController

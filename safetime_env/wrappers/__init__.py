@@ -1,10 +1,16 @@
-"""Host-side wrappers, installed as ``safetime_env.wrappers``.
+"""Host-side wrappers: ``safetime_env.wrappers`` (the repository's top-level ``wrappers/``
+folder is a link to this package, for browsing; import it by its full name).
 
 ``SafeTimeShield`` plays the host's safety layer around any policy; ``cbf`` holds the
 barrier-certificate filter that lets a policy meet Definition 15.
 """
 
 from __future__ import annotations
+
+if __name__ != "safetime_env.wrappers":  # e.g. ``import wrappers`` from the repository's root
+    raise ImportError(
+        "the top-level folder wrappers/ is a link to safetime_env/wrappers, the package's own "
+        "subpackage: import safetime_env.wrappers (e.g. from safetime_env.wrappers import SafeTimeShield)")
 
 __all__ = ["SafeTimeShield"]
 
