@@ -37,6 +37,13 @@ def as_walls(walls) -> np.ndarray:
     return w
 
 
+def is_real(value: object) -> bool:
+    """A real scalar: a Python or NumPy int or float, not a bool (finite or not)."""
+    # float first: the common case, and cheaper than the numbers.Real ABC check
+    return type(value) is float or (isinstance(value, (numbers.Real, np.integer, np.floating))
+                                    and not isinstance(value, (bool, np.bool_)))
+
+
 def _describe(value: object) -> str:
     return f"{value!r} ({type(value).__name__})"
 

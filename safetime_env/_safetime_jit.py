@@ -30,12 +30,11 @@ import math
 import numpy as np
 from numba import njit
 
+from .neighbours_jit import adjacency
+from .safetime import ABS_SLACK, MAX_CIRCLE, NEWTON_STEPS, REL_SLACK
+
 _SQRT2 = math.sqrt(2.0)
 _HALF_PI = 0.5 * math.pi
-_ABS_SLACK = 1e-12
-_REL_SLACK = 1e-14
-_MAX_CIRCLE = 1e3
-_NEWTON_STEPS = 4
 
 _JIT = dict(cache=True, nogil=True, error_model="numpy")
 
@@ -70,7 +69,7 @@ def _ellipse_gap(ux, uy, a, b):
     if lam < lo:  # as np.maximum: a nan (degenerate ellipse) propagates to the radial normal
         lam = lo
     floor = -0.999 * b2
-    for _ in range(_NEWTON_STEPS):
+    for _ in range(NEWTON_STEPS):
         A = a2 + lam
         B = b2 + lam
         tx = ax / A
@@ -211,28 +210,6 @@ def _wall_pair(rx, ry, cphi, sphi, v, hw, clear, sp, kap, Dx, Dy, il2, mu, best,
 
 
 @njit(**_JIT)
-def _adjacency(pairs, n):
-    """Unordered pairs (P, 2) -> CSR ``(start (N + 1,), other (2P,))``: both directions,
-    each robot's neighbours in the order of the list (counting sort, O(N + P))."""
-    start = np.zeros(n + 1, dtype=np.intp)
-    for q in range(pairs.shape[0]):
-        start[pairs[q, 0] + 1] += 1
-        start[pairs[q, 1] + 1] += 1
-    for i in range(n):
-        start[i + 1] += start[i]
-    fill = start[:n].copy()
-    other = np.empty(start[n], dtype=np.intp)
-    for q in range(pairs.shape[0]):
-        i = pairs[q, 0]
-        j = pairs[q, 1]
-        other[fill[i]] = j
-        fill[i] += 1
-        other[fill[j]] = i
-        fill[j] += 1
-    return start, other
-
-
-@njit(**_JIT)
 def _kernel(poses, commands, radii, v_max, w_max, horizon, walls, margin, wall_margin, tol,
             max_iter, t_star, pairs, group_lo, group_hi):
     """All safe times. ``pairs`` (P, 2): the candidate neighbour pairs (unordered, e.g.
@@ -256,7 +233,7 @@ def _kernel(poses, commands, radii, v_max, w_max, horizon, walls, margin, wall_m
         pair_start = np.zeros(1, dtype=np.intp)
         pair_other = pair_start
     else:
-        pair_start, pair_other = _adjacency(pairs, n)
+        pair_start, pair_other = adjacency(pairs, n)
     # per-wall constants (safetime._certified_walls)
     wAx = np.empty(m)
     wAy = np.empty(m)
@@ -297,7 +274,7 @@ def _kernel(poses, commands, radii, v_max, w_max, horizon, walls, margin, wall_m
         kap = abs(v * w)
         size_i = sizes[i]
         Rj = v / w
-        use_circle = abs(Rj) <= _MAX_CIRCLE
+        use_circle = abs(Rj) <= MAX_CIRCLE
         c = 0
         # robot candidates: the disc bound T0 = (d0 - rho) / (|v| + v_max) below L; start
         # at the larger of T0 and the circle bound (safetime._certified_robots)
@@ -315,7 +292,7 @@ def _kernel(poses, commands, radii, v_max, w_max, horizon, walls, margin, wall_m
             d0 = math.sqrt(dx * dx + dy * dy)
             if not d0 - rho < (sp + v_max) * horizon:
                 continue
-            rho += _ABS_SLACK + _REL_SLACK * max(size_i, sizes[j])
+            rho += ABS_SLACK + REL_SLACK * max(size_i, sizes[j])
             t0 = (d0 - rho) / (sp + v_max)
             cj = cphis[j]
             sj = sphis[j]
@@ -339,7 +316,7 @@ def _kernel(poses, commands, radii, v_max, w_max, horizon, walls, margin, wall_m
             cand[c, 4] = rho
             c += 1
         # wall candidates: within reach of the path, and of its circle (safetime._certified_walls)
-        circ = abs(w) > 0.0 and sp <= _MAX_CIRCLE * abs(w)
+        circ = abs(w) > 0.0 and sp <= MAX_CIRCLE * abs(w)
         R = v / w if circ else 0.0
         aR = abs(R)
         clear0 = radii[i] + wall_margin
@@ -350,7 +327,7 @@ def _kernel(poses, commands, radii, v_max, w_max, horizon, walls, margin, wall_m
             qx = rx - tt * wDx[k]
             qy = ry - tt * wDy[k]
             d0 = math.sqrt(qx * qx + qy * qy)
-            clear = clear0 + (_ABS_SLACK + _REL_SLACK * max(size_i, wsize[k]))
+            clear = clear0 + (ABS_SLACK + REL_SLACK * max(size_i, wsize[k]))
             gap0 = d0 - clear  # the march's clearance, slack included (as in safetime.py)
             if not (gap0 < sp * horizon or gap0 <= 0.0):
                 continue

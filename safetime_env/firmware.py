@@ -53,6 +53,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ._checks import is_real
+
 __all__ = [
     "CLOSED_LOOP",
     "OPEN_LOOP",
@@ -169,11 +171,6 @@ def _sub_step_ends(substeps: int) -> np.ndarray:
     return ends
 
 
-def _is_real(x) -> bool:
-    # float first: the common case, and cheaper than the numbers.Real ABC check.
-    return isinstance(x, float) or (not isinstance(x, bool) and isinstance(x, numbers.Real))
-
-
 def step(state: FirmwareState, packets, delivered, t: float, dt: float, substeps: int):
     """Run one host period ``[t, t + dt)`` on every robot (see the module docstring).
 
@@ -197,9 +194,9 @@ def step(state: FirmwareState, packets, delivered, t: float, dt: float, substeps
     if delivered.dtype != bool or delivered.shape != (n,):
         raise ValueError(f"delivered must be a bool array of shape ({n},), "
                          f"got {delivered.dtype} {delivered.shape}")
-    if not _is_real(t) or not math.isfinite(t):
+    if not is_real(t) or not math.isfinite(t):
         raise ValueError(f"t must be a finite number of seconds, got {t!r}")
-    if not _is_real(dt) or not math.isfinite(dt) or dt <= 0:
+    if not is_real(dt) or not math.isfinite(dt) or dt <= 0:
         raise ValueError(f"dt must be a finite number > 0, got {dt!r}")
     if isinstance(substeps, bool) or not isinstance(substeps, numbers.Integral) or substeps < 1:
         raise ValueError(f"substeps must be an integer >= 1, got {substeps!r}")

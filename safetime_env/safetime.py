@@ -151,6 +151,8 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ._checks import as_real, as_real_array, as_walls
+from . import backend as kernel_backend
+from .backend import BACKENDS, default_backend
 from .neighbours import check_scene_size, scene_pairs
 from .reachability import T_STAR, reachable_ellipse, thesis_reachable_ellipse
 from .unicycle import chord
@@ -164,20 +166,18 @@ TOL = 1e-6
 MAX_ITER = 64
 #: Accepted values of ``method``.
 METHODS = ("certified", "thesis")
-#: Implementations of the certified kernel: compiled (numba, the ``fast`` extra) and NumPy.
-BACKENDS = ("numba", "numpy")
-
 _SQRT2 = float(np.sqrt(2.0))
 _HALF_PI = 0.5 * np.pi
+# Constants of the certified march, shared with its compiled twin (_safetime_jit):
 #: Absolute slack (m) subtracted from every distance so that rounding cannot make a
-#: certificate wrong; a relative term (``_REL_SLACK * coordinate size``) is added per pair.
-_ABS_SLACK = 1e-12
-_REL_SLACK = 1e-14
+#: certificate wrong; a relative term (``REL_SLACK * coordinate size``) is added per pair.
+ABS_SLACK = 1e-12
+REL_SLACK = 1e-14
 #: Largest arc radius |v / omega| (m) for which the circle bounds are used (rounding of
 #: |c| - R stays below 1e-13 m).
-_MAX_CIRCLE = 1e3
+MAX_CIRCLE = 1e3
 #: Newton steps for the near-closest point of an ellipse (tightness only, not soundness).
-_NEWTON_STEPS = 4
+NEWTON_STEPS = 4
 
 # Thesis (Def 17) gradient-descent parameters, see the module docstring.
 _TH_MU0 = 1e-3
@@ -324,7 +324,7 @@ def _window_rate_sup(ap0, t1):
     return A, B
 
 
-def _ellipse_gap(ux, uy, a, b, iters=_NEWTON_STEPS):
+def _ellipse_gap(ux, uy, a, b, iters=NEWTON_STEPS):
     """Certified lower bound of ``dist((ux, uy), E(a, b))`` (axis-aligned, centred; negative
     inside) and the outward unit normal ``(nx, ny)`` it uses.
 
@@ -625,7 +625,7 @@ def _march_robot_pairs(I, J, rob, commands, v_max, w_max, horizon, margin, tol, 
     S[_SPSI] = np.sin(psi)
     S[_V] = v
     S[_W] = w
-    S[_RHO] = rho + (_ABS_SLACK + _REL_SLACK * scale)  # rounding slack folded into rho
+    S[_RHO] = rho + (ABS_SLACK + REL_SLACK * scale)  # rounding slack folded into rho
     S[_SP] = sp
     S[_KAP] = np.abs(v * w)                            # |p''| along the arc
     S[_ILD] = 1.0 / (sp + v_max)                       # 1 / Lipschitz constant of dist to D
@@ -639,7 +639,7 @@ def _march_robot_pairs(I, J, rob, commands, v_max, w_max, horizon, margin, tol, 
     R = v / w
     cx = S[_UX] - R * S[_SPSI]
     cy = S[_UY] + R * S[_CPSI]
-    t_circ = np.where(np.abs(R) <= _MAX_CIRCLE,
+    t_circ = np.where(np.abs(R) <= MAX_CIRCLE,
                       (np.sqrt(cx * cx + cy * cy) - np.abs(R) - S[_RHO]) / v_max, 0.0)
     S[_MU] = np.clip(np.maximum(t0, t_circ), 0.0, horizon)
     it = _march(S, (_MU, _OWN, _PID), _robot_evaluator(v_max, w_max, horizon), tol, horizon,
@@ -714,7 +714,7 @@ def _certified_walls(poses, commands, radii, horizon, walls, margin, tol, max_it
     d0 = np.sqrt(qx * qx + qy * qy)
     # the march's clearance, rounding slack included (else a robot exactly at a segment,
     # d0 computed as 1e-17 with zero clearance, would be pruned as "never reached")
-    gap0 = d0 - (clear[:, None] + (_ABS_SLACK + _REL_SLACK * np.maximum(rmax[:, None], wmax[None, :])))
+    gap0 = d0 - (clear[:, None] + (ABS_SLACK + REL_SLACK * np.maximum(rmax[:, None], wmax[None, :])))
     near = (gap0 < (speed * horizon)[:, None]) | (gap0 <= 0.0)
     # Circle bound: the arc stays on its circle (centre c, radius R = |v / omega|), and every
     # point of that circle is at least max(dmin - R, R - dmax) from the segment (dmin, dmax:
@@ -723,7 +723,7 @@ def _certified_walls(poses, commands, radii, horizon, walls, margin, tol, max_it
     # the slack 1e-9 m + 1e-12 (|c| + R) is far above the rounding of c and of the bound).
     cphi = np.cos(poses[:, 2])
     sphi = np.sin(poses[:, 2])
-    circ = (np.abs(w) > 0.0) & (speed <= _MAX_CIRCLE * np.abs(w))
+    circ = (np.abs(w) > 0.0) & (speed <= MAX_CIRCLE * np.abs(w))
     if circ.any() and near.any():
         R = np.where(circ, v / np.where(circ, w, 1.0), 0.0)
         cxr = rx - (R * sphi)[:, None]   # circle centre relative to end A
@@ -749,7 +749,7 @@ def _certified_walls(poses, commands, radii, horizon, walls, margin, tol, max_it
     S = np.concatenate((rob[:, I], np.stack((Dx, Dy, il2))[:, W],
                         np.stack((rx[I, W], ry[I, W], np.arange(P, dtype=float),
                                   d0[I, W]))))
-    S[_CL] += _ABS_SLACK + _REL_SLACK * np.maximum(rmax[I], wmax[W])
+    S[_CL] += ABS_SLACK + REL_SLACK * np.maximum(rmax[I], wmax[W])
     # Certified start: the path moves at speed |v| and the distance to a segment is
     # 1-Lipschitz, so contact needs at least (d0 - clearance) / |v| seconds (the first
     # Lipschitz step, taken here for free from the prefilter's distances).
@@ -903,47 +903,10 @@ def _thesis_pairs(I, J, poses, commands, v_max, w_max, horizon):
 
 # ----------------------------------------------------------------------- compiled backend
 
-_JIT = None
-_DEFAULT_BACKEND = None
-
-
-def _jit_module():
-    """The compiled kernel module (imports numba on first use); ImportError without it."""
-    global _JIT
-    if _JIT is None:
-        from . import _safetime_jit
-
-        _JIT = _safetime_jit
-    return _JIT
-
-
-def default_backend() -> str:
-    """``"numba"`` if numba imports (the ``fast`` extra), else ``"numpy"``; decided once per
-    process. The environment variable ``SAFETIME_BACKEND`` (``numba`` or ``numpy``)
-    overrides it; the barrier filter's QP follows the same choice."""
-    global _DEFAULT_BACKEND
-    if _DEFAULT_BACKEND is None:
-        import os
-
-        wanted = os.environ.get("SAFETIME_BACKEND", "").strip().lower()
-        if wanted not in ("",) + BACKENDS:
-            raise ValueError(f"SAFETIME_BACKEND must be one of {BACKENDS} or unset, got {wanted!r}")
-        if wanted == "numpy":
-            _DEFAULT_BACKEND = "numpy"
-        else:
-            try:
-                _jit_module()
-                _DEFAULT_BACKEND = "numba"
-            except ImportError as err:
-                if wanted == "numba":
-                    raise ValueError(f"SAFETIME_BACKEND=numba but numba does not import ({err})") from None
-                _DEFAULT_BACKEND = "numpy"
-    return _DEFAULT_BACKEND
-
 
 def _certified_jit(poses, commands, radii, v_max, w_max, horizon, walls, margin, wall_margin, tol,
                    max_iter, detailed=True, scene_size=None):
-    jit = _jit_module()
+    jit = kernel_backend.compiled_kernel()
     n = poses.shape[0]
     # Def 12's neighbour radius, grown by the radii (all pairs of small scenes instead)
     reach = (np.abs(commands[:, 0]).max() + v_max) * horizon + 2.0 * radii.max() + margin
@@ -990,7 +953,7 @@ def _run(poses, commands, v_max, w_max, radius, horizon, walls, margin, wall_rad
             raise ValueError(f"backend must be None or one of {BACKENDS}, got {backend!r}")
         elif backend == "numba":
             try:
-                _jit_module()
+                kernel_backend.compiled_kernel()
             except ImportError as err:
                 raise ValueError(f"backend='numba' needs numba ({err}): pip install "
                                  "'safetime_env[fast]', or use backend='numpy'") from None

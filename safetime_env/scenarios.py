@@ -102,6 +102,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from ._checks import is_real
+
 __all__ = ["Scenario", "make_scenario", "list_scenarios", "TRACKING_SIGMAS"]
 
 #: The bound on tracking error, in standard deviations: the env draws tracked poses with
@@ -122,17 +124,12 @@ def _is_int(x) -> bool:
     return isinstance(x, (int, np.integer)) and not isinstance(x, (bool, np.bool_))
 
 
-def _is_real(x) -> bool:
-    return isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(
-        x, (bool, np.bool_))
-
-
 def _rect(name: str, value) -> tuple[float, float, float, float]:
     try:
         t = tuple(value)
     except TypeError:
         raise ValueError(f"{name} must be (xmin, ymin, xmax, ymax), got {value!r}") from None
-    if len(t) != 4 or not all(_is_real(v) and math.isfinite(v) for v in t):
+    if len(t) != 4 or not all(is_real(v) and math.isfinite(v) for v in t):
         raise ValueError(f"{name} must be 4 finite numbers (xmin, ymin, xmax, ymax), got {value!r}")
     t = tuple(float(v) for v in t)
     if not (t[0] < t[2] and t[1] < t[3]):
@@ -199,12 +196,12 @@ class Scenario:
             setf(k, int(v))
         for k in ("v_max", "w_max", "horizon", "radius", "dt", "waypoint_spacing", "density"):
             v = getattr(self, k)
-            if not _is_real(v) or not math.isfinite(v) or v <= 0:
+            if not is_real(v) or not math.isfinite(v) or v <= 0:
                 raise ValueError(f"{k} must be a finite number > 0, got {v!r}")
             setf(k, float(v))
         for k in ("tracking_noise", "heading_noise", "clearance", "wall_radius", "lookahead"):
             v = getattr(self, k)
-            if not _is_real(v) or not math.isfinite(v) or v < 0:
+            if not is_real(v) or not math.isfinite(v) or v < 0:
                 raise ValueError(f"{k} must be a finite number >= 0, got {v!r}")
             setf(k, float(v))
         if self.layout == "ring":

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from safetime_env import neighbours
+from safetime_env import backend as backend_module
 from safetime_env import safetime as kernel
 from safetime_env.safetime import safe_times, safe_times_detailed
 
@@ -92,8 +93,8 @@ def test_default_backend_is_numba_when_installed_and_numpy_without(monkeypatch):
     def missing():
         raise ImportError("No module named 'numba'")
 
-    monkeypatch.setattr(kernel, "_jit_module", missing)
-    monkeypatch.setattr(kernel, "_DEFAULT_BACKEND", None)
+    monkeypatch.setattr(backend_module, "compiled_kernel", missing)
+    monkeypatch.setattr(backend_module, "_DEFAULT", None)
     assert kernel.default_backend() == "numpy"
     poses, cmds = np.array([[0.0, 0.0, 0.0], [0.5, 0.0, np.pi]]), np.array([[0.2, 0.0], [0.2, 0.0]])
     t = safe_times(poses, cmds, radius=0.05, **KW)  # still works, on NumPy
@@ -121,13 +122,13 @@ def test_shield_fast_path_equals_the_public_call():
                                             ("", "numba")])
 def test_environment_variable_picks_the_default(monkeypatch, value, expected):
     monkeypatch.setenv("SAFETIME_BACKEND", value)
-    monkeypatch.setattr(kernel, "_DEFAULT_BACKEND", None)
+    monkeypatch.setattr(backend_module, "_DEFAULT", None)
     assert kernel.default_backend() == expected
 
 
 def test_environment_variable_is_validated(monkeypatch):
     monkeypatch.setenv("SAFETIME_BACKEND", "cuda")
-    monkeypatch.setattr(kernel, "_DEFAULT_BACKEND", None)
+    monkeypatch.setattr(backend_module, "_DEFAULT", None)
     with pytest.raises(ValueError, match="SAFETIME_BACKEND"):
         kernel.default_backend()
 

@@ -16,6 +16,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from safetime_env import backend as backend_module
 from safetime_env import safetime as kernel
 from safetime_env.reachability import (
     T_STAR,
@@ -39,7 +40,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def backend(request, monkeypatch):
     """Every test here runs on both implementations of the certified kernel (numba is
     installed by ``make test``; without it the "numba" runs fail, they are not skipped)."""
-    monkeypatch.setattr(kernel, "_DEFAULT_BACKEND", request.param)
+    monkeypatch.setattr(backend_module, "_DEFAULT", request.param)
     return request.param
 
 

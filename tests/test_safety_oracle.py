@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from safetime_env import backend as backend_module
 from safetime_env import safetime as kernel
 from safetime_env.reachability import in_reachable_set, sample_reachable
 from safetime_env.safetime import safe_times
@@ -22,7 +23,7 @@ V, W, L, R = 0.254, 2 * np.pi, 2.0, 0.05
 @pytest.fixture(autouse=True, params=kernel.BACKENDS)
 def backend(request, monkeypatch):
     """Both implementations of the certified kernel face the oracle."""
-    monkeypatch.setattr(kernel, "_DEFAULT_BACKEND", request.param)
+    monkeypatch.setattr(backend_module, "_DEFAULT", request.param)
     return request.param
 
 

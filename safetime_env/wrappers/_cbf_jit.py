@@ -22,7 +22,7 @@ import math
 import numpy as np
 from numba import njit
 
-from safetime_env._safetime_jit import _adjacency  # noqa: PLC2701 (shared compiled helper; moves in issue 13)
+from safetime_env.neighbours_jit import adjacency
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -216,7 +216,7 @@ def filter_commands(poses, commands, radii, walls, pairs, v_max, w_max, dt, gamm
         start = np.zeros(1, dtype=np.intp)
         other = start
     else:
-        start, other = _adjacency(pairs, n)
+        start, other = adjacency(pairs, n)
     cap = n + m_walls
     bar = np.empty((cap, 6))   # per barrier of the robot: d (2), dist, h, share, D
     ra0 = np.empty(cap)        # per barrier: a0, a1, c, b

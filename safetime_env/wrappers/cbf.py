@@ -193,7 +193,7 @@ OSQP, iterative, fails to converge on the tiny feasible cones of robots wedged a
 Robots whose nominal command satisfies every row are returned bit for bit.
 
 Compiled path. With numba installed (the ``fast`` extra; ``SAFETIME_BACKEND`` picks, see
-:func:`safetime_env.safetime.default_backend`) the ``"active_set"`` filter runs as one
+:func:`safetime_env.backend.default_backend`) the ``"active_set"`` filter runs as one
 compiled pass per robot (``wrappers/_cbf_jit.py``): the same barriers, the same rows in the
 same order, the same candidates. Its output equals the NumPy path's bit for bit on the
 tested states (``tests/test_cbf.py`` runs every test on both); ``"osqp"`` stays NumPy.
@@ -214,10 +214,10 @@ from typing import NamedTuple
 import numpy as np
 from scipy.spatial import cKDTree
 
-from safetime_env._checks import as_walls
+from safetime_env._checks import as_walls, is_real
 from safetime_env.host import TRACKING_SIGMAS
 from safetime_env.neighbours import check_scene_size, scene_pairs, scene_tree_pairs
-from safetime_env.safetime import default_backend
+from safetime_env.backend import default_backend
 
 __all__ = ["BarrierParams", "FilterReport", "barrier_filter", "SOLVERS"]
 
@@ -240,9 +240,8 @@ _CHUNK = 200_000
 _BLOCK = 16
 
 
-def _is_real(value) -> bool:
-    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool) \
-        and bool(np.isfinite(value))
+def _is_finite_real(value) -> bool:
+    return is_real(value) and math.isfinite(value)
 
 
 @dataclass(frozen=True)
@@ -263,16 +262,16 @@ class BarrierParams:
     def __post_init__(self):
         for name in ("gamma", "lookahead"):
             value = getattr(self, name)
-            if not (_is_real(value) and value > 0):
+            if not (_is_finite_real(value) and value > 0):
                 raise ValueError(f"{name} must be a finite positive number, got {value!r}")
         for name in ("safety_margin", "wall_margin", "body_margin", "position_error", "heading_error"):
             value = getattr(self, name)
-            if not (_is_real(value) and value >= 0):
+            if not (_is_finite_real(value) and value >= 0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
-        if not (_is_real(self.body_rate) and 0.0 < self.body_rate < 1.0):
+        if not (_is_finite_real(self.body_rate) and 0.0 < self.body_rate < 1.0):
             raise ValueError(f"body_rate must be a number in (0, 1), got {self.body_rate!r}")
         if self.neighbour_radius is not None and not (
-            _is_real(self.neighbour_radius) and self.neighbour_radius > 0
+            _is_finite_real(self.neighbour_radius) and self.neighbour_radius > 0
         ):
             raise ValueError(f"neighbour_radius must be None or positive, got {self.neighbour_radius!r}")
         if self.solver not in SOLVERS:
@@ -387,7 +386,7 @@ def _check_inputs(poses, commands, radii, walls, v_max, w_max, dt, params):
         raise ValueError("radii must be finite and >= 0")
     walls = as_walls(walls)
     for name, value in (("v_max", v_max), ("w_max", w_max), ("dt", dt)):
-        if not (_is_real(value) and value > 0):
+        if not (_is_finite_real(value) and value > 0):
             raise ValueError(f"{name} must be a finite positive scalar, got {value!r}")
     if not isinstance(params, BarrierParams):
         raise ValueError(f"params must be a BarrierParams, got {type(params).__name__}")
@@ -691,7 +690,7 @@ def _vertices(a, b, x0, viol, an2):
 
 def _compiled_filter():
     """``_cbf_jit.filter_commands`` when the safe-time kernel's default backend is numba
-    (the ``fast`` extra, :func:`safetime_env.safetime.default_backend`), else ``None``."""
+    (the ``fast`` extra, :func:`safetime_env.backend.default_backend`), else ``None``."""
     global _JIT_FILTER
     if _JIT_FILTER is False or default_backend() != "numba":
         return None
@@ -886,7 +885,7 @@ def barrier_filter(poses, commands, *, radii, walls=None, v_max, w_max, dt, para
     """
     poses, commands, r, walls = _check_inputs(poses, commands, radii, walls, v_max, w_max, dt, params)
     scene_size = check_scene_size(scene_size, poses.shape[0])
-    if not (_is_real(wall_radius) and wall_radius >= 0):
+    if not (_is_finite_real(wall_radius) and wall_radius >= 0):
         raise ValueError(f"wall_radius must be a finite number >= 0, got {wall_radius!r}")
     wall_radius = float(wall_radius)
     jit = _compiled_filter() if params.solver == "active_set" and len(poses) else None
