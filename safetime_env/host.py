@@ -33,13 +33,14 @@ Version history: v0 (initial); v1: :meth:`HostView.actions_to_commands` checks e
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import numpy as np
 
 from ._checks import as_real_array
 from .scenarios import TRACKING_SIGMAS  # the bound on tracking error the host's margins assume
 
-__all__ = ["HostView", "TRACKING_SIGMAS"]
+__all__ = ["HostView", "HostedEnv", "TRACKING_SIGMAS"]
 
 
 @dataclass(frozen=True)
@@ -90,3 +91,40 @@ class HostView:
                 raise ValueError(f"action of {agent} must have shape (2,), got {a.shape}")
             rows.append(a)
         return np.clip(np.stack(rows), -1.0, 1.0) * np.array([self.v_max, self.w_max])
+
+
+if TYPE_CHECKING:  # (render imports nothing of the host; only the annotation needs it)
+    from .render import Fallback
+
+
+@runtime_checkable
+class HostedEnv(Protocol):
+    """What a host-side layer (the shield) may ask of the environment it wraps, and nothing
+    more: the host's view, the validation of actions into commands, and the fields of the
+    next packets the host writes. :class:`safetime_env.patrol_v0.PatrolEnv` implements it.
+
+    ===========================  ==============================================================
+    member                       meaning
+    ===========================  ==============================================================
+    ``possible_agents``          the agents' names, robot ``i`` at index ``i``
+    ``host_view()``              a :class:`HostView` (E7: what the host knows)
+    ``actions_to_commands(a)``   validate a full action dict -> ``(commands (N, 2), clipped (N,))``
+    ``set_safe_times(...)``      the safe times (and their overlay) of the NEXT packets only;
+                                 ``check=False`` for arrays valid by construction
+    ``render_title``             text the pictures append to their title
+    ``render_fallback``          what the pictures say a robot does on loss
+    ===========================  ==============================================================
+    """
+
+    possible_agents: list[str]
+    render_title: str
+
+    @property
+    def render_fallback(self) -> Fallback: ...
+
+    def host_view(self) -> HostView: ...
+
+    def actions_to_commands(self, actions: Any) -> tuple[np.ndarray, np.ndarray]: ...
+
+    def set_safe_times(self, safe_times: Any, ellipses: Any = None, limit_walls: Any = None, *,
+                       check: bool = True) -> None: ...

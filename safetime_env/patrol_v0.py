@@ -365,7 +365,7 @@ class PatrolEnv(ParallelEnv):
             raise RuntimeError(f"{method}() called before reset(); call reset(seed=...) first")
 
     # ------------------------------------------------------------------ host side
-    def set_safe_times(self, safe_times, ellipses=None, limit_walls=None) -> None:
+    def set_safe_times(self, safe_times, ellipses=None, limit_walls=None, *, check: bool = True) -> None:
         """Write the safe times into the packets of the NEXT step only (the shield's hook).
 
         ``safe_times`` (N,) seconds, ``>= 0``, ``inf`` allowed ("hold"). For pictures
@@ -374,7 +374,15 @@ class PatrolEnv(ParallelEnv):
         ``limit_walls`` an optional (N,) index of the limiting wall segment (-1: none).
         The overlay travels with its packet: a robot that runs a packet open-loop shows
         that packet's overlay. Without a call the host sends 0 (stop on loss).
+        ``check=False`` skips the checks, for a caller whose arrays are valid by
+        construction and fresh every step (the shield: the kernel's output); it calls this
+        every step, where the checks would cost ~10 us.
         """
+        if not check:
+            self._pending_safe_times = np.array(safe_times, dtype=float)  # the caller keeps its own
+            self._pending_ellipses = ellipses
+            self._pending_limit_walls = limit_walls
+            return
         s = np.asarray(safe_times, dtype=float)
         n = self.scenario.n_robots
         if s.shape != (n,):
@@ -396,15 +404,6 @@ class PatrolEnv(ParallelEnv):
             if n and (w.min() < -1 or w.max() >= m):
                 raise ValueError(f"limit_walls must be -1 (none) or a wall index in [0, {m}), got {w.tolist()}")
             self._pending_limit_walls = w.copy()
-
-    def _set_safe_times_trusted(self, safe_times: np.ndarray, ellipses: np.ndarray | None,
-                                limit_walls: np.ndarray | None) -> None:
-        """:meth:`set_safe_times` without its checks, for the shield, whose arrays are valid
-        by construction (the safe-time kernel's (N,) times, (N, 5) overlay and (N,) wall
-        indices): it calls this every step, where the checks would cost ~10 us."""
-        self._pending_safe_times = safe_times.copy()  # the shield's report keeps its own
-        self._pending_ellipses = ellipses
-        self._pending_limit_walls = limit_walls
 
     def host_view(self) -> HostView:
         """What the host knows before sending the next packets (E7); see :class:`HostView`."""

@@ -175,7 +175,7 @@ AUTO_ROUTES_MAX_WAYPOINTS = 24
 
 _CLOSED_LOOP, _OPEN_LOOP, _STOPPED = 0, 1, 2  # same codes as firmware.py (not imported: layering)
 
-FALLBACK_KINDS = ("stop", "hold", "timeout", "safe_time", "thesis")
+FALLBACK_KINDS = ("stop", "hold", "timeout", "safe_time", "thesis", "custom")
 
 
 @dataclass(frozen=True)
@@ -183,16 +183,20 @@ class Fallback:
     """What a robot does when its packets stop arriving, as the picture states it.
 
     ``kind`` is one of :data:`FALLBACK_KINDS` (the shield's fallbacks; ``"timeout"`` is
-    a fixed number of seconds, given as ``timeout``). The bare environment sends safe
-    time 0: ``Fallback("stop")``.
+    a fixed number of seconds, given as ``timeout``; ``"custom"`` a rule of the user's,
+    named ``rule``). The bare environment sends safe time 0: ``Fallback("stop")``.
     """
 
     kind: str
     timeout: float | None = None
+    rule: str | None = None
 
     def __post_init__(self):
         if self.kind not in FALLBACK_KINDS:
             raise ValueError(f"Fallback kind must be one of {FALLBACK_KINDS}, got {self.kind!r}")
+        if (self.kind == "custom") != isinstance(self.rule, str):
+            raise ValueError(f"Fallback rule names a custom rule: give it exactly with kind 'custom', got "
+                             f"kind {self.kind!r} with rule {self.rule!r}")
         if self.kind == "timeout":
             t = self.timeout
             if (isinstance(t, bool) or not isinstance(t, numbers.Real) or not math.isfinite(t)
@@ -206,7 +210,7 @@ class Fallback:
     @property
     def per_robot(self) -> bool:
         """Safe times differ robot by robot (worth a label), or are one constant."""
-        return self.kind in ("safe_time", "thesis")
+        return self.kind in ("safe_time", "thesis", "custom")
 
     def describe(self) -> str:
         """One line for the picture's header."""
@@ -214,6 +218,8 @@ class Fallback:
             if self.timeout == 0:
                 return "on loss: stop at once (timeout 0 s)"
             return f"on loss: run on for {self.timeout:g} s, then stop"
+        if self.kind == "custom":
+            return f"on loss: run on for the safe time of {self.rule}, then stop"
         return {
             "stop": "on loss: stop at once",
             "hold": "on loss: run on until the link returns (no timeout)",

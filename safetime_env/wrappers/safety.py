@@ -20,7 +20,12 @@ that long, then stops (Theorem 3). The fallbacks differ only in the safe time wr
                 against; also what the bare env does)
 ``"hold"``      infinity: keep going until the link returns (naive, unsafe)
 a number        a fixed timeout in seconds (ROS 2's diff_drive controller uses 0.5 s)
+a rule          any :class:`~safetime_env.wrappers.fallbacks.FallbackRule` (the five
+                above are rules too: :mod:`safetime_env.wrappers.fallbacks`)
 ==============  ====================================================================
+
+The shield talks to the environment only through :class:`safetime_env.host.HostedEnv`
+(the host's view, the validation of actions, the next packets' safe times).
 
 ==================  ===========  ======================================================
 argument            default      meaning
@@ -79,13 +84,13 @@ from pettingzoo import AECEnv, ParallelEnv
 from pettingzoo.utils.wrappers import BaseParallelWrapper
 
 from safetime_env._checks import as_real
-from safetime_env.host import TRACKING_SIGMAS
-from safetime_env.render import Fallback
-from safetime_env.safetime import safe_times_detailed
+from safetime_env.host import TRACKING_SIGMAS, HostedEnv
+from safetime_env.safetime import SafeTimeReport
+
+from .fallbacks import FALLBACKS, FallbackRule, make_fallback
 
 __all__ = ["SafeTimeShield", "FALLBACKS"]
 
-FALLBACKS = ("safe_time", "thesis", "stop", "hold")
 FILTERS = (None, "cbf")
 
 
@@ -106,10 +111,10 @@ def _check_env(env) -> None:
         inner = getattr(layer, "env", None)
         layer = inner if inner is not layer else None
     base = getattr(env, "unwrapped", None)
-    for hook in ("host_view", "set_safe_times", "actions_to_commands"):
-        if not hasattr(base, hook):
-            raise ValueError(f"env must be a patrol_v0 parallel environment (its unwrapped env has no {hook}()), "
-                             f"got {type(env).__name__}")
+    if not isinstance(base, HostedEnv):
+        raise ValueError("env must be a patrol_v0 parallel environment: its unwrapped env must implement "
+                         "safetime_env.host.HostedEnv (possible_agents, host_view(), actions_to_commands(), "
+                         f"set_safe_times(), render_title, render_fallback), got {type(env).__name__}")
 
 
 class SafeTimeShield(BaseParallelWrapper):
@@ -118,12 +123,15 @@ class SafeTimeShield(BaseParallelWrapper):
     def __init__(self, env: ParallelEnv, fallback: str | float = "safe_time", filter: str | None = None,
                  margin: float | None = None, filter_params: Any = None):
         _check_env(env)
-        if isinstance(fallback, numbers.Real) and not isinstance(fallback, bool):
+        if isinstance(fallback, FallbackRule):
+            pass  # a rule of the caller's own (safetime_env.wrappers.fallbacks)
+        elif isinstance(fallback, numbers.Real) and not isinstance(fallback, bool):
             if not np.isfinite(fallback) or fallback < 0:
                 raise ValueError(f"fallback timeout must be a finite number of seconds >= 0, got {fallback!r}")
             fallback = float(fallback)
         elif not isinstance(fallback, str) or fallback not in FALLBACKS:
             raise ValueError(f"fallback must be one of {FALLBACKS} or a number of seconds, got {fallback!r}")
+        rule = make_fallback(fallback)
         if filter is not None and (not isinstance(filter, str) or filter not in FILTERS):
             raise ValueError(f"filter must be one of {FILTERS}, got {filter!r}")
         if margin is not None:
@@ -145,10 +153,11 @@ class SafeTimeShield(BaseParallelWrapper):
         super().__init__(env)
         base = env.unwrapped
         self.fallback = fallback
+        self.rule = rule
         self.filter = filter
         self.filter_params = filter_params
         self._margin = margin
-        self.last_report = None
+        self.last_report: SafeTimeReport | None = None
         self._agent_index = {agent: i for i, agent in enumerate(base.possible_agents)}
         n = len(base.possible_agents)
         # the infos of robots the filter did not touch, and of fallbacks without a limiter
@@ -157,12 +166,11 @@ class SafeTimeShield(BaseParallelWrapper):
         self._no_limiter = np.full(n, -1)
         base.render_title = f"shield: {self.fallback_name}" + (f" + {filter}" if filter else "")
         # the picture states what the fallback does, not the safe time it writes (0, inf)
-        base.render_fallback = (Fallback("timeout", self.fallback) if isinstance(self.fallback, float)
-                                else Fallback(self.fallback))
+        base.render_fallback = rule.picture
 
     @property
     def fallback_name(self) -> str:
-        return self.fallback if isinstance(self.fallback, str) else f"timeout_{self.fallback:g}s"
+        return self.rule.name
 
     @property
     def margin(self) -> float:
@@ -185,7 +193,6 @@ class SafeTimeShield(BaseParallelWrapper):
                                "call reset() first")
         host = base.host_view()
         commands, _ = base.actions_to_commands(actions)
-        n = len(host.agents)
 
         active = failed = recovering = self._all_false
         correction = self._all_zero
@@ -209,41 +216,15 @@ class SafeTimeShield(BaseParallelWrapper):
             actions = new_actions
             commands, _ = base.actions_to_commands(actions)
 
-        limiter = self._no_limiter
-        ellipses = limit_walls = None
-        if self.fallback in ("safe_time", "thesis"):
-            if self.fallback == "safe_time":
-                # the host view and the validated commands are valid by construction
-                report = safe_times_detailed(
-                    host.poses, commands, v_max=host.v_max, w_max=host.w_max, radius=host.radii,
-                    horizon=host.horizon, walls=host.walls, margin=self.margin,
-                    wall_radius=host.wall_radius, check=False)
-            else:  # the same times as safe_times(method="thesis"), with what limits them
-                report = safe_times_detailed(
-                    host.poses, commands, v_max=host.v_max, w_max=host.w_max, radius=host.radii,
-                    horizon=host.horizon, walls=host.walls, margin=self.margin, method="thesis",
-                )
-            times, limiter = report.times, report.limiter
-            # overlay for the renderer: the limiting neighbour's set [cx, cy, a, b, angle]
-            ellipses = np.empty((n, 5))
-            j = np.maximum(limiter, 0)
-            ellipses[:, 0:2] = host.poses[j, :2]
-            ellipses[:, 2:4] = report.limiter_axes
-            ellipses[:, 4] = host.poses[j, 2]
-            ellipses[limiter < 0] = np.nan
-            limit_walls = report.wall  # -1 unless a wall limits
-            self.last_report = report
-        elif self.fallback == "stop":
-            times = np.zeros(n)
-        elif self.fallback == "hold":
-            times = np.full(n, np.inf)
-        else:
-            times = np.full(n, self.fallback)
-        # valid by construction (kernel output or constants); fresh arrays every step
-        base._set_safe_times_trusted(times, ellipses, limit_walls)
+        sent = self.rule.packets(host, commands, self.margin)
+        if sent.report is not None:
+            self.last_report = sent.report
+        # valid by construction (kernel output or constants, fresh arrays every step)
+        base.set_safe_times(sent.times, sent.ellipses, sent.limit_walls, check=False)
 
         observations, rewards, terminations, truncations, infos = self.env.step(actions)
-        self._add_infos(infos, active, correction, failed, recovering, limiter)
+        self._add_infos(infos, active, correction, failed, recovering,
+                        self._no_limiter if sent.report is None else sent.limiter)
         return observations, rewards, terminations, truncations, infos
 
     def _add_infos(self, infos, active, correction, failed, recovering, limiter):
