@@ -171,11 +171,19 @@ def _sub_step_ends(substeps: int) -> np.ndarray:
     return ends
 
 
-def step(state: FirmwareState, packets, delivered, t: float, dt: float, substeps: int):
+def step(state: FirmwareState, packets, delivered, t: float, dt: float, substeps: int, *,
+         check: bool = True) -> tuple[FirmwareState, np.ndarray, np.ndarray]:
     """Run one host period ``[t, t + dt)`` on every robot (see the module docstring).
 
     Returns ``(new_state, sub_commands (substeps, N, 2), sub_modes (substeps, N) int8)``.
+    ``check=False`` skips the argument checks, for callers whose arguments are valid by
+    construction (the env: float (N, 3) packets with finite commands and safe times >= 0,
+    a bool (N,) delivery, float times that only move forward, an int ``substeps``); ``t``
+    may then also be an (N,) array of per-robot period starts (the vector env's copies
+    restart at 0 on their own).
     """
+    if not check:
+        return _step_trusted(state, packets, delivered, t, dt, substeps)
     if not isinstance(state, FirmwareState):
         raise ValueError(f"state must be a FirmwareState, got {type(state).__name__}")
     n = state.command.shape[0]
@@ -208,11 +216,9 @@ def step(state: FirmwareState, packets, delivered, t: float, dt: float, substeps
     return _step_trusted(state, packets, delivered, t, dt, substeps)
 
 
-def _step_trusted(state: FirmwareState, packets: np.ndarray, delivered: np.ndarray, t: float,
+def _step_trusted(state: FirmwareState, packets: np.ndarray, delivered: np.ndarray, t,
                   dt: float, substeps: int):
-    """:func:`step` without its argument checks, for callers whose arguments are valid by
-    construction (the env: float (N, 3) packets with finite commands and safe times >= 0,
-    a bool (N,) delivery, float times that only move forward, an int substeps)."""
+    """:func:`step` after its argument checks (``t`` a float or an (N,) array)."""
     stamp = state.stamp
     packet_safe = packets[:, 2]
     h = dt / substeps

@@ -497,8 +497,9 @@ class PatrolEnv(ParallelEnv):
         if delivered.shape != (n,):  # a custom channel model could get this wrong
             raise ValueError(f"the channel's delivered must have shape ({n},), got {delivered.shape}")
         # The packets, delivery and times are valid by construction: skip step()'s checks.
-        self._fw, sub_commands, sub_modes = firmware._step_trusted(self._fw, packets, delivered, self._time, sc.dt, sc.substeps)
-        contacts = self._world._run_trusted(sub_commands, sc.dt / sc.substeps)  # valid by construction
+        self._fw, sub_commands, sub_modes = firmware.step(self._fw, packets, delivered, self._time, sc.dt,
+                                                          sc.substeps, check=False)
+        contacts = self._world.run(sub_commands, sc.dt / sc.substeps, check=False)
 
         # bookkeeping of what the host sent (its memory, E7)
         self._sent_commands = commands

@@ -587,8 +587,12 @@ class World:
         self._prev_pose = self._pose.copy()
         self._last_h = 0.0
 
-    def run(self, sub_commands, h: float) -> StepContacts:
-        """Run ``S`` sub-steps of ``h`` seconds; ``sub_commands`` (S, N, 2) ``[v, omega]``."""
+    def run(self, sub_commands, h: float, *, check: bool = True) -> StepContacts:
+        """Run ``S`` sub-steps of ``h`` seconds; ``sub_commands`` (S, N, 2) ``[v, omega]``.
+        ``check=False`` skips the argument checks, for callers whose sub-commands are valid
+        by construction (the env: a finite float (S, N, 2) array from the firmware)."""
+        if not check:
+            return self._run_trusted(sub_commands, h)
         self._require_reset()
         c = np.asarray(sub_commands, dtype=float)
         n = self._radii.shape[0]
@@ -603,8 +607,7 @@ class World:
         return self._run_trusted(c, h)
 
     def _run_trusted(self, c: np.ndarray, h: float) -> StepContacts:
-        """:meth:`run` without its argument checks, for callers whose sub-commands are valid
-        by construction (the env: a finite float (S, N, 2) array from the firmware)."""
+        """:meth:`run` after its argument checks."""
         n = self._radii.shape[0]
         n_sub = c.shape[0]
         if n_sub == 0:
