@@ -7,10 +7,10 @@ seconds after that packet's stamp, then stops (thesis section 4.3). Without a sh
 host writes ``safe_time = 0`` (stop on loss, the strategy the thesis argues against); wrap
 the env in :class:`safetime_env.wrappers.SafeTimeShield` for the thesis's safe times.
 
-This module only wires the pieces; the data path runs one way::
+This module wires the pieces; the data path runs one way::
 
     actions -> packets -> channel (comms) -> firmware -> pymunk sub-steps (world)
-            -> contacts and poses -> observations, rewards, infos
+            -> contacts and poses -> observations (sensing), rewards, infos (metrics)
 
 ====================  ==================================================================
 Import                ``from safetime_env import patrol_v0``
@@ -29,7 +29,8 @@ missing agent raise ``ValueError`` naming the agent. The AEC env (:func:`env`,
 
 **Observations** (all scaled to [-1, 1]; only what the host knows: tracking and what it
 sent, never whether a packet arrived, E7). ``D`` is the workspace diagonal, ``rho`` the
-neighbour range, ``W = n_waypoints_obs``, ``K = n_neighbours``, ``R = n_rays``:
+neighbour range, ``W = n_waypoints_obs``, ``K = n_neighbours``, ``R = n_rays``; the same
+layout with named offsets is ``env.layout`` (:class:`safetime_env.sensing.ObservationLayout`):
 
 =========  ================================================================================
 index      meaning
@@ -112,7 +113,9 @@ states the fallback's meaning from :attr:`PatrolEnv.render_fallback`, a
 safe time 0); :class:`~safetime_env.wrappers.SafeTimeShield` sets its own.
 
 Version history: v0 (initial); v1: strict argument checks, :func:`to_aec`; v2: pictures
-(``render_fallback``, ``render_routes``, ``render_fps``).
+(``render_fallback``, ``render_routes``, ``render_fps``); v3: sensing and counters in their
+own modules (:mod:`safetime_env.sensing`, :mod:`safetime_env.metrics`; same numbers),
+``layout``.
 """
 
 from __future__ import annotations
@@ -128,9 +131,11 @@ from pettingzoo.utils.conversions import parallel_to_aec_wrapper
 
 from . import comms, firmware
 from ._checks import REAL_KINDS, as_int, as_real, as_real_array
-from .host import TRACKING_SIGMAS, HostView
+from .host import HostView
+from .metrics import EpisodeCounters
 from .render import ROUTE_MODES, Fallback
 from .scenarios import Scenario, make_scenario
+from .sensing import ObservationLayout, Sensing, estimate_velocity, track
 from .unicycle import chord
 from .world import World
 
@@ -147,13 +152,9 @@ metadata = {
 }
 
 _PATH_POINTS = 24  # samples of the remaining open-loop path drawn for each robot
-# Teams up to this size find their neighbours by brute force over all (N, N) distances,
-# larger ones with a cKDTree (whose build and query cost more than that for a few robots).
-_BRUTE_FORCE_NEIGHBOURS = 64
-
-
-def _wrap(angle):
-    return (angle + np.pi) % (2.0 * np.pi) - np.pi
+#: Columns of one robot in :meth:`PatrolEnv.state`: position (2), cos, sin (2), v, omega (2),
+#: offset to its next waypoint (2).
+STATE_WIDTH = 8
 
 
 class PatrolEnv(ParallelEnv):
@@ -228,22 +229,10 @@ class PatrolEnv(ParallelEnv):
         self._half_extent = 0.5 * (self._bounds[2:] - self._bounds[:2])
         self._diag = float(np.hypot(*(self._bounds[2:] - self._bounds[:2])))
         self._limits = np.array([sc.v_max, sc.w_max])
-        self._ray_angles = np.arange(self.n_rays) * (2.0 * np.pi / max(self.n_rays, 1))
-        # Constants of the per-step sensing, computed once.
         self._arange = np.arange(n)
         self._wp_offsets = np.arange(max(self.n_waypoints_obs, 1))  # the target at least
-        # Divisors of the robot-frame block: D for the W waypoints, rho for the neighbours.
-        self._frame_scale = np.concatenate((
-            np.full(self.n_waypoints_obs, self._diag),
-            np.full(min(self.n_neighbours, n - 1), self.neighbour_range)))
-        # Ray casting works on flat (N, R * M) arrays (ray r, wall m at column r * M + m):
-        # same-shape ufunc calls are much cheaper than 3-D broadcasting for small teams.
-        # Wall starts a and vectors e = b - a, by coordinate, tiled to that shape.
-        tile = (n, self.n_rays)
-        self._ray_a0 = np.tile(self._walls[:, 0, 0], tile)
-        self._ray_a1 = np.tile(self._walls[:, 0, 1], tile)
-        self._ray_e0 = np.tile(self._walls[:, 1, 0] - self._walls[:, 0, 0], tile)
-        self._ray_e1 = np.tile(self._walls[:, 1, 1] - self._walls[:, 0, 1], tile)
+        self.layout = ObservationLayout(self.n_waypoints_obs, self.n_neighbours, self.n_rays)
+        self._sensing = Sensing(sc, self.layout, self.neighbour_range, self.ray_range)
         self._world = World(self._walls, self._radii, wall_radius=sc.wall_radius)
         self._renderer = None
         self.render_routes = render_routes
@@ -254,15 +243,9 @@ class PatrolEnv(ParallelEnv):
         self.render_fallback = Fallback("stop")  # the bare env sends safe time 0
         self.np_random, self.np_random_seed = seeding.np_random(None)
 
-        obs_dim = 9 + 2 * self.n_waypoints_obs + 7 * self.n_neighbours + self.n_rays
-        # Every observation starts as a copy of this: zeros, with the mask of the neighbour
-        # slots that can be filled (min(K, N - 1)) already 1.
-        self._obs_template = np.zeros((n, obs_dim))
-        first = 9 + 2 * self.n_waypoints_obs
-        self._obs_template[:, first + 6:first + 7 * min(self.n_neighbours, n - 1):7] = 1.0
-        self._observation_space = gymnasium.spaces.Box(-1.0, 1.0, (obs_dim,), np.float32)
+        self._observation_space = gymnasium.spaces.Box(-1.0, 1.0, (self.layout.size,), np.float32)
         self._action_space = gymnasium.spaces.Box(-1.0, 1.0, (2,), np.float32)
-        self.state_space = gymnasium.spaces.Box(-1.0, 1.0, (8 * n,), np.float32)
+        self.state_space = gymnasium.spaces.Box(-1.0, 1.0, (STATE_WIDTH * n,), np.float32)
         self._pending_safe_times = None
         self._pending_ellipses = None
         self._has_episode = False  # set by the first reset(); host_view() etc. need one
@@ -345,15 +328,10 @@ class PatrolEnv(ParallelEnv):
         self._pending_safe_times = None
         self._pending_ellipses = None
         self._pending_limit_walls = None
-        self._tracked = self._track(self._world.poses)
+        self._tracked = track(self._world.poses, sc.tracking_noise, sc.heading_noise, self._rng_noise)
         self._tracked_vel = np.zeros((n, 2))
         self._prev_dist = self._distance_to_target()
-        self._counters = {
-            key: np.zeros(n, dtype=np.int64)
-            for key in ("collisions", "wall_collisions", "collisions_open_loop", "waypoints", "stops", "clipped_total")
-        }
-        self._times = {key: np.zeros(n) for key in ("outage_time", "open_loop_time", "moving_outage_time")}
-        self._was_moving = np.zeros(n, dtype=bool)
+        self._metrics = EpisodeCounters(n)
 
         self._has_episode = True
         observations = self._observations()
@@ -521,12 +499,12 @@ class PatrolEnv(ParallelEnv):
         self._cycle += 1
         self._time = self._cycle * sc.dt
 
-        new_contacts = self._count_contacts(contacts, sub_modes)
-        self._update_motion_metrics(delivered, sub_commands, sub_modes)
+        new_contacts = self._metrics.count_contacts(contacts.robot_robot, contacts.robot_wall, sub_modes)
+        self._metrics.update_motion(delivered, sub_commands, sub_modes, sc.dt)
 
         previous = self._tracked
-        self._tracked = self._track(self._world.poses)
-        self._tracked_vel = self._estimate_velocity(previous, self._tracked)
+        self._tracked = track(self._world.poses, sc.tracking_noise, sc.heading_noise, self._rng_noise)
+        self._tracked_vel = estimate_velocity(previous, self._tracked, sc.dt)
 
         dist = self._distance_to_target()
         progress = (self._prev_dist - dist) / (sc.v_max * sc.dt)
@@ -535,10 +513,10 @@ class PatrolEnv(ParallelEnv):
             width = self._routes.shape[1]
             self._next_wp[reached] = (self._next_wp[reached] + 1) % width
             self._update_waypoints_ahead()
-            self._counters["waypoints"][reached] += 1
+            self._metrics.counts["waypoints"][reached] += 1
             dist = self._distance_to_target()
         self._prev_dist = dist
-        self._counters["clipped_total"] += clipped
+        self._metrics.counts["clipped_total"] += clipped
         reward = progress + self.waypoint_bonus * reached - self.collision_penalty * new_contacts
 
         truncated = self._cycle >= self.max_cycles
@@ -557,74 +535,7 @@ class PatrolEnv(ParallelEnv):
             self.render()
         return observations, rewards, terminations, truncations, infos
 
-    def _count_contacts(self, contacts, sub_modes) -> np.ndarray:
-        n = self.scenario.n_robots
-        new = np.zeros(n)
-        if not contacts.any:
-            return new
-        rr = np.asarray(contacts.robot_robot, dtype=np.int64).reshape(-1, 3)
-        rw = np.asarray(contacts.robot_wall, dtype=np.int64).reshape(-1, 3)
-        c = self._counters
-        if len(rr):
-            i, j, s = rr[:, 0], rr[:, 1], rr[:, 2]
-            np.add.at(c["collisions"], i, 1)
-            np.add.at(c["collisions"], j, 1)
-            np.add.at(new, i, 1.0)
-            np.add.at(new, j, 1.0)
-            np.add.at(c["collisions_open_loop"], i, sub_modes[s, i] == firmware.OPEN_LOOP)
-            np.add.at(c["collisions_open_loop"], j, sub_modes[s, j] == firmware.OPEN_LOOP)
-        if len(rw):
-            i, s = rw[:, 0], rw[:, 2]
-            np.add.at(c["wall_collisions"], i, 1)
-            np.add.at(new, i, 1.0)
-            np.add.at(c["collisions_open_loop"], i, sub_modes[s, i] == firmware.OPEN_LOOP)
-        return new
-
-    def _update_motion_metrics(self, delivered, sub_commands, sub_modes) -> None:
-        sc = self.scenario
-        h = sc.dt / sc.substeps
-        moving_sub = (sub_commands != 0.0).any(axis=2)  # (S, N)
-        was_moving, self._was_moving = self._was_moving, moving_sub[-1]
-        if delivered.all():
-            # Nothing lost: no outage, no open-loop or stopped robot (both need a loss), so
-            # every increment below is 0 (and the times, >= 0, are unchanged by + 0.0).
-            return
-        lost = ~delivered
-        times = self._times
-        times["outage_time"] += lost * sc.dt
-        times["open_loop_time"] += (sub_modes == firmware.OPEN_LOOP).sum(axis=0) * h
-        times["moving_outage_time"] += lost * moving_sub.sum(axis=0) * h
-        # A stop-and-go event: the firmware halts a robot that was moving (loss of link).
-        stopped_now = sub_modes[-1] == firmware.STOPPED
-        self._counters["stops"] += was_moving & stopped_now
-
     # ------------------------------------------------------------------ sensing
-    def _track(self, poses) -> np.ndarray:
-        """Tracked poses from ``poses`` (a fresh array, e.g. ``World.poses``, used as is when
-        there is no tracking noise)."""
-        sigma = self.scenario.tracking_noise
-        sigma_heading = self.scenario.heading_noise
-        if sigma <= 0 and sigma_heading <= 0:
-            return poses
-        tracked = poses.copy()
-        # Gaussian errors truncated at TRACKING_SIGMAS: the bound every margin assumes
-        if sigma > 0:
-            bound = TRACKING_SIGMAS * sigma
-            tracked[:, :2] += np.clip(self._rng_noise.normal(0.0, sigma, size=(len(poses), 2)), -bound, bound)
-        if sigma_heading > 0:  # drawn after the positions: position-only runs stay as they were
-            bound = TRACKING_SIGMAS * sigma_heading
-            tracked[:, 2] += np.clip(self._rng_noise.normal(0.0, sigma_heading, size=len(poses)), -bound, bound)
-        return tracked
-
-    def _estimate_velocity(self, previous, current) -> np.ndarray:
-        dt = self.scenario.dt
-        d = current - previous  # dx, dy, dphi
-        mid = 0.5 * (previous[:, 2] + current[:, 2])
-        out = np.empty((len(current), 2))
-        np.divide(d[:, 0] * np.cos(mid) + d[:, 1] * np.sin(mid), dt, out=out[:, 0])
-        np.divide(d[:, 2], dt, out=out[:, 1])
-        return out
-
     def _update_waypoints_ahead(self) -> None:
         """Cache the next ``max(W, 1)`` waypoints of each robot (N, W, 2), the target first;
         they change only when a robot reaches its target."""
@@ -643,123 +554,12 @@ class PatrolEnv(ParallelEnv):
         return {agent: obs[self._index[agent]] for agent in self.agents}
 
     def _observation_array(self) -> np.ndarray:
-        # Written in place, block by block (layout in the module docstring), and clipped to
-        # [-1, 1] once at the end (which also caps the safe time and the rays at 1).
-        sc = self.scenario
-        n = sc.n_robots
-        pose = self._tracked
-        n_wp, k = self.n_waypoints_obs, self.n_neighbours
-        obs = self._obs_template.copy()
-        np.divide(pose[:, :2] - self._centre, self._half_extent, out=obs[:, 0:2])
-        c = np.cos(pose[:, 2], out=obs[:, 2])
-        s = np.sin(pose[:, 2], out=obs[:, 3])
-        np.divide(self._tracked_vel, self._limits, out=obs[:, 4:6])
-        np.divide(self._sent_commands, self._limits, out=obs[:, 6:8])
-        np.divide(self._sent_safe_times, sc.horizon, out=obs[:, 8])
-        col = 9
-        cc, ss = c[:, None], s[:, None]
-        # The next W waypoints and the m nearest neighbours in the robot frame, one rotation
-        # for both: (c dx + s dy, -s dx + c dy), then / D (waypoints) or / rho (neighbours).
-        m = min(k, n - 1)
-        if m > 0:
-            idx, present = self._nearest(pose[:, :2], m)
-            others = pose[idx]  # (N, m, 3)
-            pts = np.concatenate((self._wp_ahead, others[:, :, :2]), axis=1) if n_wp else others[:, :, :2]
-        elif n_wp:
-            pts = self._wp_ahead
-        if n_wp or m > 0:
-            scale = self._frame_scale[: n_wp + m]
-            dx = pts[:, :, 0] - pose[:, 0:1]
-            dy = pts[:, :, 1] - pose[:, 1:2]
-            fx = cc * dx + ss * dy
-            fx /= scale
-            fy = -ss * dx + cc * dy
-            fy /= scale
-        if n_wp:
-            obs[:, col:col + 2 * n_wp:2] = fx[:, :n_wp]
-            obs[:, col + 1:col + 2 * n_wp:2] = fy[:, :n_wp]
-            col += 2 * n_wp
-        if k:
-            feats = obs[:, col:col + 7 * k].reshape(n, k, 7)  # a view: the slice is row-contiguous
-            if m > 0:  # (slots m.. stay the template's zeros: padding)
-                self._neighbour_features(others, pose, fx[:, n_wp:], fy[:, n_wp:], idx, present,
-                                         feats[:, :m])
-            col += 7 * k
-        if self.n_rays:
-            self._ray_distances(pose, out=obs[:, col:])
-        np.maximum(obs, -1.0, out=obs)
-        # the upper clip writes the float32 observation directly (the same rounding as astype)
-        return np.minimum(obs, 1.0, out=np.empty(obs.shape, np.float32), casting="same_kind")
-
-    def _nearest(self, xy, m):
-        """``(idx (N, m), present (N, m))``: each robot's ``m`` nearest others by squared
-        distance, nearest first, exact ties (robots held at the contact slop) lower index
-        first; present when closer than the neighbour range (strictly, as cKDTree's bound)."""
-        n = len(xy)
-        rho2 = self.neighbour_range * self.neighbour_range
-        if n <= _BRUTE_FORCE_NEIGHBOURS:
-            x, y = xy[:, 0], xy[:, 1]
-            dx = x - x[:, None]
-            dy = y - y[:, None]
-            d2 = dx * dx + dy * dy
-            d2.flat[:: n + 1] = np.inf  # not its own neighbour
-            idx = d2.argsort(axis=1, kind="stable")[:, :m]
-            return idx, d2[self._arange[:, None], idx] < rho2
-        from scipy.spatial import cKDTree
-
-        dist, idx = cKDTree(xy).query(xy, k=m + 1, distance_upper_bound=self.neighbour_range)
-        dist, idx = dist[:, 1:], idx[:, 1:]  # drop self
-        present = np.isfinite(dist)
-        idx = np.where(present, idx, 0)
-        # The tree orders exact ties as its traversal meets them: re-sort by (d2, index),
-        # the brute-force order, so that the team size does not change the tie rule.
-        d = xy[idx] - xy[:, None, :]
-        d2 = np.where(present, d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1], np.inf)
-        order = np.lexsort((idx, d2), axis=-1)
-        idx = np.take_along_axis(idx, order, axis=1)
-        return idx, np.take_along_axis(present, order, axis=1)
-
-    def _neighbour_features(self, others, pose, x, y, idx, present, out) -> None:
-        """Write the (N, m, 7) features of the m nearest neighbours into ``out``: ``others``
-        (N, m, 3) their tracked poses (indices ``idx``), ``x``, ``y`` (N, m) their scaled
-        robot-frame positions, ``present`` (N, m) within range (else all zeros)."""
-        dphi = others[:, :, 2] - pose[:, 2:3]
-        out[..., 0] = x
-        out[..., 1] = y
-        np.cos(dphi, out=out[..., 2])
-        np.sin(dphi, out=out[..., 3])
-        np.divide(self._tracked_vel[idx], self._limits, out=out[..., 4:6])
-        # out[..., 6], the mask, is the template's 1
-        if not present.all():
-            out[~present] = 0.0  # out of range: padding
-
-    def _ray_distances(self, pose, out) -> None:
-        """Write the (N, R) ray distances ``/ ray_range`` into ``out``, uncapped (inf for no
-        hit): the observation's clip caps them at 1."""
-        m_walls = len(self._walls)
-        if m_walls == 0:
-            out[...] = 1.0
-            return
-        n = len(pose)
-        angles = pose[:, 2:3] + self._ray_angles  # (N, R): trig on these, then repeated
-        d0 = np.cos(angles).repeat(m_walls, axis=1)  # (N, R * M)
-        d1 = np.sin(angles).repeat(m_walls, axis=1)
-        e0, e1 = self._ray_e0, self._ray_e1
-        ap0 = self._ray_a0 - pose[:, 0:1]
-        ap1 = self._ray_a1 - pose[:, 1:2]
-        # Solve p + t d = a + u e: t = cross(a - p, e) / cross(d, e), u = cross(a - p, d) / cross(d, e).
-        denom = d0 * e1 - d1 * e0
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = (ap0 * e1 - ap1 * e0) / denom
-            u = (ap0 * d1 - ap1 * d0) / denom
-        hit = (np.abs(denom) > 1e-12) & (t >= 0) & (u >= 0) & (u <= 1)
-        shape = (n, self.n_rays, m_walls)
-        nearest = np.minimum.reduce(t.reshape(shape), axis=2, where=hit.reshape(shape), initial=np.inf)
-        np.divide(nearest, self.ray_range, out=out)
+        return self._sensing.observe(self._tracked, self._tracked_vel, self._sent_commands,
+                                     self._sent_safe_times, self._wp_ahead)
 
     def _infos(self, new_contacts, clipped) -> dict:
         names = firmware.MODE_NAMES
-        c, t = self._counters, self._times
+        c, t = self._metrics.counts, self._metrics.times
         agents = self.agents
         idx = None if agents == self.possible_agents else [self._index[a] for a in agents]
 
@@ -797,7 +597,7 @@ class PatrolEnv(ParallelEnv):
         n = sc.n_robots
         pose = self._world.poses
         target = self._routes[np.arange(n), self._next_wp]
-        st = np.empty((n, 8))
+        st = np.empty((n, STATE_WIDTH))
         st[:, 0:2] = (pose[:, :2] - self._centre) / self._half_extent
         st[:, 2] = np.cos(pose[:, 2])
         st[:, 3] = np.sin(pose[:, 2])

@@ -11,7 +11,7 @@ import pytest
 from pettingzoo.test import api_test, max_cycles_test, parallel_api_test, render_test
 from pettingzoo.test.state_test import state_test
 
-from safetime_env import comms, firmware, patrol_v0
+from safetime_env import comms, firmware, patrol_v0, sensing
 from safetime_env.host import HostView
 from safetime_env.unicycle import sinc
 
@@ -308,6 +308,6 @@ def test_brute_force_and_kdtree_neighbours_agree(monkeypatch):
     for _ in range(30):
         env.step(_random_actions(env, rng))
     brute = env.unwrapped._observation_array().copy()
-    monkeypatch.setattr(patrol_v0, "_BRUTE_FORCE_NEIGHBOURS", 0)
+    monkeypatch.setattr(sensing, "BRUTE_FORCE_NEIGHBOURS", 0)
     tree = env.unwrapped._observation_array().copy()
     np.testing.assert_array_equal(brute, tree)
