@@ -1,9 +1,11 @@
 """safetime_env: a PettingZoo multi-robot testbed with stochastic communication dropout
 and a certified safe-time shield (Mayya 2017, "Safe open-loop strategies for handling
-intermittent communications in multi-robot systems", with the errata of DESIGN.md fixed).
+intermittent communications in multi-robot systems", with its errata fixed: docs/errata.md).
 
-Submodules are imported on demand; importing the package registers ``patrol_v0`` with
-PettingZoo's registry (``pettingzoo.make("parallel", "safetime_env/patrol-v0")``)::
+Submodules are imported on demand, so ``import safetime_env.safetime`` (the kernel)
+imports neither PettingZoo nor gymnasium; importing the package registers ``patrol_v0``
+with PettingZoo's registry (``pettingzoo.make("parallel", "safetime_env/patrol-v0")``)
+as soon as PettingZoo is imported (:mod:`safetime_env.registration`)::
 
     from safetime_env import patrol_v0
     from safetime_env.safetime import safe_times
@@ -20,7 +22,8 @@ __version__ = "0.1.0"
 _SUBMODULES = {
     "unicycle", "reachability", "safetime", "comms", "firmware", "world", "scenarios",
     "patrol_v0", "render", "wrappers", "agents", "host", "experiments", "ablation", "training",
-    "scaling", "distributed", "cli", "outputs", "progress", "video", "figures",
+    "scaling", "distributed", "cli", "outputs", "progress", "video", "figures", "backend", "neighbours",
+    "sensing", "metrics", "batch_world", "registration",
 }
 
 
@@ -34,19 +37,6 @@ def __dir__():
     return sorted(set(globals()) | _SUBMODULES)
 
 
-def _register() -> None:
-    """Register with PettingZoo's registry (pettingzoo >= 1.27) without importing the env."""
-    try:
-        import pettingzoo
-    except ImportError:  # pragma: no cover - pettingzoo is a core dependency
-        return
-    register = getattr(pettingzoo, "register", None)
-    if register is None:  # older PettingZoo has no registry
-        return
-    registry = getattr(pettingzoo, "parallel_registry", {})
-    if "safetime_env/patrol-v0" not in registry:
-        register("parallel", "safetime_env/patrol-v0", entry_point="safetime_env.patrol_v0:parallel_env")
-        register("aec", "safetime_env/patrol-v0", entry_point="safetime_env.patrol_v0:env")
+from .registration import register_when_imported  # noqa: E402 (after the lazy submodules)
 
-
-_register()
+register_when_imported()
