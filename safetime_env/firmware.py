@@ -1,9 +1,9 @@
-"""Robot-side firmware: the motion strategy of thesis section 4.3 with the timing of DESIGN E9.
+"""Robot-side firmware: the motion strategy of thesis section 4.3 with the timing of E9 in docs/errata.md.
 
 Each robot keeps the last packet ``(v, omega, safe_time)`` it *received* and its stamp
 ``t_k``. Every host period ``[t, t + dt)`` is split into ``substeps`` physics sub-steps of
 ``h = dt / substeps``; sub-step ``s`` covers ``[t + s h, t + (s + 1) h)``. One mechanism
-serves every fallback (the host only changes the safe time it writes, DESIGN section 4):
+serves every fallback (the host only changes the safe time it writes, docs/errata.md):
 
 ==========================  ==================================================================
 case (robot i, period t)    what it executes during sub-step s, and its mode

@@ -3,14 +3,14 @@
 What it is: the exact boundary of the reachable set R(t) of the unicycle of Eq 8 (the
 Reeds-Shepp set of positions, forward and reverse driving), its convex hull, the
 simplification K(t) of Proposition 1, the minimum-area ellipse of K(t) (Theorem 1,
-**corrected**, DESIGN E1), their areas and Jaccard distances, a sampler of reachable
+**corrected**, E1 in docs/errata.md), their areas and Jaccard distances, a sampler of reachable
 positions, and the membership / distance tests that the safe-time kernel uses for the
-tighter set ``ellipse ∩ disc`` (DESIGN E5), with sound inflation by a radius (E3).
+tighter set ``ellipse ∩ disc`` (E5 in docs/errata.md), with sound inflation by a radius (E3).
 
 Units: everything is normalized (Eq 8, ``|v|, |omega| <= 1``, time ``t``) unless the
 function takes ``v_max, w_max``; then horizons ``mu`` are seconds and lengths metres, and
 the set at ``mu`` is the normalized set at ``t = w_max * mu`` scaled by ``v_max / w_max``
-(Appendix A, DESIGN E6; :mod:`safetime_env.unicycle`). All sets are in the robot frame
+(Appendix A, E6 in docs/errata.md; :mod:`safetime_env.unicycle`). All sets are in the robot frame
 (robot at the origin heading along +x) unless a ``pose`` is given (Eq 9).
 
 =================================  ==========================================================
@@ -199,7 +199,7 @@ def ellipse_axes(t):
 def thesis_ellipse_axes(t):
     """Theorem 1 **exactly as printed** (Eq 36-38, B = 1/alpha^2): lateral semi-axis ``alpha``.
 
-    Unsound (DESIGN E1): it excludes reachable points such as ``(1, alpha)``. Kept only as
+    Unsound (E1 in docs/errata.md): it excludes reachable points such as ``(1, alpha)``. Kept only as
     the baseline of the thesis's method. It is also discontinuous at ``T_STAR``
     (``b`` jumps from ``T_STAR / sqrt 2`` to ``T_STAR``).
     """
@@ -602,7 +602,7 @@ def ellipse_distance(points, a, b, iterations: int = _ELLIPSE_ITERATIONS):
 def in_reachable_set(points, mu, v_max: float = 1.0, w_max: float = 1.0, pose=None,
                      inflate=0.0, thesis: bool = False):
     """Whether ``points (..., 2)`` are within ``inflate`` of the set enclosing everything a
-    unicycle can reach in ``mu`` (DESIGN E5, E3).
+    unicycle can reach in ``mu`` (E5 in docs/errata.md, E3).
 
     The set is the corrected Theorem 1 ellipse intersected with the disc of radius
     ``v_max * mu`` (both contain R, E5); ``thesis=True`` uses the printed ellipse alone

@@ -1,4 +1,4 @@
-"""Certified safe times for open-loop unicycle robots (thesis chapter 4, with DESIGN E1-E5).
+"""Certified safe times for open-loop unicycle robots (thesis chapter 4, with E1-E5 in docs/errata.md).
 
 When robot ``i`` loses its link it keeps running its last command ``(v_i, omega_i)`` along
 the exact arc of Eq 41, ``p_i(mu) = z_i + chord(phi_i, v_i, omega_i, mu)``. Any other robot
@@ -60,7 +60,7 @@ argument        shape / type                meaning
 Bad input raises ``ValueError`` naming the argument; ``True``, ``"0.3"`` and complex
 values are not numbers here (``float()`` would take the first two).
 
-How the certified kernel works (and why it is never late, DESIGN E2)
+How the certified kernel works (and why it is never late, E2 in docs/errata.md)
 ====================================================================
 
 *Neighbours.* A ``scipy.spatial.cKDTree`` lists the pairs within ``(max|v| + v_max) L +

@@ -81,7 +81,7 @@ waypoint ahead of each robot; box: uniform random positions (random sequential
 adsorption), uniform random headings, uniform random routes, next waypoint 0. Both are
 rejection-checked: no two robots closer than ``2 r + clearance``, none closer than
 ``wall_margin`` to a wall. Starts also lie in the safe set of a barrier filter with
-look-ahead ``l = lookahead`` (DESIGN E10: no robot starts where its filter must recover):
+look-ahead ``l = lookahead`` (E10 in docs/errata.md: no robot starts where its filter must recover):
 look-ahead points ``z + l e(phi)`` at least ``2 r + 2 l + g`` apart and ``r + l +
 wall_radius + g`` from every wall, ``g = lookahead_clearance = clearance + 8
 (tracking_noise + l heading_noise)`` (the filter's margins, grown for 4 sigma of tracking

@@ -9,7 +9,7 @@ Appendix A maps it onto the normalized dynamics of Eq 8 (|v|, |omega| <= 1) with
     x_n = x * w_max / v_max,   t_n = w_max * t,   phi_n = phi
 
 so a real-unit set at horizon ``mu`` seconds is the normalized set at ``t = w_max * mu``
-scaled by ``v_max / w_max`` (DESIGN E6). Commands map as ``v_n = v / v_max``,
+scaled by ``v_max / w_max`` (E6 in docs/errata.md). Commands map as ``v_n = v / v_max``,
 ``omega_n = omega / w_max``.
 
 Under a constant command ``(v, omega)`` the robot runs the arc of Eq 41/52. We write it in
@@ -23,7 +23,7 @@ with ``sinc(x) = sin(x) / x`` (``np.sinc`` is the normalized ``sin(pi x) / (pi x
 ``omega = 0`` case of Eq 41/52 as printed, ``z + v (cos phi, sin phi)``, lacks the factor
 ``mu``; the chord form gives the correct ``z + v mu (cos phi, sin phi)``. The same chord,
 divided by the duration, is the constant world-frame velocity that takes a body from one
-point of the arc to another in a straight line (DESIGN E9): the physics engine is driven
+point of the arc to another in a straight line (E9 in docs/errata.md): the physics engine is driven
 with it, so the simulated body lands on the exact arc at every sub-step.
 
 ======================================  ===================================================
@@ -157,7 +157,7 @@ def chord_velocity(phi, v, omega, dt: float, out=None):
     """World-frame velocity ``(vx, vy)`` that moves a body along the chord of one arc step.
 
     Integrating this constant velocity for ``dt`` seconds (together with ``omega`` for the
-    heading) lands exactly on ``Z_f(dt)`` (DESIGN E9), for any sign of ``v`` and ``omega``.
+    heading) lands exactly on ``Z_f(dt)`` (E9 in docs/errata.md), for any sign of ``v`` and ``omega``.
     ``dt = 0`` gives the instantaneous velocity ``v (cos phi, sin phi)``; ``dt`` must be
     finite and >= 0. ``out``, optional, is a pair of arrays of the broadcast shape that
     receive ``vx`` and ``vy`` (returned), saving a copy when they are written somewhere.

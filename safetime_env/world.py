@@ -1,7 +1,7 @@
 """World: the pymunk physics of the robots and the static walls.
 
 Robots are dynamic pymunk circles driven kinematically. Before every physics sub-step of
-``h`` seconds each body's velocity is set to the *chord velocity* of its command (DESIGN
+``h`` seconds each body's velocity is set to the *chord velocity* of its command (docs/errata.md
 E9), so that with no contact it lands on the exact arc of Eq 41 at the end of the sub-step::
 
     (vx, vy) = v * sinc(omega h / 2) * (cos(phi + omega h / 2), sin(phi + omega h / 2))

@@ -1,4 +1,4 @@
-"""The whole loop, end to end (Theorem 3 with DESIGN E10): policy -> shield (filter, safe
+"""The whole loop, end to end (Theorem 3 with E10 in docs/errata.md): policy -> shield (filter, safe
 times) -> packets -> channel -> firmware -> pymunk, across every scenario, host period,
 policy and channel kind, with team sizes and seeds varying per cell.
 

@@ -1,5 +1,5 @@
 """Tests of safetime_env.firmware: the robot-side rule "run the last received command until
-stamp + safe_time, stopping at the sub-step at or before it" (thesis 4.3, DESIGN E9)."""
+stamp + safe_time, stopping at the sub-step at or before it" (thesis 4.3, E9 in docs/errata.md)."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 """Tests of safetime_env.reachability: the exact reachable set (Eq 10-12), conv(R), K(t)
-(Prop. 1), Theorem 1 corrected (DESIGN E1) and as printed, areas (Eq 21-24), Jaccard
+(Prop. 1), Theorem 1 corrected (E1 in docs/errata.md) and as printed, areas (Eq 21-24), Jaccard
 distances (Eq 13, 20, 39), the sampler, the point-to-ellipse distance and the membership
 test for ellipse ∩ disc (E5) with inflation (E3), plus the figure script."""
 

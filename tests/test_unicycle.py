@@ -1,5 +1,5 @@
 """Tests of safetime_env.unicycle: the exact arc (Eq 41/52), its chord form, the chord
-velocity that drives the physics (DESIGN E9) and the unit maps of Appendix A (E6)."""
+velocity that drives the physics (E9 in docs/errata.md) and the unit maps of Appendix A (E6)."""
 
 from __future__ import annotations
 
@@ -149,7 +149,7 @@ def test_arc_positions_shape_and_agreement_with_arc_pose():
 
 
 def test_chord_velocity_lands_on_the_arc_every_substep():
-    """DESIGN E9: integrating the chord velocity of each sub-step (and omega for the
+    """E9 in docs/errata.md: integrating the chord velocity of each sub-step (and omega for the
     heading) from the exact pose lands on Z_f at every sub-step, for any signs."""
     rng = np.random.default_rng(7)
     pose, cmd, _ = _random_case(rng, 300)

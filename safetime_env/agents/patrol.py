@@ -1,6 +1,6 @@
 """The thesis's patrol controller: go to the next waypoint, avoid collisions (Definition 15).
 
-Centralized: it reads only the host's view (:class:`~safetime_env.host.HostView`, DESIGN E7).
+Centralized: it reads only the host's view (:class:`~safetime_env.host.HostView`, E7 in docs/errata.md).
 Each robot follows its waypoint loop (the env advances ``next_waypoint``). By default
 (``steering="pursuit"``) the command is the pure-pursuit arc through a carrot 0.4 m ahead on
 the route: a robot that loses its packets keeps running its last command (Def. 13), and

@@ -1,5 +1,5 @@
 """Barrier-certificate filter on unicycle commands (Wang, Ames and Egerstedt 2017), sound
-for sampled-data commands and robust to robots that secretly stopped (DESIGN E7, E8).
+for sampled-data commands and robust to robots that secretly stopped (E7 in docs/errata.md, E8).
 
 The thesis assumes (Definition 15, Eqs 43-44) that the host's controller keeps robots that
 do receive their commands clear of each other, of stopped robots and of walls. A learned
