@@ -120,6 +120,7 @@ own modules (:mod:`safetime_env.sensing`, :mod:`safetime_env.metrics`; same numb
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import gymnasium
@@ -139,7 +140,7 @@ from .sensing import ObservationLayout, Sensing, estimate_velocity, track
 from .unicycle import chord
 from .world import World
 
-__all__ = ["PatrolEnv", "PatrolAECEnv", "to_aec", "env", "parallel_env", "raw_env", "DEFAULT_CHANNEL", "metadata"]
+__all__ = ["EpisodeStart", "draw_episode", "vector_env", "PatrolEnv", "PatrolAECEnv", "to_aec", "env", "parallel_env", "raw_env", "DEFAULT_CHANNEL", "metadata"]
 
 #: The default dropout: Gilbert-Elliott bursts, 20 % of packets lost, mean burst 5 packets.
 DEFAULT_CHANNEL = {"kind": "gilbert_elliott", "mean_loss": 0.2, "mean_burst": 5.0}
@@ -155,6 +156,35 @@ _PATH_POINTS = 24  # samples of the remaining open-loop path drawn for each robo
 #: Columns of one robot in :meth:`PatrolEnv.state`: position (2), cos, sin (2), v, omega (2),
 #: offset to its next waypoint (2).
 STATE_WIDTH = 8
+
+
+@dataclass(frozen=True, eq=False)
+class EpisodeStart:
+    """What a reset draws (:func:`draw_episode`): the channel's and the tracking noise's
+    random streams, the starting ``poses`` (N, 3), ``routes`` (N, W, 2), ``next_waypoint``
+    (N,) and the channel's initial state."""
+
+    rng_channel: np.random.Generator
+    rng_noise: np.random.Generator
+    poses: np.ndarray
+    routes: np.ndarray
+    next_waypoint: np.ndarray
+    channel_state: Any
+
+
+def draw_episode(scenario: Scenario, channel: comms.ChannelModel, np_random: np.random.Generator,
+                 poses: np.ndarray | None = None) -> EpisodeStart:
+    """The random draws of a reset from the env's ``np_random`` (one copy of the vector env
+    draws the same): three independent streams, so that the loss pattern does not depend
+    on noise or team layout and every fallback of an ablation sees the same channel for
+    the same seed; the scene from the first (drawn even when ``poses`` are given, so the
+    routes and the streams after stay the same)."""
+    entropy = np_random.integers(0, 2**63 - 1, size=3)
+    rng_scene, rng_channel, rng_noise = (np.random.default_rng(int(e)) for e in entropy)
+    drawn, routes, next_wp = scenario.initial_conditions(rng_scene)
+    return EpisodeStart(rng_channel, rng_noise, drawn if poses is None else np.array(poses, dtype=float),
+                        np.asarray(routes, dtype=float), np.asarray(next_wp, dtype=np.int64).copy(),
+                        channel.reset(scenario.n_robots, rng_channel))
 
 
 class PatrolEnv(ParallelEnv):
@@ -297,20 +327,13 @@ class PatrolEnv(ParallelEnv):
             gymnasium.logger.warn(f"patrol_v0 ignores unknown reset options {sorted(options)}; known: ['poses']")
         if seed is not None or self.np_random is None:
             self.np_random, self.np_random_seed = seeding.np_random(int(seed) if seed is not None else None)
-        # Independent streams: the loss pattern does not depend on noise or team layout,
-        # so every fallback of an ablation sees the same channel for the same seed.
-        entropy = self.np_random.integers(0, 2**63 - 1, size=3)
-        self._rng_scene, self._rng_channel, self._rng_noise = (np.random.default_rng(int(e)) for e in entropy)
-
-        # drawn even when poses are given: the routes, and the streams after, stay the same
-        poses, routes, next_wp = sc.initial_conditions(self._rng_scene)
-        if poses_option is not None:
-            poses = given.copy()
-        self._routes = np.asarray(routes, dtype=float)
-        self._next_wp = np.asarray(next_wp, dtype=np.int64).copy()
+        start = draw_episode(sc, self.channel, self.np_random, given if poses_option is not None else None)
+        self._rng_channel, self._rng_noise = start.rng_channel, start.rng_noise
+        self._routes = start.routes
+        self._next_wp = start.next_waypoint
         self._update_waypoints_ahead()
-        self._world.reset(poses)
-        self._channel_state = self.channel.reset(n, self._rng_channel)
+        self._world.reset(start.poses)
+        self._channel_state = start.channel_state
         self._fw = firmware.initial_state(n)
         self._cycle = 0
         self._time = 0.0
@@ -712,6 +735,15 @@ def to_aec(parallel: ParallelEnv) -> OrderEnforcingWrapper:
 def raw_env(**kwargs) -> OrderEnforcingWrapper:
     """The AEC version: :func:`to_aec` of :class:`PatrolEnv` (order-enforced, as before)."""
     return to_aec(PatrolEnv(**kwargs))
+
+
+def vector_env(num_envs: int, **kwargs: Any):
+    """``num_envs`` copies of this env stepped together, optionally shielded
+    (:class:`safetime_env.vector.PatrolVectorEnv`; the copies' batched step composes the env
+    with the host-side shield, so it lives a layer above this module)."""
+    from .vector import PatrolVectorEnv
+
+    return PatrolVectorEnv(num_envs, **kwargs)
 
 
 def env(**kwargs) -> OrderEnforcingWrapper:

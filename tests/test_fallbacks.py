@@ -47,7 +47,7 @@ def test_a_rule_of_ones_own_plugs_into_the_shield():
     class Half(FallbackRule):
         name = "half_horizon"
 
-        def packets(self, host, commands, margin):
+        def packets(self, host, commands, margin, scene_size=None):
             return PacketTimes(np.full(host.n_robots, 0.5 * host.horizon), np.full(host.n_robots, -1))
 
     env = SafeTimeShield(patrol_v0.parallel_env(scenario="corridor", max_cycles=5), fallback=Half())

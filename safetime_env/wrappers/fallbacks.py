@@ -66,7 +66,11 @@ class FallbackRule:
             return PictureFallback(self.name)
         return PictureFallback("custom", rule=self.name)
 
-    def packets(self, host: HostView, commands: np.ndarray, margin: float) -> PacketTimes:
+    def packets(self, host: HostView, commands: np.ndarray, margin: float,
+                scene_size: int | None = None) -> PacketTimes:
+        """The safe times of the packets about to be sent with ``commands`` (N, 2);
+        ``scene_size``: the host view holds independent copies of a scene of that many
+        robots (the vector env), each to get what it would get alone."""
         raise NotImplementedError
 
     def __repr__(self) -> str:
@@ -78,12 +82,13 @@ class _KernelFallback(FallbackRule):
 
     method = "certified"
 
-    def packets(self, host: HostView, commands: np.ndarray, margin: float) -> PacketTimes:
+    def packets(self, host: HostView, commands: np.ndarray, margin: float,
+                scene_size: int | None = None) -> PacketTimes:
         # the host view and the shield's validated commands are valid by construction
         report = safe_times_detailed(
             host.poses, commands, v_max=host.v_max, w_max=host.w_max, radius=host.radii,
             horizon=host.horizon, walls=host.walls, margin=margin, wall_radius=host.wall_radius,
-            method=self.method, check=self.method == "thesis")
+            method=self.method, check=self.method == "thesis", scene_size=scene_size)
         limiter = report.limiter
         # the limiting neighbour's set [cx, cy, a, b, angle], centred on it, along its heading
         j = np.maximum(limiter, 0)
@@ -111,7 +116,8 @@ class ThesisFallback(_KernelFallback):
 class _ConstantFallback(FallbackRule):
     value = 0.0
 
-    def packets(self, host: HostView, commands: np.ndarray, margin: float) -> PacketTimes:
+    def packets(self, host: HostView, commands: np.ndarray, margin: float,
+                scene_size: int | None = None) -> PacketTimes:
         n = host.n_robots
         return PacketTimes(np.full(n, self.value), np.full(n, -1, dtype=np.intp))
 
