@@ -313,7 +313,9 @@ class PatrolVectorEnv:
                          filter_failed=report.failed, filter_recovering=report.recovering)
         sent = shield.rule.packets(host, commands, shield.margin, scene_size=n)
         if sent.report is not None:
-            infos["safe_time_limiter"] = sent.limiter
+            # the kernel names limiters by global row; each copy's infos name its own robots
+            limiter = sent.limiter
+            infos["safe_time_limiter"] = np.where(limiter >= 0, limiter % n, limiter)
         return raw, np.array(sent.times, dtype=float), infos
 
     def _shield_zero(self) -> dict:
