@@ -76,6 +76,7 @@ from __future__ import annotations
 
 import math
 import numbers
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import ClassVar
 
@@ -210,6 +211,21 @@ class ChannelModel:
         _check_rng(rng)
         return self._sample(state, int(k), t, dt, rng)
 
+    def sample_copies(self, states: Sequence, k: np.ndarray, t: np.ndarray, dt: float,
+                      rngs: Sequence[np.random.Generator]) -> tuple[list, np.ndarray]:
+        """``sample`` for independent copies of one scene (the vector env): copy ``c`` in
+        state ``states[c]`` at period ``k[c]`` (time ``t[c]``) draws from ``rngs[c]``
+        exactly what ``sample`` draws, so it gets the same bits. Returns ``(new_states,
+        delivered (C, N))``. The models of this module sample all copies in one NumPy
+        operation after drawing each copy's numbers; any other model runs ``sample`` (with
+        its checks) copy by copy."""
+        new, delivered = [], []
+        for c, (state, rng) in enumerate(zip(states, rngs)):
+            state, d = self.sample(state, int(k[c]), float(t[c]), dt, rng)
+            new.append(state)
+            delivered.append(d)
+        return new, np.stack(delivered)
+
     def to_dict(self) -> dict:
         raise NotImplementedError
 
@@ -234,6 +250,9 @@ class Perfect(ChannelModel):
 
     def _sample(self, state, k, t, dt, rng):
         return state, np.ones(state.n_robots, dtype=bool)
+
+    def sample_copies(self, states, k, t, dt, rngs):
+        return list(states), np.ones((len(states), states[0].n_robots), dtype=bool)
 
     def to_dict(self) -> dict:
         return {"kind": self.kind}
@@ -260,6 +279,13 @@ class Bernoulli(ChannelModel):
 
     def _sample(self, state, k, t, dt, rng):
         return state, rng.random(state.n_robots) >= self.p
+
+    def sample_copies(self, states, k, t, dt, rngs):
+        n = states[0].n_robots
+        u = np.empty((len(states), n))
+        for c, rng in enumerate(rngs):
+            rng.random(n, out=u[c])
+        return list(states), u >= self.p
 
     def to_dict(self) -> dict:
         return {"kind": self.kind, "p": self.p}
@@ -350,6 +376,24 @@ class GilbertElliott(ChannelModel):
         object.__setattr__(new_state, "bad", bad)        # no need for __post_init__'s checks
         object.__setattr__(new_state, "k", k)
         return new_state, delivered
+
+    def sample_copies(self, states, k, t, dt, rngs):
+        n = states[0].n_robots
+        u = np.empty((len(states), 2, n))
+        for c, rng in enumerate(rngs):
+            rng.random((2, n), out=u[c])  # each copy's draws, as _sample's
+        bad = np.where(np.array([s.bad for s in states]), u[:, 0] >= self.r, u[:, 0] < self.p)
+        if self.loss_good == 0.0 and self.loss_bad == 1.0:
+            delivered = ~bad
+        else:
+            delivered = u[:, 1] >= np.where(bad, self.loss_bad, self.loss_good)
+        new = []
+        for c in range(len(states)):
+            state = object.__new__(GilbertElliottState)  # a row of a fresh bool array
+            object.__setattr__(state, "bad", bad[c])
+            object.__setattr__(state, "k", int(k[c]))
+            new.append(state)
+        return new, delivered
 
     def to_dict(self) -> dict:
         return {"kind": self.kind, "p": self.p, "r": self.r,
@@ -545,6 +589,16 @@ class Compose(ChannelModel):
             new.append(s)
             delivered &= d
         return ComposeState(state.n_robots, tuple(new)), delivered
+
+    def sample_copies(self, states, k, t, dt, rngs):
+        n = states[0].n_robots
+        delivered = np.ones((len(states), n), dtype=bool)
+        parts = []
+        for i, m in enumerate(self.models):  # per copy: the components in order, as _sample
+            new, d = m.sample_copies([s.states[i] for s in states], k, t, dt, rngs)
+            parts.append(new)
+            delivered &= d
+        return [ComposeState(n, tuple(p[c] for p in parts)) for c in range(len(states))], delivered
 
     def to_dict(self) -> dict:
         return {"kind": self.kind, "models": [m.to_dict() for m in self.models]}

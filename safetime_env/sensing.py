@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from .backend import default_backend
 from .scenarios import TRACKING_SIGMAS, Scenario
 
 __all__ = ["ObservationLayout", "Sensing", "track", "estimate_velocity", "BRUTE_FORCE_NEIGHBOURS"]
@@ -118,6 +119,16 @@ class Sensing:
         self.frame_scale = np.concatenate((np.full(layout.n_waypoints, self.diag),
                                            np.full(min(layout.n_neighbours, n - 1), self.neighbour_range)))
         self._cache: dict[int, tuple[np.ndarray, ...]] = {}
+        #: walls as rows (start x, start y, direction x, direction y) for the compiled rays
+        self.wall_rows = np.ascontiguousarray(np.concatenate((self.walls[:, 0], self.walls[:, 1] - self.walls[:, 0]),
+                                                             axis=1))
+        #: cast rays with the compiled twin (:mod:`safetime_env.rays_jit`, the same bits)
+        #: when the process's backend is numba
+        self.compiled_rays = default_backend() == "numba"
+        if self.compiled_rays:
+            from .rays_jit import ray_hits
+
+            self._ray_hits = ray_hits
 
     def _constants(self, m: int) -> tuple[np.ndarray, ...]:
         """For ``m`` robots: the observation template (zeros, the mask of the neighbour
@@ -183,7 +194,14 @@ class Sensing:
                 self._neighbour_features(others, pose, velocity, fx[:, n_wp:], fy[:, n_wp:], idx, present,
                                          feats[:, :m])
         if lay.n_rays:
-            self._ray_distances(pose, out=obs[:, lay.rays])
+            if self.compiled_rays and len(self.walls):
+                rays = np.empty((m_robots, lay.n_rays))
+                angles = pose[:, 2:3] + self.ray_angles
+                self._ray_hits(pose[:, 0], pose[:, 1], np.cos(angles), np.sin(angles), self.wall_rows, self.ray_range,
+                         rays)
+                obs[:, lay.rays] = rays
+            else:
+                self._ray_distances(pose, out=obs[:, lay.rays])
         np.maximum(obs, -1.0, out=obs)
         # the upper clip writes the float32 observation directly (the same rounding as astype)
         return np.minimum(obs, 1.0, out=np.empty(obs.shape, np.float32), casting="same_kind")

@@ -194,11 +194,14 @@ class PatrolVectorEnv:
         packets = np.concatenate((commands, safe[:, None]), axis=1)
 
         # channel (each copy's own stream) -> firmware -> physics
-        delivered = np.empty(b * n, dtype=bool)
         time = self._cycle * sc.dt
-        for k in range(b):
-            self._channel_states[k], delivered[k * n:(k + 1) * n] = self.single.channel.sample(
-                self._channel_states[k], int(self._cycle[k]), float(time[k]), sc.dt, self._rng_channel[k])
+        self._channel_states, delivered = self.single.channel.sample_copies(
+            self._channel_states, self._cycle, time, sc.dt, self._rng_channel)
+        delivered = np.asarray(delivered, dtype=bool)
+        if delivered.shape != (b, n):  # a custom channel model could get this wrong
+            raise ValueError(f"the channel's delivered must have shape ({b}, {n}) (copies, robots), "
+                             f"got {delivered.shape}")
+        delivered = delivered.reshape(b * n)
         t_robot = np.repeat(time, n)
         self._fw, sub_commands, sub_modes = firmware.step(self._fw, packets, delivered, t_robot, sc.dt,
                                                           sc.substeps, check=False)

@@ -454,3 +454,36 @@ def test_sample_argument_validation():
         model.reset(-1, rng)
     assert model.reset(0, rng).n_robots == 0
     assert model.sample(model.reset(0, rng), 0, 0.0, 0.2, rng)[1].shape == (0,)
+
+
+@pytest.mark.parametrize("spec", [
+    None, {"kind": "bernoulli", "p": 0.35},
+    {"kind": "gilbert_elliott", "mean_loss": 0.3, "mean_burst": 6.0},
+    {"kind": "gilbert_elliott", "p": 0.1, "r": 0.3, "loss_good": 0.05, "loss_bad": 0.8},
+    {"kind": "random_outages", "mean_gap": 1.0, "mean_duration": 0.5},
+    {"kind": "host_outages", "mean_gap": 1.0, "mean_duration": 0.5, "initial": "stationary"},
+    {"kind": "scripted", "schedule": [(1, 0.3, 1.1)]},
+    {"kind": "compose", "models": [{"kind": "bernoulli", "p": 0.2},
+                                   {"kind": "gilbert_elliott", "mean_loss": 0.3, "mean_burst": 4.0},
+                                   {"kind": "host_outages", "mean_gap": 1.0, "mean_duration": 0.5}]},
+], ids=lambda s: "perfect" if s is None else s["kind"])
+def test_sample_copies_is_sample_copy_by_copy(spec):
+    """The vector env's batched sampling draws each copy's numbers from its own stream and
+    gets what ``sample`` gets, bit for bit, copies at different periods included."""
+    model = comms.make_channel(spec)
+    copies, n, dt = 5, 3, 0.1
+    rngs_a = [np.random.default_rng(100 + c) for c in range(copies)]
+    rngs_b = [np.random.default_rng(100 + c) for c in range(copies)]
+    states_a = [model.reset(n, r) for r in rngs_a]
+    states_b = [model.reset(n, r) for r in rngs_b]
+    k = np.array([0, 0, 3, 7, 1])  # copies restarted at different times
+    for _ in range(60):
+        t = k * dt
+        states_a, got = model.sample_copies(states_a, k, t, dt, rngs_a)
+        want = []
+        for c in range(copies):
+            states_b[c], d = model.sample(states_b[c], int(k[c]), float(t[c]), dt, rngs_b[c])
+            want.append(d)
+        np.testing.assert_array_equal(got, np.stack(want))
+        k = k + 1
+    assert [r.random() for r in rngs_a] == [r.random() for r in rngs_b]  # the same draws consumed

@@ -311,3 +311,27 @@ def test_brute_force_and_kdtree_neighbours_agree(monkeypatch):
     monkeypatch.setattr(sensing, "BRUTE_FORCE_NEIGHBOURS", 0)
     tree = env.unwrapped._observation_array().copy()
     np.testing.assert_array_equal(brute, tree)
+
+
+@pytest.mark.parametrize("scenario", ["corridor", "testbed", "arena"])
+def test_compiled_rays_give_the_numpy_bits(scenario):
+    """The compiled ray casting (rays_jit) against the NumPy one on random poses, rays that
+    graze wall ends and rays from outside the box included: the same bits."""
+    env = patrol_v0.parallel_env(scenario=scenario)
+    env.reset(seed=0)
+    sense = env.unwrapped._sensing
+    assert sense.compiled_rays  # make installs numba: the compiled path is the one in use
+    rng = np.random.default_rng(1)
+    lo, hi = np.asarray(env.unwrapped.scenario.bounds[:2]), np.asarray(env.unwrapped.scenario.bounds[2:])
+    ends = sense.walls.reshape(-1, 2)
+    poses = np.concatenate([
+        np.column_stack((rng.uniform(lo - 0.2, hi + 0.2, (400, 2)), rng.uniform(-np.pi, np.pi, 400))),
+        np.column_stack((ends + rng.normal(0, 1e-9, ends.shape), np.zeros(len(ends)))),
+    ])
+    n_rays = sense.layout.n_rays
+    want = np.empty((len(poses), n_rays))
+    sense._ray_distances(poses, out=want)
+    got = np.empty_like(want)
+    angles = poses[:, 2:3] + sense.ray_angles
+    sense._ray_hits(poses[:, 0], poses[:, 1], np.cos(angles), np.sin(angles), sense.wall_rows, sense.ray_range, got)
+    np.testing.assert_array_equal(got, want)
