@@ -6,10 +6,6 @@ pygame is imported only when a :class:`Renderer` is built, imageio only inside
 :func:`save_png` (Pillow inside :func:`save_gif`), so ``import safetime_env.render`` needs
 neither.
 
-Colours say one thing each: green, red and dark red are the link states of robots and
-nothing else; waypoints and routes are purple, hollow; the limiting neighbour's set is
-blue. A reader never has to tell a waypoint from a robot that missed its packet.
-
 What is drawn (thesis section 4.6)
 ==================================  =====================================================
 element                             look
@@ -54,33 +50,8 @@ a timeout) none, the header states it; with ``fallback=None`` (a hand-made frame
 robot whose safe time is not NaN. Placement order: open-loop robots, then the lowest
 safe times, then ``STOP`` tags, then ``Frame.labels``.
 
-Frame fields (N robots, M walls, W waypoints, P route waypoints, K path points)
-=================  ==========  ==========================================================
-field              shape       meaning
-=================  ==========  ==========================================================
-``bounds``         (4,)        world ``xmin, ymin, xmax, ymax`` (m)
-``walls``          (M, 2, 2)   segments ``[[x0, y0], [x1, y1]]``
-``waypoints``      (W, 2)      extra waypoint markers, always drawn (may be empty)
-``poses``          (N, 3)      ``[x, y, phi]``
-``radii``          (N,)        robot radii (m)
-``link``           (N,) bool   packet received this step
-``modes``          (N,) int    0 closed_loop, 1 open_loop, 2 stopped (``firmware`` codes)
-``safe_times``     (N,)        seconds: sent this step, or run open-loop (``inf`` allowed,
-                               NaN = not shown)
-``paths``          (N, K, 2)   remaining open-loop path of each robot, NaN-padded
-``ellipses``       (N, 5)      limiting neighbour set of robot i, NaN row = none
-``time``           scalar      simulation time (s), drawn top-right
-``title``          str         drawn top-left
-``labels``         N strings   optional per-robot labels (or empty)
-``routes``         (N, P, 2)   each robot's cyclic route (default: none, ``(N, 0, 2)``)
-``next_waypoint``  (N,) int    index into ``routes[i]`` of robot i's next waypoint
-``horizon``        scalar      the cap L on safe times (s, ``inf`` = none): safe times
-                               below it are "limited" and labelled
-``fallback``       Fallback    what a robot does on packet loss (or None: unknown)
-``limit_walls``    (N,) int    the wall segment that limits robot i (-1 = none; default)
-``path_ends``      (N,) bool   the robot stops where its path ends: ring drawn there
-                               (default True; False for ``hold``, which never stops)
-=================  ==========  ==========================================================
+The :class:`~safetime_env.frame.Frame` it draws: :mod:`safetime_env.frame` (its fields, the
+colours); writing pictures to files: :mod:`safetime_env.images`. Both are re-exported here.
 
 Renderer arguments
 ==================  =======================  ============================================
@@ -117,14 +88,16 @@ over the robots.
 from __future__ import annotations
 
 import math
-import numbers
 import os
-from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
-from .outputs import replacing
+from .frame import (
+    BLACK, BLUE, DARK_RED, ELLIPSE_POINTS, FALLBACK_KINDS,
+    GREEN, GREY, LIGHT_BLUE, LIGHT_PURPLE, LINK_COLOURS, OPEN_LOOP, PURPLE, RED, ROUTE_MODES, STOPPED, TEXT, WALL,
+    WHITE, Fallback, Frame, LabelBox, ScaleBar, ellipse_polygons, playback_text, resolve_routes,
+)
+from .images import check_frames, save_gif, save_png, surface_to_array
 
 __all__ = [
     "RENDER_MODES",
@@ -143,314 +116,10 @@ __all__ = [
     "save_gif",
     "save_png",
     "WHITE", "WALL", "GREEN", "RED", "DARK_RED", "BLUE", "LIGHT_BLUE", "TEXT", "PURPLE",
-    "LIGHT_PURPLE", "BLACK", "LINK_COLOURS",
+    "LIGHT_PURPLE", "BLACK", "GREY", "LINK_COLOURS", "ELLIPSE_POINTS", "OPEN_LOOP", "STOPPED",
 ]
 
 RENDER_MODES = ("human", "rgb_array")
-ROUTE_MODES = ("auto", "next", "all")
-
-# Colours (RGB). Tests compare pixels against these exact values.
-WHITE = (255, 255, 255)
-WALL = (64, 64, 64)
-GREEN = (0, 170, 60)
-RED = (225, 30, 30)
-DARK_RED = (120, 0, 0)
-BLUE = (20, 60, 230)
-LIGHT_BLUE = (222, 230, 255)
-TEXT = (20, 20, 20)
-GREY = (110, 110, 110)
-BLACK = (0, 0, 0)
-# Waypoints: a hue (about 280 degrees) far from the link states' green and reds, and
-# from the blue of the reachable sets.
-PURPLE = (120, 50, 170)
-LIGHT_PURPLE = (195, 160, 215)
-#: The colours that mean a link state; nothing else is drawn in them.
-LINK_COLOURS = (GREEN, RED, DARK_RED)
-
-#: Vertices of each drawn ellipse polygon.
-ELLIPSE_POINTS = 48
-#: ``routes="auto"`` draws full routes up to this many robots and distinct waypoints.
-AUTO_ROUTES_MAX_ROBOTS = 12
-AUTO_ROUTES_MAX_WAYPOINTS = 24
-
-_CLOSED_LOOP, _OPEN_LOOP, _STOPPED = 0, 1, 2  # same codes as firmware.py (not imported: layering)
-
-FALLBACK_KINDS = ("stop", "hold", "timeout", "safe_time", "thesis", "custom")
-
-
-@dataclass(frozen=True)
-class Fallback:
-    """What a robot does when its packets stop arriving, as the picture states it.
-
-    ``kind`` is one of :data:`FALLBACK_KINDS` (the shield's fallbacks; ``"timeout"`` is
-    a fixed number of seconds, given as ``timeout``; ``"custom"`` a rule of the user's,
-    named ``rule``). The bare environment sends safe time 0: ``Fallback("stop")``.
-    """
-
-    kind: str
-    timeout: float | None = None
-    rule: str | None = None
-
-    def __post_init__(self):
-        if self.kind not in FALLBACK_KINDS:
-            raise ValueError(f"Fallback kind must be one of {FALLBACK_KINDS}, got {self.kind!r}")
-        if (self.kind == "custom") != isinstance(self.rule, str):
-            raise ValueError(f"Fallback rule names a custom rule: give it exactly with kind 'custom', got "
-                             f"kind {self.kind!r} with rule {self.rule!r}")
-        if self.kind == "timeout":
-            t = self.timeout
-            if (isinstance(t, bool) or not isinstance(t, numbers.Real) or not math.isfinite(t)
-                    or t < 0):
-                raise ValueError(f"Fallback timeout must be a finite number of seconds >= 0, got {t!r}")
-            object.__setattr__(self, "timeout", float(t))
-        elif self.timeout is not None:
-            raise ValueError(f"Fallback timeout is only for kind 'timeout', got kind {self.kind!r} "
-                             f"with timeout {self.timeout!r}")
-
-    @property
-    def per_robot(self) -> bool:
-        """Safe times differ robot by robot (worth a label), or are one constant."""
-        return self.kind in ("safe_time", "thesis", "custom")
-
-    def describe(self) -> str:
-        """One line for the picture's header."""
-        if self.kind == "timeout":
-            if self.timeout == 0:
-                return "on loss: stop at once (timeout 0 s)"
-            return f"on loss: run on for {self.timeout:g} s, then stop"
-        if self.kind == "custom":
-            return f"on loss: run on for the safe time of {self.rule}, then stop"
-        return {
-            "stop": "on loss: stop at once",
-            "hold": "on loss: run on until the link returns (no timeout)",
-            "safe_time": "on loss: run on for the certified safe time, then stop",
-            "thesis": "on loss: run on for the thesis's safe time (unsound), then stop",
-        }[self.kind]
-
-
-@dataclass(frozen=True)
-class LabelBox:
-    """A text block the renderer placed: ``rect`` is ``(x, y, width, height)`` in pixels."""
-
-    robot: int
-    rect: tuple[int, int, int, int]
-    text: str
-
-
-@dataclass(frozen=True)
-class ScaleBar:
-    """The scale bar drawn in the legend: ``metres`` long, from pixel column ``x0`` to
-    ``x1`` on row ``y`` (``x1 - x0`` = ``metres`` times the scale, rounded)."""
-
-    metres: float
-    x0: int
-    x1: int
-    y: int
-
-
-def playback_text(speed: float) -> str:
-    """``2.0`` -> ``"2x real time"``, ``1.0`` -> ``"real time"``, ``0.5`` -> ``"0.5x real time"``."""
-    if isinstance(speed, bool) or not isinstance(speed, numbers.Real) or not math.isfinite(speed) or speed <= 0:
-        raise ValueError(f"playback_speed must be a positive finite number, got {speed!r}")
-    if abs(speed - 1.0) < 1e-9:
-        return "real time"
-    return f"{speed:.3g}x real time"
-
-
-def _as_array(name, value, dtype, tail):
-    """``value`` as an array of shape ``(n, *tail)``; empty inputs of any shape become
-    ``(0, *tail)`` so that ``[]`` works for an empty team or no walls."""
-    arr = np.array(value, dtype=dtype)  # a copy: the frame freezes it, not the caller's array
-    if arr.size == 0 and arr.shape[1:] != tail:
-        arr = arr.reshape((0, *tail))
-    if arr.ndim != 1 + len(tail) or arr.shape[1:] != tail:
-        want = "(n, " + ", ".join(str(t) for t in tail) + ")" if tail else "(n,)"
-        raise ValueError(f"{name} must have shape {want}, got {arr.shape}")
-    return arr
-
-
-def ellipse_polygons(ellipses, n_points: int = ELLIPSE_POINTS) -> np.ndarray:
-    """Polygons ``(E, n_points, 2)`` of ellipses ``(E, 5)`` rows ``[cx, cy, a, b, angle]``
-    (a along ``angle``); rows with any non-finite entry give NaN polygons."""
-    e = np.asarray(ellipses, dtype=float).reshape(-1, 5)
-    t = np.linspace(0.0, 2.0 * np.pi, n_points, endpoint=False)
-    ca, sa = np.cos(e[:, 4:5]), np.sin(e[:, 4:5])
-    u = e[:, 2:3] * np.cos(t)  # along the major direction
-    w = e[:, 3:4] * np.sin(t)
-    pts = np.stack([e[:, 0:1] + ca * u - sa * w, e[:, 1:2] + sa * u + ca * w], axis=-1)
-    pts[~np.isfinite(e).all(axis=1)] = np.nan
-    return pts
-
-
-@dataclass(frozen=True, eq=False)
-class Frame:
-    """Everything one picture needs, as plain arrays (see the module table). Validated
-    and converted to read-only arrays on construction; a bad field raises ValueError
-    naming it."""
-
-    bounds: tuple
-    walls: np.ndarray
-    waypoints: np.ndarray
-    poses: np.ndarray
-    radii: np.ndarray
-    link: np.ndarray
-    modes: np.ndarray
-    safe_times: np.ndarray
-    paths: np.ndarray
-    ellipses: np.ndarray
-    time: float = 0.0
-    title: str = ""
-    labels: tuple = field(default=())
-    routes: np.ndarray | None = None
-    next_waypoint: np.ndarray | None = None
-    horizon: float = math.inf
-    fallback: Fallback | None = None
-    limit_walls: np.ndarray | None = None
-    path_ends: np.ndarray | None = None
-
-    def __post_init__(self):
-        def put(name, value):
-            if isinstance(value, np.ndarray):
-                value.setflags(write=False)
-            object.__setattr__(self, name, value)
-
-        b = np.asarray(self.bounds, dtype=float)
-        if b.shape != (4,) or not np.isfinite(b).all() or b[2] <= b[0] or b[3] <= b[1]:
-            raise ValueError(f"bounds must be finite (xmin, ymin, xmax, ymax) with xmax > xmin "
-                             f"and ymax > ymin, got {self.bounds!r}")
-        put("bounds", tuple(float(v) for v in b))
-
-        walls = _as_array("walls", self.walls, float, (2, 2))
-        if not np.isfinite(walls).all():
-            raise ValueError("walls must be finite")
-        put("walls", walls)
-        waypoints = _as_array("waypoints", self.waypoints, float, (2,))
-        if not np.isfinite(waypoints).all():
-            raise ValueError("waypoints must be finite")
-        put("waypoints", waypoints)
-
-        poses = _as_array("poses", self.poses, float, (3,))
-        if not np.isfinite(poses).all():
-            raise ValueError("poses must be finite")
-        n = poses.shape[0]
-        put("poses", poses)
-
-        def per_robot(name, value, dtype, tail=()):
-            arr = _as_array(name, value, dtype, tail)
-            if arr.shape[0] != n:
-                raise ValueError(f"{name} has {arr.shape[0]} rows, poses has {n}")
-            return arr
-
-        radii = per_robot("radii", self.radii, float)
-        if not (np.isfinite(radii).all() and (radii >= 0).all()):
-            raise ValueError("radii must be finite and >= 0")
-        put("radii", radii)
-
-        link_raw = np.asarray(self.link)
-        if link_raw.size and link_raw.dtype != bool:
-            raise ValueError(f"link must be boolean, got dtype {link_raw.dtype}")
-        put("link", per_robot("link", link_raw, bool))
-
-        modes = per_robot("modes", self.modes, np.int64)
-        if not np.isin(modes, (_CLOSED_LOOP, _OPEN_LOOP, _STOPPED)).all():
-            raise ValueError(f"modes must be 0 (closed_loop), 1 (open_loop) or 2 (stopped), "
-                             f"got {np.unique(modes).tolist()}")
-        put("modes", modes.astype(np.int8))
-
-        st = per_robot("safe_times", self.safe_times, float)
-        if (st < 0).any():  # NaN compares False: allowed ("not shown")
-            raise ValueError("safe_times must be >= 0, inf or NaN")
-        put("safe_times", st)
-
-        paths = np.array(self.paths, dtype=float)
-        if paths.size == 0 and paths.ndim != 3:
-            paths = paths.reshape((n, 0, 2))
-        if paths.ndim != 3 or paths.shape[0] != n or paths.shape[2] != 2:
-            raise ValueError(f"paths must have shape ({n}, K, 2), got {paths.shape}")
-        if np.isinf(paths).any():
-            raise ValueError("paths must be finite or NaN (padding)")
-        put("paths", paths)
-
-        ell = per_robot("ellipses", self.ellipses, float, (5,))
-        if (ell[:, 2:4] < 0).any():
-            raise ValueError("ellipses semi-axes a, b must be >= 0")
-        put("ellipses", ell)
-
-        if not math.isfinite(float(self.time)):
-            raise ValueError(f"time must be finite, got {self.time!r}")
-        put("time", float(self.time))
-        if not isinstance(self.title, str):
-            raise ValueError(f"title must be a str, got {type(self.title).__name__}")
-        labels = tuple(str(s) for s in self.labels)
-        if labels and len(labels) != n:
-            raise ValueError(f"labels has {len(labels)} entries, poses has {n}")
-        put("labels", labels)
-
-        routes = np.zeros((n, 0, 2)) if self.routes is None else np.array(self.routes, dtype=float)
-        if routes.ndim != 3 or routes.shape[0] != n or routes.shape[2] != 2:
-            raise ValueError(f"routes must have shape ({n}, P, 2), got {routes.shape}")
-        if not np.isfinite(routes).all():
-            raise ValueError("routes must be finite")
-        put("routes", routes)
-        p = routes.shape[1]
-        if self.next_waypoint is None:
-            if p:
-                raise ValueError("next_waypoint must be given with routes")
-            nxt = np.full(n, -1, dtype=np.int64)
-        else:
-            raw = np.asarray(self.next_waypoint)
-            if raw.size and not np.issubdtype(raw.dtype, np.integer):
-                raise ValueError(f"next_waypoint must be integers, got dtype {raw.dtype}")
-            nxt = per_robot("next_waypoint", raw, np.int64)
-            if p and ((nxt < 0) | (nxt >= p)).any():
-                raise ValueError(f"next_waypoint must lie in [0, {p}) (the routes' length), got "
-                                 f"{nxt.tolist()}")
-        put("next_waypoint", nxt)
-
-        try:
-            horizon = float(self.horizon)
-        except (TypeError, ValueError):
-            raise ValueError(f"horizon must be a number of seconds > 0 or inf, got {self.horizon!r}") from None
-        if not horizon > 0:  # NaN fails too
-            raise ValueError(f"horizon must be a number of seconds > 0 or inf, got {self.horizon!r}")
-        put("horizon", horizon)
-        if self.limit_walls is None:
-            lw = np.full(n, -1, dtype=np.int64)
-        else:
-            raw = np.asarray(self.limit_walls)
-            if raw.size and not np.issubdtype(raw.dtype, np.integer):
-                raise ValueError(f"limit_walls must be integers, got dtype {raw.dtype}")
-            lw = per_robot("limit_walls", raw, np.int64)
-            if ((lw < -1) | (lw >= len(walls))).any():
-                raise ValueError(f"limit_walls must be -1 (none) or an index into walls "
-                                 f"[0, {len(walls)}), got {lw.tolist()}")
-        put("limit_walls", lw)
-        if self.path_ends is None:
-            ends = np.ones(n, dtype=bool)
-        else:
-            raw = np.asarray(self.path_ends)
-            if raw.size and raw.dtype != bool:
-                raise ValueError(f"path_ends must be boolean, got dtype {raw.dtype}")
-            ends = per_robot("path_ends", raw, bool)
-        put("path_ends", ends)
-        if self.fallback is not None and not isinstance(self.fallback, Fallback):
-            raise ValueError(f"fallback must be a safetime_env.render.Fallback or None, got "
-                             f"{type(self.fallback).__name__}")
-
-    @property
-    def n_robots(self) -> int:
-        return int(self.poses.shape[0])
-
-    def shown_safe_times(self) -> np.ndarray:
-        """(N,) bool: robots whose safe time the picture labels (module docstring, *Labels*)."""
-        st = self.safe_times
-        finite_or_inf = ~np.isnan(st)
-        if self.fallback is None:
-            return finite_or_inf
-        if not self.fallback.per_robot:
-            return np.zeros(self.n_robots, dtype=bool)
-        open_loop = (self.modes == _OPEN_LOOP) & ~self.link
-        return finite_or_inf & (open_loop | (self.link & (st < self.horizon)))
 
 
 def _format_safe_time(s: float) -> str:
@@ -480,18 +149,6 @@ def _nice_length(limit: float) -> float:
 
 def _format_metres(m: float) -> str:
     return f"{m:g} m" if m >= 0.01 else f"{m * 1000:g} mm"
-
-
-def resolve_routes(mode: str, frame: Frame) -> str:
-    """``"next"`` or ``"all"``: what ``mode`` (one of :data:`ROUTE_MODES`) draws for ``frame``."""
-    if mode != "auto":
-        return mode
-    p = frame.routes.shape[1]
-    if p == 0:
-        return "next"
-    distinct = len(np.unique(frame.routes.reshape(-1, 2), axis=0))
-    crowded = frame.n_robots > AUTO_ROUTES_MAX_ROBOTS or distinct > AUTO_ROUTES_MAX_WAYPOINTS
-    return "next" if crowded else "all"
 
 
 class Renderer:
@@ -660,7 +317,7 @@ class Renderer:
         c_int, r_int = rint(centres), np.maximum(2, rint(rpx))
 
         # Limiting neighbour sets of open-loop robots: faint fill under everything.
-        show_ell = (f.modes == _OPEN_LOOP) & np.isfinite(f.ellipses).all(axis=1)
+        show_ell = (f.modes == OPEN_LOOP) & np.isfinite(f.ellipses).all(axis=1)
         self.last_ellipses = tuple(int(i) for i in np.flatnonzero(show_ell))
         polys = rint(self.to_pixels(np.nan_to_num(ellipse_polygons(f.ellipses[show_ell]))))
         for poly in polys:
@@ -717,14 +374,14 @@ class Renderer:
 
         # Robots: disc, black rim, heading tick that leaves the centre pixel uncovered.
         colour = np.where(f.link[:, None], np.array(GREEN),
-                          np.where((f.modes == _STOPPED)[:, None], np.array(DARK_RED), np.array(RED)))
+                          np.where((f.modes == STOPPED)[:, None], np.array(DARK_RED), np.array(RED)))
         heading = np.stack([np.cos(f.poses[:, 2]), -np.sin(f.poses[:, 2])], axis=-1)  # pixel frame
         tick0 = rint(centres + 0.35 * rpx[:, None] * heading)
         tick1 = rint(centres + rpx[:, None] * heading)
         for i in range(n):
             c, r = c_int[i].tolist(), int(r_int[i])
             pg.draw.circle(surf, tuple(int(v) for v in colour[i]), c, r)
-            stopped = f.modes[i] == _STOPPED
+            stopped = f.modes[i] == STOPPED
             pg.draw.circle(surf, BLACK, c, r + (1 if stopped else 0), 2 if stopped else 1)
             pg.draw.line(surf, BLACK, tick0[i].tolist(), tick1[i].tolist(), max(2, self._line_width))
 
@@ -732,7 +389,7 @@ class Renderer:
         for poly in polys:
             pg.draw.polygon(surf, BLUE, poly.tolist(), self._line_width)
         # Walls that limit an open-loop robot's safe time, drawn over in blue.
-        limited = np.flatnonzero((f.modes == _OPEN_LOOP) & (f.limit_walls >= 0))
+        limited = np.flatnonzero((f.modes == OPEN_LOOP) & (f.limit_walls >= 0))
         self.last_limit_walls = tuple((int(i), int(f.limit_walls[i])) for i in limited)
         wall_px = rint(self.to_pixels(f.walls))
         for k in np.unique(f.limit_walls[limited]):
@@ -751,13 +408,13 @@ class Renderer:
         """``(priority, robot, [(font, text, colour), ...])`` for every robot with text,
         in placement order."""
         shown = f.shown_safe_times()
-        open_loop = (f.modes == _OPEN_LOOP) & ~f.link
+        open_loop = (f.modes == OPEN_LOOP) & ~f.link
         blocks = []
         for i in range(f.n_robots):
             lines = []
             if shown[i]:
                 lines.append((self._font, _format_safe_time(f.safe_times[i]), TEXT))
-            if f.modes[i] == _STOPPED:
+            if f.modes[i] == STOPPED:
                 lines.append((self._font_small, "STOP", DARK_RED))
             if f.labels and f.labels[i]:
                 lines.append((self._font_small, f.labels[i], GREY))
@@ -767,7 +424,7 @@ class Renderer:
                 prio = 0
             elif shown[i]:
                 prio = 1
-            elif f.modes[i] == _STOPPED:
+            elif f.modes[i] == STOPPED:
                 prio = 2
             else:
                 prio = 3
@@ -977,115 +634,3 @@ class Renderer:
         label = self._font_small.render(_format_metres(metres), True, TEXT)
         surf.blit(label, (x1 + 4, cy - label.get_height() // 2))
         return ScaleBar(metres, int(x), int(x1), int(cy))
-
-
-def surface_to_array(surface) -> np.ndarray:
-    """A pygame Surface as a writable ``(H, W, 3)`` uint8 image (row-major RGB: one copy,
-    where surfarray's column-major array needs a transpose and a second copy)."""
-    import pygame
-
-    w, h = surface.get_size()
-    return np.frombuffer(pygame.image.tobytes(surface, "RGB"), dtype=np.uint8).reshape(h, w, 3).copy()
-
-
-def _check_image(name, a) -> np.ndarray:
-    a = np.asarray(a)
-    if a.ndim != 3 or a.shape[2] != 3 or a.dtype != np.uint8 or 0 in a.shape:
-        raise ValueError(f"{name} must be a non-empty (H, W, 3) uint8 array, got "
-                         f"shape {a.shape} dtype {a.dtype}")
-    return a
-
-
-def check_frames(frames) -> list[np.ndarray]:
-    """``frames`` as a non-empty list of equal ``(H, W, 3)`` uint8 arrays, else ValueError
-    naming the bad one."""
-    frames = list(frames)
-    if not frames:
-        raise ValueError("frames must not be empty")
-    arrs = [_check_image(f"frames[{k}]", a) for k, a in enumerate(frames)]
-    if any(a.shape != arrs[0].shape for a in arrs):
-        raise ValueError(f"frames must all have the same shape, got {sorted({a.shape for a in arrs})}")
-    return arrs
-
-
-#: Colours every GIF palette holds exactly (the legend's meanings must survive quantization).
-_GIF_COLOURS = (WHITE, WALL, GREEN, RED, DARK_RED, BLUE, LIGHT_BLUE, TEXT, GREY, BLACK, PURPLE, LIGHT_PURPLE,
-                (200, 200, 200))
-_GIF_SAMPLES = 12  # frames sampled for the rest of the palette
-
-
-def _gif_palette(arrs) -> np.ndarray:
-    """One palette ``(256, 3)`` uint8 for every frame: the drawing colours exactly, then a
-    median cut (Pillow) of a few evenly spaced frames (anti-aliased text and lines)."""
-    from PIL import Image
-
-    picks = np.linspace(0, len(arrs) - 1, min(_GIF_SAMPLES, len(arrs))).round().astype(int)
-    sample = Image.fromarray(np.concatenate([arrs[k] for k in picks], axis=0))
-    rest = sample.quantize(colors=256 - len(_GIF_COLOURS), method=Image.Quantize.MEDIANCUT,
-                           dither=Image.Dither.NONE).getpalette()
-    flat = [c for col in _GIF_COLOURS for c in col] + list(rest)
-    return np.array((flat + [0] * 768)[:768], dtype=np.uint8).reshape(256, 3)
-
-
-class _NearestColour:
-    """Index of the nearest palette colour of every pixel, exact (Pillow's own mapping to a
-    given palette looks colours up in coarse cells: it turned white into (252, 252, 252)).
-    A lookup table over 24-bit colours, filled for the colours the frames hold."""
-
-    def __init__(self, palette: np.ndarray):
-        self._palette = palette.astype(np.int32)
-        self._lut = np.full(1 << 24, -1, dtype=np.int16)
-
-    def __call__(self, a: np.ndarray) -> np.ndarray:
-        keys = (a[..., 0].astype(np.int32) << 16) | (a[..., 1].astype(np.int32) << 8) | a[..., 2]
-        idx = self._lut[keys]
-        missing = idx < 0
-        if missing.any():
-            new = np.unique(keys[missing])
-            rgb = np.stack([new >> 16, (new >> 8) & 255, new & 255], axis=1)
-            d = ((rgb[:, None, :] - self._palette[None, :, :]) ** 2).sum(axis=-1)
-            self._lut[new] = d.argmin(axis=1)  # first of equals: the exact drawing colours
-            idx = self._lut[keys]
-        return idx.astype(np.uint8)
-
-
-def save_gif(frames, path, fps: float = 5) -> Path:
-    """Write ``frames`` (list of equal ``(H, W, 3)`` uint8 arrays) as an animated GIF that
-    loops forever, ``1/fps`` s per frame. An existing file at ``path`` is replaced only once
-    the new one is complete. Returns the path.
-
-    One palette for all frames, no dithering, every pixel mapped to its nearest palette
-    colour: the drawing colours stay exact and flat areas flat (a per-frame adaptive
-    palette with dithering made the corridor comparison 2.9x larger). Pillow writes the
-    file and merges consecutive identical frames into one with the summed duration (the
-    timing is kept)."""
-    arrs = check_frames(frames)
-    if isinstance(fps, bool) or not isinstance(fps, numbers.Real) or not np.isfinite(fps) or fps <= 0:
-        raise ValueError(f"fps must be a positive number, got {fps!r}")
-    from PIL import Image  # lazy; Pillow comes with imageio
-
-    palette = _gif_palette(arrs)
-    nearest = _NearestColour(palette)
-    flat = palette.ravel().tolist()
-    images = []
-    for a in arrs:
-        im = Image.frombytes("P", (a.shape[1], a.shape[0]), nearest(a).tobytes())
-        im.putpalette(flat)
-        images.append(im)
-    path = Path(path)
-    with replacing(path) as tmp:
-        images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:], duration=1000.0 / fps,
-                       loop=0)
-    return path
-
-
-def save_png(frame_array, path) -> Path:
-    """Write one ``(H, W, 3)`` uint8 picture as PNG (replacing ``path`` only once the new
-    file is complete). Returns the path."""
-    a = _check_image("frame_array", frame_array)
-    import imageio.v3 as iio  # lazy
-
-    path = Path(path)
-    with replacing(path) as tmp:
-        iio.imwrite(tmp, a, extension=".png")
-    return path

@@ -298,6 +298,11 @@ def test_firmware_modes_codes_match_names():
     assert firmware.MODE_NAMES[firmware.CLOSED_LOOP] == "closed_loop"
     assert firmware.MODE_NAMES[firmware.OPEN_LOOP] == "open_loop"
     assert firmware.MODE_NAMES[firmware.STOPPED] == "stopped"
+    # the pictures keep their own copy of the codes (frame.py does not import the simulation)
+    from safetime_env import frame
+
+    assert (frame.CLOSED_LOOP, frame.OPEN_LOOP, frame.STOPPED) == (
+        firmware.CLOSED_LOOP, firmware.OPEN_LOOP, firmware.STOPPED)
 
 
 def test_brute_force_and_kdtree_neighbours_agree(monkeypatch):
