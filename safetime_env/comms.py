@@ -69,6 +69,10 @@ packets and then cost nothing, as on a real link.
 ``{"kind": "compose", "models": [...]}``; ``model.to_dict()`` gives such a dict back, so
 ``make_channel(m.to_dict()) == m``.
 
+Size (about 650 lines): seven small models behind one base class, their states and the
+spec factory; each model is 30-80 lines and the factory must know them all, so they live
+together (a package of one file per model would hold more imports than code).
+
 Version history: v0 (initial).
 """
 

@@ -112,6 +112,10 @@ states the fallback's meaning from :attr:`PatrolEnv.render_fallback`, a
 :class:`safetime_env.render.Fallback`: ``Fallback("stop")`` for the bare env (it sends
 safe time 0); :class:`~safetime_env.wrappers.SafeTimeShield` sets its own.
 
+Size (about 750 lines): the PettingZoo API (parallel, AEC, spaces, state, render,
+pickling), the argument checks and the host hooks; a sixth is this docstring. What the env
+computes lives elsewhere (sensing, metrics, firmware, world, comms, render).
+
 Version history: v0 (initial); v1: strict argument checks, :func:`to_aec`; v2: pictures
 (``render_fallback``, ``render_routes``, ``render_fps``); v3: sensing and counters in their
 own modules (:mod:`safetime_env.sensing`, :mod:`safetime_env.metrics`; same numbers),

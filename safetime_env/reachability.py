@@ -78,6 +78,9 @@ exact point-to-ellipse distance: "within ``inflate`` of the ellipse and within
 sound; growing the semi-axes by ``inflate`` would not be. (K(t) = disc ∩ slab
 ``|p_y| <= alpha`` is inside the ellipse, so it would be tighter still at equal cost.)
 
+Size (about 640 lines, one concept): the corrected ellipse, its proof-carrying helpers and
+the printed one it corrects; a third of the module is derivation and proof in docstrings.
+
 Version history: v0 (initial).
 """
 

@@ -139,6 +139,12 @@ reachable points such as the quarter-turn point ``(1, alpha)`` (E1); ``J`` is no
 in mu, so an Armijo step can jump over the first entry into a later region with lower J
 (E2); robots have no size (E3); walls are ignored (E4).
 
+Size (about 1,000 lines, one concept): the certified first-entry march against robots and
+walls, its validation, the per-scene dispatch and the printed method it is compared with
+share the pair chunking, the minimum merging and :class:`SafeTimeReport`; split apart they
+would need those private helpers across modules. The compiled twin is
+:mod:`safetime_env._safetime_jit` (tests hold the two to 1e-15 s).
+
 Version history: v0 (initial); v1: the compiled backend (numba), ``backend=``;
 ``wall_radius=`` (thick walls); v2: strict number checks, pairs in bounded chunks.
 """

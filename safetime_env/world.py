@@ -80,6 +80,10 @@ Python floats with the same IEEE operations and summation order as the vectorize
 projection (the same result bit for bit, for a fraction of numpy's per-call cost); more
 use the vectorized one.
 
+Size (about 800 lines, one concept): the pymunk World and the contact resolution it needs
+(the projection, the event bookkeeping, the pickling of a Space); its batched twin for the
+vector env is :mod:`safetime_env.batch_world`, held to it by tests.
+
 Version history: v0 (initial).
 """
 

@@ -198,6 +198,11 @@ compiled pass per robot (``wrappers/_cbf_jit.py``): the same barriers, the same 
 same order, the same candidates. Its output equals the NumPy path's bit for bit on the
 tested states (``tests/test_cbf.py`` runs every test on both); ``"osqp"`` stays NumPy.
 
+Size (about 900 lines, one concept): a quarter of it is the derivation above, the rest the
+rows of one QP (robot pairs, walls, body rows, recovery rows), its relaxations and the
+NumPy solver that the compiled twin (:mod:`safetime_env.wrappers._cbf_jit`) must match
+bit for bit; the rows are only meaningful together.
+
 Version history: v0 (initial); v1: the compiled path, ``wall_radius``; v2: sound and
 feasible from every collision-free state (body rows and the relaxed problem, points 6-7;
 ``FilterReport.recovering``; ``failed`` only when a solver fails), two speed bands (point 8),
