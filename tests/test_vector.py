@@ -184,3 +184,68 @@ def test_memory_stays_flat():
         tracemalloc.stop()
     grown = sum(stat.size_diff for stat in after.compare_to(before, "filename"))
     assert grown < 256 * 1024, f"traced memory grew by {grown} bytes"
+
+
+def _random_channel(draw_float, draw_kind):
+    kind = draw_kind
+    if kind == "perfect":
+        return None
+    if kind == "bernoulli":
+        return {"kind": "bernoulli", "p": draw_float(0.0, 0.9)}
+    if kind == "gilbert_elliott":
+        loss = draw_float(0.05, 0.6)
+        return {"kind": "gilbert_elliott", "mean_loss": loss, "mean_burst": max(1.0, loss / (1 - loss)) + draw_float(0.5, 20.0)}
+    if kind == "random_outages":
+        return {"kind": "random_outages", "mean_gap": draw_float(0.3, 4.0), "mean_duration": draw_float(0.2, 3.0)}
+    return {"kind": "compose", "models": [
+        {"kind": "gilbert_elliott", "mean_loss": 0.3, "mean_burst": draw_float(1.0, 15.0)},
+        {"kind": "host_outages", "mean_gap": draw_float(0.5, 4.0), "mean_duration": draw_float(0.2, 2.0)}]}
+
+
+def test_copy_k_is_the_single_env_on_drawn_configurations():
+    """Hidden-config style: scenario, team size, host period, channel, fallback, filter,
+    tracking noise, episode length and number of copies drawn by hypothesis."""
+    from hypothesis import HealthCheck, given, settings
+    from hypothesis import strategies as st
+
+    @settings(max_examples=12, deadline=None, derandomize=True, suppress_health_check=list(HealthCheck))
+    @given(data=st.data())
+    def check(data):
+        scenario = data.draw(st.sampled_from(["corridor", "testbed", "arena"]))
+        top = {"corridor": 12, "testbed": 12, "arena": 30}[scenario]
+        n = data.draw(st.integers(1, top))
+        extra = {"n_robots": n, "dt": data.draw(st.sampled_from([0.05, 0.1, 0.2, 0.3])),
+                 "tracking_noise": data.draw(st.sampled_from([0.0, 0.002])),
+                 "heading_noise": data.draw(st.sampled_from([0.0, 0.01]))}
+
+        def draw_float(lo, hi):
+            return data.draw(st.floats(lo, hi, allow_nan=False))
+
+        channel = _random_channel(draw_float, data.draw(st.sampled_from(
+            ["perfect", "bernoulli", "gilbert_elliott", "random_outages", "compose"])))
+        fallback = data.draw(st.sampled_from([None, "safe_time", "stop", "hold", "thesis", 0.3]))
+        filt = None if fallback is None else data.draw(st.sampled_from([None, "cbf"]))
+        b = data.draw(st.integers(1, 3))
+        max_cycles = data.draw(st.integers(5, 30))
+        seed = data.draw(st.integers(0, 2**31))
+        venv = patrol_v0.vector_env(b, scenario=scenario, channel=channel, fallback=fallback, filter=filt,
+                                    max_cycles=max_cycles, **extra)
+        singles = _singles(b, scenario, channel, fallback, filt, extra, max_cycles)
+        agents = venv.possible_agents
+        vobs, _ = venv.reset(seed=seed)
+        for k, env in enumerate(singles):
+            np.testing.assert_array_equal(vobs[k], _stack(env.reset(seed=seed + k)[0], agents))
+        rng = np.random.default_rng(seed)
+        for step in range(max_cycles + 8):  # across an autoreset
+            actions = rng.uniform(-1.2, 1.2, (b, n, 2))
+            vobs, vrew, _, _, vinfo = venv.step(actions)
+            for k, env in enumerate(singles):
+                obs, rew, _, trunc, info = env.step({a: actions[k, i] for i, a in enumerate(agents)})
+                if trunc[agents[0]]:
+                    np.testing.assert_array_equal(vinfo["final_obs"][k], _stack(obs, agents))
+                    obs, info = env.reset()
+                np.testing.assert_array_equal(vobs[k], _stack(obs, agents), err_msg=f"step {step} copy {k}")
+                np.testing.assert_array_equal(vrew[k], _stack(rew, agents), err_msg=f"step {step} copy {k}")
+                _assert_info_equal(vinfo, k, info, agents, f"step {step} copy {k}")
+
+    check()
