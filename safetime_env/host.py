@@ -17,7 +17,8 @@ field                  shape       meaning
 ``radii``              (N,)        robot radii (m)
 ``walls``              (M, 2, 2)   static wall segments ``[[x0, y0], [x1, y1]]``
 ``bounds``             (4,)        ``xmin, ymin, xmax, ymax`` of the workspace
-``v_max, w_max``       scalars     speed limits (m/s, rad/s)
+``v_max, w_max``       scalars     speed limits (m/s, rad/s); (N,) arrays for a mixed team
+                                   (:mod:`safetime_env.team`), ``limits`` both as (N, 2)
 ``horizon``            scalar      L, the cap on safe times (s)
 ``routes``             (N, W, 2)   each robot's waypoint loop
 ``next_waypoint``      (N,)        index into ``routes`` of each robot's next waypoint
@@ -27,7 +28,8 @@ field                  shape       meaning
                                    keep ``r_i + wall_radius`` from each segment
 =====================  ==========  ======================================================
 
-Version history: v0 (initial); v1: :meth:`HostView.actions_to_commands` checks each action.
+Version history: v0 (initial); v1: :meth:`HostView.actions_to_commands` checks each action;
+v2: per-robot limits (mixed teams), :attr:`HostView.limits`.
 """
 
 from __future__ import annotations
@@ -55,8 +57,8 @@ class HostView:
     radii: np.ndarray
     walls: np.ndarray
     bounds: np.ndarray
-    v_max: float
-    w_max: float
+    v_max: float | np.ndarray
+    w_max: float | np.ndarray
     horizon: float
     routes: np.ndarray
     next_waypoint: np.ndarray
@@ -73,9 +75,17 @@ class HostView:
         """(N, 2) position of each robot's next waypoint."""
         return self.routes[np.arange(self.n_robots), self.next_waypoint]
 
+    @property
+    def limits(self) -> np.ndarray:
+        """``[v_max, w_max]``: (2,) for a uniform team, (N, 2) per robot for a mixed one."""
+        if np.ndim(self.v_max) == 0 and np.ndim(self.w_max) == 0:
+            return np.array([self.v_max, self.w_max])
+        v, w = np.broadcast_arrays(np.asarray(self.v_max, dtype=float), np.asarray(self.w_max, dtype=float))
+        return np.stack((v, w), axis=-1)
+
     def commands_to_actions(self, commands) -> dict[str, np.ndarray]:
         """``[v, omega]`` (N, 2) -> the env's normalized actions ``{agent: (v/v_max, omega/w_max)}``."""
-        scaled = np.asarray(commands, dtype=np.float64) / np.array([self.v_max, self.w_max])
+        scaled = np.asarray(commands, dtype=np.float64) / self.limits
         scaled = np.clip(scaled, -1.0, 1.0).astype(np.float32)
         return {agent: scaled[i] for i, agent in enumerate(self.agents)}
 
@@ -90,7 +100,7 @@ class HostView:
             if a.shape != (2,):
                 raise ValueError(f"action of {agent} must have shape (2,), got {a.shape}")
             rows.append(a)
-        return np.clip(np.stack(rows), -1.0, 1.0) * np.array([self.v_max, self.w_max])
+        return np.clip(np.stack(rows), -1.0, 1.0) * self.limits
 
 
 if TYPE_CHECKING:  # (render imports nothing of the host; only the annotation needs it)

@@ -124,6 +124,7 @@ own modules (:mod:`safetime_env.sensing`, :mod:`safetime_env.metrics`; same numb
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -138,9 +139,10 @@ from . import comms, firmware
 from ._checks import REAL_KINDS, as_int, as_real, as_real_array
 from .host import HostView
 from .metrics import EpisodeCounters
-from .render import ROUTE_MODES, Fallback
+from .frame import ROUTE_MODES, Fallback
 from .scenarios import Scenario, make_scenario
 from .sensing import ObservationLayout, Sensing, estimate_velocity, track
+from .team import Team
 from .unicycle import chord
 from .world import World
 
@@ -213,6 +215,7 @@ class PatrolEnv(ParallelEnv):
         waypoint_radius: float = 0.15,
         waypoint_bonus: float = 1.0,
         collision_penalty: float = 10.0,
+        team: Mapping[str, Any] | None = None,
         **overrides: Any,
     ):
         if isinstance(scenario, Scenario):
@@ -225,6 +228,11 @@ class PatrolEnv(ParallelEnv):
             self.scenario = make_scenario(scenario, **overrides)
         else:
             raise ValueError(f"scenario must be a name or a Scenario, got {type(scenario).__name__}")
+        # A mixed team: per-robot values, and the team's bounding scenario for every derived
+        # distance (spacing, neighbour range, margins); a uniform team is a plain scenario.
+        self.team = Team.of(self.scenario, team)
+        self.scenario = self.team.bounding(self.scenario)
+        self.mixed_team = not self.team.uniform
         sc = self.scenario
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
@@ -256,17 +264,20 @@ class PatrolEnv(ParallelEnv):
         self.agents = []
         self._agent_set = frozenset()
         self._index = {agent: i for i, agent in enumerate(self.possible_agents)}
-        self._radii = np.full(n, sc.radius, dtype=float)
+        self._radii = self.team.radius.copy() if self.mixed_team else np.full(n, sc.radius, dtype=float)
         self._walls = np.asarray(sc.walls, dtype=float).reshape(-1, 2, 2)
         self._bounds = np.asarray(sc.bounds, dtype=float)
         self._centre = 0.5 * (self._bounds[:2] + self._bounds[2:])
         self._half_extent = 0.5 * (self._bounds[2:] - self._bounds[:2])
         self._diag = float(np.hypot(*(self._bounds[2:] - self._bounds[:2])))
-        self._limits = np.array([sc.v_max, sc.w_max])
+        # (2,) for a uniform team, (N, 2) per robot for a mixed one (broadcast alike)
+        self._limits = self.team.limits if self.mixed_team else np.array([sc.v_max, sc.w_max])
         self._arange = np.arange(n)
         self._wp_offsets = np.arange(max(self.n_waypoints_obs, 1))  # the target at least
+        self._speed_limit = self.team.v_max if self.mixed_team else sc.v_max
         self.layout = ObservationLayout(self.n_waypoints_obs, self.n_neighbours, self.n_rays)
-        self._sensing = Sensing(sc, self.layout, self.neighbour_range, self.ray_range)
+        self._sensing = Sensing(sc, self.layout, self.neighbour_range, self.ray_range,
+                                limits=self._limits if self.mixed_team else None)
         self._world = World(self._walls, self._radii, wall_radius=sc.wall_radius)
         self._renderer = None
         self.render_routes = render_routes
@@ -425,8 +436,8 @@ class PatrolEnv(ParallelEnv):
             radii=self._radii.copy(),
             walls=self._walls.copy(),
             bounds=self._bounds.copy(),
-            v_max=sc.v_max,
-            w_max=sc.w_max,
+            v_max=self.team.v_max.copy() if self.mixed_team else sc.v_max,
+            w_max=self.team.w_max.copy() if self.mixed_team else sc.w_max,
             horizon=sc.horizon,
             routes=self._routes.copy(),
             next_waypoint=self._next_wp.copy(),
@@ -534,7 +545,7 @@ class PatrolEnv(ParallelEnv):
         self._tracked_vel = estimate_velocity(previous, self._tracked, sc.dt)
 
         dist = self._distance_to_target()
-        progress = (self._prev_dist - dist) / (sc.v_max * sc.dt)
+        progress = (self._prev_dist - dist) / (self._speed_limit * sc.dt)
         reached = dist < self.waypoint_radius
         if reached.any():
             width = self._routes.shape[1]

@@ -102,7 +102,8 @@ class Sensing:
     """The observations of a scenario's robots (module docstring), for one scene or many
     copies of it (``scene_size`` robots each, consecutive)."""
 
-    def __init__(self, scenario: Scenario, layout: ObservationLayout, neighbour_range: float, ray_range: float):
+    def __init__(self, scenario: Scenario, layout: ObservationLayout, neighbour_range: float, ray_range: float,
+                 limits: np.ndarray | None = None):
         self.scenario = scenario
         self.layout = layout
         self.neighbour_range = float(neighbour_range)
@@ -113,6 +114,9 @@ class Sensing:
         self.half_extent = 0.5 * (bounds[2:] - bounds[:2])
         self.diag = float(np.hypot(*(bounds[2:] - bounds[:2])))
         self.limits = np.array([scenario.v_max, scenario.w_max])
+        #: a mixed team's (N, 2) per-robot limits (None: every robot has ``limits``); each
+        #: robot's own velocity and command are normalised by its own, a neighbour's by the neighbour's
+        self.robot_limits = None if limits is None else np.asarray(limits, dtype=float).reshape(scenario.n_robots, 2)
         self.ray_angles = np.arange(layout.n_rays) * (2.0 * np.pi / max(layout.n_rays, 1))
         n = scenario.n_robots
         # Divisors of the robot-frame block: D for the W waypoints, rho for the neighbours.
@@ -162,8 +166,9 @@ class Sensing:
         np.divide(pose[:, :2] - self.centre, self.half_extent, out=obs[:, lay.POSITION])
         c = np.cos(pose[:, 2], out=obs[:, 2])
         s = np.sin(pose[:, 2], out=obs[:, 3])
-        np.divide(velocity, self.limits, out=obs[:, lay.VELOCITY])
-        np.divide(sent_commands, self.limits, out=obs[:, lay.COMMAND])
+        limits = self.limits if self.robot_limits is None else self._rows_limits(m_robots)
+        np.divide(velocity, limits, out=obs[:, lay.VELOCITY])
+        np.divide(sent_commands, limits, out=obs[:, lay.COMMAND])
         np.divide(sent_safe_times, self.scenario.horizon, out=obs[:, lay.SAFE_TIME])
         cc, ss = c[:, None], s[:, None]
         # The next W waypoints and the m nearest neighbours in the robot frame, one rotation
@@ -192,7 +197,7 @@ class Sensing:
             feats = obs[:, lay.neighbours].reshape(m_robots, k, lay.NEIGHBOUR_WIDTH)
             if m > 0:  # (slots m.. stay the template's zeros: padding)
                 self._neighbour_features(others, pose, velocity, fx[:, n_wp:], fy[:, n_wp:], idx, present,
-                                         feats[:, :m])
+                                         feats[:, :m], limits)
         if lay.n_rays:
             if self.compiled_rays and len(self.walls):
                 rays = np.empty((m_robots, lay.n_rays))
@@ -205,6 +210,13 @@ class Sensing:
         np.maximum(obs, -1.0, out=obs)
         # the upper clip writes the float32 observation directly (the same rounding as astype)
         return np.minimum(obs, 1.0, out=np.empty(obs.shape, np.float32), casting="same_kind")
+
+    def _rows_limits(self, m: int) -> np.ndarray:
+        """The (m, 2) per-robot limits of m robots: copies of the team, consecutive."""
+        key = -m  # beside the templates of _constants (keyed by m >= 0)
+        if key not in self._cache:
+            self._cache[key] = (np.tile(self.robot_limits, (m // self.scenario.n_robots, 1)),)
+        return self._cache[key][0]
 
     def nearest(self, xy: np.ndarray, m: int, scene_size: int) -> tuple[np.ndarray, np.ndarray]:
         """``(idx (M, m), present (M, m))``: each robot's ``m`` nearest others of its scene
@@ -243,7 +255,7 @@ class Sensing:
         idx = np.take_along_axis(idx, order, axis=1)
         return idx, np.take_along_axis(present, order, axis=1)
 
-    def _neighbour_features(self, others, pose, velocity, x, y, idx, present, out) -> None:
+    def _neighbour_features(self, others, pose, velocity, x, y, idx, present, out, limits) -> None:
         """Write the (M, m, 7) features of the m nearest neighbours into ``out``: ``others``
         (M, m, 3) their tracked poses (indices ``idx``), ``x``, ``y`` (M, m) their scaled
         robot-frame positions, ``present`` (M, m) within range (else all zeros)."""
@@ -252,7 +264,7 @@ class Sensing:
         out[..., 1] = y
         np.cos(dphi, out=out[..., 2])
         np.sin(dphi, out=out[..., 3])
-        np.divide(velocity[idx], self.limits, out=out[..., 4:6])
+        np.divide(velocity[idx], limits if limits.ndim == 1 else limits[idx], out=out[..., 4:6])
         # out[..., 6], the mask, is the template's 1
         if not present.all():
             out[~present] = 0.0  # out of range: padding

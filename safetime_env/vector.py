@@ -93,11 +93,17 @@ class PatrolVectorEnv:
         self.possible_agents = list(self.single.possible_agents)
         self.observation_space = self.single.observation_space(self.possible_agents[0])
         self.action_space = self.single.action_space(self.possible_agents[0])
-        self._limits = np.array([sc.v_max, sc.w_max])
-        self._radii = np.full(b * n, sc.radius)
+        team, mixed = self.single.team, self.single.mixed_team
+        # per robot for a mixed team (the copies' rows, consecutive), else the scenario's scalars
+        self._limits = np.tile(team.limits, (b, 1)) if mixed else np.array([sc.v_max, sc.w_max])
+        self._v_max = np.tile(team.v_max, b) if mixed else sc.v_max
+        self._w_max = np.tile(team.w_max, b) if mixed else sc.w_max
+        radii = team.radius.copy() if mixed else np.full(n, sc.radius)
+        self._radii = np.tile(radii, b)
         self._walls = np.asarray(sc.walls, dtype=float).reshape(-1, 2, 2)
-        self._world = BatchWorld(self._walls, np.full(n, sc.radius), sc.wall_radius, b)
-        self._sensing = Sensing(sc, self.single.layout, self.single.neighbour_range, self.single.ray_range)
+        self._world = BatchWorld(self._walls, radii, sc.wall_radius, b)
+        self._sensing = Sensing(sc, self.single.layout, self.single.neighbour_range, self.single.ray_range,
+                                limits=team.limits if mixed else None)
         self._agents_flat = tuple(f"env_{k}/{a}" for k in range(b) for a in self.possible_agents)
         self._rows = np.arange(b * n)
         self._wp_offsets = np.arange(max(self.single.n_waypoints_obs, 1))
@@ -232,7 +238,7 @@ class PatrolVectorEnv:
         self._tracked_vel = estimate_velocity(previous, self._tracked, sc.dt)
 
         dist = self._distance_to_target()
-        progress = (self._prev_dist - dist) / (sc.v_max * sc.dt)
+        progress = (self._prev_dist - dist) / (self._v_max * sc.dt)
         reached = dist < self.single.waypoint_radius
         if reached.any():
             width = self._routes.shape[2]
@@ -287,7 +293,7 @@ class PatrolVectorEnv:
             agents=self._agents_flat, time=float("nan"), dt=sc.dt, poses=self._tracked,
             velocities=self._tracked_vel, last_commands=self._sent_commands,
             last_safe_times=self._sent_safe_times, radii=self._radii, walls=self._walls,
-            bounds=np.asarray(sc.bounds, dtype=float), v_max=sc.v_max, w_max=sc.w_max, horizon=sc.horizon,
+            bounds=np.asarray(sc.bounds, dtype=float), v_max=self._v_max, w_max=self._w_max, horizon=sc.horizon,
             routes=self._routes.reshape((-1,) + self._routes.shape[2:]), next_waypoint=self._next_wp.reshape(-1),
             tracking_noise=sc.tracking_noise, heading_noise=sc.heading_noise, wall_radius=sc.wall_radius)
 

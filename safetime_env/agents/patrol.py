@@ -239,15 +239,18 @@ class PatrolController:
         goal = u / speed[:, None]
         poses = np.asarray(host.poses, dtype=float)
         heading = np.stack((np.cos(poses[:, 2]), np.sin(poses[:, 2])), axis=1)
-        going = np.asarray(host.velocities, dtype=float)[:, 0:1] * heading / host.v_max  # (N, 2)
+        v_max = np.broadcast_to(np.asarray(host.v_max, dtype=float), (len(p),))  # per robot (mixed teams)
+        going = np.asarray(host.velocities, dtype=float)[:, 0:1] * heading / v_max[:, None]  # (N, 2)
         follow_i = np.clip((going[j] * goal[i]).sum(axis=1), 0.0, 1.0)
         follow_j = np.clip((going[i] * goal[j]).sum(axis=1), 0.0, 1.0)
         ahead_i = np.maximum(-(n * goal[i]).sum(axis=1), 0.0) * (1.0 - follow_i)
         ahead_j = np.maximum((n * goal[j]).sum(axis=1), 0.0) * (1.0 - follow_j)
-        scale = (w * self.circulate * host.v_max)[:, None]
+        strength = w * self.circulate  # of each robot's own v_max
+        scale_i = (strength * v_max[i])[:, None]
+        scale_j = (strength * v_max[j])[:, None]
         open_ = self._openness(p, host)
-        np.add.at(out, i, (scale * open_[i, None]) * ((ahead_i * side_i)[:, None] * tangent + self.radial * n))
-        np.add.at(out, j, -(scale * open_[j, None]) * ((ahead_j * side_j)[:, None] * tangent + self.radial * n))
+        np.add.at(out, i, (scale_i * open_[i, None]) * ((ahead_i * side_i)[:, None] * tangent + self.radial * n))
+        np.add.at(out, j, -(scale_j * open_[j, None]) * ((ahead_j * side_j)[:, None] * tangent + self.radial * n))
         return out
 
     def _openness(self, p: np.ndarray, host: HostView) -> np.ndarray:

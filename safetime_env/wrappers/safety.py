@@ -205,12 +205,12 @@ class SafeTimeShield(BaseParallelWrapper):
             active, correction, failed = report.active, report.correction, report.failed
             recovering = report.recovering
             # Keep the caller's action for robots the filter left alone (bit for bit).
-            limits = np.array([host.v_max, host.w_max])
+            scaled = (filtered / host.limits).astype(np.float32)  # per robot for a mixed team
             new_actions = dict(actions)
             for i in np.flatnonzero(active | failed):
                 agent = host.agents[i]
                 if agent in new_actions:
-                    new_actions[agent] = (filtered[i] / limits).astype(np.float32)
+                    new_actions[agent] = scaled[i]
             # The safe times must certify exactly what the env will execute: the float32
             # actions scaled back, not the float64 filter output.
             actions = new_actions
