@@ -20,7 +20,11 @@ safetime` uses this module when numba imports and falls back to NumPy otherwise.
 code is cached on disk (``cache=True``), so only the first process compiles (~5 s); the
 caller passes C-contiguous float64 arrays and plain scalars, so there is one signature.
 
-Version history: v0 (initial).
+Per-robot limits: ``v_max``, ``w_max`` are ``(N,)`` arrays; a pair ``(i, j)`` marches
+robot i's command against j's set, built from ``v_max[j]``, ``w_max[j]`` (the caller
+repeats scalar limits, which gives the scalar results bit for bit).
+
+Version history: v0 (initial); v1: per-robot limits (``v_max``, ``w_max`` arrays).
 """
 
 from __future__ import annotations
@@ -113,8 +117,9 @@ def _advance(mu, step, F, tol, horizon, best):
 @njit(**_JIT)
 def _robot_pair(ux0, uy0, cpsi, spsi, v, w, rho, sp, kap, ild, mu, best,
                 v_max, w_max, horizon, t_star, tol, max_iter):
-    """March one robot pair from its certified start ``mu``. Returns ``(value, iters)``;
-    value ``inf`` when dropped (its certified mu reached ``best``)."""
+    """March one robot pair from its certified start ``mu`` (``v_max``, ``w_max``: the
+    neighbour's own limits). Returns ``(value, iters)``; value ``inf`` when dropped (its
+    certified mu reached ``best``)."""
     ts = t_star / w_max
     lip_e = _SQRT2 * v_max
     unit = v_max / w_max
@@ -212,7 +217,8 @@ def _wall_pair(rx, ry, cphi, sphi, v, hw, clear, sp, kap, Dx, Dy, il2, mu, best,
 @njit(**_JIT)
 def _kernel(poses, commands, radii, v_max, w_max, horizon, walls, margin, wall_margin, tol,
             max_iter, t_star, pairs, group_lo, group_hi):
-    """All safe times. ``pairs`` (P, 2): the candidate neighbour pairs (unordered, e.g.
+    """All safe times; ``v_max``, ``w_max`` (N,): robot j's limits make j's set. ``pairs``
+    (P, 2): the candidate neighbour pairs (unordered, e.g.
     from a cKDTree), or the single row ``(-1, -1)``: test all pairs of robots ``i`` and
     ``j`` with ``group_lo[i] <= j < group_hi[i]`` (independent scenes of a vector env are
     groups of consecutive robots; one scene: 0 and N). Returns ``(times, limiter,
@@ -225,7 +231,6 @@ def _kernel(poses, commands, radii, v_max, w_max, horizon, walls, margin, wall_m
     limiter = np.full(n, -1, dtype=np.intp)
     wall = np.full(n, -1, dtype=np.intp)
     axes = np.full((n, 2), np.nan)
-    unit = v_max / w_max
     n_pairs = 0
     n_iter = 0
     everyone = pairs.shape[0] == 1 and pairs[0, 0] < 0
@@ -276,8 +281,8 @@ def _kernel(poses, commands, radii, v_max, w_max, horizon, walls, margin, wall_m
         Rj = v / w
         use_circle = abs(Rj) <= MAX_CIRCLE
         c = 0
-        # robot candidates: the disc bound T0 = (d0 - rho) / (|v| + v_max) below L; start
-        # at the larger of T0 and the circle bound (safetime._certified_robots)
+        # robot candidates: the disc bound T0 = (d0 - rho) / (|v_i| + v_max[j]) below L;
+        # start at the larger of T0 and the circle bound (safetime._certified_robots)
         if everyone:
             lo, hi = group_lo[i], group_hi[i]
         else:
@@ -290,10 +295,11 @@ def _kernel(poses, commands, radii, v_max, w_max, horizon, walls, margin, wall_m
             dy = yi - poses[j, 1]
             rho = radii[i] + radii[j] + margin
             d0 = math.sqrt(dx * dx + dy * dy)
-            if not d0 - rho < (sp + v_max) * horizon:
+            vj = v_max[j]
+            if not d0 - rho < (sp + vj) * horizon:
                 continue
             rho += ABS_SLACK + REL_SLACK * max(size_i, sizes[j])
-            t0 = (d0 - rho) / (sp + v_max)
+            t0 = (d0 - rho) / (sp + vj)
             cj = cphis[j]
             sj = sphis[j]
             ux = cj * dx + sj * dy
@@ -304,7 +310,7 @@ def _kernel(poses, commands, radii, v_max, w_max, horizon, walls, margin, wall_m
             if use_circle:
                 cx = ux - Rj * spsi
                 cy = uy + Rj * cpsi
-                tcirc = (math.sqrt(cx * cx + cy * cy) - abs(Rj) - rho) / v_max
+                tcirc = (math.sqrt(cx * cx + cy * cy) - abs(Rj) - rho) / vj
             else:
                 tcirc = 0.0
             kind[c] = j
@@ -372,8 +378,8 @@ def _kernel(poses, commands, radii, v_max, w_max, horizon, walls, margin, wall_m
             j = kind[q]
             if j >= 0:
                 val, it = _robot_pair(cand[q, 0], cand[q, 1], cand[q, 2], cand[q, 3], v, w,
-                                      cand[q, 4], sp, kap, 1.0 / (sp + v_max), mu0, best, v_max,
-                                      w_max, horizon, t_star, tol, max_iter)
+                                      cand[q, 4], sp, kap, 1.0 / (sp + v_max[j]), mu0, best, v_max[j],
+                                      w_max[j], horizon, t_star, tol, max_iter)
                 if val < robot_best or (val == robot_best and j < lim):
                     robot_best = val
                     lim = j
@@ -390,7 +396,8 @@ def _kernel(poses, commands, radii, v_max, w_max, horizon, walls, margin, wall_m
         times[i] = best
         if robot_best <= wall_best and robot_best < horizon:
             limiter[i] = lim
-            t = best * w_max   # reachability._axes, in metres
+            unit = v_max[lim] / w_max[lim]   # the limiting neighbour's own set
+            t = best * w_max[lim]   # reachability._axes, in metres
             al = 1.0 - math.cos(t) if t <= _HALF_PI else t - _HALF_PI + 1.0
             if t <= t_star:
                 axes[i, 0] = math.sqrt(max(2.0 * (t * t - al * al), 0.0)) * unit

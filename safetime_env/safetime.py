@@ -2,12 +2,14 @@
 
 When robot ``i`` loses its link it keeps running its last command ``(v_i, omega_i)`` along
 the exact arc of Eq 41, ``p_i(mu) = z_i + chord(phi_i, v_i, omega_i, mu)``. Any other robot
-``j`` may do anything with ``|v| <= v_max``, ``|omega| <= w_max``, so its centre stays in
+``j`` may do anything with ``|v| <= v_max_j``, ``|omega| <= w_max_j`` (its own limits), so
+its centre stays in
 
-    S_j(mu) = z_j + Rot(phi_j) (E(mu) ∩ D(v_max mu))                                (Eq 9)
+    S_j(mu) = z_j + Rot(phi_j) (E_j(mu) ∩ D(v_max_j mu))                            (Eq 9)
 
-with ``E(mu)`` the *corrected* Theorem-1 ellipse (:func:`~safetime_env.reachability.
-reachable_ellipse`, E1) and ``D`` the reach disc (E5). With ``rho_ij = r_i + r_j + margin``
+with ``E_j(mu)`` the *corrected* Theorem-1 ellipse of j's limits (:func:`~safetime_env.
+reachability.reachable_ellipse`, E1) and ``D`` the reach disc (E5). With ``rho_ij = r_i +
+r_j + margin``
 (E3: robots have a radius, plus tracking error) the pairwise safe time ``s_ij`` is the
 first ``mu`` at which the sound superset test fails, i.e. the first root of
 
@@ -40,8 +42,9 @@ argument        shape / type                meaning
 ``poses``       ``(N, 3)`` float            ``[x, y, phi]`` at the packet's time stamp, world frame
 ``commands``    ``(N, 2)`` float            ``[v, omega]`` sent (need not respect the limits; the
                                             open-loop path and its speed ``|v|`` use them as sent)
-``v_max``       float > 0                   speed bound of *other* robots (m/s)
-``w_max``       float > 0                   turn-rate bound of other robots (rad/s)
+``v_max``       float or ``(N,)`` > 0       speed bound of each robot (m/s); robot j's value
+                                            makes j's reachable set (see *Per-robot limits*)
+``w_max``       float or ``(N,)`` > 0       turn-rate bound of each robot (rad/s), likewise
 ``radius``      float or ``(N,)`` >= 0      robot radii (m)
 ``horizon``     finite float >= 0           the bound L on the safe time (s)
 ``walls``       ``None`` or ``(M, 2, 2)``   static segments ``[[x0, y0], [x1, y1]]``
@@ -57,15 +60,32 @@ argument        shape / type                meaning
                                             Same function: they agree to ~1e-15 s
 ==============  ==========================  ===================================================
 
-Bad input raises ``ValueError`` naming the argument; ``True``, ``"0.3"`` and complex
-values are not numbers here (``float()`` would take the first two).
+Bad input raises ``ValueError`` naming the argument (also an array of the wrong length);
+``True``, ``"0.3"`` and complex values are not numbers here (``float()`` would take the
+first two).
+
+Per-robot limits (mixed teams)
+==============================
+
+``v_max``, ``w_max`` and ``radius`` are each a scalar (every robot alike) or an ``(N,)``
+array, robot i's value at index i. Robot i's safe time certifies *its own* open-loop arc
+(the command as sent; its own limits play no part in it) against every neighbour j
+anywhere in *j's* reachable set, ``E_j ∩ D_j`` from ``v_max[j]``, ``w_max[j]``, at the
+contact distance ``r_i + r_j + margin``; walls use ``r_i``. Every bound of the march is
+per pair: the disc bound ``(d0 - rho_ij) / (|v_i| + v_max[j])``, the circle bound ``/
+v_max[j]``, the Lipschitz constants ``|v_i| + v_max[j]`` and ``|v_i| + sqrt(2) v_max[j]``,
+the axis rates scaled by ``v_max[j]`` over windows in ``t = w_max[j] mu``. Only the
+neighbour search uses a bound over the team: the radius ``(max |v| + max v_max) L + max
+rho``. Scalars are repeated to arrays, so a scalar and an array filled with it give the
+same results bit for bit (tested). The pair ``(i, j)`` and the pair ``(j, i)`` are
+different problems: a slow robot next to a fast one gets the shorter safe time.
 
 How the certified kernel works (and why it is never late, E2 in docs/errata.md)
 ====================================================================
 
-*Neighbours.* A ``scipy.spatial.cKDTree`` lists the pairs within ``(max|v| + v_max) L +
-max rho`` (Def 12 grown by the radii, E3); a pair whose disc bound ``T0 = (d0 - rho) /
-(|v_i| + v_max)`` is ``>= L`` is dropped (below 48 robots all pairs are tested directly,
+*Neighbours.* A ``scipy.spatial.cKDTree`` lists the pairs within ``(max|v| + max v_max) L
++ max rho`` (Def 12 grown by the radii, E3); a pair whose disc bound ``T0 = (d0 - rho) /
+(|v_i| + v_max_j)`` is ``>= L`` is dropped (below 48 robots all pairs are tested directly,
 which is cheaper than building the tree and gives the same pairs). Cost is linear in N at
 fixed density; walls are checked against every robot (O(N M), vectorized): a segment is
 kept only if its distance ``d0`` to the robot is below ``|v_i| L + c_i`` (clearance
@@ -74,14 +94,15 @@ comes within ``c_i`` of it (every point of the circle is ``>= max(dmin - R, R - 
 from the segment, ``dmin``/``dmax`` the nearest/farthest distance of c to it); a kept pair
 starts at ``(d0 - c_i) / |v_i|`` (the path is ``|v_i|``-Lipschitz).
 
-*One-sided Lipschitz bounds.* The path moves at speed ``|v_i|``; the disc radius grows at
-``v_max``; in normalized units the corrected semi-axes ``a = sqrt(2 (t^2 - alpha^2))``,
-``b = sqrt(2) alpha`` satisfy ``0 <= a', b' <= sqrt 2`` (``a'`` decreases from sqrt 2 to
-0.586 on ``[0, t*]``, ``b' = sqrt 2 sin t`` up to pi/2, then sqrt 2; both are 1 on the disc
-after t*; the sets are nested), and when the axes of a centred ellipse change by
-``(da, db)`` its boundary moves by at most ``max(|da|, |db|)``. So ``dist(., D)`` falls at
-most at ``|v_i| + v_max`` and ``dist(., E)`` at most at ``|v_i| + sqrt(2) v_max``: from a
-point with gap ``F > 0`` the step ``F / Lip`` is certified (sphere tracing).
+*One-sided Lipschitz bounds* (``v_max``, ``w_max`` here are the neighbour j's). The path
+moves at speed ``|v_i|``; the disc radius grows at ``v_max``; in normalized units the
+corrected semi-axes ``a = sqrt(2 (t^2 - alpha^2))``, ``b = sqrt(2) alpha`` satisfy ``0 <=
+a', b' <= sqrt 2`` (``a'`` decreases from sqrt 2 to 0.586 on ``[0, t*]``, ``b' = sqrt 2
+sin t`` up to pi/2, then sqrt 2; both are 1 on the disc after t*; the sets are nested),
+and when the axes of a centred ellipse change by ``(da, db)`` its boundary moves by at
+most ``max(|da|, |db|)``. So ``dist(., D)`` falls at most at ``|v_i| + v_max`` and
+``dist(., E)`` at most at ``|v_i| + sqrt(2) v_max``: from a point with gap ``F > 0`` the
+step ``F / Lip`` is certified (sphere tracing).
 
 *Second-order (support-function) bounds.* For any unit ``n`` and convex ``K``,
 ``dist(p, K) >= n.p - h_K(n)`` (``h_K`` the support function): ``h_D(n) = v_max mu``,
@@ -111,11 +132,11 @@ point-to-segment distance (the segment is static: speed ``|v_i|``). Pairs run ve
 in lock-step over flat arrays, finished pairs are compacted away, and a pair whose
 certified ``mu`` exceeds robot i's best finished value is dropped (it cannot lower the
 minimum of Eq 48; ties finish, so the limiter is the smallest index attaining it). A pair's result does not depend on the other pairs in the call.
-*Bounded memory.* The march holds about 0.6 kB per pair, and robots stacked at one point
-have N (N - 1) pairs (2.6 GB at N = 2,000 in one piece): beyond ``_PAIR_CHUNK`` pairs
+*Bounded memory.* The march holds about 0.7 kB per pair, and robots stacked at one point
+have N (N - 1) pairs (2.8 GB at N = 2,000 in one piece): beyond ``_PAIR_CHUNK`` pairs
 (a cheap grid bound, then an exact count, decide) the pairs are generated and marched in
 chunks of consecutive robots, folded into each robot's minimum and limiter, so that the
-peak memory stays bounded (about 175 MB for 2,000 stacked robots) and the results are the
+peak memory stays bounded (about 190 MB for 2,000 stacked robots) and the results are the
 same (only ``n_iterations``, then the most of any chunk, may differ). The thesis method's
 pairs are chunked the same way.
 The compiled backend (``backend="numba"``, :mod:`safetime_env._safetime_jit`) runs the
@@ -124,20 +145,23 @@ same pairs, each robot's in the order of their certified starts, one at a time.
 method="thesis" (baseline for ablations; unsound)
 =================================================
 
-As printed: Theorem 1's ellipse with lateral semi-axis ``alpha`` (no disc), point robots
-(no radius, no margin), no walls, neighbours ``||z_i - z_j|| < 2 L v_max`` (Def 12), and
-Def 17: descent on ``J_ij(mu) = Z^T H_j(mu) Z`` from ``mu_0 = 1e-3 s`` (where ``J > 1``)
-with a central-difference gradient and Armijo steps ``s beta^m``, ``s = L / |J'|`` (the
-first trial spans the horizon), ``beta = 1/2``, ``sigma = 1e-4``, up to 48 halvings,
-``mu`` projected on ``[0, L]``; a trial is accepted only if it keeps ``J > 1`` (the
-constraint of Eq 49). The loop stops when no Armijo trial is feasible ("until J > 1"
-fails), at a stationary point (``J' >= 0``: the argmin of Eq 49), when the step is below
-``1e-7 s`` or at ``L``; cap 100 iterations; ``s_ij`` is the last feasible iterate. The
-pairs run in lock-step and each Armijo search evaluates its 48 trials at once (the same
-choice as sequential backtracking). It is unsound: the printed ellipse excludes
-reachable points such as the quarter-turn point ``(1, alpha)`` (E1); ``J`` is not convex
-in mu, so an Armijo step can jump over the first entry into a later region with lower J
-(E2); robots have no size (E3); walls are ignored (E4).
+Scalar limits only: the printed method has one set for all neighbours, so per-robot
+``v_max`` / ``w_max`` arrays with different values raise a ``ValueError`` (an array whose
+entries are all equal is taken as that scalar). As printed: Theorem 1's ellipse with
+lateral semi-axis ``alpha`` (no disc), point robots (no radius, no margin), no walls,
+neighbours ``||z_i - z_j|| < 2 L v_max`` (Def 12), and Def 17: descent on ``J_ij(mu) = Z^T
+H_j(mu) Z`` from ``mu_0 = 1e-3 s`` (where ``J > 1``) with a central-difference gradient
+and Armijo steps ``s beta^m``, ``s = L / |J'|`` (the first trial spans the horizon),
+``beta = 1/2``, ``sigma = 1e-4``, up to 48 halvings, ``mu`` projected on ``[0, L]``; a
+trial is accepted only if it keeps ``J > 1`` (the constraint of Eq 49). The loop stops
+when no Armijo trial is feasible ("until J > 1" fails), at a stationary point (``J' >=
+0``: the argmin of Eq 49), when the step is below ``1e-7 s`` or at ``L``; cap 100
+iterations; ``s_ij`` is the last feasible iterate. The pairs run in lock-step and each
+Armijo search evaluates its 48 trials at once (the same choice as sequential
+backtracking). It is unsound: the printed ellipse excludes reachable points such as the
+quarter-turn point ``(1, alpha)`` (E1); ``J`` is not convex in mu, so an Armijo step can
+jump over the first entry into a later region with lower J (E2); robots have no size (E3);
+walls are ignored (E4).
 
 Size (about 1,000 lines, one concept): the certified first-entry march against robots and
 walls, its validation, the per-scene dispatch and the printed method it is compared with
@@ -146,7 +170,9 @@ would need those private helpers across modules. The compiled twin is
 :mod:`safetime_env._safetime_jit` (tests hold the two to 1e-15 s).
 
 Version history: v0 (initial); v1: the compiled backend (numba), ``backend=``;
-``wall_radius=`` (thick walls); v2: strict number checks, pairs in bounded chunks.
+``wall_radius=`` (thick walls); v2: strict number checks, pairs in bounded chunks; v3:
+per-robot limits (``v_max``, ``w_max`` scalar or ``(N,)``: each neighbour's set from its
+own limits).
 """
 
 from __future__ import annotations
@@ -156,7 +182,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ._checks import as_real, as_real_array, as_walls
+from ._checks import as_real, as_real_array, as_walls, is_real
 from . import backend as kernel_backend
 from .backend import BACKENDS, default_backend
 from .neighbours import check_scene_size, scene_pairs
@@ -210,7 +236,7 @@ class SafeTimeReport:
                                   limiting neighbour's ellipse at ``mu = times[i]`` (the set
                                   that stops i, centred on ``poses[j]``, rotated by phi_j);
                                   NaN where ``limiter < 0``
-    ``limiter_disc``    (N,)      radius ``v_max * times[i]`` of the reach disc intersected
+    ``limiter_disc``    (N,)      radius ``v_max[j] * times[i]`` of the reach disc intersected
                                   with that ellipse (certified method; ``inf`` for the thesis
                                   method, which has no disc); NaN where ``limiter < 0``
     ``method``          str       ``"certified"`` or ``"thesis"``
@@ -256,25 +282,48 @@ def _array(name, x, shape_tail):
     return a
 
 
+def _per_robot(name, x, n, positive):
+    """A scalar or an ``(n,)`` array of finite numbers (``> 0`` if ``positive``, else
+    ``>= 0``) -> a float ``(n,)`` array (a scalar is repeated); ValueError naming ``name``."""
+    if isinstance(x, (bool, np.bool_)):
+        raise ValueError(f"{name} must be a number or an (N,) array, got the bool {x!r}")
+    if is_real(x) or (isinstance(x, np.ndarray) and x.ndim == 0):
+        value = as_real(name, x, low=0.0, low_open=positive)  # finite, and the sign
+        return np.full(n, value)
+    a = as_real_array(name, x)
+    if a.shape != (n,):
+        raise ValueError(f"{name} must be a float or have shape ({n},) (one value per robot), "
+                         f"got {a.shape}")
+    if not np.all(np.isfinite(a)) or np.any(a <= 0 if positive else a < 0):
+        raise ValueError(f"{name} must be finite and {'> 0' if positive else '>= 0'}")
+    return a
+
+
+def _unchecked_per_robot(x, n):
+    """``check=False``: a float (N,) array as it is, anything else repeated N times."""
+    return x if isinstance(x, np.ndarray) and x.ndim == 1 else np.full(n, float(x))
+
+
+def _scalar_limit(name, a):
+    """The thesis method's scalar limit: the common value of a per-robot array, else a
+    ValueError (Def 17 has one set for all neighbours)."""
+    if a.size and np.any(a != a[0]):
+        raise ValueError(f"method='thesis' needs one {name} for all robots (the printed method has "
+                         f"no per-robot limits); got different values per robot")
+    return float(a[0]) if a.size else 1.0
+
+
 def _validate(poses, commands, v_max, w_max, radius, horizon, walls, margin, method, tol, max_iter):
     poses = _array("poses", poses, (3,))
     commands = _array("commands", commands, (2,))
     n = poses.shape[0]
     if commands.shape[0] != n:
         raise ValueError(f"commands must have one row per pose: {commands.shape[0]} != {n}")
-    v_max = _positive("v_max", v_max)
-    w_max = _positive("w_max", w_max)
+    v_max = _per_robot("v_max", v_max, n, positive=True)
+    w_max = _per_robot("w_max", w_max, n, positive=True)
     horizon = _nonneg("horizon", horizon)
     margin = _nonneg("margin", margin)
-    if isinstance(radius, (bool, np.bool_)):
-        raise ValueError(f"radius must be a number or an (N,) array, got the bool {radius!r}")
-    r = as_real_array("radius", radius)
-    if r.ndim == 0:
-        r = np.full(n, float(r))
-    elif r.shape != (n,):
-        raise ValueError(f"radius must be a float or have shape ({n},), got {r.shape}")
-    if not np.all(np.isfinite(r)) or np.any(r < 0):
-        raise ValueError("radius must be finite and >= 0")
+    r = _per_robot("radius", radius, n, positive=False)
     walls = as_walls(walls)
     if not isinstance(method, str) or method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
@@ -387,9 +436,9 @@ _BRUTE_N = 48
 
 
 #: Most ordered pairs that the NumPy kernels hold at once. The certified march keeps about
-#: 0.6 kB per pair (its 13 state rows and the evaluator's temporaries), the thesis method
+#: 0.7 kB per pair (its 16 state rows and the evaluator's temporaries), the thesis method
 #: 48 Armijo trials per pair, so more pairs (robots stacked at one point have N (N - 1):
-#: 2.6 GB at N = 2,000 in one piece) are generated and marched chunk by chunk, and the
+#: 2.8 GB at N = 2,000 in one piece) are generated and marched chunk by chunk, and the
 #: peak memory stays bounded by the chunk whatever N. A pair's result does not depend on
 #: the other pairs of its march, so the chunks give the same times and limiters.
 _PAIR_CHUNK = 1 << 18
@@ -495,8 +544,8 @@ def _march(S, rows, evaluate, tol, horizon, max_iter, val, best):
     return it
 
 
-# state rows of the robot-pair loop
-_UX, _UY, _CPSI, _SPSI, _V, _W, _RHO, _SP, _KAP, _ILD, _OWN, _PID, _MU = range(13)
+# state rows of the robot-pair loop (_VJ, _WJ, _TSJ: the neighbour j's limits, T_STAR / w_max[j])
+_UX, _UY, _CPSI, _SPSI, _V, _W, _RHO, _SP, _KAP, _ILD, _OWN, _PID, _MU, _VJ, _WJ, _TSJ = range(16)
 
 
 def _arc_frame(S, CP, SP, V, W, MU):
@@ -516,27 +565,31 @@ def _arc_frame(S, CP, SP, V, W, MU):
     return ln * (cp * ch - sp * sh), ln * (sp * ch + cp * sh), cp * c2 - sp * s2, sp * c2 + cp * s2
 
 
-def _robot_evaluator(v_max, w_max, horizon):
-    ts = T_STAR / w_max  # beyond it the corrected ellipse is the disc: E = D
-    lip_e = _SQRT2 * v_max
+def _robot_evaluator(horizon):
+    """The certified gap and step of robot pairs; the neighbour j's limits are per pair
+    (rows ``_VJ``, ``_WJ``; ``_TSJ = T_STAR / w_max[j]``, beyond which j's corrected
+    ellipse is its disc: E = D)."""
 
     def evaluate(S):
         mu = S[_MU]
+        vj = S[_VJ]
         dx, dy, ex, ey = _arc_frame(S, _CPSI, _SPSI, _V, _W, _MU)
         ux = S[_UX] + dx
         uy = S[_UY] + dy
         d = np.sqrt(ux * ux + uy * uy)
-        F = d - v_max * mu - S[_RHO]
-        g1 = S[_V] * (ux * ex + uy * ey) / d - v_max      # d/dmu of the disc gap
+        F = d - vj * mu - S[_RHO]
+        g1 = S[_V] * (ux * ex + uy * ey) / d - vj         # d/dmu of the disc gap
         step = np.maximum(np.maximum(F, 0.0) * S[_ILD], _taylor_root(F, g1, S[_KAP]))
-        idx = np.flatnonzero(mu < ts)                     # the ellipse can bind before t*
+        idx = np.flatnonzero(mu < S[_TSJ])                # the ellipse can bind before t*
         if idx.size == mu.size:
             idx = slice(None)                             # all of them: views, not copies
         elif idx.size == 0:
             return F, step
         me = mu[idx]
         ke = S[_KAP, idx]
-        a, b, ap0, bp0, t0 = _ellipse_axes_and_rates(me, v_max, w_max)
+        ve = vj[idx]
+        we = S[_WJ, idx]
+        a, b, ap0, bp0, t0 = _ellipse_axes_and_rates(me, ve, we)
         gap, nx, ny = _ellipse_gap(ux[idx], uy[idx], a, b)
         fE = gap - S[_RHO, idx]
         gp = S[_V, idx] * (nx * ex[idx] + ny * ey[idx])  # d/dmu of n.u (path term)
@@ -544,12 +597,13 @@ def _robot_evaluator(v_max, w_max, horizon):
         ny *= ny
         # guess a window with the instantaneous support rate, then certify on it with
         # the sups of the axis rates over that window
-        c0 = v_max * np.sqrt(ap0 * ap0 * nx + bp0 * bp0 * ny)
+        c0 = ve * np.sqrt(ap0 * ap0 * nx + bp0 * bp0 * ny)
         win = np.minimum(_taylor_root(fE, gp - c0, ke), horizon - me)
-        A1, B1 = _window_rate_sup(ap0, t0 + win * w_max)
-        c1 = v_max * np.sqrt(A1 * A1 * nx + B1 * B1 * ny)
+        A1, B1 = _window_rate_sup(ap0, t0 + win * we)
+        c1 = ve * np.sqrt(A1 * A1 * nx + B1 * B1 * ny)
+        # j's ellipse boundary moves at most at sqrt(2) v_max[j] (its Lipschitz constant)
         sE = np.maximum(np.minimum(_taylor_root(fE, gp - c1, ke), win),
-                        np.maximum(fE, 0.0) / (S[_SP, idx] + lip_e))
+                        np.maximum(fE, 0.0) / (S[_SP, idx] + _SQRT2 * ve))
         F[idx] = np.maximum(F[idx], fE)
         step[idx] = np.maximum(step[idx], sE)
         return F, step
@@ -565,16 +619,16 @@ def _certified_robots(poses, commands, radii, v_max, w_max, horizon, margin, tol
     the pairs examined and the most lock-step iterations of a chunk."""
     n = poses.shape[0]
     speed = np.abs(commands[:, 0])
-    reach = (speed.max() + v_max) * horizon + 2.0 * radii.max() + margin
+    # a pair closer than its disc bound's reach (|v_i| + v_max[j]) L + rho_ij is within this
+    reach = (speed.max() + v_max.max()) * horizon + 2.0 * radii.max() + margin
     # per-robot columns gathered once for i and once for j (fewer numpy calls at small N)
     rob = np.stack((poses[:, 0], poses[:, 1], poses[:, 2], radii, speed,
-                    np.abs(poses[:, :2]).max(axis=1)))
+                    np.abs(poses[:, :2]).max(axis=1), v_max, w_max))
     robot_best = np.full(n, np.inf)
     limiter = np.full(n, np.iinfo(np.intp).max, dtype=np.intp)
     n_pairs = it = 0
     for I, J in _pair_chunks(poses[:, :2], reach, _PAIR_CHUNK):
-        I, J, val, it_c = _march_robot_pairs(I, J, rob, commands, v_max, w_max, horizon, margin, tol,
-                                             max_iter, best)
+        I, J, val, it_c = _march_robot_pairs(I, J, rob, commands, horizon, margin, tol, max_iter, best)
         n_pairs += I.size
         it = max(it, it_c)
         if detailed and I.size:
@@ -596,9 +650,10 @@ def _merge_minimum(best_val, best_arg, owner, other, val):
     best_val[lower] = chunk_val[lower]
 
 
-def _march_robot_pairs(I, J, rob, commands, v_max, w_max, horizon, margin, tol, max_iter, best):
+def _march_robot_pairs(I, J, rob, commands, horizon, margin, tol, max_iter, best):
     """One chunk of ordered pairs: ``(I, J, val, n_iter)`` after the disc-bound filter,
-    ``val`` = final certified value per pair (``inf`` where dropped)."""
+    ``val`` = final certified value per pair (``inf`` where dropped). Robot i runs its
+    command; the set is j's, from j's limits ``rob[6:8, J]``."""
     if I.size == 0:
         return I, J, np.zeros(0), 0
     ri = rob[:, I]
@@ -607,7 +662,7 @@ def _march_robot_pairs(I, J, rob, commands, v_max, w_max, horizon, margin, tol, 
     dy = ri[1] - rj[1]
     rho = ri[3] + rj[3] + margin
     d0 = np.sqrt(dx * dx + dy * dy)
-    keep = d0 - rho < (ri[4] + v_max) * horizon  # disc bound T0 < horizon
+    keep = d0 - rho < (ri[4] + rj[6]) * horizon  # disc bound T0 < horizon
     if np.count_nonzero(keep) < keep.size:
         I, J, dx, dy, rho, d0 = I[keep], J[keep], dx[keep], dy[keep], rho[keep], d0[keep]
         ri = ri[:, keep]
@@ -622,7 +677,8 @@ def _march_robot_pairs(I, J, rob, commands, v_max, w_max, horizon, margin, tol, 
     v = commands[I, 0]
     w = commands[I, 1]
     sp = ri[4]
-    S = np.empty((13, P))
+    vj = rj[6]
+    S = np.empty((16, P))
     # j's frame: u(mu) = R(-phi_j) (z_i - z_j) + chord(phi_i - phi_j, v_i, omega_i, mu)
     S[_UX] = cj * dx + sj * dy
     S[_UY] = -sj * dx + cj * dy
@@ -634,22 +690,24 @@ def _march_robot_pairs(I, J, rob, commands, v_max, w_max, horizon, margin, tol, 
     S[_RHO] = rho + (ABS_SLACK + REL_SLACK * scale)  # rounding slack folded into rho
     S[_SP] = sp
     S[_KAP] = np.abs(v * w)                            # |p''| along the arc
-    S[_ILD] = 1.0 / (sp + v_max)                       # 1 / Lipschitz constant of dist to D
+    S[_ILD] = 1.0 / (sp + vj)                          # 1 / Lipschitz constant of dist to D
+    S[_VJ] = vj                                        # j's limits: its set, its rates
+    S[_WJ] = rj[7]
+    S[_TSJ] = T_STAR / rj[7]
     S[_OWN] = I
     S[_PID] = np.arange(P)
-    # Certified starts: the disc bound T0 = (d0 - rho) / (|v| + v_max); and, since the arc
-    # stays on its circle (centre c, radius R = |v / omega|), |u(mu)| >= |c| - R, so the
-    # disc cannot reach it before (|c| - R - rho) / v_max (skipped for huge R, where |c| - R
-    # cancels and the bound is useless anyway).
+    # Certified starts: the disc bound T0 = (d0 - rho) / (|v_i| + v_max[j]); and, since the
+    # arc stays on its circle (centre c, radius R = |v / omega|), |u(mu)| >= |c| - R, so j's
+    # disc cannot reach it before (|c| - R - rho) / v_max[j] (skipped for huge R, where
+    # |c| - R cancels and the bound is useless anyway).
     t0 = (d0 - S[_RHO]) * S[_ILD]
     R = v / w
     cx = S[_UX] - R * S[_SPSI]
     cy = S[_UY] + R * S[_CPSI]
     t_circ = np.where(np.abs(R) <= MAX_CIRCLE,
-                      (np.sqrt(cx * cx + cy * cy) - np.abs(R) - S[_RHO]) / v_max, 0.0)
+                      (np.sqrt(cx * cx + cy * cy) - np.abs(R) - S[_RHO]) / vj, 0.0)
     S[_MU] = np.clip(np.maximum(t0, t_circ), 0.0, horizon)
-    it = _march(S, (_MU, _OWN, _PID), _robot_evaluator(v_max, w_max, horizon), tol, horizon,
-                max_iter, val, best)
+    it = _march(S, (_MU, _OWN, _PID), _robot_evaluator(horizon), tol, horizon, max_iter, val, best)
     return I, J, val, it
 
 
@@ -806,10 +864,11 @@ def _certified_impl(poses, commands, radii, v_max, w_max, horizon, walls, margin
     axes = np.full((n, 2), np.nan)
     disc = np.full(n, np.nan)
     if np.any(by_robot):
-        a, b = reachable_ellipse(times[by_robot], v_max, w_max)
+        j = jr[by_robot]  # the limiting neighbour's set, from its own limits
+        a, b = reachable_ellipse(times[by_robot], v_max[j], w_max[j])
         axes[by_robot, 0] = a
         axes[by_robot, 1] = b
-        disc[by_robot] = v_max * times[by_robot]
+        disc[by_robot] = v_max[j] * times[by_robot]
     return SafeTimeReport(times, limiter, wall, axes, disc, "certified", int(n_robot_pairs + IW.size),
                           int(max(it_r, it_w)))
 
@@ -915,25 +974,26 @@ def _certified_jit(poses, commands, radii, v_max, w_max, horizon, walls, margin,
     jit = kernel_backend.compiled_kernel()
     n = poses.shape[0]
     # Def 12's neighbour radius, grown by the radii (all pairs of small scenes instead)
-    reach = (np.abs(commands[:, 0]).max() + v_max) * horizon + 2.0 * radii.max() + margin
+    reach = (np.abs(commands[:, 0]).max() + v_max.max()) * horizon + 2.0 * radii.max() + margin
     pairs, lo, hi = scene_pairs(poses[:, :2], reach, n if scene_size is None else scene_size)
     # C-contiguous float64 and plain scalars: one compiled signature for every caller
     c = np.ascontiguousarray
     times, limiter, wall, axes, n_pairs, n_iter = jit._kernel(
-        c(poses, dtype=float), c(commands, dtype=float), c(radii, dtype=float), float(v_max),
-        float(w_max), float(horizon), c(walls, dtype=float).reshape(-1, 2, 2), float(margin),
+        c(poses, dtype=float), c(commands, dtype=float), c(radii, dtype=float), c(v_max, dtype=float),
+        c(w_max, dtype=float), float(horizon), c(walls, dtype=float).reshape(-1, 2, 2), float(margin),
         float(wall_margin), float(tol), int(max_iter), T_STAR, c(pairs, dtype=np.intp), lo, hi)
     if not detailed:
         return times
-    disc = np.where(limiter >= 0, v_max * times, np.nan)
+    disc = np.where(limiter >= 0, v_max[np.maximum(limiter, 0)] * times, np.nan)
     return SafeTimeReport(times, limiter, wall, axes, disc, "certified", int(n_pairs), int(n_iter))
 
 
-def _by_scene(kernel, poses, commands, radii, *args, scene_size):
-    """A NumPy kernel run on each scene alone, the reports joined (limiter indices made
-    global): what each scene gets on its own, bit for bit."""
-    parts = [kernel(poses[k:k + scene_size], commands[k:k + scene_size], radii[k:k + scene_size], *args)
-             for k in range(0, poses.shape[0], scene_size)]
+def _by_scene(kernel, per_robot, *args, scene_size):
+    """A NumPy kernel run on each scene alone (``kernel(*per_robot arrays of the scene,
+    *args)``), the reports joined (limiter indices made global): what each scene gets on its
+    own, bit for bit."""
+    n = per_robot[0].shape[0]
+    parts = [kernel(*(a[k:k + scene_size] for a in per_robot), *args) for k in range(0, n, scene_size)]
     limiter = np.concatenate([np.where(p.limiter >= 0, p.limiter + k * scene_size, p.limiter)
                               for k, p in enumerate(parts)])
     join = lambda field: np.concatenate([getattr(p, field) for p in parts])  # noqa: E731
@@ -964,10 +1024,14 @@ def _run(poses, commands, v_max, w_max, radius, horizon, walls, margin, wall_rad
                 raise ValueError(f"backend='numba' needs numba ({err}): pip install "
                                  "'safetime_env[fast]', or use backend='numpy'") from None
     else:
+        n = poses.shape[0]
         radii, wall_margin = radius, margin + wall_radius
-        scene_size = poses.shape[0] if scene_size is None else scene_size
+        v_max, w_max = _unchecked_per_robot(v_max, n), _unchecked_per_robot(w_max, n)
+        scene_size = n if scene_size is None else scene_size
         backend = default_backend() if backend is None else backend
     n = poses.shape[0]
+    if method == "thesis":  # one scalar limit pair (Def 17 has one set for all neighbours)
+        v_max, w_max = _scalar_limit("v_max", v_max), _scalar_limit("w_max", w_max)
     if n == 0 or horizon == 0.0:
         return SafeTimeReport(np.full(n, horizon), np.full(n, -1, dtype=np.intp),
                               np.full(n, -1, dtype=np.intp), np.full((n, 2), np.nan),
@@ -975,14 +1039,13 @@ def _run(poses, commands, v_max, w_max, radius, horizon, walls, margin, wall_rad
     if method == "thesis":
         with np.errstate(all="ignore"):  # J = inf at mu -> 0 is part of the method
             if scene_size < n:  # (point robots: the radii are not the method's)
-                return _by_scene(lambda p, c, _r, *a: _thesis(p, c, *a), poses, commands, radii,
-                                 v_max, w_max, horizon, scene_size=scene_size)
+                return _by_scene(_thesis, (poses, commands), v_max, w_max, horizon, scene_size=scene_size)
             return _thesis(poses, commands, v_max, w_max, horizon)
     if backend == "numba":
         return _certified_jit(poses, commands, radii, v_max, w_max, horizon, walls, margin, wall_margin,
                               tol, max_iter, detailed, scene_size)
     if scene_size < n:
-        report = _by_scene(_certified, poses, commands, radii, v_max, w_max, horizon, walls, margin,
+        report = _by_scene(_certified, (poses, commands, radii, v_max, w_max), horizon, walls, margin,
                            wall_margin, tol, max_iter, True, scene_size=scene_size)
         return report if detailed else report.times
     return _certified(poses, commands, radii, v_max, w_max, horizon, walls, margin, wall_margin, tol,
@@ -998,7 +1061,8 @@ def safe_times_detailed(poses, commands, *, v_max, w_max, radius, horizon, walls
     :func:`safe_times`'s result. ``check=False`` skips the input checks, for callers whose
     arrays are valid by construction (the shield: the env's host view and its own validated
     commands: float (N, 3) poses, (N, 2) commands, (N,) radii, (M, 2, 2) walls, finite
-    scalars); anything else is then undefined behaviour.
+    scalars; ``v_max`` / ``w_max`` finite positive scalars or float (N,) arrays); anything
+    else is then undefined behaviour.
     """
     return _run(poses, commands, v_max, w_max, radius, horizon, walls, margin, wall_radius, method,
                 tol, max_iter, backend, True, scene_size, check)
@@ -1011,8 +1075,10 @@ def safe_times(poses, commands, *, v_max, w_max, radius, horizon, walls=None, ma
 
     ``method="certified"`` (default) returns a certified lower bound of the first time robot
     i's open-loop arc comes within ``r_i + r_j + margin`` of the set that robot j can reach
-    (corrected ellipse ∩ disc), or within ``r_i + wall_radius + margin`` of a wall segment.
-    ``method="thesis"`` is Def 17 as printed (unsound baseline). ``backend`` picks the
+    (corrected ellipse ∩ disc, from j's own ``v_max[j]``, ``w_max[j]``), or within ``r_i +
+    wall_radius + margin`` of a wall segment. ``v_max``, ``w_max``, ``radius``: scalars or
+    ``(N,)`` arrays (per-robot limits, module docstring). ``method="thesis"`` is Def 17 as
+    printed (unsound baseline; scalar limits only, ValueError for mixed ones). ``backend`` picks the
     certified kernel's implementation (``None``: :func:`default_backend`). ``scene_size``:
     robots ``k S ... (k + 1) S - 1`` form independent scenes sharing the walls (the copies
     of a vector env): each gets exactly what it would get alone. See the module docstring.

@@ -201,7 +201,7 @@ def test_pair_chunks_list_every_pair_once_and_bound_the_count():
 
 
 def test_numpy_kernel_memory_is_bounded_for_robots_stacked_at_one_point():
-    """2,000 robots at one point: 4 million pairs, 2.6 GB in one piece; in chunks the peak
+    """2,000 robots at one point: 4 million pairs, 2.8 GB in one piece; in chunks the peak
     stays below 400 MB (NumPy reports its allocations to tracemalloc)."""
     import tracemalloc
 
