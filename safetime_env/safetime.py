@@ -1052,7 +1052,8 @@ def _run(poses, commands, v_max, w_max, radius, horizon, walls, margin, wall_rad
                       max_iter, detailed)
 
 
-def safe_times_detailed(poses, commands, *, v_max, w_max, radius, horizon, walls=None,
+def safe_times_detailed(poses, commands, *, v_max: float | np.ndarray, w_max: float | np.ndarray,
+                        radius: float | np.ndarray, horizon, walls=None,
                         margin=0.0, wall_radius=0.0, method="certified", tol=TOL, max_iter=MAX_ITER,
                         backend=None, scene_size=None, check=True) -> SafeTimeReport:
     """Safe times and what limits them, as a :class:`SafeTimeReport`.
@@ -1068,7 +1069,8 @@ def safe_times_detailed(poses, commands, *, v_max, w_max, radius, horizon, walls
                 tol, max_iter, backend, True, scene_size, check)
 
 
-def safe_times(poses, commands, *, v_max, w_max, radius, horizon, walls=None, margin=0.0,
+def safe_times(poses, commands, *, v_max: float | np.ndarray, w_max: float | np.ndarray,
+               radius: float | np.ndarray, horizon, walls=None, margin=0.0,
                wall_radius=0.0, method="certified", tol=TOL, max_iter=MAX_ITER, backend=None,
                scene_size=None) -> np.ndarray:
     """Safe time of every robot (Eq 48), ``(N,)`` seconds in ``[0, horizon]``.

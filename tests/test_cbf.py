@@ -236,7 +236,7 @@ def test_one_period_bound_holds_between_samples():
 def test_continuous_time_condition_alone_is_not_enough(monkeypatch):
     """The same check with the arc terms removed (the plain continuous CBF condition
     evaluated at the sample) fails: held arcs break it within the period."""
-    monkeypatch.setattr(cbf, "_arc_terms", lambda ne, nperp, l, v, w, dt: (1.0, np.zeros_like(ne)))
+    monkeypatch.setattr(cbf, "_arc_terms", lambda ne, nperp, l, v, w, dt, kappa: (1.0, np.zeros_like(ne)))
     monkeypatch.setattr(cbf, "_JIT_FILTER", False)  # the patched terms live in the NumPy rows
     worst_both, worst_alone = _check_one_period(BarrierParams(), k=3000)
     assert min(worst_both, worst_alone) < -1e-6

@@ -12,7 +12,11 @@ exactly as ``cbf._barriers`` and ``cbf._rows`` do (same formulas, same order of
 operations, same row order), so its output equals the NumPy filter's bit for bit on the
 tested states. Used by ``cbf`` when numba imports (the ``fast`` extra).
 
-Version history: v0 (initial).
+Per-robot limits: ``v_max``, ``w_max`` and what derives from them (``cbf._Limits``) are
+(N,) arrays; robot i's rows and box use its own values (``cbf`` repeats scalars, which
+gives the scalar filter's results bit for bit).
+
+Version history: v0 (initial); v1: per-robot limits.
 """
 
 from __future__ import annotations
@@ -194,7 +198,9 @@ def filter_commands(poses, commands, radii, walls, pairs, v_max, w_max, dt, gamm
     ``i``, ``j`` with ``group_lo[i] <= j < group_hi[i]`` (one scene: 0 and N). ``overshoot``,
     ``recovery_cap``: of the distance rate outside the safe set; ``body_pair``,
     ``body_wall``: what the body rows keep beyond the radii; ``cos_a``, ``sin_a``: of the
-    heading sweep; ``slow``: the slow band's share of ``v_max`` (``cbf._SLOW``). Returns
+    heading sweep; ``slow``: the slow band's share of ``v_max`` (``cbf._SLOW``). Per robot,
+    (N,) each (``cbf._Limits``): ``v_max``, ``w_max`` (its box), ``reach`` (its look-ahead
+    travel per period), ``kappa``, ``recovery_cap``, ``cos_a``, ``sin_a``. Returns
     ``(filtered (N, 2), failed (N,), clearance (N,), n_constraints, recovering (N,))``."""
     n = poses.shape[0]
     m_walls = walls.shape[0]
@@ -228,11 +234,13 @@ def filter_commands(poses, commands, radii, walls, pairs, v_max, w_max, dt, gamm
     rhs = np.empty((1, 8 + 4 * cap))
     viol = np.zeros(8 + 4 * cap, dtype=np.bool_)
     an2 = np.zeros(8 + 4 * cap)
-    v_slow = slow * v_max
     bounds = np.empty(2)       # body rows: [lower, upper] on v / v_max
     n_constraints = 0
     r2 = search_radius * search_radius
     for i in range(n):
+        vm = v_max[i]   # robot i's own limits: its box, its rows
+        wm = w_max[i]
+        v_slow = slow * vm
         k = 0
         bounds[0] = -math.inf
         bounds[1] = math.inf
@@ -253,7 +261,7 @@ def filter_commands(poses, commands, radii, walls, pairs, v_max, w_max, dt, gamm
                 recovering[i] = True
                 _body_bound(poses[i, 0] - poses[j, 0], poses[i, 1] - poses[j, 1],
                             radii[i] + radii[j] + body_pair, 0.5, hx[i], hy[i], body_rate, dt,
-                            v_max, cos_a, sin_a, bounds)
+                            vm, cos_a[i], sin_a[i], bounds)
         for w in range(m_walls):
             ax = walls[w, 0, 0]
             ay = walls[w, 0, 1]
@@ -267,7 +275,7 @@ def filter_commands(poses, commands, radii, walls, pairs, v_max, w_max, dt, gamm
             dx = relx - t * abx
             dy = rely - t * aby
             big = radii[i] + l + wall_margin + wall_radius
-            if math.hypot(dx, dy) < big + reach:
+            if math.hypot(dx, dy) < big + reach[i]:
                 k = _push(bar, k, dx, dy, big, 1.0)
                 if bar[k - 1, 3] <= -h_round:
                     recovering[i] = True
@@ -276,7 +284,7 @@ def filter_commands(poses, commands, radii, walls, pairs, v_max, w_max, dt, gamm
                     t = (relx * abx + rely * aby) / ab2 if ab2 > 0 else 0.0
                     t = min(max(t, 0.0), 1.0)
                     _body_bound(relx - t * abx, rely - t * aby, radii[i] + body_wall, 1.0, hx[i],
-                                hy[i], body_rate, dt, v_max, cos_a, sin_a, bounds)
+                                hy[i], body_rate, dt, vm, cos_a[i], sin_a[i], bounds)
         n_constraints += k
         degenerate = False
         for q in range(k):
@@ -293,32 +301,32 @@ def filter_commands(poses, commands, radii, walls, pairs, v_max, w_max, dt, gamm
                 degenerate = True
             ne = nx * hx[i] + ny * hy[i]
             nperp = -nx * hy[i] + ny * hx[i]
-            ra0[q] = v_max * ne
-            ra1[q] = l * w_max * nperp
-            rc[q] = (max(ne, 0.0) * l * w_max + abs(nperp) * v_max) * (0.5 * w_max * dt)
-            rcs[q] = (max(ne, 0.0) * l * w_max + abs(nperp) * v_slow) * (0.5 * w_max * dt)
+            ra0[q] = vm * ne
+            ra1[q] = l * wm * nperp
+            rc[q] = (max(ne, 0.0) * l * wm + abs(nperp) * vm) * (0.5 * wm * dt)
+            rcs[q] = (max(ne, 0.0) * l * wm + abs(nperp) * v_slow) * (0.5 * wm * dt)
             h = bar[q, 3]
             if h > -h_round:
                 rb[q] = -gamma * bar[q, 4] * max(h, 0.0) / (2.0 * den)
             else:  # outside: a rate on the distance (cbf._rows)
-                rb[q] = min(gamma * bar[q, 4] * ((bar[q, 5] - dist) + overshoot), bar[q, 4] * recovery_cap)
-        x = commands[i, 0] / v_max
-        y = commands[i, 1] / w_max
+                rb[q] = min(gamma * bar[q, 4] * ((bar[q, 5] - dist) + overshoot), bar[q, 4] * recovery_cap[i])
+        x = commands[i, 0] / vm
+        y = commands[i, 1] / wm
         found = False
         for relaxed in (False, True):
             if not relaxed and degenerate:
                 continue  # coincident look-ahead points have no rate rows: relax at once
-            m = _assemble(rows, rhs, k, ra0, ra1, rc, rb, bar, kappa, tol, h_round, relaxed, bounds, 1.0)
+            m = _assemble(rows, rhs, k, ra0, ra1, rc, rb, bar, kappa[i], tol, h_round, relaxed, bounds, 1.0)
             if _meets(rows, rhs, m, x, y, tol):
                 found = True  # the nominal meets every row (the box within tol): kept bit for bit
                 break
-            m = _assemble(rows, rhs, k, ra0, ra1, rcs, rb, bar, kappa, tol, h_round, relaxed, bounds, slow)
+            m = _assemble(rows, rhs, k, ra0, ra1, rcs, rb, bar, kappa[i], tol, h_round, relaxed, bounds, slow)
             if _meets(rows, rhs, m, x, y, tol):
                 found = True
                 break
             # both bands (cbf._filter_numpy): the closer solution, the full band on a tie
             ok_s, sx, sy = _solve_one(rows, rhs, 0, m, x, y, tol, viol, an2)
-            m = _assemble(rows, rhs, k, ra0, ra1, rc, rb, bar, kappa, tol, h_round, relaxed, bounds, 1.0)
+            m = _assemble(rows, rhs, k, ra0, ra1, rc, rb, bar, kappa[i], tol, h_round, relaxed, bounds, 1.0)
             ok_f, fx, fy = _solve_one(rows, rhs, 0, m, x, y, tol, viol, an2)
             best = math.inf
             if ok_f:
@@ -333,8 +341,8 @@ def filter_commands(poses, commands, radii, walls, pairs, v_max, w_max, dt, gamm
                     fy = sy
                     best = 0.0
             if ok_f or ok_s:
-                filtered[i, 0] = fx * v_max
-                filtered[i, 1] = fy * w_max
+                filtered[i, 0] = fx * vm
+                filtered[i, 1] = fy * wm
                 found = True
                 break
         if not found:  # the defined fallback: stop (only if the solver failed)

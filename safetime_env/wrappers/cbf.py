@@ -15,7 +15,8 @@ argument               meaning
 ``walls``              ``None`` or (M, 2, 2) static segments ``[[x0, y0], [x1, y1]]``
 ``wall_radius``        half thickness of the walls (m, default 0): each wall is the capsule
                        of this radius around its segment, added to ``D_w``
-``v_max, w_max``       speed limits; the output always satisfies ``|v| <= v_max, |omega| <= w_max``
+``v_max, w_max``       speed limits, scalars or (N,) (robot i's at index i: mixed teams, below); the
+                       output always satisfies ``|v_i| <= v_max_i, |omega_i| <= w_max_i``
 ``dt``                 host period (s): the command is held as a constant arc for this long
 ``params``             :class:`BarrierParams`
 =====================  =======================================================================
@@ -41,7 +42,7 @@ argument               meaning
 ==========================  ========  ===============================================================
 
 Returns ``(filtered (N, 2), FilterReport)``. ``FilterReport``: ``active`` (N,) the command
-was changed; ``correction`` (N,) ``||(dv / v_max, domega / w_max)||``; ``failed`` (N,) the
+was changed; ``correction`` (N,) ``||(dv / v_max_i, domega / w_max_i)||``; ``failed`` (N,) the
 robot's problem was infeasible (or the solver failed) and the defined fallback, stop, was
 sent; ``n_constraints`` the number of barrier constraints assembled (a robot pair counts
 twice, once per robot's half; a robot-wall pair once); ``clearance`` (N,) the smallest
@@ -178,6 +179,19 @@ own, on the robots' centres ``z``:
    ``|x1| <= SLOW`` is two more rows); the command closest to the nominal wins (the full
    band on a tie), and a nominal that meets either band is kept as it is.
 
+9. Per-robot limits (mixed teams). Robot i's problem is its own (split responsibility),
+   so everything in it is robot i's: the box ``|v| <= v_max_i``, ``|omega| <= w_max_i``
+   (``x`` normalized by them), ``kappa_i = sinc(w_max_i dt)`` and ``c`` of point 2 with
+   ``v_max_i``, ``w_max_i``, the body rows' ``v_max_i`` and sweep ``A_i = w_max_i dt / 2 +
+   heading_error`` (point 6), the recovery speed ``s_i / 4`` (point 7). Nothing in it
+   depends on robot j's limits: points 3 and 6 only need each robot to keep its own half,
+   which j's own problem does with j's limits. Only the pruning looks at both: a pair's
+   look-ahead points close at most by ``(s_i + s_j) dt`` per period, so the neighbour
+   search uses ``D_max + 2 max_k s_k dt`` (the team's largest ``s``) and a wall is kept
+   within ``D_w + s_i dt`` of robot i. Scalars are repeated per robot, with the derived
+   values computed by the scalar formulas, so a scalar and an array filled with it give
+   the same output bit for bit (tested, both paths).
+
 Solvers. ``"osqp"`` stacks the robots whose nominal command violates a row into ONE
 block-diagonal sparse QP, built from index arrays, and calls OSQP (if the joint problem
 fails, e.g. one robot is infeasible, those robots are re-solved alone to isolate them).
@@ -198,7 +212,7 @@ compiled pass per robot (``wrappers/_cbf_jit.py``): the same barriers, the same 
 same order, the same candidates. Its output equals the NumPy path's bit for bit on the
 tested states (``tests/test_cbf.py`` runs every test on both); ``"osqp"`` stays NumPy.
 
-Size (about 900 lines, one concept): a quarter of it is the derivation above, the rest the
+Size (about 1,000 lines, one concept): a quarter of it is the derivation above, the rest the
 rows of one QP (robot pairs, walls, body rows, recovery rows), its relaxations and the
 NumPy solver that the compiled twin (:mod:`safetime_env.wrappers._cbf_jit`) must match
 bit for bit; the rows are only meaningful together.
@@ -206,12 +220,13 @@ bit for bit; the rows are only meaningful together.
 Version history: v0 (initial); v1: the compiled path, ``wall_radius``; v2: sound and
 feasible from every collision-free state (body rows and the relaxed problem, points 6-7;
 ``FilterReport.recovering``; ``failed`` only when a solver fails), two speed bands (point 8),
-``scene_size``.
+``scene_size``; v3: per-robot limits (``v_max``, ``w_max`` scalar or (N,), point 9).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -219,7 +234,7 @@ from typing import NamedTuple
 import numpy as np
 from scipy.spatial import cKDTree
 
-from safetime_env._checks import as_walls, is_real
+from safetime_env._checks import as_real_array, as_walls, is_real
 from safetime_env.host import TRACKING_SIGMAS
 from safetime_env.neighbours import check_scene_size, scene_pairs, scene_tree_pairs
 from safetime_env.backend import default_backend
@@ -338,7 +353,13 @@ class BarrierParams:
 
     def search_radius(self, r_max: float, v_max: float, w_max: float, dt: float) -> float:
         """The smallest sound neighbour radius ``D_max + 2 s dt``, or ``neighbour_radius``."""
-        needed = float(self.pair_distance(r_max, r_max)) + 2.0 * self.point_speed(v_max, w_max) * dt
+        return self.search_radius_for_speed(r_max, self.point_speed(v_max, w_max), dt)
+
+    def search_radius_for_speed(self, r_max: float, speed: float, dt: float) -> float:
+        """:meth:`search_radius` with ``s`` given: for per-robot limits the largest look-ahead
+        point speed of the team (a pair within ``D_ij + (s_i + s_j) dt`` is within ``D_max + 2
+        max(s) dt``)."""
+        needed = float(self.pair_distance(r_max, r_max)) + 2.0 * speed * dt
         if self.neighbour_radius is None:
             return needed
         if self.neighbour_radius < needed - 1e-12:
@@ -378,6 +399,24 @@ def _as_array(value, name, shape_tail, n=None):
     return arr
 
 
+def _limit_array(name, value, n):
+    """A speed limit: a finite positive scalar (repeated) or an (N,) array of them."""
+    if _is_finite_real(value):
+        if not value > 0:
+            raise ValueError(f"{name} must be a finite positive scalar or an (N,) array, got {value!r}")
+        return np.full(n, float(value))
+    if isinstance(value, (bool, np.bool_, str)) or value is None:
+        raise ValueError(f"{name} must be a finite positive scalar or an (N,) array, got {value!r}")
+    arr = as_real_array(name, value)  # refuses bool, complex, string and object data
+    if arr.ndim == 0:
+        return _limit_array(name, float(arr), n)
+    if arr.shape != (n,):
+        raise ValueError(f"{name} must be a scalar or have shape ({n},) (one value per robot), got {arr.shape}")
+    if not np.all(np.isfinite(arr) & (arr > 0)):
+        raise ValueError(f"{name} must be finite and > 0")
+    return arr
+
+
 def _check_inputs(poses, commands, radii, walls, v_max, w_max, dt, params):
     poses = _as_array(poses, "poses", (3,))
     n = poses.shape[0]
@@ -390,9 +429,10 @@ def _check_inputs(poses, commands, radii, walls, v_max, w_max, dt, params):
     if not np.all(np.isfinite(r) & (r >= 0)):
         raise ValueError("radii must be finite and >= 0")
     walls = as_walls(walls)
-    for name, value in (("v_max", v_max), ("w_max", w_max), ("dt", dt)):
-        if not (_is_finite_real(value) and value > 0):
-            raise ValueError(f"{name} must be a finite positive scalar, got {value!r}")
+    v_max = _limit_array("v_max", v_max, n)
+    w_max = _limit_array("w_max", w_max, n)
+    if not (_is_finite_real(dt) and dt > 0):
+        raise ValueError(f"dt must be a finite positive scalar, got {dt!r}")
     if not isinstance(params, BarrierParams):
         raise ValueError(f"params must be a BarrierParams, got {type(params).__name__}")
     if params.gamma * dt > 1.0 + 1e-12:
@@ -400,7 +440,41 @@ def _check_inputs(poses, commands, radii, walls, v_max, w_max, dt, params):
             f"gamma * dt = {params.gamma * dt:.3g} > 1: the discrete-time barrier condition "
             f"h(k+1) >= (1 - gamma dt) h(k) needs gamma <= 1 / dt = {1.0 / dt:.3g}"
         )
-    return poses, commands, r, walls
+    return poses, commands, r, walls, v_max, w_max
+
+
+class _Limits(NamedTuple):
+    """Each robot's limits and what the rows derive from them, (N,) each: its own box, its
+    own look-ahead point speed ``s_i``, arc factor ``kappa_i`` and heading sweep ``A_i``."""
+
+    v: np.ndarray  # v_max of the robot
+    w: np.ndarray  # w_max of the robot
+    speed: np.ndarray  # s_i = sqrt(v_max_i^2 + l^2 w_max_i^2)
+    kappa: np.ndarray  # sinc bound of w_max_i dt (point 2)
+    cos_a: np.ndarray  # cos / sin of A_i = w_max_i dt / 2 + heading_error (point 6)
+    sin_a: np.ndarray
+
+
+@functools.lru_cache(maxsize=64)
+def _scalar_limits(v_max: float, w_max: float, dt: float, params: BarrierParams) -> tuple[float, ...]:
+    """``(s, kappa, cos A, sin A)`` of one robot kind (the scalar formulas), cached: a team
+    keeps its limits, its period and its parameters from call to call."""
+    sweep = params.heading_sweep(w_max, dt)
+    return params.point_speed(v_max, w_max), _kappa(w_max, dt), math.cos(sweep), math.sin(sweep)
+
+
+def _robot_limits(v_max, w_max, dt, params, uniform=False) -> _Limits:
+    """:class:`_Limits` of (N,) ``v_max``, ``w_max`` (``uniform``: known to be one kind). A
+    team of one kind gets the scalar formulas (so equal limits give the scalar filter's
+    numbers bit for bit); a mixed team the same formulas vectorized. Both filter paths read
+    the same :class:`_Limits`."""
+    n = v_max.shape[0]
+    if n and (uniform or (np.all(v_max == v_max[0]) and np.all(w_max == w_max[0]))):
+        derived = _scalar_limits(float(v_max[0]), float(w_max[0]), dt, params)
+        return _Limits(v_max, w_max, *(np.full(n, x) for x in derived))
+    sweep = np.minimum(math.pi, 0.5 * w_max * dt + params.heading_error)  # BarrierParams.heading_sweep
+    return _Limits(v_max, w_max, np.hypot(v_max, params.lookahead * w_max),  # BarrierParams.point_speed
+                   np.sinc(np.minimum(w_max * dt, _SINC_LOW) / np.pi), np.cos(sweep), np.sin(sweep))
 
 
 # ------------------------------------------------------------------------- assembly
@@ -420,7 +494,7 @@ class _Barriers(NamedTuple):
     body_big: np.ndarray  # (K,) the centre distance the recovery rows keep
 
 
-def _barriers(poses, r, walls, v_max, w_max, dt, params, wall_radius=0.0, scene_size=None) -> _Barriers:
+def _barriers(poses, r, walls, lim: _Limits, dt, params, wall_radius=0.0, scene_size=None) -> _Barriers:
     """Every barrier constraint, vectorized.
 
     ``d`` points from the other robot (or the wall's closest point) to the owner's
@@ -432,11 +506,11 @@ def _barriers(poses, r, walls, v_max, w_max, dt, params, wall_radius=0.0, scene_
     heading = np.stack((np.cos(poses[:, 2]), np.sin(poses[:, 2])), axis=1)
     z = poses[:, :2]
     p = z + l * heading
-    reach = params.point_speed(v_max, w_max) * dt  # look-ahead travel per period, at most
+    reach = lim.speed * dt  # each robot's look-ahead travel per period, at most
 
     owners, ds, hs, bigs, shares, body_ds, body_bigs = [], [], [], [], [], [], []
     if n > 1:
-        radius = params.search_radius(float(r.max()), v_max, w_max, dt)
+        radius = params.search_radius_for_speed(float(r.max()), float(lim.speed.max()), dt)
         pairs = scene_tree_pairs(p, radius, n if scene_size is None else scene_size)
         if len(pairs):
             i, j = pairs[:, 0], pairs[:, 1]
@@ -459,7 +533,7 @@ def _barriers(poses, r, walls, v_max, w_max, dt, params, wall_radius=0.0, scene_
         ab2 = np.einsum("mk,mk->m", ab, ab)
         d, dist = _to_segments(p, a, ab, ab2)
         big_d = params.wall_distance(r)[:, None] + wall_radius  # a thick wall is a capsule
-        iw, mw = np.nonzero(dist < big_d + reach)
+        iw, mw = np.nonzero(dist < big_d + reach[:, None])
         dw = d[iw, mw]
         hw = dist[iw, mw] ** 2 - big_d[iw, 0] ** 2
         body_dw, _ = _to_segments(z[iw], a[mw], ab[mw], ab2[mw], paired=True)
@@ -490,32 +564,39 @@ def _to_segments(points, a, ab, ab2, paired=False):
     return d, np.hypot(d[..., 0], d[..., 1])
 
 
+#: Where sinc(theta) = sin(theta) / theta has its minimum (it falls on [0, _SINC_LOW]).
+_SINC_LOW = 4.493409457909064
+
+
 def _kappa(w_max: float, dt: float) -> float:
     """``min sinc(theta)`` over ``theta in [0, w_max dt]`` (sinc falls until 4.4934, its minimum)."""
     theta = w_max * dt
-    if theta <= 4.493409457909064:
+    if theta <= _SINC_LOW:
         return float(np.sinc(theta / np.pi))
-    return float(np.sinc(4.493409457909064 / np.pi))
+    return float(np.sinc(_SINC_LOW / np.pi))
 
 
-def _arc_terms(ne, nperp, l, v_max, w_max, dt):
+def _arc_terms(ne, nperp, l, v_max, w_max, dt, kappa):
     """``kappa`` and ``c`` of the sampled-data bound ``n . Delta p / tau >= min(y, kappa y)
-    - c |x2|`` (module docstring): what a held arc costs over the continuous condition."""
+    - c |x2|`` (module docstring): what a held arc costs over the continuous condition.
+    ``v_max``, ``w_max``, ``kappa`` (``_kappa(w_max, dt)``): the owner's, per barrier."""
     c = (np.maximum(ne, 0.0) * l * w_max + np.abs(nperp) * v_max) * (0.5 * w_max * dt)
-    return _kappa(w_max, dt), c
+    return kappa, c
 
 
-def _rows(bars: _Barriers, v_max, w_max, dt, params, relaxed=False, slow=1.0):
+def _rows(bars: _Barriers, lim: _Limits, dt, params, relaxed=False, slow=1.0):
     """Four linear rows ``a . x >= b`` per barrier, in normalized-command coordinates.
 
     ``min(y, kappa y) - c |x2| >= -gamma share h / (2 ||d||)`` with ``y = n . u`` (see the
     module docstring), written as the 4 rows it is the intersection of; ``slow`` < 1: the
     rows of the slow band ``|x1| <= slow`` (``c`` with ``slow v_max``, point 2). A violated
     barrier (``h < 0``) asks for a distance rate instead (point 7); ``relaxed``: violated
-    barriers have no rate rows (their body rows stay).
+    barriers have no rate rows (their body rows stay). Each barrier's rows use its owner's
+    limits (its own box, its own arc terms).
     Returns rows (4K, 2), rhs (4K,), row owners (4K,), degenerate owners (d = 0).
     """
     owner, d, dist, h, share = bars.owner, bars.d, bars.dist, bars.h, bars.share
+    v_max, w_max = lim.v[owner], lim.w[owner]
     l = params.lookahead
     safe = dist > 1e-12
     nrm = np.where(safe[:, None], d / np.where(safe, dist, 1.0)[:, None], 0.0)
@@ -524,7 +605,7 @@ def _rows(bars: _Barriers, v_max, w_max, dt, params, relaxed=False, slow=1.0):
     nperp = -nrm[:, 0] * e[:, 1] + nrm[:, 1] * e[:, 0]
     a0 = v_max * ne
     a1 = l * w_max * nperp
-    kappa, c = _arc_terms(ne, nperp, l, slow * v_max, w_max, dt)
+    kappa, c = _arc_terms(ne, nperp, l, slow * v_max, w_max, dt, lim.kappa[owner])
     # A robot held exactly on a barrier ends up with h ~ -1e-12 from rounding; read that
     # as 0 so that stopping stays feasible (the distance error is ~1e-9 m, inside margins).
     h = np.where(h > -_H_ROUND, np.maximum(h, 0.0), h)
@@ -533,7 +614,7 @@ def _rows(bars: _Barriers, v_max, w_max, dt, params, relaxed=False, slow=1.0):
     # finite as ||d|| -> 0: ||d|| grows at gamma share (D + overshoot - ||d||), at most at a
     # quarter of the look-ahead point's top speed (share), so it gets back over D in
     # finitely many periods (point 7).
-    cap = _RECOVERY_SPEED * params.point_speed(v_max, w_max)
+    cap = _RECOVERY_SPEED * lim.speed[owner]
     recover = np.minimum(params.gamma * share * ((bars.big - dist) + _OVERSHOOT), share * cap)
     b = np.where(h < 0.0, recover, b)
     rows = np.concatenate((
@@ -550,11 +631,12 @@ def _rows(bars: _Barriers, v_max, w_max, dt, params, relaxed=False, slow=1.0):
     return rows[binding], rhs[binding], row_owner[binding], degenerate
 
 
-def _recovery_rows(bars: _Barriers, n, v_max, w_max, dt, params):
+def _recovery_rows(bars: _Barriers, n, lim: _Limits, dt, params):
     """The body rows of the robots outside the safe set (some ``h < 0``): bounds on
     ``x1 = v / v_max`` that keep every body clear over the period (module docstring,
-    "Outside the safe set"). Returns rows, rhs, row owners (as :func:`_rows`; at most two
-    rows per robot: the lower bound, then the upper) and ``recovering`` (N,) bool."""
+    "Outside the safe set"; the owner's own ``v_max``, heading sweep). Returns rows, rhs, row
+    owners (as :func:`_rows`; at most two rows per robot: the lower bound, then the upper)
+    and ``recovering`` (N,) bool."""
     out = bars.h <= -_H_ROUND
     owner = bars.owner[out]
     recovering = np.zeros(n, bool)
@@ -563,14 +645,13 @@ def _recovery_rows(bars: _Barriers, n, v_max, w_max, dt, params):
         return np.zeros((0, 2)), np.zeros(0), np.zeros(0, int), recovering
     bd = bars.body_d[out]
     bdist = np.hypot(bd[:, 0], bd[:, 1])
-    allow = params.body_rate * bars.share[out] * np.maximum(bdist - bars.body_big[out], 0.0) / (dt * v_max)
+    allow = params.body_rate * bars.share[out] * np.maximum(bdist - bars.body_big[out], 0.0) / (dt * lim.v[owner])
     safe = bdist > 1e-12
     nz = np.where(safe[:, None], bd / np.where(safe, bdist, 1.0)[:, None], 0.0)
     e = bars.heading[owner]
     ce = np.minimum(np.maximum(nz[:, 0] * e[:, 0] + nz[:, 1] * e[:, 1], -1.0), 1.0)
     se = np.sqrt(1.0 - ce * ce)
-    sweep = params.heading_sweep(w_max, dt)
-    cos_a, sin_a = math.cos(sweep), math.sin(sweep)
+    cos_a, sin_a = lim.cos_a[owner], lim.sin_a[owner]
     # worst approach rate per unit of forward / backward speed over the heading sweep
     fwd = np.where(ce <= -cos_a, 1.0, np.maximum(se * sin_a - ce * cos_a, 0.0))
     bwd = np.where(ce >= cos_a, 1.0, np.maximum(ce * cos_a + se * sin_a, 0.0))
@@ -709,43 +790,42 @@ def _compiled_filter():
 _JIT_FILTER = None  # the compiled filter once imported; False forces NumPy (tests)
 
 
-def _filter_compiled(filter_commands, poses, commands, r, walls, v_max, w_max, dt, params, wall_radius,
+def _filter_compiled(filter_commands, poses, commands, r, walls, lim: _Limits, dt, params, wall_radius,
                      scene_size):
     """barrier_filter's assembly and QP in one compiled pass (``_cbf_jit.filter_commands``):
     the same barriers, rows and solver, robot by robot. Returns ``(filtered, failed,
     clearance, n_constraints, recovering)``."""
-    radius = params.search_radius(float(r.max()), v_max, w_max, dt)
+    radius = params.search_radius_for_speed(float(r.max()), float(lim.speed.max()), dt)
     # look-ahead points within the search radius, or all pairs of small scenes
     p = poses[:, :2] + params.lookahead * np.stack((np.cos(poses[:, 2]), np.sin(poses[:, 2])), axis=1)
     pairs, lo, hi = scene_pairs(p, radius, scene_size)
-    sweep = params.heading_sweep(w_max, dt)
     c = np.ascontiguousarray  # one compiled signature
     return filter_commands(
         c(poses, dtype=float), c(commands, dtype=float), c(r, dtype=float), c(walls, dtype=float).reshape(-1, 2, 2),
-        c(pairs, dtype=np.intp), float(v_max), float(w_max), float(dt), float(params.gamma),
+        c(pairs, dtype=np.intp), c(lim.v, dtype=float), c(lim.w, dtype=float), float(dt), float(params.gamma),
         float(params.lookahead), float(params.safety_margin), float(params.wall_margin),
         float(wall_radius), float(radius),
-        float(params.point_speed(v_max, w_max) * dt), _kappa(w_max, dt), _TOL, _H_ROUND, _OVERSHOOT,
-        _RECOVERY_SPEED * params.point_speed(v_max, w_max),
+        c(lim.speed * dt), c(lim.kappa), _TOL, _H_ROUND, _OVERSHOOT,
+        c(_RECOVERY_SPEED * lim.speed),
         float(params.body_rate), float(params.body_pair_distance(0.0, 0.0)),
-        float(params.body_wall_distance(0.0, wall_radius)), math.cos(sweep), math.sin(sweep), lo, hi, _SLOW)
+        float(params.body_wall_distance(0.0, wall_radius)), c(lim.cos_a), c(lim.sin_a), lo, hi, _SLOW)
 
 
-def _filter_numpy(poses, commands, r, walls, v_max, w_max, dt, params, wall_radius, scene_size):
+def _filter_numpy(poses, commands, r, walls, lim: _Limits, dt, params, wall_radius, scene_size):
     """barrier_filter in NumPy, all robots at once: ``(filtered, failed, clearance,
     n_constraints, recovering)``."""
     n = poses.shape[0]
-    limits = np.array([v_max, w_max], dtype=float)
-    bars = _barriers(poses, r, walls, v_max, w_max, dt, params, wall_radius, scene_size)
+    limits = np.stack((lim.v, lim.w), axis=1)  # each robot's own box
+    bars = _barriers(poses, r, walls, lim, dt, params, wall_radius, scene_size)
     clearance = np.full(n, np.inf)
     if len(bars.owner):
         big_d = np.sqrt(np.maximum(bars.dist * bars.dist - bars.h, 0.0))
         np.minimum.at(clearance, bars.owner, bars.dist - big_d)
-    body = _recovery_rows(bars, n, v_max, w_max, dt, params)
+    body = _recovery_rows(bars, n, lim, dt, params)
     recovering = body[3]
 
     def problem(relaxed, slow):
-        rows, rhs, row_owner, degenerate = _rows(bars, v_max, w_max, dt, params, relaxed, slow)
+        rows, rhs, row_owner, degenerate = _rows(bars, lim, dt, params, relaxed, slow)
         parts = [(rows, rhs, row_owner), body[:3]]
         if slow < 1.0:  # the band's own box, |x1| <= slow
             parts.append((np.tile(np.array([[1.0, 0.0], [-1.0, 0.0]]), (n, 1)), np.full(2 * n, -slow),
@@ -785,7 +865,7 @@ def _filter_numpy(poses, commands, r, walls, v_max, w_max, dt, params, wall_radi
                 choice[better] = x[better]
                 best[better] = d2[better]
             found = np.isfinite(best)
-            filtered[todo[found]] = choice[found] * limits
+            filtered[todo[found]] = choice[found] * limits[todo[found]]
             todo = todo[~found]
         if not relaxed:
             todo = np.sort(np.concatenate((todo, skip)))
@@ -879,28 +959,33 @@ def _solve_osqp(rows, rhs, row_owner, robots, x0, n):
 # ------------------------------------------------------------------------------ API
 
 
-def barrier_filter(poses, commands, *, radii, walls=None, v_max, w_max, dt, params=BarrierParams(),
-                   wall_radius=0.0, scene_size=None):
+def barrier_filter(poses, commands, *, radii, walls=None, v_max: float | np.ndarray, w_max: float | np.ndarray,
+                   dt: float, params=BarrierParams(), wall_radius=0.0,
+                   scene_size=None) -> tuple[np.ndarray, FilterReport]:
     """Filter nominal unicycle commands so that Definition 15 holds over the next period.
 
     See the module docstring for the constraints and the discrete-time argument.
+    ``v_max``, ``w_max``: scalars or (N,) arrays (each robot's own box and rows, point 9).
     ``scene_size``: robots ``k S ... (k + 1) S - 1`` form independent scenes that share the
     walls and never meet (the copies of a vector env); each gets what it would get alone
     (:mod:`safetime_env.neighbours`). Returns ``(filtered (N, 2), FilterReport)``.
     """
-    poses, commands, r, walls = _check_inputs(poses, commands, radii, walls, v_max, w_max, dt, params)
+    uniform = _is_finite_real(v_max) and _is_finite_real(w_max)  # scalar limits: one kind of robot
+    poses, commands, r, walls, v_max, w_max = _check_inputs(poses, commands, radii, walls, v_max, w_max, dt,
+                                                            params)
     scene_size = check_scene_size(scene_size, poses.shape[0])
     if not (_is_finite_real(wall_radius) and wall_radius >= 0):
         raise ValueError(f"wall_radius must be a finite number >= 0, got {wall_radius!r}")
     wall_radius = float(wall_radius)
+    lim = _robot_limits(v_max, w_max, float(dt), params, uniform)
     jit = _compiled_filter() if params.solver == "active_set" and len(poses) else None
     if jit is not None:
         filtered, failed, clearance, n_constraints, recovering = _filter_compiled(
-            jit, poses, commands, r, walls, v_max, w_max, dt, params, wall_radius, scene_size)
+            jit, poses, commands, r, walls, lim, dt, params, wall_radius, scene_size)
     else:
         filtered, failed, clearance, n_constraints, recovering = _filter_numpy(
-            poses, commands, r, walls, v_max, w_max, dt, params, wall_radius, scene_size)
-    diff = (filtered - commands) / np.array([v_max, w_max], dtype=float)
+            poses, commands, r, walls, lim, dt, params, wall_radius, scene_size)
+    diff = (filtered - commands) / np.stack((v_max, w_max), axis=1)
     report = FilterReport(
         active=np.any(filtered != commands, axis=1),
         correction=np.hypot(diff[:, 0], diff[:, 1]),
