@@ -34,8 +34,9 @@ def _scene(rng, n, side, n_walls):
     return poses, cmds, radii, walls
 
 
-def _compare(poses, cmds, radii, walls, margin=0.0, max_iter=kernel.MAX_ITER):
+def _compare(poses, cmds, radii, walls, margin=0.0, max_iter=kernel.MAX_ITER, limits=None):
     kw = dict(radius=radii, walls=walls, margin=margin, max_iter=max_iter, **KW)
+    kw.update(limits or {})
     a = safe_times_detailed(poses, cmds, backend="numpy", **kw)
     b = safe_times_detailed(poses, cmds, backend="numba", **kw)
     np.testing.assert_allclose(b.times, a.times, rtol=0, atol=1e-12)
@@ -57,6 +58,44 @@ def test_backends_compute_the_same_safe_times(n, side, n_walls):
             rep = _compare(poses, cmds, radii, walls, margin)
             limited += int((rep.limiter != -1).sum())
     assert n < 2 or limited > 0  # the scenes do bind
+
+
+@pytest.mark.parametrize("n,side,n_walls", [(2, 0.3, 2), (6, 1.0, 4), (40, 3.0, 6), (90, 6.0, 4),
+                                            (300, 12.0, 10)])
+def test_backends_compute_the_same_safe_times_for_mixed_teams(n, side, n_walls):
+    """Per-robot limits (v_max 0.15-0.3 m/s, w_max 3.5-7 rad/s), radii and commands (some
+    beyond their robot's limits): the same times, limiters and limiting sets (j's own)."""
+    rng = np.random.default_rng(500 + n)
+    limited = 0
+    for _ in range(4):
+        poses, cmds, _, walls = _scene(rng, n, side, n_walls)
+        vm, wm, radii = rng.uniform(0.15, 0.3, n), rng.uniform(3.5, 7.0, n), rng.uniform(0.04, 0.07, n)
+        cmds = cmds / [VM, WM] * np.c_[vm, wm]
+        for margin in (0.0, 0.02):
+            rep = _compare(poses, cmds, radii, walls, margin, limits=dict(v_max=vm, w_max=wm))
+            limited += int((rep.limiter >= 0).sum())
+    assert limited > 0
+
+
+@pytest.mark.parametrize("backend", ["numba", "numpy"])
+@pytest.mark.parametrize("n", [5, 80])
+def test_scenes_of_mixed_teams_equal_each_scene_alone(backend, n):
+    """scene_size with per-robot limits: each scene (its own limits) gets what it gets alone."""
+    rng = np.random.default_rng(n)
+    copies = 3
+    poses, cmds, radii, walls = _scene(rng, n * copies, np.sqrt(n / 2), 3)
+    vm, wm = rng.uniform(0.15, 0.3, n * copies), rng.uniform(3.5, 7.0, n * copies)
+    kw = dict(horizon=H, walls=walls, margin=0.01, backend=backend)
+    batch = safe_times_detailed(poses, cmds, v_max=vm, w_max=wm, radius=radii, scene_size=n, **kw)
+    for k in range(copies):
+        part = slice(k * n, (k + 1) * n)
+        alone = safe_times_detailed(poses[part], cmds[part], v_max=vm[part], w_max=wm[part], radius=radii[part],
+                                    **kw)
+        assert np.array_equal(batch.times[part], alone.times)
+        global_limiter = np.where(alone.limiter >= 0, alone.limiter + k * n, alone.limiter)
+        assert np.array_equal(batch.limiter[part], global_limiter)
+        np.testing.assert_array_equal(batch.limiter_axes[part], alone.limiter_axes)
+        np.testing.assert_array_equal(batch.limiter_disc[part], alone.limiter_disc)
 
 
 def test_backends_agree_on_edge_cases():

@@ -54,14 +54,15 @@ def sim_step(poses, commands, radii, walls, moving):
     return new, gap, wgap
 
 
-def go_to(poses, goals, l=0.05, k=1.5):
-    """Look-ahead position controller towards goals (the nominal, unaware of others)."""
+def go_to(poses, goals, l=0.05, k=1.5, vm=V, wm=W):
+    """Look-ahead position controller towards goals (the nominal, unaware of others);
+    ``vm``, ``wm``: scalar or per-robot limits."""
     e = np.c_[np.cos(poses[:, 2]), np.sin(poses[:, 2])]
     u = k * (goals - (poses[:, :2] + l * e))
-    u *= np.minimum(1.0, V / np.maximum(np.hypot(u[:, 0], u[:, 1]), 1e-12))[:, None]
+    u *= np.minimum(1.0, vm / np.maximum(np.hypot(u[:, 0], u[:, 1]), 1e-12))[:, None]
     v = np.sum(u * e, 1)
     w = (-u[:, 0] * e[:, 1] + u[:, 1] * e[:, 0]) / l
-    return np.c_[np.clip(v, -V, V), np.clip(w, -W, W)]
+    return np.c_[np.clip(v, -vm, vm), np.clip(w, -wm, wm)]
 
 
 def random_start(rng, n, side, min_gap=0.3):
@@ -616,6 +617,186 @@ def test_compiled_filter_equals_numpy_outside_the_safe_set(monkeypatch, seed):
         assert ra.n_constraints == rb.n_constraints
 
 
+# ---------------------------------------------------------------- mixed teams (per-robot limits)
+
+
+def mixed_team(rng, n):
+    """Per-robot v_max 0.15-0.3 m/s, w_max 3.5-7 rad/s, radii 0.04-0.07 m."""
+    return rng.uniform(0.15, 0.3, n), rng.uniform(3.5, 7.0, n), rng.uniform(0.04, 0.07, n)
+
+
+def mixed_close_states(rng, n, side, radii, min_gap=1e-4, max_gap=0.08, p_wall=0.3):
+    """close_states for robots of radii ``radii`` (robot k placed k-th): collision-free,
+    most look-ahead points inside a barrier. Returns poses and the radii of the placed."""
+    walls = box_walls(side)
+    pts, rs = [], []
+    for _ in range(50 * n):
+        if len(pts) == n:
+            break
+        r = radii[len(pts)]
+        gap = np.exp(rng.uniform(np.log(min_gap), np.log(max_gap)))
+        if pts and rng.random() > p_wall:
+            k = rng.integers(len(pts))
+            ang = rng.uniform(-np.pi, np.pi)
+            q = pts[k] + (rs[k] + r + gap) * np.array([np.cos(ang), np.sin(ang)])
+        else:
+            q = rng.uniform(r + gap, side - r - gap, 2)
+            k = rng.integers(4)
+            q[k % 2] = r + gap if k < 2 else side - r - gap
+        if np.min(np.minimum(q, side - q)) - r < 0.999 * min_gap:
+            continue
+        if pts and np.min(np.hypot(*(np.array(pts) - q).T) - np.array(rs) - r) < 0.999 * min_gap:
+            continue
+        pts.append(q)
+        rs.append(r)
+    return np.c_[np.array(pts), rng.uniform(-np.pi, np.pi, len(pts))], walls, np.array(rs)
+
+
+def mixed_body_gaps(poses, commands, radii, walls, dt, moving, samples=200):
+    """body_gaps with per-robot radii."""
+    taus = dt * np.arange(1, samples + 1) / samples
+    pos = arc_positions(poses, np.where(moving[:, None], commands, 0.0), taus)
+    diff = pos[:, None] - pos[None]
+    gap = np.hypot(diff[..., 0], diff[..., 1]).min(-1) - (radii[:, None] + radii[None])
+    np.fill_diagonal(gap, np.inf)
+    return gap.min(), (segment_distance(pos, walls).min(axis=2) - radii[:, None]).min()
+
+
+def _mixed_crowd_states(seed, n=20, side=3.0, steps=60):
+    """States of a filtered random-goal crowd of a mixed team (its own limits and radii)."""
+    rng = np.random.default_rng(seed)
+    vm, wm, radii = mixed_team(rng, n)
+    walls = box_walls(side)
+    poses = random_start(rng, n, side, min_gap=0.35)
+    goals_fn = random_goals(rng, side)
+    goals = goals_fn(poses, None)
+    out = []
+    for _ in range(steps):
+        nominal = go_to(poses, goals, vm=vm, wm=wm)
+        out.append((poses.copy(), nominal))
+        commands, _ = barrier_filter(poses, nominal, radii=radii, walls=walls, v_max=vm, w_max=wm, dt=DT)
+        poses, _, _ = sim_step(poses, commands, radii, walls, np.ones(n, bool))
+        goals = goals_fn(poses, goals)
+    return out, walls, (vm, wm, radii)
+
+
+def test_filter_limits_as_arrays_of_the_scalar_give_the_scalar_results_bit_for_bit():
+    """v_max, w_max as (N,) arrays filled with the scalar: the same commands and reports,
+    exactly, inside and outside the safe set, both solvers, on both paths."""
+    states, walls = _crowd_states(5, n=12, side=2.0, steps=40)
+    cases = [(poses, nominal, walls, DT) for poses, nominal in states]
+    rng = np.random.default_rng(6)
+    for dt in (0.05, 0.35):
+        poses, box = close_states(rng, 10, 1.2)
+        cases.append((poses, rng.uniform(-1.2, 1.2, (len(poses), 2)) * LIMITS, box, dt))
+    compared = 0
+    for poses, nominal, w, dt in cases:
+        n = len(poses)
+        for solver in cbf.SOLVERS:
+            kw = dict(radii=R, walls=w, dt=dt, params=BarrierParams(solver=solver, heading_error=0.01))
+            a, ra = barrier_filter(poses, nominal, v_max=V, w_max=W, **kw)
+            b, rb = barrier_filter(poses, nominal, v_max=np.full(n, V), w_max=np.full(n, W), **kw)
+            assert np.array_equal(a, b)
+            for field in ("active", "failed", "recovering", "clearance", "correction"):
+                assert np.array_equal(getattr(ra, field), getattr(rb, field)), field
+            assert ra.n_constraints == rb.n_constraints
+            compared += int(ra.active.sum())
+    assert compared > 50
+
+
+def test_mixed_team_output_respects_each_robots_own_limits():
+    rng = np.random.default_rng(7)
+    n = 12
+    vm, wm, radii = mixed_team(rng, n)
+    poses = random_start(rng, n, 2.0, min_gap=0.35)
+    nominal = rng.uniform(-2, 2, (n, 2)) * np.c_[vm, wm]  # also outside the limits
+    out, rep = barrier_filter(poses, nominal, radii=radii, walls=box_walls(2.0), v_max=vm, w_max=wm, dt=DT)
+    assert np.all(np.abs(out[:, 0]) <= vm) and np.all(np.abs(out[:, 1]) <= wm)
+    outside = np.any(np.abs(nominal) > np.c_[vm, wm], axis=1)
+    assert outside.any() and np.all(rep.active[outside])
+    diff = (out - nominal) / np.c_[vm, wm]
+    np.testing.assert_array_equal(rep.correction, np.hypot(diff[:, 0], diff[:, 1]))
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_mixed_team_random_goals_never_collide_and_unfiltered_do(seed):
+    """A team of robots with their own limits and radii (each robot's box and rows its own):
+    300 periods of random goals keep every margin; the same nominal commands collide."""
+    rng = np.random.default_rng(seed)
+    n, side = 16, 3.0
+    vm, wm, radii = mixed_team(rng, n)
+    walls = box_walls(side)
+    start = random_start(rng, n, side, min_gap=0.35)
+    for filt in (True, False):
+        goals_fn = random_goals(np.random.default_rng(200 + seed), side)
+        poses = start.copy()
+        goals = goals_fn(poses, None)
+        min_pair = min_wall = np.inf
+        for _ in range(300):
+            commands = go_to(poses, goals, vm=vm, wm=wm)
+            if filt:
+                commands, report = barrier_filter(poses, commands, radii=radii, walls=walls, v_max=vm, w_max=wm,
+                                                  dt=DT)
+                assert not report.failed.any()
+                assert np.all(np.abs(commands) <= np.c_[vm, wm] * (1 + 1e-12))
+            poses, gap, wgap = sim_step(poses, commands, radii, walls, np.ones(n, bool))
+            min_pair, min_wall = min(min_pair, gap.min()), min(min_wall, wgap.min())
+            goals = goals_fn(poses, goals)
+        if filt:
+            assert min_pair >= BarrierParams().safety_margin - 1e-9
+            assert min_wall >= BarrierParams().wall_margin - 1e-9
+        else:
+            assert min_pair < 0.0
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(2, 14), dt=st.sampled_from(DTS))
+def test_mixed_team_every_collision_free_state_keeps_bodies_clear(seed, n, dt):
+    """test_every_collision_free_state_keeps_bodies_clear for a mixed team: from any
+    collision-free state (h < 0 included) the filtered commands keep every body clear over
+    the period, all robots moving or a random half secretly stopped."""
+    rng = np.random.default_rng(seed)
+    vm, wm, radii = mixed_team(rng, n)
+    poses, walls, radii = mixed_close_states(rng, n, 1.2, radii)
+    m = len(poses)
+    vm, wm = vm[:m], wm[:m]
+    nominal = rng.uniform(-1, 1, (m, 2)) * np.c_[vm, wm]
+    out, rep = barrier_filter(poses, nominal, radii=radii, walls=walls, v_max=vm, w_max=wm, dt=dt)
+    assert not rep.failed.any()
+    assert np.all(np.abs(out) <= np.c_[vm, wm] * (1 + 1e-12))
+    for moving in (np.ones(m, bool), rng.random(m) < 0.5):
+        pair, wall = mixed_body_gaps(poses, out, radii, walls, dt, moving)
+        assert pair > 0.0 and wall > 0.0
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_compiled_filter_equals_numpy_bit_for_bit_for_mixed_teams(monkeypatch, seed):
+    """Per-robot limits and radii: the compiled and the NumPy filter build the same rows
+    (each robot's own) and pick the same candidate, in a crowd and outside the safe set."""
+    states, walls, (vm, wm, radii) = _mixed_crowd_states(10 + seed, n=20, side=3.0, steps=40)
+    cases = [(p, nom, walls, vm, wm, radii, DT) for p, nom in states]
+    rng = np.random.default_rng(20 + seed)
+    for dt in DTS:
+        v2, w2, r2 = mixed_team(rng, 12)
+        poses, cwalls, r2 = mixed_close_states(rng, 12, 1.2, r2)
+        m = len(poses)
+        cases.append((poses, rng.uniform(-1, 1, (m, 2)) * np.c_[v2[:m], w2[:m]], cwalls, v2[:m], w2[:m], r2, dt))
+    active = recovering = 0
+    for poses, nominal, w, v_max, w_max, r, dt in cases:
+        results = []
+        for jit in (None, False):
+            monkeypatch.setattr(cbf, "_JIT_FILTER", jit)
+            results.append(barrier_filter(poses, nominal, radii=r, walls=w, v_max=v_max, w_max=w_max, dt=dt))
+        (a, ra), (b, rb) = results
+        assert np.array_equal(a, b)
+        for field in ("active", "failed", "recovering", "clearance", "correction"):
+            assert np.array_equal(getattr(ra, field), getattr(rb, field)), field
+        assert ra.n_constraints == rb.n_constraints
+        active += int(ra.active.sum())
+        recovering += int(ra.recovering.sum())
+    assert active > 50 and recovering > 10
+
+
 # ------------------------------------------------------------------------ bad input
 
 
@@ -638,6 +819,12 @@ def _call(**kw):
     (dict(v_max=0.0), "v_max"),
     (dict(v_max="fast"), "v_max"),
     (dict(w_max=-1.0), "w_max"),
+    (dict(v_max=[V, V, V]), "v_max"),                      # one per robot: 2 here
+    (dict(v_max=[V, -V]), "v_max"),
+    (dict(v_max=np.array([V, np.nan])), "v_max"),
+    (dict(v_max=[True, True]), "v_max"),
+    (dict(w_max=np.full((2, 1), W)), "w_max"),
+    (dict(w_max=[W, 0.0]), "w_max"),
     (dict(dt=0.0), "dt"),
     (dict(params={"gamma": 1.0}), "params"),
     (dict(params=BarrierParams(gamma=6.0)), "gamma"),

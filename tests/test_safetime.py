@@ -69,17 +69,18 @@ def ellipse_dist(ux, uy, a, b, iters=110):
     return out
 
 
-def pair_f(pose_i, cmd_i, pose_j, rho, mus):
-    """f(mu) = max(dist to E_j(mu), dist to D_j(mu)) - rho along i's arc (exact)."""
+def pair_f(pose_i, cmd_i, pose_j, rho, mus, vm_j=VM, wm_j=WM):
+    """f(mu) = max(dist to E_j(mu), dist to D_j(mu)) - rho along i's arc (exact); j's set
+    from j's limits ``vm_j``, ``wm_j``."""
     p = arc_positions(np.asarray(pose_i, float)[None], np.asarray(cmd_i, float)[None], mus)[0]
     d = p - np.asarray(pose_j[:2], float)
     c, s = np.cos(pose_j[2]), np.sin(pose_j[2])
     ux, uy = c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]
-    dD = np.maximum(np.hypot(ux, uy) - VM * mus, 0.0)
+    dD = np.maximum(np.hypot(ux, uy) - vm_j * mus, 0.0)
     f = dD - rho
     near = dD <= rho + 1e-6          # elsewhere f > 0 whatever dE is
     if near.any():
-        a, b = reachable_ellipse(mus[near], VM, WM)
+        a, b = reachable_ellipse(mus[near], vm_j, wm_j)
         f[near] = np.maximum(ellipse_dist(ux[near], uy[near], a, b), dD[near]) - rho
     return f
 
@@ -349,6 +350,155 @@ def test_never_late_hypothesis_walls(y0, phi, v, w, r, x0, x1, y1, y2):
     g = wall_gap(pose, [v, w], seg, r, mus)
     assert np.all(g[mus < s] > -1e-9)
     assert s <= first_entry(g, mus) + 1e-12
+
+
+# --------------------------------------------------------------------- per-robot limits
+
+
+def _mixed_limits(rng, n):
+    """Per-robot limits and radii of a mixed team (v_max 0.15-0.3 m/s, w_max 3.5-7 rad/s,
+    radii 0.04-0.07 m)."""
+    return rng.uniform(0.15, 0.3, n), rng.uniform(3.5, 7.0, n), rng.uniform(0.04, 0.07, n)
+
+
+def test_never_late_and_tight_on_pairs_of_mixed_robots():
+    """500 random pairs of robots with different limits and radii in one call: the exact
+    gap to the neighbour's own set is >= 0 on [0, s_i), s_i is not after the brute-force
+    first entry, and mean(s) / mean(first entry) >= 0.95."""
+    rng = np.random.default_rng(31)
+    n_pairs = 500
+    poses, cmds, _ = _pair_batch(rng, n_pairs)
+    vm, wm, radii = _mixed_limits(rng, 2 * n_pairs)
+    cmds = np.clip(cmds / [VM, WM], -1.0, 1.0) * np.c_[vm, wm]   # within each robot's own limits
+    # robots that start in contact (s = 0, trivial) moved out to 0-0.3 m beyond contact
+    off = poses[0::2, :2] - poses[1::2, :2]
+    d = np.hypot(off[:, 0], off[:, 1])
+    contact = radii[0::2] + radii[1::2] + 0.002
+    far = np.where(d > contact, d, contact + rng.uniform(0.0, 0.3, n_pairs))
+    th = np.arctan2(off[:, 1], off[:, 0])
+    poses[0::2, :2] = poses[1::2, :2] + far[:, None] * np.c_[np.cos(th), np.sin(th)]
+    margin = 0.002
+    times = safe_times(poses, cmds, v_max=vm, w_max=wm, radius=radii, horizon=H, margin=margin)
+    mus = np.arange(0.0, H + 1e-4, 2e-4)
+    s_all, bf_all = [], []
+    for i in range(2 * n_pairs):
+        j = i + 1 if i % 2 == 0 else i - 1
+        f = pair_f(poses[i], cmds[i], poses[j], radii[i] + radii[j] + margin, mus, vm[j], wm[j])
+        assert np.all(f[mus < times[i]] > -1e-9), (i, times[i])
+        bf = min(first_entry(f, mus), H)
+        assert times[i] <= bf + 1e-12, (i, times[i], bf)
+        s_all.append(times[i])
+        bf_all.append(bf)
+    s_all, bf_all = np.array(s_all), np.array(bf_all)
+    assert s_all.mean() >= 0.95 * bf_all.mean(), s_all.mean() / bf_all.mean()
+    assert np.mean(s_all == 0) < 0.2 and np.mean(s_all < H) > 0.5   # non-trivial scenes
+
+
+mixed_pair_strategy = st.fixed_dictionaries({
+    "d": st.one_of(st.floats(0.0, 0.9), st.just(0.1)),
+    "bearing": st.floats(-np.pi, np.pi),
+    "phi_i": st.floats(-np.pi, np.pi),
+    "phi_j": st.floats(-np.pi, np.pi),
+    "v": st.floats(-1.0, 1.0),
+    "w": st.one_of(st.floats(-1.0, 1.0), st.sampled_from([0.0, 1e-9])),
+    "vm": st.tuples(st.floats(0.15, 0.3), st.floats(0.15, 0.3)),
+    "wm": st.tuples(st.floats(3.5, 7.0), st.floats(3.5, 7.0)),
+    "r": st.tuples(st.floats(0.04, 0.07), st.floats(0.04, 0.07)),
+    "margin": st.sampled_from([0.0, 0.005]),
+})
+
+
+@settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(mixed_pair_strategy)
+def test_never_late_hypothesis_mixed_pairs(c):
+    """Two robots with their own limits and radii: each one's safe time is certified against
+    the other's own set (both directions of the pair)."""
+    poses = np.array([[c["d"] * np.cos(c["bearing"]), c["d"] * np.sin(c["bearing"]), c["phi_i"]],
+                      [0.0, 0.0, c["phi_j"]]])
+    vm, wm, r = (np.array(c[k]) for k in ("vm", "wm", "r"))
+    cmds = np.array([[c["v"] * vm[0], c["w"] * wm[0]], [-c["w"] * vm[1], c["v"] * wm[1]]])
+    s = safe_times(poses, cmds, v_max=vm, w_max=wm, radius=r, horizon=H, margin=c["margin"])
+    mus = np.arange(0.0, H + 1e-4, 2e-4)
+    for i, j in ((0, 1), (1, 0)):
+        f = pair_f(poses[i], cmds[i], poses[j], r[i] + r[j] + c["margin"], mus, vm[j], wm[j])
+        assert np.all(f[mus < s[i]] > -1e-9)
+        assert s[i] <= first_entry(f, mus) + 1e-12
+
+
+def test_a_robots_own_limits_do_not_change_its_safe_time():
+    """Robot i's safe time certifies its own arc against the others' sets: changing i's own
+    limits leaves it as it is, a faster neighbour shortens it, a slower one lengthens it."""
+    rng = np.random.default_rng(32)
+    poses, cmds, radii, segs = random_scene(rng, 12, side=1.5, walls=2)
+    vm, wm, _ = _mixed_limits(rng, 12)
+    kw = dict(radius=radii, walls=segs, horizon=H)
+    base = safe_times(poses, cmds, v_max=vm, w_max=wm, **kw)
+    own = vm.copy()
+    own[0] = 0.29
+    wown = wm.copy()
+    wown[0] = 6.9
+    mine = safe_times(poses, cmds, v_max=own, w_max=wown, **kw)
+    assert mine[0] == base[0]
+    fast = safe_times(poses, cmds, v_max=np.where(np.arange(12) == 0, 0.3, vm), w_max=wm, **kw)
+    slow = safe_times(poses, cmds, v_max=np.where(np.arange(12) == 0, 0.15, vm), w_max=wm, **kw)
+    assert fast[0] == base[0] and slow[0] == base[0]
+    others = np.arange(1, 12)
+    assert np.all(fast[others] <= base[others]) and np.any(fast[others] < base[others] - 1e-6)
+    assert np.all(slow[others] >= base[others]) and np.any(slow[others] > base[others] + 1e-6)
+
+
+def test_mixed_detailed_report_uses_the_limiting_neighbours_own_set():
+    rng = np.random.default_rng(33)
+    poses, cmds, radii, segs = random_scene(rng, 25, side=2.0, walls=3)
+    vm, wm, _ = _mixed_limits(rng, 25)
+    kw = dict(v_max=vm, w_max=wm, radius=radii, walls=segs, margin=0.002, horizon=H)
+    rep = safe_times_detailed(poses, cmds, **kw)
+    assert np.array_equal(rep.times, safe_times(poses, cmds, **kw))
+    limited = 0
+    for i in np.flatnonzero(rep.limiter >= 0):
+        j = rep.limiter[i]
+        a, b = reachable_ellipse(rep.times[i], vm[j], wm[j])
+        assert rep.limiter_axes[i].tolist() == pytest.approx([a, b], rel=1e-12)
+        assert rep.limiter_disc[i] == pytest.approx(vm[j] * rep.times[i], rel=1e-12)
+        sel = [i, j]
+        alone = safe_times(poses[sel], cmds[sel], v_max=vm[sel], w_max=wm[sel], radius=radii[sel],
+                           margin=0.002, horizon=H)[0]
+        assert alone == pytest.approx(rep.times[i], abs=1e-12)
+        limited += 1
+    assert limited > 5
+
+
+def test_limits_as_arrays_of_the_scalar_give_the_scalar_results_bit_for_bit():
+    """v_max, w_max, radius as (N,) arrays filled with the scalar: the same report, exactly,
+    with walls and margins, in scenes (scene_size) and on the unchecked path."""
+    rng = np.random.default_rng(34)
+    for n, side, walls in ((2, 0.3, 1), (9, 1.2, 3), (70, 4.0, 4)):
+        poses, cmds, _, segs = random_scene(rng, n, side=side, walls=walls)
+        common = dict(horizon=H, walls=segs, margin=0.004, wall_radius=0.01)
+        scalar = dict(v_max=VM, w_max=WM, radius=0.05, **common)
+        arrays = dict(v_max=np.full(n, VM), w_max=np.full(n, WM), radius=np.full(n, 0.05), **common)
+        for extra in ({}, {"check": False}, {"scene_size": 1 if n == 2 else n}):
+            a = safe_times_detailed(poses, cmds, **{**scalar, **extra, "radius": np.full(n, 0.05)}
+                                    if extra.get("check") is False else {**scalar, **extra})
+            b = safe_times_detailed(poses, cmds, **arrays, **extra)
+            assert np.array_equal(a.times, b.times) and np.array_equal(a.limiter, b.limiter)
+            assert np.array_equal(a.wall, b.wall) and a.n_pairs == b.n_pairs
+            np.testing.assert_array_equal(a.limiter_axes, b.limiter_axes)
+            np.testing.assert_array_equal(a.limiter_disc, b.limiter_disc)
+        assert np.array_equal(safe_times(poses, cmds, **scalar), safe_times(poses, cmds, **arrays))
+
+
+def test_thesis_method_keeps_scalar_limits():
+    rng = np.random.default_rng(35)
+    poses, cmds, _, _ = random_scene(rng, 6)
+    kw = dict(radius=0.0, horizon=H, method="thesis")
+    same = safe_times(poses, cmds, v_max=np.full(6, VM), w_max=np.full(6, WM), **kw)
+    assert np.array_equal(same, safe_times(poses, cmds, v_max=VM, w_max=WM, **kw))
+    vm, wm, _ = _mixed_limits(rng, 6)
+    for limits, name in ((dict(v_max=vm, w_max=WM), "v_max"), (dict(v_max=VM, w_max=wm), "w_max")):
+        for fn in (safe_times, safe_times_detailed):
+            with pytest.raises(ValueError, match=f"thesis.*{name}"):
+                fn(poses, cmds, **limits, **kw)
 
 
 # --------------------------------------------------------------- adversarial neighbours
@@ -678,6 +828,15 @@ def test_budget_and_tolerance_only_make_it_earlier():
     (dict(v_max=np.inf), "v_max"),
     (dict(w_max=0.0), "w_max"),
     (dict(w_max=np.nan), "w_max"),
+    (dict(v_max=np.array([VM, VM])), "v_max"),                # one per robot: 3 here
+    (dict(v_max=np.array([VM, 0.0, VM])), "v_max"),
+    (dict(v_max=np.array([VM, np.inf, VM])), "v_max"),
+    (dict(v_max=np.full((3, 1), VM)), "v_max"),
+    (dict(v_max=np.array([True, True, True])), "v_max"),
+    (dict(v_max=True), "v_max"),
+    (dict(w_max=np.array([WM, WM, WM, WM])), "w_max"),
+    (dict(w_max=np.array([WM, -WM, WM])), "w_max"),
+    (dict(w_max=[WM, np.nan, WM]), "w_max"),
     (dict(radius=-0.1), "radius"),
     (dict(radius=np.array([0.1, 0.1])), "radius"),
     (dict(radius=np.array([0.1, np.nan, 0.1])), "radius"),

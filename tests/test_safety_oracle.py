@@ -2,7 +2,9 @@
 
 The kernel (safetime.py) and the oracle (reachability.in_reachable_set, exact
 point-to-ellipse distance) are separate code paths; these tests compare them on dense
-grids and drive neighbours along admissible controls, in real units (GRITSBot limits).
+grids and drive neighbours along admissible controls, in real units (GRITSBot limits),
+and for mixed teams (per-robot radii 0.04-0.07 m, v_max 0.15-0.3 m/s, w_max 3.5-7 rad/s:
+each neighbour anywhere in its own reachable set).
 """
 
 from __future__ import annotations
@@ -18,6 +20,8 @@ from safetime_env.unicycle import arc_pose, arc_positions
 from geometry import segment_distance
 
 V, W, L, R = 0.254, 2 * np.pi, 2.0, 0.05
+# mixed teams: per-robot limits and radii drawn from these ranges
+V_RANGE, W_RANGE, R_RANGE = (0.15, 0.3), (3.5, 7.0), (0.04, 0.07)
 
 
 @pytest.fixture(autouse=True, params=kernel.BACKENDS)
@@ -36,21 +40,42 @@ def _scene(rng, n, with_walls=True):
     return poses, commands, walls
 
 
-def _first_entry(poses, commands, walls, margin, mu):
+def _mixed_scene(rng, n, with_walls=True):
+    """A mixed team: per-robot limits and radii, commands within each robot's own limits."""
+    poses, _, walls = _scene(rng, n, with_walls)
+    vm, wm, radii = (rng.uniform(*span, n) for span in (V_RANGE, W_RANGE, R_RANGE))
+    v = rng.uniform(-1, 1, n) * vm
+    commands = np.c_[v, rng.choice([0.0, 1.0], n, p=[0.2, 0.8]) * rng.uniform(-1, 1, n) * wm]
+    return poses, commands, walls, vm, wm, radii
+
+
+def _first_entry(poses, commands, walls, margin, mu, vm=None, wm=None, radii=None):
     """Brute force on the grid ``mu``: the first grid time at which robot i's open-loop
-    centre is within rho of a neighbour's (corrected ellipse ∩ disc) set or within
-    r + margin of a wall; ``inf`` if none on the grid."""
+    centre is within rho_ij = r_i + r_j + margin of a neighbour j's (corrected ellipse ∩
+    disc) set, built from j's own limits ``vm[j]``, ``wm[j]`` (default: V, W, R for all),
+    or within r_i + margin of a wall; ``inf`` if none on the grid."""
     n = len(poses)
+    vm = np.full(n, V) if vm is None else vm
+    wm = np.full(n, W) if wm is None else wm
+    radii = np.full(n, R) if radii is None else radii
     path = arc_positions(poses, commands, mu)  # (N, K, 2)
     hit = np.zeros((n, len(mu)), dtype=bool)
     for j in range(n):
         others = np.arange(n) != j
-        hit[others] |= in_reachable_set(path[others], mu[None, :], V, W, pose=poses[j][None, None, :],
-                                        inflate=2 * R + margin)
+        hit[others] |= in_reachable_set(path[others], mu[None, :], vm[j], wm[j], pose=poses[j][None, None, :],
+                                        inflate=(radii[others] + radii[j] + margin)[:, None])
     if walls is not None:
-        hit |= segment_distance(path, walls).min(-1) <= R + margin
+        hit |= segment_distance(path, walls).min(-1) <= (radii + margin)[:, None]
     first = np.where(hit.any(1), mu[np.argmax(hit, axis=1)], np.inf)
     return first
+
+
+def _own_limits_for_everyone(poses, commands, vm, wm, radii, **kw):
+    """The unsafe variant: robot i's safe time computed as if every neighbour had robot i's
+    limits (wrong when a neighbour is faster)."""
+    n = len(poses)
+    return np.array([safe_times(poses, commands, v_max=np.full(n, vm[i]), w_max=np.full(n, wm[i]),
+                                radius=radii, **kw)[i] for i in range(n)])
 
 
 @pytest.mark.parametrize("seed", range(6))
@@ -135,3 +160,77 @@ def test_stationary_robot_is_safe_until_a_neighbour_could_reach_it():
     # Either robot can drive straight at the other: the disc bound (0.6 - 0.1) / v_max.
     assert s == pytest.approx((0.6 - 2 * R) / V, abs=2e-3)
     assert np.all(s <= (0.6 - 2 * R) / V + 1e-9)
+
+
+# ------------------------------------------------------------------------- mixed teams
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_mixed_teams_are_never_later_than_the_dense_first_entry(seed):
+    """Per-robot limits and radii: every neighbour anywhere in its own reachable set; no grid
+    time before a safe time is a hit. The unsafe variant (each robot assumes its
+    neighbours have its own limits) is late on the same scenes: the test can fail."""
+    rng = np.random.default_rng(1000 + seed)
+    mu = np.linspace(0.0, L, 4001)
+    late = late_unsafe = 0
+    for _ in range(20):
+        n = int(rng.integers(2, 7))
+        poses, commands, walls, vm, wm, radii = _mixed_scene(rng, n)
+        margin = float(rng.choice([0.0, 0.005, 0.02]))
+        kw = dict(horizon=L, walls=walls, margin=margin)
+        s = safe_times(poses, commands, v_max=vm, w_max=wm, radius=radii, **kw)
+        first = _first_entry(poses, commands, walls, margin, mu, vm, wm, radii)
+        late += int(np.sum(s > first + 1e-9))
+        unsafe = _own_limits_for_everyone(poses, commands, vm, wm, radii, **kw)
+        late_unsafe += int(np.sum(unsafe > first + 1e-9))
+    assert late == 0
+    assert late_unsafe >= 10, late_unsafe
+
+
+def test_mixed_teams_tightness_against_the_same_set():
+    """Mean safe time >= 0.95 of the mean brute-force first entry into the neighbours' own
+    sets (and the walls), as test_tightness_against_the_same_set measures it."""
+    rng = np.random.default_rng(101)
+    mu = np.linspace(0.0, L, 4001)
+    got, best = [], []
+    for _ in range(60):
+        poses, commands, walls, vm, wm, radii = _mixed_scene(rng, int(rng.integers(2, 6)))
+        s = safe_times(poses, commands, v_max=vm, w_max=wm, radius=radii, horizon=L, walls=walls)
+        first = np.minimum(_first_entry(poses, commands, walls, 0.0, mu, vm, wm, radii), L)
+        got.append(s)
+        best.append(first)
+    got, best = np.concatenate(got), np.concatenate(best)
+    assert np.all(got <= best + 1e-9)
+    assert np.mean(best < L) > 0.5  # the scenes do limit the robots
+    assert got.mean() >= 0.95 * best.mean(), (got.mean(), best.mean())
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_mixed_neighbours_on_their_own_controls_never_touch_before_the_safe_time(seed):
+    """Neighbours driven along random admissible controls within their own limits (the
+    time-optimal families included): the open-loop robot is never touched before its safe
+    time. Before the unsafe variant's (later) safe times, the same neighbours do touch."""
+    rng = np.random.default_rng(2000 + seed)
+    worst = np.inf
+    touched_unsafe = 0
+    for _ in range(20):
+        n = int(rng.integers(2, 5))
+        poses, commands, _, vm, wm, radii = _mixed_scene(rng, n, with_walls=False)
+        s = safe_times(poses, commands, v_max=vm, w_max=wm, radius=radii, horizon=L)
+        unsafe = _own_limits_for_everyone(poses, commands, vm, wm, radii, horizon=L)
+        for _rep in range(8):
+            # normalized controls over each robot's own horizon w_max L, replayed in real units
+            _, ctrl, dur = sample_reachable(rng, wm * L, n, return_controls=True)
+            ctrl = ctrl * np.c_[vm, wm][:, None, :]
+            dur = dur / wm[:, None]
+            for i in range(n):
+                grid = np.linspace(0.0, max(s[i], unsafe[i]), 400)
+                pi = arc_positions(poses[i:i + 1], commands[i:i + 1], grid)[0]
+                for j in range(n):
+                    if j == i or np.hypot(*(poses[i, :2] - poses[j, :2])) <= radii[i] + radii[j]:
+                        continue  # already touching: s = 0, nothing to check
+                    gap = np.hypot(*(pi - _replay(poses[j], ctrl[j], dur[j], grid)).T) - radii[i] - radii[j]
+                    worst = min(worst, gap[grid <= s[i]].min())
+                    touched_unsafe += bool(np.any(gap[grid <= unsafe[i]] < 0.0))
+    assert worst >= -1e-9, worst
+    assert touched_unsafe >= 1, touched_unsafe  # (measured: 2-6 per seed)
