@@ -886,6 +886,10 @@ def test_benchmark_quick_mode_runs(capsys):
     assert {r["n"] for r in rows} >= {1, 6, 100, 1000}
     assert all(r["cert"] > 0 for r in rows)
     assert all(0.0 <= r["unsafe"] <= 1.0 for r in rows if "unsafe" in r)
+    mixed = [r for r in rows if r["label"] == "per-robot limits"]
+    assert "per-robot limits" in out and len(mixed) == 1 and mixed[0]["n"] == 1000
+    assert mixed[0]["scalar"] > 0 and mixed[0]["limited"] > 0.5
+    assert mod.main(["--quick", "--mixed"])[0]["cert"] > 0
 
 
 def test_wall_radius_thickens_the_walls_only():

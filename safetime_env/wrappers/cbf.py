@@ -968,7 +968,9 @@ def barrier_filter(poses, commands, *, radii, walls=None, v_max: float | np.ndar
     ``v_max``, ``w_max``: scalars or (N,) arrays (each robot's own box and rows, point 9).
     ``scene_size``: robots ``k S ... (k + 1) S - 1`` form independent scenes that share the
     walls and never meet (the copies of a vector env); each gets what it would get alone
-    (:mod:`safetime_env.neighbours`). Returns ``(filtered (N, 2), FilterReport)``.
+    (:mod:`safetime_env.neighbours`) when the scenes share their largest radius and
+    look-ahead point speed (copies of one team: the neighbour search radius is the
+    batch's). Returns ``(filtered (N, 2), FilterReport)``.
     """
     uniform = _is_finite_real(v_max) and _is_finite_real(w_max)  # scalar limits: one kind of robot
     poses, commands, r, walls, v_max, w_max = _check_inputs(poses, commands, radii, walls, v_max, w_max, dt,
