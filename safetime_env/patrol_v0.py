@@ -95,6 +95,10 @@ argument               default              meaning
 ``waypoint_radius``    0.15                 m
 ``waypoint_bonus``     1.0
 ``collision_penalty``  10.0
+``team``               ``None``             a mixed team: ``{"radius": [...], "v_max": [...],
+                                            "w_max": [...]}``, one value per robot, any key
+                                            optional (:mod:`safetime_env.team`); the env
+                                            keeps the team's bounding scenario
 ``**overrides``                             scenario fields (``v_max``, ``dt``, ...); an
                                             unknown name is a ``ValueError``
 =====================  ===================  ==============================================
@@ -119,7 +123,8 @@ computes lives elsewhere (sensing, metrics, firmware, world, comms, render).
 Version history: v0 (initial); v1: strict argument checks, :func:`to_aec`; v2: pictures
 (``render_fallback``, ``render_routes``, ``render_fps``); v3: sensing and counters in their
 own modules (:mod:`safetime_env.sensing`, :mod:`safetime_env.metrics`; same numbers),
-``layout``.
+``layout``; v4: :func:`vector_env`, mixed teams (``team``; without one, every trajectory
+is bit for bit v3's).
 """
 
 from __future__ import annotations

@@ -15,7 +15,8 @@ Tracking: Gaussian position and heading errors truncated at ``TRACKING_SIGMAS`` 
 (:func:`track`); velocities are finite differences of tracked poses
 (:func:`estimate_velocity`).
 
-Version history: v0 (initial: out of ``patrol_v0``).
+Version history: v0 (initial: out of ``patrol_v0``); v1: per-robot limits (mixed teams), the
+compiled ray casting (:mod:`safetime_env.rays_jit`, the same bits).
 """
 
 from __future__ import annotations

@@ -39,6 +39,8 @@ arrays), with ``infos["_final_obs"]`` (B,) marking the copies that finished this
 No rendering (use ``patrol_v0.parallel_env`` for pictures). Needs numba (the ``fast``
 extra) for the physics.
 
+Mixed teams (``team=``, as ``parallel_env``): every copy has the same team.
+
 Version history: v0 (initial).
 """
 
