@@ -38,7 +38,9 @@ import numpy as np
 from scipy import stats
 
 from safetime_env.agents import PatrolController, RandomPolicy
-from safetime_env.training import cross_evaluate, summarize, train, write_records
+from safetime_env.evaluation import cross_evaluate, summarize, write_records
+from safetime_env.report import json_default
+from safetime_env.training import train
 
 EVAL_SEED0 = 10_000  # evaluation seeds start here, away from the training seeds (seed + k)
 
@@ -103,7 +105,7 @@ def main(argv=None) -> dict:
     report = {"timesteps": result.timesteps, "train_seconds": result.seconds, "ppo_kwargs": ppo_kwargs,
               "seeds": seeds, "ratio": ratio, "p_value": float(test.pvalue), "claim_holds": holds,
               "summary": summary}
-    (out / "summary.json").write_text(json.dumps(report, indent=1, default=float) + "\n")
+    (out / "summary.json").write_text(json.dumps(report, indent=1, default=json_default) + "\n")
     return report
 
 

@@ -1,4 +1,4 @@
-"""Benchmark: liveness of the safety layer (issue 10, DESIGN E10), measured with safety.
+"""Benchmark: liveness of the safety layer (issue 10, docs/errata.md E10), measured with safety.
 
     python benchmarks/bench_liveness.py [--quick] [--seeds N]
 
@@ -35,6 +35,7 @@ import numpy as np
 
 from safetime_env.agents import PatrolController, RandomPolicy
 from safetime_env.experiments import make_env, run_episode
+from safetime_env.report import markdown_table
 from safetime_env.wrappers import cbf
 from safetime_env.wrappers.cbf import BarrierParams
 
@@ -164,29 +165,25 @@ def main(argv=None) -> dict:
     patrol = patrol_rows(seeds, seconds)
     print(f"patrol with safe_time, {seeds} seeds x {seconds:.0f} s: waypoints / robot-min (mean), "
           "longest standstill and longest filter hold (max over robots and seeds), contacts")
-    print("| setting | patrol | waypoints / robot-min | longest standstill (s) | longest filter hold (s) | contacts |")
-    print("|---|---|---|---|---|---|")
-    for r in patrol:
-        print(f"| {r['setting']} | {r['patrol']} | {r['waypoints']:.2f} | {r['standstill']:.1f} | "
-              f"{r['hold']:.1f} | {r['contacts']} |")
+    print(markdown_table(
+        ["setting", "patrol", "waypoints / robot-min", "longest standstill (s)", "longest filter hold (s)", "contacts"],
+        [[r["setting"], r["patrol"], f"{r['waypoints']:.2f}", f"{r['standstill']:.1f}", f"{r['hold']:.1f}",
+          str(r["contacts"])] for r in patrol]))
 
     comp = composition_rows(seeds, seconds)
     print(f"\ncomposition, corridor N = 4, 30 % loss in bursts of 25 (long outages), patrol, {seeds} seeds")
-    print("| variant | mean safe time (s) | waypoints / robot-min | outage time moving |")
-    print("|---|---|---|---|")
-    for r in comp:
-        rest = (f"{r['waypoints']:.2f} | {100 * r['moving']:.0f} %" if "waypoints" in r else "not run | not run")
-        print(f"| {r['variant']} | {r['mean safe time']:.3f} | {rest} |")
+    print(markdown_table(
+        ["variant", "mean safe time (s)", "waypoints / robot-min", "outage time moving"],
+        [[r["variant"], f"{r['mean safe time']:.3f}",
+          *((f"{r['waypoints']:.2f}", f"{100 * r['moving']:.0f} %") if "waypoints" in r else ("not run", "not run"))]
+         for r in comp]))
     print(f"keeping the filter's set would cut the mean safe time by "
           f"{100 * (1 - comp[1]['mean safe time'] / comp[0]['mean safe time']):.0f} %")
 
     filt = filter_rows(20, steps, repeats)
     print(f"\nbarrier filter per call, arena N = 20, states of patrol and random+cbf runs under 30 % bursty "
           f"loss ({100 * filt[0]['recovering share']:.1f} % of robot-states outside the safe set)")
-    print("| implementation | ms per call |")
-    print("|---|---|")
-    for r in filt:
-        print(f"| {r['implementation']} | {r['ms']:.3f} |")
+    print(markdown_table(["implementation", "ms per call"], [[r["implementation"], f"{r['ms']:.3f}"] for r in filt]))
     return {"patrol": patrol, "composition": comp, "filter": filt}
 
 

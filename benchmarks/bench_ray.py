@@ -13,7 +13,7 @@ training throughput (RLlib vs the SB3 backend), on this machine.
    channel): rollouts of 1024 env steps (4096 robot-steps), minibatches of 256, 10 epochs
    (``--epochs``), an MLP of (64, 64), one torch thread in the learner's process. SB3 is
    :func:`safetime_env.training.train` (SuperSuit vec env, 4 env copies in process);
-   RLlib is :func:`safetime_env.distributed.rllib_train` with 0 env runners (sampling in
+   RLlib is :func:`safetime_env.rllib.rllib_train` with 0 env runners (sampling in
    the driver, as SB3), 1 and 2 (Ray actors). Rates are env steps (team steps) per second
    of the training loop, sampling and learning together; "with setup" is the whole call
    (RLlib: starting a local Ray of 2 CPUs, building env runners and modules, the final
@@ -44,7 +44,9 @@ from pathlib import Path
 import numpy as np
 
 from safetime_env.ablation import make_tasks, run_ablation
-from safetime_env.distributed import ray_map, ray_session, rllib_train
+from safetime_env.distributed import ray_map, ray_session
+from safetime_env.report import json_default, markdown_table
+from safetime_env.rllib import rllib_train
 
 N_ROBOTS = 4
 FRAGMENT = 256  # SB3 n_steps per robot-env: 256 * 4 copies = 1024 env steps per rollout, as RLlib's batch
@@ -134,13 +136,11 @@ def format_tables(res: dict) -> str:
         f"(local {', '.join(f'{x:.1f}' for x in a['local_runs_s'])} s; "
         f"Ray warm {', '.join(f'{x:.1f}' for x in a['ray_warm_runs_s'])} s)",
         "",
-        "| executor | seconds | episodes / min | vs local |",
-        "|---|---|---|---|",
+        markdown_table(["executor", "seconds", "episodes / min", "vs local"], [
+            [name, f"{a[key + '_s']:.1f}", f"{a[key + '_per_min']:.1f}", f"{a[key + '_per_min'] / a['local_per_min']:.2f}"]
+            for name, key in (("local processes (workers=2)", "local"), ("Ray tasks, cold (2 CPUs)", "ray_cold"),
+                              ("Ray tasks, warm (2 CPUs)", "ray_warm"))]),
     ]
-    for name, key in (("local processes (workers=2)", "local"), ("Ray tasks, cold (2 CPUs)", "ray_cold"),
-                      ("Ray tasks, warm (2 CPUs)", "ray_warm")):
-        lines.append(f"| {name} | {a[key + '_s']:.1f} | {a[key + '_per_min']:.1f} | "
-                     f"{a[key + '_per_min'] / a['local_per_min']:.2f} |")
     p = res["ppo"]
     sb3 = p[0]
     lines += [
@@ -148,15 +148,13 @@ def format_tables(res: dict) -> str:
         f"PPO on the shielded corridor (4 robots): {res['timesteps']} robot-steps, rollouts of "
         f"{FRAGMENT * N_COPIES} env steps, {res['epochs']} epochs, minibatch 256, MLP (64, 64), 1 torch thread",
         "",
-        "| backend | env runners | env steps | loop s | env steps / s | vs SB3 | with setup: s | env steps / s | vs SB3 |",
-        "|---|---|---|---|---|---|---|---|---|",
+        markdown_table(["backend", "env runners", "env steps", "loop s", "env steps / s", "vs SB3", "with setup: s",
+                        "env steps / s", "vs SB3"], [
+            [str(r["backend"]), str(r["runners"]), str(r["env_steps"]), f"{r['train_s']:.1f}",
+             f"{r['env_steps_per_s']:.0f}", f"{r['env_steps_per_s'] / sb3['env_steps_per_s']:.2f}",
+             f"{r['total_s']:.1f}", f"{r['env_steps_per_s_with_setup']:.0f}",
+             f"{r['env_steps_per_s_with_setup'] / sb3['env_steps_per_s_with_setup']:.2f}"] for r in p]),
     ]
-    for r in p:
-        lines.append(
-            f"| {r['backend']} | {r['runners']} | {r['env_steps']} | {r['train_s']:.1f} | {r['env_steps_per_s']:.0f} | "
-            f"{r['env_steps_per_s'] / sb3['env_steps_per_s']:.2f} | {r['total_s']:.1f} | "
-            f"{r['env_steps_per_s_with_setup']:.0f} | "
-            f"{r['env_steps_per_s_with_setup'] / sb3['env_steps_per_s_with_setup']:.2f} |")
     return "\n".join(lines)
 
 
@@ -179,7 +177,7 @@ def main(argv=None) -> dict:
     print(table)
     print(f"\nload average before / after: {res['load_before'][0]:.2f} / {res['load_after'][0]:.2f} "
           f"on {res['cpus']} CPUs")
-    (out / "bench_ray.json").write_text(json.dumps(res, indent=1, default=str) + "\n")
+    (out / "bench_ray.json").write_text(json.dumps(res, indent=1, default=json_default) + "\n")
     (out / "bench_ray.md").write_text(table + "\n")
     return res
 

@@ -32,6 +32,7 @@ import numpy as np
 
 from safetime_env import patrol_v0
 from safetime_env.agents import PatrolController
+from safetime_env.report import markdown_table
 from safetime_env.safetime import default_backend
 from safetime_env.wrappers import SafeTimeShield
 
@@ -182,42 +183,34 @@ def main(argv=None) -> list[dict]:
                      "shield own": own, "shield+cbf own": own_cbf})
     print(f"env steps/s with random actions (median of {repeats} runs of {steps} steps; "
           f"safe-time kernel backend: {default_backend()})")
-    print("| case | bare env | + shield | + shield + CBF | shield adds | shield + CBF adds "
-          "| shield's own time / inner step | shield + CBF own time / inner step |")
-    print("|---|---|---|---|---|---|---|---|")
-    for r in rows:
-        print(f"| {r['case']} | {r['bare']:.0f} | {r['shield']:.0f} | {r['shield+cbf']:.0f} | "
-              f"{100 * r['shield overhead']:.0f} % | {100 * r['shield+cbf overhead']:.0f} % | "
-              f"{100 * r['shield own']:.0f} % | {100 * r['shield+cbf own']:.0f} % |")
+    print(markdown_table(
+        ["case", "bare env", "+ shield", "+ shield + CBF", "shield adds", "shield + CBF adds",
+         "shield's own time / inner step", "shield + CBF own time / inner step"],
+        [[r["case"], f"{r['bare']:.0f}", f"{r['shield']:.0f}", f"{r['shield+cbf']:.0f}",
+          f"{100 * r['shield overhead']:.0f} %", f"{100 * r['shield+cbf overhead']:.0f} %",
+          f"{100 * r['shield own']:.0f} %", f"{100 * r['shield+cbf own']:.0f} %"] for r in rows]))
     print("shield adds = bare steps/s over shielded steps/s - 1 (end to end: shielded robots also move "
           "on through outages, which costs the simulator a little); own time = time in the wrapper "
           "outside the env's step() over the time inside it")
 
     print("\npatrol controller (nominal + barrier filter) per call, at the start state")
-    print("| N | ms per call |")
-    print("|---|---|")
-    ctrl = {}
-    for n in (4, 20, 100):
-        ctrl[n] = controller_ms(n, steps, repeats)
-        print(f"| {n} | {ctrl[n]:.3f} |")
+    ctrl = {n: controller_ms(n, steps, repeats) for n in (4, 20, 100)}
+    print(markdown_table(["N", "ms per call"], [[str(n), f"{ms:.3f}"] for n, ms in ctrl.items()]))
 
     solvers = filter_solver_ms(20, steps, repeats)
     print("\nbarrier filter per call on patrol states, arena N = 20, by implementation and QP solver")
-    print("| implementation, solver | ms per call | vs OSQP |")
-    print("|---|---|---|")
-    for name, ms in solvers.items():
-        print(f"| {name} | {ms:.3f} | {solvers['NumPy, OSQP'] / ms:.2f}x |")
+    print(markdown_table(["implementation, solver", "ms per call", "vs OSQP"],
+                         [[name, f"{ms:.3f}", f"{solvers['NumPy, OSQP'] / ms:.2f}x"] for name, ms in solvers.items()]))
 
     patrol20, _ = env_rate("arena", 20, shield="safe_time", filter=None, steps=steps, repeats=repeats,
                            policy="patrol")
     peer = robotarium_rate(20, steps, repeats)
     print("\nfull loop at N = 20: controller with barrier certificates + simulator step")
-    print("| loop | steps/s | ratio |")
-    print("|---|---|---|")
-    print(f"| patrol_v0 arena + PatrolController (CBF) + SafeTimeShield | {patrol20:.0f} | "
-          + (f"{patrol20 / peer:.2f}x Robotarium |" if peer else "peer not installed |"))
+    loops = [["patrol_v0 arena + PatrolController (CBF) + SafeTimeShield", f"{patrol20:.0f}",
+              f"{patrol20 / peer:.2f}x Robotarium" if peer else "peer not installed"]]
     if peer:
-        print(f"| Robotarium simulator + unicycle barrier certificates | {peer:.0f} | 1.00x |")
+        loops.append(["Robotarium simulator + unicycle barrier certificates", f"{peer:.0f}", "1.00x"])
+    print(markdown_table(["loop", "steps/s", "ratio"], loops))
 
     shield_ok = rows[0]["shield overhead"] <= 0.30
     print(f"\ntarget: shield adds <= 30 % at N = 4: {100 * rows[0]['shield overhead']:.0f} % end to end, "

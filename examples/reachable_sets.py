@@ -8,7 +8,7 @@ writes, into DIR (default ``out/figures``):
 
 * ``figure9_reachable_sets.png``: the thesis's Figure 9, four panels t = 2, 5, 12, 25
   (normalized units) with the exact boundary of R(t) (Eq 10-12), conv(R(t)), K(t)
-  (Proposition 1) and the corrected minimum-area ellipse of Theorem 1 (DESIGN E1), and
+  (Proposition 1) and the corrected minimum-area ellipse of Theorem 1 (docs/errata.md E1), and
   the Jaccard distances of Eq 20 and Eq 39 in the titles.
 * ``theorem1_erratum_small_t.png``: t = 0.5, 1.0, 1.5, random reachable positions
   (``reachability.sample_reachable``), Theorem 1's ellipse as printed and the corrected

@@ -11,7 +11,7 @@ whose certified safe times let a robot that lost its link keep going; ``off``: t
 env, which stops on loss) it writes ``OUT/<variant>/model.zip``, ``config.json`` and
 ``logs/progress.csv`` (:func:`safetime_env.training.train`); then it plays every trained
 model with the shield and without it on the same seeds
-(:func:`safetime_env.training.cross_evaluate`), writes ``OUT/cross_eval.csv`` and prints
+(:func:`safetime_env.evaluation.cross_evaluate`), writes ``OUT/cross_eval.csv`` and prints
 mean patrol progress, collisions, stops and reward per (trained, evaluated) cell.
 The channel is Gilbert-Elliott bursty loss, ``--loss`` of the packets in bursts of mean
 ``--burst`` packets. ``main(argv)`` returns ``{"models": {...}, "records": path}``.
@@ -25,7 +25,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from safetime_env.training import cross_evaluate, summarize, train, write_records
+from safetime_env.evaluation import cross_evaluate, summarize, write_records
+from safetime_env.training import train
 
 
 def _parse(argv):

@@ -24,8 +24,23 @@ or the folders where stems collide: ``a/model.zip b/model.zip`` are ``a`` and ``
 ``demo``, ``ablate``, ``evaluate`` and ``bench`` show progress on stderr (tqdm, if
 installed; ``--quiet`` hides it).
 
+The CLI is the top of the face layer: it imports every face module it runs (the heavy
+ones, which need an extra or import torch or Ray, only inside the command that uses them,
+so that ``safetime --help`` and the commands without that extra work) and nothing imports
+it. The face modules import one way (each only from those above it in this list)::
+
+    outputs, progress, report            (leaves: no other module of the package)
+    experiments                          (envs, policies, episodes)
+    grid                                 (the ablation's tasks)
+    evaluation, figures, distributed, scaling, video
+    ablation                             (grid, distributed, figures)
+    training                             (evaluation)
+    rllib                                (distributed: imports Ray at the top)
+    cli
+
 Version history: v0 (initial); v1: argument checks before any work, staged outputs,
-unique model labels, ``ablate --check``, progress, documented options.
+unique model labels, ``ablate --check``, progress, documented options; v2: one table writer
+(:func:`safetime_env.report.markdown_table`), RLlib from :mod:`safetime_env.rllib`.
 """
 
 from __future__ import annotations
@@ -42,9 +57,21 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from .ablation import DROPOUTS
+from .ablation import (
+    DROPOUTS, check_claims, check_tasks, figure_tasks, format_table, make_tasks, run_ablation, write_outputs,
+)
+from .ablation import summarize as summarize_cells
+from .agents import PatrolController
+from .agents.loading import load_policy, trained_with_shield
+from .evaluation import cross_evaluate, write_records
+from .evaluation import summarize as summarize_records
+from .experiments import POLICIES, EpisodeMetrics, make_env, make_policy, run_episode
 from .outputs import StagedFiles, check_output_dir
+from .progress import progress_bar
+from .report import markdown_table
+from .scaling import format_scaling_table, plot_scaling, run_scaling
 from .scenarios import list_scenarios
+from .wrappers.safety import FALLBACKS
 
 __all__ = ["main", "build_parser", "model_labels"]
 
@@ -54,9 +81,9 @@ DEMO_CHANNEL = {"kind": "compose", "models": [
     {"kind": "host_outages", "mean_gap": 15.0, "mean_duration": 3.0},
 ]}
 #: The shield's named fallbacks (a number of seconds is a fixed timeout).
-FALLBACK_NAMES = ("safe_time", "thesis", "stop", "hold")
+FALLBACK_NAMES = FALLBACKS
 FILTER_NAMES = ("none", "cbf")
-POLICY_NAMES = ("patrol", "random")
+POLICY_NAMES = POLICIES
 
 
 # ------------------------------------------------------------------ argument types
@@ -124,8 +151,6 @@ def _out_dir(parser: argparse.ArgumentParser, value: str) -> Path:
 
 def _probe_env(parser: argparse.ArgumentParser, option: str, **kwargs: Any) -> None:
     """Build (and close) the env a command will use: its own checks name what is wrong."""
-    from .experiments import make_env
-
     try:
         make_env(**kwargs).close()
     except ValueError as err:
@@ -163,15 +188,14 @@ def model_labels(paths: Sequence[str | os.PathLike]) -> list[str]:
 
 
 # ------------------------------------------------------------------ commands
-def _summary_table(rows: list[tuple[str, Any]]) -> str:
+def _summary_table(rows: list[tuple[str, EpisodeMetrics]]) -> str:
     keys = ["collisions", "wall_collisions", "collisions_open_loop", "waypoints_per_robot_minute",
             "stops_per_robot_minute", "open_loop_fraction", "moving_outage_fraction", "loss_rate"]
-    head = ["shield", *keys]
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    cells = []
     for name, m in rows:
         d = m.to_dict()
-        lines.append("| " + " | ".join([name] + [f"{d[k]:.3f}" if isinstance(d[k], float) else str(d[k]) for k in keys]) + " |")
-    return "\n".join(lines)
+        cells.append([name] + [f"{d[k]:.3f}" if isinstance(d[k], float) else str(d[k]) for k in keys])
+    return markdown_table(["shield", *keys], cells)
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
@@ -184,17 +208,14 @@ def cmd_demo(args: argparse.Namespace) -> int:
     for fb in [args.fallback, *others]:
         _probe_env(parser, "--fallback" if fb is args.fallback else "--compare", fallback=fb, **env_kwargs)
 
-    from .agents import PatrolController
-    from .experiments import make_env, run_episode
-    from .progress import progress_bar
-    from .render import save_gif, save_png
+    from .render import save_gif, save_png  # pygame and imageio: the render extra
 
     env = make_env(fallback=args.fallback, render_mode="rgb_array", render_fps=args.fps, **env_kwargs)
-    frames = []
+    frames: list[Any] = []
     t0 = time.perf_counter()
     with progress_bar(args.steps * (1 + len(others)), f"demo ({args.scenario}, {args.fallback})", "step",
                       not args.quiet) as bar:
-        def grab(e):
+        def grab(e: Any) -> None:
             frames.append(e.render())
             bar.update(1)
 
@@ -228,7 +249,7 @@ def cmd_video(args: argparse.Namespace) -> int:
     for fb in fallbacks:
         _probe_env(parser, "--fallbacks", scenario=args.scenario, fallback=fb, filter=_filter(args.filter),
                    channel=DEMO_CHANNEL, max_cycles=args.steps)
-    from .video import compare_video
+    from .video import compare_video  # pygame and imageio: the render extra
 
     result = compare_video(out / "compare.gif", args.scenario, fallbacks, mp4=not args.no_mp4,
                            progress=not args.quiet, seed=args.seed, steps=args.steps, channel=DEMO_CHANNEL,
@@ -240,16 +261,13 @@ def cmd_video(args: argparse.Namespace) -> int:
         print(f"no MP4: {result.mp4_skipped}")
     print(f"scenario {args.scenario}, patrol controller, {args.steps} steps, seed {args.seed}, the same losses "
           f"in every panel\n")
-    print("| fallback | contacts | waypoints | stop-and-go |\n|---|---|---|---|")
-    for name, c in zip(result.fallbacks, result.counts):
-        print(f"| {name} | {c.contacts} | {c.waypoints} | {c.stops} |")
+    print(markdown_table(["fallback", "contacts", "waypoints", "stop-and-go"],
+                         [[name, str(c.contacts), str(c.waypoints), str(c.stops)]
+                          for name, c in zip(result.fallbacks, result.counts)]))
     return 0
 
 
 def cmd_ablate(args: argparse.Namespace) -> int:
-    from .ablation import (check_claims, check_tasks, figure_tasks, format_table, make_tasks, run_ablation,
-                           summarize, write_outputs)
-
     parser = args.parser
     out = _out_dir(parser, args.out)
     if args.ray is not None and args.workers is not None:
@@ -268,8 +286,6 @@ def cmd_ablate(args: argparse.Namespace) -> int:
     _probe_env(parser, "--scenario/--n-robots/--steps", scenario=args.scenario, n_robots=args.n_robots,
                max_cycles=args.steps, fallback=None)
     if args.model is not None:
-        from .experiments import make_policy
-
         try:
             make_policy("model", model_path=args.model)
         except Exception as err:  # noqa: BLE001 - any failure to load is this argument's fault
@@ -293,7 +309,7 @@ def cmd_ablate(args: argparse.Namespace) -> int:
     records, sweep_records = everything[:len(tasks)], everything[len(tasks):]
     seconds = time.perf_counter() - t0
     paths = write_outputs(records, out, plots=not args.no_plots, sweep_records=sweep_records)
-    rows = summarize(records)
+    rows = summarize_cells(records)
     print(format_table(rows))
     print()
     claims = check_claims(rows)
@@ -313,8 +329,6 @@ def cmd_bench(args: argparse.Namespace) -> int:
     parser = args.parser
     out = _out_dir(parser, args.out)
     _needs(parser, "bench", "render", "matplotlib")
-    from .scaling import format_scaling_table, plot_scaling, run_scaling
-
     rows = run_scaling(quick=args.quick, max_n=args.max_n, progress=not args.quiet)
     print(format_scaling_table(rows))
     with StagedFiles(out) as files:
@@ -336,14 +350,14 @@ def cmd_train(args: argparse.Namespace) -> int:
     _probe_env(parser, "--scenario/--n-robots", scenario=args.scenario, n_robots=args.n_robots,
                fallback="safe_time" if shield else None)
     if args.backend == "rllib":
-        from .distributed import rllib_train
+        from .rllib import rllib_train  # imports Ray
 
         result = rllib_train(total_timesteps=args.timesteps, seed=args.seed, shield=shield,
                              out_dir=args.out, scenario=args.scenario, n_robots=args.n_robots,
                              address=args.address, num_env_runners=args.num_env_runners,
                              progress=not args.quiet)
     else:
-        from .training import TrainConfig, train
+        from .training import TrainConfig, train  # imports torch, SB3, SuperSuit
 
         try:
             TrainConfig(total_timesteps=args.timesteps, seed=args.seed, shield=shield, scenario=args.scenario,
@@ -379,10 +393,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
                max_cycles=args.steps, fallback="safe_time")
     _needs(parser, "evaluate", "train", "stable_baselines3", "torch")
 
-    from .distributed import load_policy
-    from .training import cross_evaluate, summarize, trained_with_shield, write_records
-
-    models, trained = {}, {}
+    models: dict[str, Any] = {}
+    trained: dict[str, bool | None] = {}
     for label, m in zip(labels, args.models):
         try:  # every model loads before the first episode
             models[label] = load_policy(m)
@@ -398,12 +410,9 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         write_records(records, files.path("evaluation.json"))
     keys = ["collisions", "wall_collisions", "collisions_open_loop", "waypoints_per_robot_minute",
             "stops_per_robot_minute", "mean_reward"]
-    print("| model | trained with shield | evaluated with shield | episodes | " + " | ".join(keys) + " |")
-    print("|" + "---|" * (4 + len(keys)))
-    for row in summarize(records):
-        vals = [str(row["model"]), str(trained[row["model"]]), str(row["evaluated_with_shield"]), str(row["episodes"])]
-        vals += [f"{row[k]:.3f}" for k in keys]
-        print("| " + " | ".join(vals) + " |")
+    table = [[str(row["model"]), str(trained[row["model"]]), str(row["evaluated_with_shield"]), str(row["episodes"]),
+              *(f"{row[k]:.3f}" for k in keys)] for row in summarize_records(records)]
+    print(markdown_table(["model", "trained with shield", "evaluated with shield", "episodes", *keys], table))
     print(f"\nwrote {out / 'evaluation.csv'}, {out / 'evaluation.json'}")
     return 0
 

@@ -1,10 +1,10 @@
-"""distributed: the ablation grid as Ray tasks, and multi-agent PPO on ``patrol_v0`` with RLlib.
+"""distributed: the ablation's tasks as Ray tasks, on a local Ray or a cluster.
 
-The ``ray`` extra (``pip install 'safetime_env[ray]'``). Ray and RLlib are used as they
-are (Ray tasks for the grid, RLlib's PPO, env runners and checkpoints); nothing here
-schedules work itself. Ray is imported only inside the functions below, so importing
-:mod:`safetime_env`, :mod:`safetime_env.ablation` or :mod:`safetime_env.cli` never imports
-it, and this module imports without it.
+The ``ray`` extra (``pip install 'safetime_env[ray]'``). Ray is used as it is (one Ray task
+per ablation task, ``ray.wait`` to stream the results back); nothing here schedules work
+itself. Ray is imported when a session starts, not with this module: :mod:`safetime_env.
+ablation` (and so ``safetime ablate``) imports this module and must work without the
+extra. RLlib (multi-agent PPO) is :mod:`safetime_env.rllib`, which imports Ray at the top.
 
 =====================================  ======================================================
 name                                   what
@@ -14,148 +14,54 @@ name                                   what
                                        as the local run (the env is deterministic per seed)
 :func:`ray_session`                    context manager: connect to / start Ray, shut down
                                        only what it started
-``PatrolMultiAgentEnv``                ``patrol_v0`` (optionally shielded) as an RLlib
-                                       ``MultiAgentEnv`` (a thin adapter, see below)
-:func:`register_envs`                  registers :data:`ENV_NAME` and :data:`SHIELDED_ENV_NAME`
-                                       with ``ray.tune.registry.register_env``
-:func:`ppo_config`                     RLlib ``PPOConfig`` (new API stack), shared or
-                                       per-robot policies, CPU only, a small MLP
-:func:`rllib_train`                    PPO through RLlib -> :class:`RLlibTrainResult`
-:class:`RLlibPolicy`                   a checkpoint as a :class:`~safetime_env.agents.Policy`
-:func:`load_policy`                    ``.zip`` -> ``SB3Policy``, checkpoint dir -> ``RLlibPolicy``
+:func:`check_address`                  ValueError unless an address is one Ray understands
 =====================================  ======================================================
 
-**Why not RLlib's own PettingZoo wrapper.** ``ray.rllib.env.wrappers.pettingzoo_env.
-ParallelPettingZooEnv`` (Ray 2.61) gets three things wrong for ``patrol_v0``:
+Face layer. Imports :mod:`safetime_env.grid` (the tasks) and :mod:`safetime_env.progress`;
+imported by :mod:`safetime_env.ablation` and :mod:`safetime_env.rllib`.
 
-1. ``render()`` calls ``par_env.render(self.render_mode)``: PettingZoo's ``render()``
-   takes no argument (since PettingZoo 1.22), so it raises ``TypeError``; and the
-   wrapper's ``render_mode`` is gymnasium's class default ``None``, not the env's.
-2. ``agents`` / ``possible_agents`` come from ``set(par_env.agents)``: their order is
-   string-hash order, so it changes with ``PYTHONHASHSEED`` from process to process
-   (the driver and each env runner can disagree), instead of ``robot_0 ... robot_{N-1}``.
-3. ``agents`` is a snapshot taken after an extra, unseeded ``reset()`` in the
-   constructor, never updated again; it only works because our team is fixed. Only the
-   old-stack ``Dict`` spaces are set, not the new stack's ``observation_spaces`` /
-   ``action_spaces``.
-
-The observation and action spaces themselves (``Box(-1, 1)``, float32) it handles
-correctly. The adapter here keeps the team fixed for the whole life of the env
-(``agents == possible_agents == robot_0 ... robot_{N-1}``): PettingZoo empties
-``par_env.agents`` at truncation, but the episode's end reaches RLlib through the
-``"__all__"`` flags, and RLlib's env checker validates the keys of a step's dicts against
-``env.agents`` read *after* the step, which an emptied list would fail at truncation.
-
-**env_config** of :data:`ENV_NAME` / :data:`SHIELDED_ENV_NAME` (unknown keys are errors):
-
-=================  ============================  ========================================
-key                default                       meaning
-=================  ============================  ========================================
-``scenario``       ``"corridor"``                scenario name (``patrol_v0``)
-``n_robots``       scenario default              team size
-``channel``        ``"default"``                 channel spec (``None`` = perfect link)
-``max_cycles``     scenario default              steps per episode
-``fallback``       ``None`` / ``"safe_time"``    shield fallback; ``None`` = bare env
-                                                 (the unshielded name's default)
-``filter``         ``None``                      ``None`` or ``"cbf"`` (needs a fallback)
-``margin``         ``None``                      shield margin (m), default derived
-``render_mode``    ``None``                      ``"rgb_array"`` or ``"human"``
-any other          --                            a ``patrol_v0.parallel_env`` argument or
-                                                 scenario field (``n_rays``, ``v_max``, ...)
-=================  ============================  ========================================
-
-**Arguments** of :func:`rllib_train` (keyword-only):
-
-=====================  ===============  ================================================
-argument               default          meaning
-=====================  ===============  ================================================
-``total_timesteps``    (required)       agent steps to sample (at least one iteration)
-``seed``               (required)       RLlib's ``debugging(seed=...)``: torch, env runners
-``shield``             (required)       train in the shield (:data:`SHIELDED_ENV_NAME`)
-                                        or on the bare env (:data:`ENV_NAME`)
-``out_dir``            (required)       gets ``checkpoint/`` and ``logs/``
-``scenario``           ``"corridor"``   scenario name
-``n_robots``           4                team size (``None``: scenario default)
-``address``            ``None``         Ray to use: the running one, else a local one;
-                                        ``"auto"``, ``"ray://host:10001"``, ``"local"``
-``num_env_runners``    1                RLlib env runner actors (1 CPU each; 0 = sample
-                                        in this process)
-``shared``             ``True``         parameter sharing, else one module per robot
-``channel``            ``None``         ``None`` = the env's default dropout, or a spec
-``fallback``           ``"safe_time"``  the shield's fallback (with ``shield``)
-``filter``             ``None``         ``"cbf"``: the shield's barrier filter
-``max_cycles``         ``None``         episode length (scenario default)
-``train_batch_size``   1000             env steps per iteration
-``minibatch_size``     256              SGD minibatch (agent steps)
-``num_epochs``         5                SGD passes over each batch
-``lr``                 3e-4             Adam learning rate
-``hidden``             (64, 64)         MLP widths (tanh) of policy and value nets
-``eval_episodes``      3                episodes of the trained policy (run_episode)
-``eval_seed``          10000            their seeds: ``eval_seed + k``
-``checkpoint_every``   ``None``         also save every that many iterations
-``progress``           ``True``         a tqdm bar with the iteration and return per robot
-``torch_threads``      1                torch threads of the learner (this process)
-=====================  ===============  ================================================
-
-**Policies.** ``shared=True``: parameter sharing, every robot maps to the module
-:data:`SHARED_MODULE` (as the SB3 backend); ``shared=False``: one module per robot,
-module id = agent id. Each module is RLlib's default PPO MLP (``hidden`` = (64, 64),
-tanh, separate value network), Gaussian actions, CPU only (``num_gpus_per_learner=0``).
-
-**Steps.** ``total_timesteps`` counts *agent* steps, as the SB3 backend does on the
-SuperSuit vec env (one vec-env slot per robot): an env step of N robots is N timesteps.
-``train_batch_size`` is in env steps (RLlib's ``train_batch_size_per_learner``).
-
-**Checkpoints.** ``rllib_train`` saves with ``algo.save(out_dir / "checkpoint")`` and
-adds ``safetime_policy.json`` (agent -> module mapping and the env_config) beside
-RLlib's files; :class:`RLlibPolicy` restores only the ``MultiRLModule`` from it (no Ray
-cluster needed) and acts per agent from its own observation (decentralized execution),
-the mean action by default, clipped to the action box as RLlib's env runners do.
-
-Version history: v0 (initial); v1: checkpoints and logs staged (:mod:`safetime_env.outputs`).
+Version history: v0 (initial); v1: checkpoints and logs staged (:mod:`safetime_env.outputs`);
+v2: RLlib in :mod:`safetime_env.rllib`, ``load_policy`` and ``RLlibPolicy`` in
+:mod:`safetime_env.agents.loading`. Their old names here still work, with a
+``DeprecationWarning`` naming the new home (:data:`MOVED`).
 """
 
 from __future__ import annotations
 
 import contextlib
-import csv
-import json
-import math
-import numbers
+import importlib
 import os
-import shutil
-import tempfile
-import time
+import warnings
 from collections.abc import Iterator, Sequence
-from dataclasses import dataclass
-from pathlib import Path
-from typing import Any
+from types import ModuleType
+from typing import Any, cast
 
-import numpy as np
-
-from .experiments import torch_threads as _torch_threads
-from .outputs import StagedFiles, check_output_dir, replace_directory
+from ._checks import as_int
+from .grid import Task, run_task
 from .progress import progress_bar
 
-__all__ = [
-    "ENV_NAME", "SHIELDED_ENV_NAME", "SHARED_MODULE", "POLICY_META", "ray_session", "ray_map",
-    "PatrolMultiAgentEnv", "make_rllib_env", "register_envs", "ppo_config", "rllib_train",
-    "RLlibTrainResult", "RLlibPolicy", "load_policy",
-]
+__all__ = ["MOVED", "check_address", "ray_map", "ray_session"]
 
-#: Registered name of the bare env (stop on loss) for ``config.environment(...)``.
-ENV_NAME = "safetime_patrol_v0"
-#: Registered name of the env wrapped in :class:`~safetime_env.wrappers.SafeTimeShield`.
-SHIELDED_ENV_NAME = "safetime_patrol_v0_shielded"
-#: Module id of the shared policy (parameter sharing).
-SHARED_MODULE = "shared"
-#: File that ``rllib_train`` writes into a checkpoint for :class:`RLlibPolicy`.
-POLICY_META = "safetime_policy.json"
-
-_ADAPTER_KEYS = ("fallback", "filter", "margin", "render_mode")
+#: Names that moved out of this module in v2 -> their new module. ``safetime_env.
+#: distributed.NAME`` still gives them (importing the new module, so RLlib's imports Ray).
+MOVED: dict[str, str] = {
+    **dict.fromkeys(("ENV_NAME", "SHIELDED_ENV_NAME", "SHARED_MODULE", "PatrolMultiAgentEnv", "make_rllib_env",
+                     "register_envs", "ppo_config", "rllib_train", "RLlibTrainResult"), "safetime_env.rllib"),
+    **dict.fromkeys(("POLICY_META", "RLlibPolicy", "load_policy"), "safetime_env.agents.loading"),
+}
 
 
-def _import_ray():
+def __getattr__(name: str) -> Any:
+    # Only the names of MOVED: a user's old import keeps working and is told where to go.
+    home = MOVED.get(name)
+    if home is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    warnings.warn(f"safetime_env.distributed.{name} moved to {home}.{name}: import it from there",
+                  DeprecationWarning, stacklevel=2)
+    return getattr(importlib.import_module(home), name)
+
+
+def _import_ray() -> ModuleType:
     try:
         import ray
     except ImportError as exc:  # pragma: no cover - the test suite requires the extra
@@ -163,8 +69,9 @@ def _import_ray():
     return ray
 
 
-# ----------------------------------------------------------------------------- Ray session
-def _check_address(address, name: str = "address", allow_none: bool = False) -> None:
+def check_address(address: object, name: str = "address", allow_none: bool = False) -> None:
+    """A ValueError naming ``name`` unless ``address`` is a non-empty string (``"auto"``,
+    ``"local"``, ``"ray://host:port"``, ``"host:port"``), or None with ``allow_none``."""
     if address is None and allow_none:
         return
     if not isinstance(address, str) or not address.strip():
@@ -172,7 +79,7 @@ def _check_address(address, name: str = "address", allow_none: bool = False) -> 
 
 
 @contextlib.contextmanager
-def ray_session(address: str | None = "auto", num_cpus: int | None = None) -> Iterator[Any]:
+def ray_session(address: str | None = "auto", num_cpus: int | None = None) -> Iterator[ModuleType]:
     """Yield the ``ray`` module connected to a cluster; shut down only what this started.
 
     If Ray is already initialized in this process it is used as it is (and left running).
@@ -180,9 +87,9 @@ def ray_session(address: str | None = "auto", num_cpus: int | None = None) -> It
     cores) without the dashboard; ``"auto"``, ``"host:port"`` and ``"ray://host:port"``
     connect to a running cluster (``ray start --head``). Either is shut down on exit.
     """
-    _check_address(address, allow_none=True)
+    check_address(address, allow_none=True)
     if num_cpus is not None:
-        num_cpus = _positive_int("num_cpus", num_cpus)
+        num_cpus = as_int("num_cpus", num_cpus, 1)
     ray = _import_ray()
     if ray.is_initialized():
         yield ray
@@ -198,11 +105,7 @@ def ray_session(address: str | None = "auto", num_cpus: int | None = None) -> It
         ray.shutdown()
 
 
-def _bar(total: int, enabled: bool, desc: str, unit: str):
-    return progress_bar(total, desc, unit, enabled)
-
-
-def ray_map(tasks: Sequence, *, address: str = "auto", progress: bool = True) -> list[dict]:
+def ray_map(tasks: Sequence[Task], *, address: str = "auto", progress: bool = True) -> list[dict[str, Any]]:
     """Run ablation tasks as Ray tasks (one per cell and seed); records in task order.
 
     ``tasks``: :class:`~safetime_env.ablation.Task` objects; each becomes one
@@ -210,22 +113,20 @@ def ray_map(tasks: Sequence, *, address: str = "auto", progress: bool = True) ->
     loop (a tqdm bar with ``progress``). ``address``: see :func:`ray_session`. If a task
     fails, the others are cancelled and its exception is raised.
     """
-    from .ablation import Task, run_task
-
     tasks = list(tasks)
     for k, t in enumerate(tasks):
         if not isinstance(t, Task):
             raise ValueError(f"tasks[{k}] must be a safetime_env.ablation.Task, got {type(t).__name__}")
-    _check_address(address)
+    check_address(address)
     if not tasks:
         return []
     with ray_session(address) as ray:
         remote_task = ray.remote(num_cpus=1)(run_task)
         refs = [remote_task.remote(t) for t in tasks]
         where = {ref: k for k, ref in enumerate(refs)}
-        results: list[dict | None] = [None] * len(tasks)
+        results: list[dict[str, Any] | None] = [None] * len(tasks)
         pending = list(refs)
-        bar = _bar(len(tasks), progress, "ablation episodes (ray)", "ep")
+        bar = progress_bar(len(tasks), "ablation episodes (ray)", "ep", progress)
         try:
             while pending:
                 ready, pending = ray.wait(pending, num_returns=1)
@@ -241,496 +142,4 @@ def ray_map(tasks: Sequence, *, address: str = "auto", progress: bool = True) ->
             raise
         finally:
             bar.close()
-    return results  # type: ignore[return-value]
-
-
-# ----------------------------------------------------------------------------- RLlib env
-def _env_kwargs(config: dict, shielded: bool) -> tuple[dict, dict]:
-    """Split an env_config into (adapter options, patrol_v0 kwargs)."""
-    cfg = dict(config or {})
-    opts = {"fallback": "safe_time" if shielded else None, "filter": None, "margin": None, "render_mode": None}
-    for key in _ADAPTER_KEYS:
-        if key in cfg:
-            opts[key] = cfg.pop(key)
-    if shielded and opts["fallback"] is None:
-        raise ValueError(f"env_config['fallback'] of {SHIELDED_ENV_NAME} must name a shield fallback, got None")
-    cfg.setdefault("scenario", "corridor")
-    cfg.setdefault("channel", "default")
-    return opts, cfg
-
-
-def _make_env_class():
-    from ray.rllib.env.multi_agent_env import MultiAgentEnv
-    import gymnasium
-
-    class PatrolMultiAgentEnv(MultiAgentEnv):
-        """``patrol_v0`` (shielded if ``env_config['fallback']`` is set) as an RLlib
-        ``MultiAgentEnv``. See :mod:`safetime_env.distributed` for the env_config keys
-        and for what RLlib's ``ParallelPettingZooEnv`` gets wrong (render, agent order,
-        a stale agents snapshot), which is why this adapter exists."""
-
-        def __init__(self, config: dict | None = None, *, shielded: bool = False):
-            super().__init__()
-            from .experiments import make_env
-
-            opts, kwargs = _env_kwargs(config, shielded)
-            self.fallback = opts["fallback"]
-            self.render_mode = opts["render_mode"]
-            self.par_env = make_env(fallback=opts["fallback"], filter=opts["filter"], margin=opts["margin"],
-                                    render_mode=opts["render_mode"], **kwargs)
-            # Fixed team, in index order (see the module docstring).
-            self.possible_agents = list(self.par_env.possible_agents)
-            self.agents = list(self.possible_agents)
-            self._agent_ids = set(self.possible_agents)  # old-stack attribute RLlib's env checker looks for
-            self.observation_spaces = {a: self.par_env.observation_space(a) for a in self.possible_agents}
-            self.action_spaces = {a: self.par_env.action_space(a) for a in self.possible_agents}
-            self.observation_space = gymnasium.spaces.Dict(self.observation_spaces)
-            self.action_space = gymnasium.spaces.Dict(self.action_spaces)
-
-        def reset(self, *, seed=None, options=None):
-            observations, infos = self.par_env.reset(seed=seed, options=options)
-            return observations, infos
-
-        def step(self, action_dict):
-            observations, rewards, terminations, truncations, infos = self.par_env.step(action_dict)
-            terminations = dict(terminations)
-            truncations = dict(truncations)
-            terminations["__all__"] = bool(terminations) and all(terminations.values())
-            truncations["__all__"] = bool(truncations) and all(truncations.values())
-            return observations, rewards, terminations, truncations, infos
-
-        def render(self):
-            return self.par_env.render()
-
-        def close(self):
-            self.par_env.close()
-
-        @property
-        def patrol_env(self):
-            """The underlying :class:`~safetime_env.patrol_v0.PatrolEnv`."""
-            return self.par_env.unwrapped
-
-    PatrolMultiAgentEnv.__module__ = __name__
-    PatrolMultiAgentEnv.__qualname__ = "PatrolMultiAgentEnv"
-    return PatrolMultiAgentEnv
-
-
-_ENV_CLASS = None
-
-
-def _env_class():
-    global _ENV_CLASS
-    if _ENV_CLASS is None:
-        _ENV_CLASS = _make_env_class()
-    return _ENV_CLASS
-
-
-def __getattr__(name: str):
-    # The adapter subclasses RLlib's MultiAgentEnv, so it is built on first use: this
-    # module must import without Ray.
-    if name == "PatrolMultiAgentEnv":
-        return _env_class()
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-def make_rllib_env(env_config: dict | None = None, shielded: bool = False):
-    """A ``PatrolMultiAgentEnv`` from an env_config (the registered creators call this)."""
-    return _env_class()(env_config, shielded=shielded)
-
-
-def _create_bare(env_config):
-    return make_rllib_env(env_config, shielded=False)
-
-
-def _create_shielded(env_config):
-    return make_rllib_env(env_config, shielded=True)
-
-
-def register_envs() -> tuple[str, str]:
-    """Register :data:`ENV_NAME` (bare env) and :data:`SHIELDED_ENV_NAME` with Tune's
-    registry so that ``config.environment("safetime_patrol_v0_shielded", env_config=...)``
-    works on every env runner; returns the two names."""
-    from ray.tune.registry import register_env
-
-    register_env(ENV_NAME, _create_bare)
-    register_env(SHIELDED_ENV_NAME, _create_shielded)
-    return ENV_NAME, SHIELDED_ENV_NAME
-
-
-# ----------------------------------------------------------------------------- PPO
-def _map_shared(agent_id, episode=None, **kwargs):
-    return SHARED_MODULE
-
-
-def _map_per_robot(agent_id, episode=None, **kwargs):
-    return agent_id
-
-
-def _positive_int(name: str, value, minimum: int = 1) -> int:
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < minimum:
-        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
-    return int(value)
-
-
-def ppo_config(env_config: dict, *, shielded: bool, agents: Sequence[str], shared: bool = True, seed: int = 0,
-               num_env_runners: int = 1, train_batch_size: int = 1000, minibatch_size: int = 256,
-               num_epochs: int = 5, lr: float = 3e-4, gamma: float = 0.99, hidden: Sequence[int] = (64, 64),
-               entropy_coeff: float = 0.0):
-    """RLlib's ``PPOConfig`` for the registered env (new API stack, CPU only)."""
-    from ray.rllib.algorithms.ppo import PPOConfig
-    from ray.rllib.core.rl_module.default_model_config import DefaultModelConfig
-    from ray.rllib.core.rl_module.multi_rl_module import MultiRLModuleSpec
-    from ray.rllib.core.rl_module.rl_module import RLModuleSpec
-
-    num_env_runners = _positive_int("num_env_runners", num_env_runners, minimum=0)
-    train_batch_size = _positive_int("train_batch_size", train_batch_size)
-    minibatch_size = _positive_int("minibatch_size", minibatch_size)
-    num_epochs = _positive_int("num_epochs", num_epochs)
-    hidden = [_positive_int("hidden", h) for h in hidden]
-    for name, value in (("lr", lr), ("gamma", gamma), ("entropy_coeff", entropy_coeff)):
-        if not isinstance(value, numbers.Real) or not math.isfinite(value) or value < 0:
-            raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
-    if lr <= 0 or gamma > 1:
-        raise ValueError(f"lr must be > 0 and gamma <= 1, got lr={lr!r}, gamma={gamma!r}")
-    if not agents:
-        raise ValueError("agents must list the env's agents")
-    modules = [SHARED_MODULE] if shared else list(agents)
-    register_envs()
-    return (
-        PPOConfig()
-        .environment(SHIELDED_ENV_NAME if shielded else ENV_NAME, env_config=dict(env_config))
-        .framework("torch")
-        .env_runners(num_env_runners=num_env_runners, num_envs_per_env_runner=1, num_cpus_per_env_runner=1,
-                     rollout_fragment_length="auto")
-        .learners(num_learners=0, num_gpus_per_learner=0)
-        .training(train_batch_size_per_learner=train_batch_size, minibatch_size=minibatch_size,
-                  num_epochs=num_epochs, lr=lr, gamma=gamma, entropy_coeff=entropy_coeff)
-        .multi_agent(policies=set(modules), policy_mapping_fn=_map_shared if shared else _map_per_robot)
-        .rl_module(
-            rl_module_spec=MultiRLModuleSpec(rl_module_specs={m: RLModuleSpec() for m in modules}),
-            model_config=DefaultModelConfig(fcnet_hiddens=hidden, fcnet_activation="tanh", vf_share_layers=False),
-        )
-        .debugging(seed=int(seed))
-    )
-
-
-@dataclass(frozen=True)
-class RLlibTrainResult:
-    """What :func:`rllib_train` returns (the CLI reads ``model_path``, ``log_dir``, ``seconds``)."""
-
-    model_path: Path           # the RLlib checkpoint directory (with safetime_policy.json)
-    log_dir: Path              # progress.csv (one row per iteration) and evaluation.json
-    seconds: float             # building the algorithm + training (not the evaluation)
-    setup_seconds: float       # building the algorithm (env runners, modules)
-    iterations: int
-    timesteps: int             # agent steps sampled
-    env_steps: int
-    history: tuple             # one dict per iteration (see progress.csv)
-    evaluation: dict           # mean EpisodeMetrics of the trained policy (run_episode), + "episodes"
-
-
-def _nan(x) -> float:
-    try:
-        x = float(x)
-    except (TypeError, ValueError):
-        return float("nan")
-    return x
-
-
-def _row(it: int, result: dict, t0: float, iter_seconds: float, modules: Sequence[str]) -> dict:
-    from ray.rllib.utils.metrics import (
-        ENV_RUNNER_RESULTS, EPISODE_LEN_MEAN, EPISODE_RETURN_MEAN, LEARNER_RESULTS,
-        NUM_AGENT_STEPS_SAMPLED_LIFETIME, NUM_ENV_STEPS_SAMPLED_LIFETIME, NUM_EPISODES_LIFETIME,
-    )
-
-    runners = result.get(ENV_RUNNER_RESULTS, {})
-    learners = result.get(LEARNER_RESULTS, {})
-    agent_steps = runners.get(NUM_AGENT_STEPS_SAMPLED_LIFETIME, 0)
-    if isinstance(agent_steps, dict):  # some versions report it per agent
-        agent_steps = sum(agent_steps.values())
-    row = {
-        "iteration": it,
-        "env_steps": int(runners.get(NUM_ENV_STEPS_SAMPLED_LIFETIME, 0)),
-        "agent_steps": int(agent_steps),
-        "episodes": int(runners.get(NUM_EPISODES_LIFETIME, 0)),
-        # RLlib's episode return sums every robot's reward; per robot matches SB3's ep_rew_mean.
-        "episode_return_mean": _nan(runners.get(EPISODE_RETURN_MEAN)),
-        "episode_len_mean": _nan(runners.get(EPISODE_LEN_MEAN)),
-        "seconds": time.perf_counter() - t0,  # since the algorithm was built
-        "iter_seconds": iter_seconds,
-    }
-    for key in ("policy_loss", "vf_loss", "entropy", "mean_kl_loss"):
-        vals = [_nan(learners.get(m, {}).get(key)) for m in modules]
-        vals = [v for v in vals if not math.isnan(v)]
-        row[key] = float(np.mean(vals)) if vals else float("nan")
-    return row
-
-
-def rllib_train(*, total_timesteps: int, seed: int, shield: bool, out_dir, scenario: str = "corridor",
-                n_robots: int | None = 4, address: str | None = None, num_env_runners: int = 1,
-                shared: bool = True, channel: Any = None, fallback: str | float = "safe_time",
-                filter: str | None = None, max_cycles: int | None = None, train_batch_size: int = 1000,
-                minibatch_size: int = 256, num_epochs: int = 5, lr: float = 3e-4,
-                hidden: Sequence[int] = (64, 64), eval_episodes: int = 3, eval_seed: int = 10_000,
-                checkpoint_every: int | None = None, progress: bool = True,
-                torch_threads: int | None = 1) -> RLlibTrainResult:
-    """Multi-agent PPO on ``patrol_v0`` through RLlib; see the module docstring.
-
-    ``shield``: train inside :class:`SafeTimeShield` (``fallback``, ``filter``) or on the
-    bare env. ``channel``: ``None`` = the env's default dropout (``patrol_v0.DEFAULT_CHANNEL``),
-    else a channel spec. ``address``: see :func:`ray_session` (``None``: the running Ray,
-    or a local one). Iterations run until ``total_timesteps`` agent steps are sampled
-    (at least one). The checkpoint goes to ``out_dir/checkpoint`` (also every
-    ``checkpoint_every`` iterations); ``out_dir/logs`` gets ``progress.csv`` and
-    ``evaluation.json``: the trained policy (:class:`RLlibPolicy`, deterministic) over
-    ``eval_episodes`` episodes (seeds ``eval_seed + k``) with :func:`run_episode`.
-    ``torch_threads``: torch intra-op threads in this process (where the learner runs)
-    while training, as the SB3 backend (``None``: leave torch's setting); env runners are
-    Ray actors of one CPU each.
-    """
-    total_timesteps = _positive_int("total_timesteps", total_timesteps)
-    seed = _positive_int("seed", seed, minimum=0)
-    eval_episodes = _positive_int("eval_episodes", eval_episodes, minimum=0)
-    if checkpoint_every is not None:
-        checkpoint_every = _positive_int("checkpoint_every", checkpoint_every)
-    if torch_threads is not None:
-        torch_threads = _positive_int("torch_threads", torch_threads)
-    if n_robots is not None:
-        n_robots = _positive_int("n_robots", n_robots)
-    if not isinstance(shield, bool):
-        raise ValueError(f"shield must be a bool, got {shield!r}")
-    if not isinstance(shared, bool):
-        raise ValueError(f"shared must be a bool, got {shared!r}")
-    if not shield and filter is not None:
-        raise ValueError("filter needs the shield: pass shield=True to use filter='cbf'")
-    _check_address(address, allow_none=True)
-
-    env_config: dict[str, Any] = {"scenario": scenario, "channel": "default" if channel is None else channel}
-    if n_robots is not None:
-        env_config["n_robots"] = n_robots
-    if max_cycles is not None:
-        env_config["max_cycles"] = max_cycles
-    if shield:
-        env_config["fallback"] = fallback
-        env_config["filter"] = filter
-    probe = make_rllib_env(env_config, shielded=shield)  # validates the config before Ray starts
-    agents = list(probe.possible_agents)
-    probe.close()
-
-    out = check_output_dir(out_dir, "out_dir")
-    ckpt_dir = (out / "checkpoint").resolve()
-    log_dir = (out / "logs").resolve()
-    modules = [SHARED_MODULE] if shared else agents
-    meta = {
-        "format": "safetime_rllib_policy/v0", "env_name": SHIELDED_ENV_NAME if shield else ENV_NAME,
-        "env_config": env_config, "shield": shield, "shared": shared, "modules": {a: (SHARED_MODULE if shared else a) for a in agents},
-        "seed": seed, "algorithm": "PPO",
-    }
-
-    config = ppo_config(env_config, shielded=shield, agents=agents, shared=shared, seed=seed,
-                        num_env_runners=num_env_runners, train_batch_size=train_batch_size,
-                        minibatch_size=minibatch_size, num_epochs=num_epochs, lr=lr, hidden=hidden)
-    t_start = time.perf_counter()
-    history: list[dict] = []
-    with ray_session(address), _torch_threads(torch_threads):
-        algo = config.build_algo()
-        t0 = time.perf_counter()
-        setup_seconds = t0 - t_start
-        bar = _bar(total_timesteps, progress, f"rllib PPO ({'shielded' if shield else 'bare'})", "step")
-        try:
-            done = 0
-            while not history or done < total_timesteps:
-                t_iter = time.perf_counter()
-                result = algo.train()
-                row = _row(len(history) + 1, result, t0, time.perf_counter() - t_iter, modules)
-                history.append(row)
-                bar.update(max(0, min(row["agent_steps"], total_timesteps) - done))
-                done = row["agent_steps"]
-                bar.set_postfix_str(f"it {row['iteration']} return/robot {row['episode_return_mean'] / len(agents):.2f}")
-                if checkpoint_every and row["iteration"] % checkpoint_every == 0:
-                    _save(algo, ckpt_dir, meta)
-            _save(algo, ckpt_dir, meta)
-        finally:
-            bar.close()
-            algo.stop()
-            # Tune's Trainable makes an (empty) logdir under ~/ray_results; our logs are in log_dir.
-            with contextlib.suppress(OSError, AttributeError, TypeError):
-                os.rmdir(algo.logdir)
-    train_seconds = time.perf_counter() - t_start
-
-    with _torch_threads(torch_threads):
-        evaluation = _evaluate(ckpt_dir, env_config, shield, eval_episodes, eval_seed)
-    # both logs replace an earlier run's only when complete (safetime_env.outputs)
-    with StagedFiles(log_dir) as files:
-        with open(files.path("progress.csv"), "w", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=list(history[0]))
-            writer.writeheader()
-            writer.writerows(history)
-        files.path("evaluation.json").write_text(json.dumps(
-            {"env_config": env_config, "shielded": shield, "train_seconds": train_seconds, **evaluation},
-            indent=1, default=str))
-    last = history[-1]
-    return RLlibTrainResult(
-        model_path=ckpt_dir, log_dir=log_dir, seconds=train_seconds, setup_seconds=setup_seconds,
-        iterations=len(history),
-        timesteps=last["agent_steps"], env_steps=last["env_steps"], history=tuple(history),
-        evaluation=evaluation,
-    )
-
-
-def _save(algo, ckpt_dir: Path, meta: dict) -> None:
-    # a complete checkpoint beside the old one, then swapped in: a run that dies while
-    # saving leaves the previous checkpoint whole
-    ckpt_dir.parent.mkdir(parents=True, exist_ok=True)
-    staged = Path(tempfile.mkdtemp(prefix=f".{ckpt_dir.name}.", dir=ckpt_dir.parent))
-    try:
-        algo.save(str(staged))
-        (staged / POLICY_META).write_text(json.dumps(meta, indent=1, default=str))
-        replace_directory(staged, ckpt_dir)
-    finally:
-        shutil.rmtree(staged, ignore_errors=True)
-
-
-def _evaluate(ckpt_dir: Path, env_config: dict, shield: bool, episodes: int, seed0: int) -> dict:
-    """Mean :class:`EpisodeMetrics` of the checkpoint's deterministic policy."""
-    if episodes == 0:
-        return {"episodes": 0}
-    from .experiments import make_env, run_episode
-
-    opts, kwargs = _env_kwargs(env_config, shield)
-    policy = RLlibPolicy(ckpt_dir)
-    rows = []
-    for k in range(episodes):
-        env = make_env(fallback=opts["fallback"], filter=opts["filter"], margin=opts["margin"], **kwargs)
-        try:
-            rows.append(run_episode(env, policy, seed=seed0 + k).to_dict())
-        finally:
-            env.close()
-    summary: dict[str, Any] = {"episodes": episodes}
-    for key in rows[0]:
-        vals = [r[key] for r in rows]
-        if "collisions" in key or key == "filter_failures":
-            summary[key] = int(sum(vals))  # counts: summed over episodes, as ablation.summarize does
-        elif all(v == vals[0] for v in vals) and isinstance(vals[0], int):
-            summary[key] = vals[0]
-        else:
-            with np.errstate(all="ignore"):
-                summary[key] = float(np.nanmean(vals)) if not all(math.isnan(v) for v in vals) else float("nan")
-    summary["per_episode"] = rows
-    return summary
-
-
-# ----------------------------------------------------------------------------- policies
-class RLlibPolicy:
-    """An RLlib checkpoint as a :class:`~safetime_env.agents.Policy`.
-
-    ``checkpoint_path``: a checkpoint directory of :func:`rllib_train` (any PPO
-    checkpoint of the registered envs works: without ``safetime_policy.json`` a single
-    module serves every agent, several modules map by agent id). Each agent acts from
-    its own observation; ``deterministic`` takes the Gaussian's mean, otherwise it
-    samples with a generator seeded by :meth:`reset`. Actions are clipped to ``[-1, 1]``.
-    """
-
-    def __init__(self, checkpoint_path, deterministic: bool = True):
-        path = Path(checkpoint_path)
-        module_dir = path / "learner_group" / "learner" / "rl_module"
-        if not module_dir.is_dir():
-            raise ValueError(f"checkpoint_path {str(path)!r} is not an RLlib algorithm checkpoint "
-                             f"(no {module_dir.relative_to(path)})")
-        import torch
-        from ray.rllib.core.rl_module.multi_rl_module import MultiRLModule
-
-        self._torch = torch
-        self.path = path
-        self.deterministic = bool(deterministic)
-        self.module = MultiRLModule.from_checkpoint(module_dir)
-        self.module_ids = sorted(self.module.keys())
-        meta_path = path / POLICY_META
-        self.meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {}
-        self.mapping: dict[str, str] = dict(self.meta.get("modules", {}))
-        #: Whether it was trained inside the shield (``None`` if the checkpoint does not say).
-        self.trained_with_shield: bool | None = self.meta.get("shield")
-        for agent, mid in self.mapping.items():
-            if mid not in self.module_ids:
-                raise ValueError(f"{POLICY_META} maps agent {agent!r} to module {mid!r}, which is not in the "
-                                 f"checkpoint (modules: {self.module_ids})")
-        self._dist = {mid: self.module[mid].get_inference_action_dist_cls() for mid in self.module_ids}
-        self._rng = np.random.default_rng(None)
-
-    def module_of(self, agent: str) -> str:
-        if agent in self.mapping:
-            return self.mapping[agent]
-        if len(self.module_ids) == 1:
-            return self.module_ids[0]
-        if agent in self.module_ids:
-            return agent
-        raise ValueError(f"agent {agent!r} has no module in the checkpoint (modules: {self.module_ids})")
-
-    def reset(self, seed: int | None = None) -> None:
-        self._rng = np.random.default_rng(seed)
-
-    def act(self, observations: dict[str, np.ndarray], host=None) -> dict[str, np.ndarray]:
-        from .agents.base import clip_actions
-
-        agents = list(observations)
-        if not agents:
-            return {}
-        torch = self._torch
-        actions = np.zeros((len(agents), 2))
-        groups: dict[str, list[int]] = {}
-        for k, agent in enumerate(agents):
-            groups.setdefault(self.module_of(agent), []).append(k)
-        for mid, idx in groups.items():
-            obs = np.stack([np.asarray(observations[agents[k]], dtype=np.float32) for k in idx])
-            with torch.no_grad():
-                out = self.module[mid].forward_inference({"obs": torch.from_numpy(obs)})
-                logits = out["action_dist_inputs"]
-                if self.deterministic:
-                    a = self._dist[mid].from_logits(logits).to_deterministic().sample().numpy()
-                else:
-                    # RLlib's diagonal Gaussian: logits = [mean, log_std]; sample with our generator.
-                    loc, log_std = (x.numpy() for x in logits.chunk(2, dim=-1))
-                    a = loc + np.exp(log_std) * self._rng.standard_normal(loc.shape)
-            if a.shape != (len(idx), 2):
-                raise ValueError(f"module {mid!r} returned actions of shape {a.shape}, expected ({len(idx)}, 2)")
-            actions[idx] = a
-        return clip_actions(agents, actions)
-
-    __call__ = act
-
-
-def _is_rllib_checkpoint(p: Path) -> bool:
-    return (p / "rllib_checkpoint.json").is_file() or (p / "learner_group").is_dir()
-
-
-def load_policy(path, deterministic: bool = True):
-    """A trained policy from ``path``, for ``safetime evaluate`` and the examples.
-
-    ==========================================  ======================================
-    ``path``                                    policy
-    ==========================================  ======================================
-    ``model.zip`` (or the path without .zip)    ``SB3Policy`` of the PPO model
-    a directory holding ``model.zip``           the same (what ``training.train`` wrote)
-    an RLlib checkpoint directory               :class:`RLlibPolicy`
-    a directory holding ``checkpoint/``         :class:`RLlibPolicy` of it
-                                                (what :func:`rllib_train` wrote)
-    ==========================================  ======================================
-    """
-    p = Path(path)
-    if p.is_dir():
-        if (p / "model.zip").is_file():
-            p = p / "model.zip"
-        elif _is_rllib_checkpoint(p):
-            return RLlibPolicy(p, deterministic=deterministic)
-        elif _is_rllib_checkpoint(p / "checkpoint"):
-            return RLlibPolicy(p / "checkpoint", deterministic=deterministic)
-        else:
-            return RLlibPolicy(p, deterministic=deterministic)  # raises, naming what is missing
-    zip_path = p if p.suffix == ".zip" else p.with_name(p.name + ".zip")
-    if zip_path.is_file():
-        from stable_baselines3 import PPO
-
-        from .agents import SB3Policy
-
-        return SB3Policy(PPO.load(str(zip_path), device="cpu"), deterministic=deterministic)
-    raise ValueError(f"path {str(path)!r} is neither an SB3 model .zip nor an RLlib checkpoint directory")
+    return cast("list[dict[str, Any]]", results)

@@ -1,6 +1,6 @@
 """Episodes and their metrics: the API behind ``safetime demo``, ``ablate`` and ``evaluate``.
 
-This is the "face" layer (DESIGN section 5): it may import everything. A cell of an
+A cell of an
 ablation is (fallback, filter, channel, policy, seed); :func:`run_episode` plays one
 episode of it and returns :class:`EpisodeMetrics`, computed from the env's infos (which
 may hold the channel's truth: metrics are allowed to read it, decisions are not, E7).
@@ -32,22 +32,53 @@ metric                         meaning
 ``loss_rate``                  fraction of packets lost (channel truth)
 =============================  ==========================================================
 
-Version history: v0 (initial).
+=========================  ===============================================================
+name                       what
+=========================  ===============================================================
+:func:`make_env`           ``patrol_v0`` parallel env, in :class:`SafeTimeShield` unless
+                           ``fallback=None``
+:func:`make_policy`        ``patrol``, ``random`` or ``model`` (a trained policy's path)
+:func:`run_episode`        one episode -> :class:`EpisodeMetrics`
+:func:`channel_model`      the channel model a ``channel=`` argument stands for
+:func:`torch_threads`      context manager: torch intra-op threads (training, evaluation)
+:func:`patrol_env`         the :class:`PatrolEnv` inside a (wrapped) env
+=========================  ===============================================================
+
+Face layer (the package's top: it may import everything below, and nothing below imports
+it). Within the face this is the bottom: it imports no other face module, and grid,
+ablation, evaluation, training, rllib, video and cli import it.
+
+Version history: v0 (initial); v1: :func:`channel_model`, :func:`patrol_env`, typed;
+``make_policy("model")`` loads through :func:`safetime_env.agents.load_policy`;
+``EpisodeMetrics.total_collisions`` (unused) removed.
 """
 
 from __future__ import annotations
 
 import contextlib
+from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import Any, TypeAlias, cast
 
 import numpy as np
 
-from . import patrol_v0
+from . import comms
+from .agents import PatrolController, Policy, RandomPolicy, load_policy
+from .patrol_v0 import DEFAULT_CHANNEL, PatrolEnv, parallel_env
+from .wrappers import SafeTimeShield
 
-__all__ = ["EpisodeMetrics", "make_env", "make_policy", "run_episode", "torch_threads", "POLICIES"]
+__all__ = ["EpisodeMetrics", "ChannelSpec", "Env", "POLICIES", "channel_model", "make_env", "make_policy",
+           "patrol_env", "run_episode", "torch_threads"]
 
+#: The policies :func:`make_policy` builds by name (``"model"`` loads one from a path).
 POLICIES = ("patrol", "random")
+
+#: What a ``channel=`` argument takes: ``None`` (a perfect link), ``"default"`` (the env's
+#: default dropout, ``patrol_v0.DEFAULT_CHANNEL``), a spec dict of
+#: :func:`safetime_env.comms.make_channel` or a channel model.
+ChannelSpec: TypeAlias = "comms.ChannelModel | dict[str, Any] | str | None"
+#: The envs of :func:`make_env`: the bare env or the shielded one.
+Env: TypeAlias = "PatrolEnv | SafeTimeShield"
 
 
 @dataclass(frozen=True)
@@ -75,51 +106,54 @@ class EpisodeMetrics:
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
 
-    @property
-    def total_collisions(self) -> int:
-        return self.collisions + self.wall_collisions
+
+def channel_model(channel: ChannelSpec) -> comms.ChannelModel:
+    """The channel model that ``patrol_v0.parallel_env(channel=channel)`` builds, for the
+    face's records and checks; ``"default"`` is ``patrol_v0.DEFAULT_CHANNEL`` there and here."""
+    # TODO(issue 13): once comms.make_channel resolves "default" itself (the one place),
+    # this is comms.make_channel(channel).
+    return comms.make_channel(DEFAULT_CHANNEL if isinstance(channel, str) and channel == "default" else channel)
 
 
 def make_env(scenario: str = "corridor", *, fallback: str | float | None = "safe_time", filter: str | None = None,
-             margin: float | None = None, render_mode: str | None = None, **env_kwargs):
+             margin: float | None = None, render_mode: str | None = None, **env_kwargs: Any) -> Env:
     """A ``patrol_v0`` parallel env, wrapped in :class:`SafeTimeShield` unless ``fallback`` is None."""
-    env = patrol_v0.parallel_env(scenario=scenario, render_mode=render_mode, **env_kwargs)
+    env = parallel_env(scenario=scenario, render_mode=render_mode, **env_kwargs)
     if fallback is None:
         if filter is not None:
             raise ValueError("filter needs the shield: pass a fallback (e.g. 'stop') to use filter='cbf'")
         return env
-    from .wrappers import SafeTimeShield
-
     return SafeTimeShield(env, fallback=fallback, filter=filter, margin=margin)
 
 
-def make_policy(name: str, seed: int | None = None, model_path: str | None = None):
-    """``patrol`` (:class:`PatrolController`), ``random`` (smoothed :class:`RandomPolicy`),
-    or ``model`` (an SB3 ``model.zip`` or an RLlib checkpoint at ``model_path``)."""
-    if name == "patrol":
-        from .agents import PatrolController
+def patrol_env(env: Env) -> PatrolEnv:
+    """The :class:`PatrolEnv` under ``env``'s wrappers (``env.unwrapped``, typed)."""
+    return cast(PatrolEnv, env.unwrapped)
 
+
+def make_policy(name: str, seed: int | None = None, model_path: str | None = None) -> Policy:
+    """``patrol`` (:class:`PatrolController`), ``random`` (smoothed :class:`RandomPolicy`),
+    or ``model`` (an SB3 ``model.zip`` or an RLlib checkpoint at ``model_path``: Ray is
+    imported only for the latter)."""
+    if name == "patrol":
         return PatrolController()
     if name == "random":
-        from .agents import RandomPolicy
-
         return RandomPolicy(seed=seed, smooth=0.8)
     if name == "model":
         if model_path is None:
             raise ValueError("policy 'model' needs model_path")
-        from .distributed import load_policy  # an SB3 model.zip or an RLlib checkpoint; Ray only for the latter
-
         return load_policy(model_path)
     raise ValueError(f"unknown policy {name!r}; known: {POLICIES + ('model',)}")
 
 
-def run_episode(env, policy, seed: int, steps: int | None = None, on_step=None) -> EpisodeMetrics:
+def run_episode(env: Env, policy: Policy, seed: int, steps: int | None = None,
+                on_step: Callable[[Env], object] | None = None) -> EpisodeMetrics:
     """Play one episode (until truncation, or ``steps`` steps) and summarize it.
 
     ``policy`` follows :class:`safetime_env.agents.Policy`: ``act(observations, host)``.
     ``on_step(env)`` is called after every step (e.g. to render frames).
     """
-    base = env.unwrapped
+    base = patrol_env(env)
     policy.reset(seed)
     observations, infos = env.reset(seed=seed)
     sc = base.scenario
@@ -170,7 +204,10 @@ def run_episode(env, policy, seed: int, steps: int | None = None, on_step=None) 
         if on_step is not None:
             on_step(env)
     final = infos
-    get = lambda key: np.array([final[a][key] for a in base.possible_agents], dtype=float)  # noqa: E731
+
+    def get(key: str) -> np.ndarray:
+        return np.array([final[a][key] for a in base.possible_agents], dtype=float)
+
     seconds = k * sc.dt
     robot_minutes = max(n * seconds / 60.0, 1e-12)
     outage = get("outage_time").sum()
@@ -199,7 +236,7 @@ def run_episode(env, policy, seed: int, steps: int | None = None, on_step=None) 
 
 
 @contextlib.contextmanager
-def torch_threads(n: int | None):
+def torch_threads(n: int | None) -> Iterator[None]:
     """Run with ``n`` torch intra-op threads (``None``: leave as is), then restore. Imports
     torch only when ``n`` is given (SB3 training and RLlib share it)."""
     if n is None:

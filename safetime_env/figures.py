@@ -18,19 +18,28 @@ legend             outside the axes, right; the caption under the panels names t
 =================  ==========================================================================
 
 Matplotlib's object API (:class:`matplotlib.figure.Figure`), so no pyplot state and no
-backend choice is imposed on the caller.
+backend choice is imposed on the caller; matplotlib is imported when a figure is drawn.
+
+Face layer. Imports :mod:`safetime_env.grid` (the sweep's burst), :mod:`safetime_env.outputs`
+and :mod:`safetime_env.report`; imported by :mod:`safetime_env.ablation`.
 """
 
 from __future__ import annotations
 
 import math
 import os
-from collections.abc import Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from .grid import FIGURE_BURST
 from .outputs import replacing
+from .report import fallback_label
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 __all__ = ["FALLBACK_STYLE", "FILTER_STYLE", "POLICY_METRICS", "ablation_figure", "plot_ablation", "series"]
 
@@ -61,26 +70,19 @@ POLICY_METRICS = {
 _POLICY_TITLE = {"patrol": "patrol controller", "random": "random policy (smoothed)", "model": "trained model"}
 
 
-def _style(fallback: str, k: int):
+def _style(fallback: str, k: int) -> tuple[str, str]:
     return FALLBACK_STYLE.get(fallback, _EXTRA_STYLES[k % len(_EXTRA_STYLES)])
 
 
-def _label(fallback: str) -> str:
-    """``"0.5"`` -> ``"timeout 0.5 s"``; names stay."""
-    try:
-        return f"timeout {float(fallback):g} s"
-    except ValueError:
-        return fallback
-
-
-def _value(record: dict, metric: str) -> float:
+def _value(record: Mapping[str, Any], metric: str) -> float:
     if metric == "contacts":
         return float(record["collisions"] + record["wall_collisions"])
     v = record[metric]
     return float("nan") if v is None else float(v)
 
 
-def series(records: Sequence[dict], policy: str, metric: str, burst: float) -> dict[tuple[str, str], dict]:
+def series(records: Sequence[Mapping[str, Any]], policy: str, metric: str,
+           burst: float) -> dict[tuple[str, str], dict[str, np.ndarray]]:
     """``{(fallback, filter): {"loss": (L,), "mean": (L,), "std": (L,), "seeds": (L,)}}``
     over the Gilbert-Elliott records of ``policy`` at ``burst``; NaN values (a metric
     undefined in an episode, e.g. no outage) are left out of that point's statistics."""
@@ -90,7 +92,7 @@ def series(records: Sequence[dict], policy: str, metric: str, burst: float) -> d
             continue
         groups.setdefault((r["fallback"], r["filter"]), {}).setdefault(float(r["nominal_loss"]), []).append(
             _value(r, metric))
-    out = {}
+    out: dict[tuple[str, str], dict[str, np.ndarray]] = {}
     for key, by_loss in groups.items():
         losses = sorted(by_loss)
         vals = [np.asarray([v for v in by_loss[x] if not math.isnan(v)]) for x in losses]
@@ -103,15 +105,15 @@ def series(records: Sequence[dict], policy: str, metric: str, burst: float) -> d
     return out
 
 
-def _order(keys):
+def _order(keys: Iterable[tuple[str, str]]) -> tuple[list[str], list[str]]:
     known = list(FALLBACK_STYLE)
     fallbacks = sorted({k[0] for k in keys}, key=lambda f: (known.index(f) if f in known else len(known), f))
     filters = sorted({k[1] for k in keys}, key=lambda f: (list(FILTER_STYLE).index(f) if f in FILTER_STYLE else 9, f))
     return fallbacks, filters
 
 
-def plot_ablation(records: Sequence[dict], out_dir: str | os.PathLike, *, burst: float | None = None,
-                  dpi: int = 110) -> dict[str, Path]:
+def plot_ablation(records: Sequence[Mapping[str, Any]], out_dir: str | os.PathLike[str], *,
+                  burst: float | None = None, dpi: int = 110) -> dict[str, Path]:
     """Write ``ablation_<policy>.png`` (:func:`ablation_figure`) for every policy in
     ``records`` that has a figure; returns ``{"plot_<policy>": path}``. An existing file
     is replaced only once the new one is written."""
@@ -128,15 +130,14 @@ def plot_ablation(records: Sequence[dict], out_dir: str | os.PathLike, *, burst:
     return paths
 
 
-def ablation_figure(records: Sequence[dict], policy: str, *, burst: float | None = None):
+def ablation_figure(records: Sequence[Mapping[str, Any]], policy: str, *,
+                    burst: float | None = None) -> Figure | None:
     """The :class:`matplotlib.figure.Figure` of ``policy``: the metrics of
     :data:`POLICY_METRICS` against the mean loss, over the Gilbert-Elliott records at
     ``burst`` packets (default :data:`~safetime_env.ablation.FIGURE_BURST`); None when
     fewer than two loss levels are there (a line needs two points)."""
     from matplotlib.figure import Figure
     from matplotlib.lines import Line2D
-
-    from .ablation import FIGURE_BURST
 
     burst = FIGURE_BURST if burst is None else float(burst)
     metrics = POLICY_METRICS.get(policy, POLICY_METRICS["random"])
@@ -164,7 +165,7 @@ def ablation_figure(records: Sequence[dict], policy: str, *, burst: float | None
                 ax.errorbar(s["loss"] + offsets[(fb, flt)], s["mean"], yerr=s["std"], color=colour,
                             marker=marker, markersize=5, linestyle=style, linewidth=1.4, capsize=2,
                             elinewidth=0.8, markerfacecolor="white" if style != "-" else colour,
-                            label=f"{_label(fb)}, filter {flt}")
+                            label=f"{fallback_label(fb)}, filter {flt}")
         ax.set_title(label, fontsize=10)
         ax.set_xticks(losses)
         ax.set_xticklabels([f"{x:.0%}" for x in losses])
@@ -178,7 +179,7 @@ def ablation_figure(records: Sequence[dict], policy: str, *, burst: float | None
     # One legend, outside the axes: the fallbacks (colour, marker), then the filters
     # (line style; hollow markers for cbf).
     handles = [Line2D([], [], color=_style(fb, k)[0], marker=_style(fb, k)[1], linestyle="-",
-                      label=_label(fb)) for k, fb in enumerate(fallbacks)]
+                      label=fallback_label(fb)) for k, fb in enumerate(fallbacks)]
     handles += [Line2D([], [], color="0.3", linestyle=FILTER_STYLE.get(flt, ":"), marker="o",
                        markerfacecolor="white" if FILTER_STYLE.get(flt, ":") != "-" else "0.3",
                        label=f"filter {flt}") for flt in filters]
@@ -190,14 +191,14 @@ def ablation_figure(records: Sequence[dict], policy: str, *, burst: float | None
     caption = (f"mean over {'/'.join(map(str, seeds))} seeds per point, bars: +-1 standard deviation over "
                f"the seeds; series side by side at each loss level")
     if same:
-        caption += (f"\nno difference between the filters for: {', '.join(map(_label, same))} (identical "
+        caption += (f"\nno difference between the filters for: {', '.join(map(fallback_label, same))} (identical "
                     f"numbers in every panel)")
     fig.suptitle(f"safety-shield ablation, {_POLICY_TITLE.get(policy, policy)}", fontsize=12)
     fig.supxlabel(caption, fontsize=9)
     return fig
 
 
-def _identical(group) -> bool:
+def _identical(group: Sequence[Mapping[str, np.ndarray] | None]) -> bool:
     """The series in ``group`` (dicts of :func:`series`, or None) all exist and agree."""
     if any(s is None for s in group):
         return False

@@ -1,7 +1,7 @@
 """Output files that never lose an earlier result: written whole, then moved into place.
 
 Every result file of the package (``safetime`` commands, :func:`~safetime_env.ablation.
-write_outputs`, :func:`~safetime_env.training.write_records`, :func:`~safetime_env.
+write_outputs`, :func:`~safetime_env.evaluation.write_records`, :func:`~safetime_env.
 training.train`) is first written to a temporary file in its final directory, then renamed
 over the old one with ``os.replace`` (atomic on POSIX and Windows within one directory). A
 reader sees the old file or the new one, never a truncated mix; a run that fails leaves
@@ -23,6 +23,9 @@ name                       what
                            directory: for argument checks before any work
 =========================  ===============================================================
 
+What goes into the files (tables, CSV rows, JSON values) is :mod:`safetime_env.report`.
+Face layer: a leaf (imports nothing of the package).
+
 Version history: v0 (initial).
 """
 
@@ -34,6 +37,7 @@ import shutil
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
+from types import TracebackType
 
 __all__ = ["StagedFiles", "replacing", "write_text", "replace_directory", "check_output_dir"]
 
@@ -46,7 +50,7 @@ class StagedFiles:
     name is an error (two writers would overwrite each other).
     """
 
-    def __init__(self, directory: str | os.PathLike):
+    def __init__(self, directory: str | os.PathLike[str]) -> None:
         self.directory = Path(directory)
         self._staged: dict[str, Path] = {}
         self.committed: dict[str, Path] = {}
@@ -80,7 +84,8 @@ class StagedFiles:
             tmp.unlink(missing_ok=True)
         self._staged.clear()
 
-    def __exit__(self, exc_type, exc, tb) -> bool:
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> bool:
         if exc_type is None:
             self.commit()
         else:
@@ -88,7 +93,7 @@ class StagedFiles:
         return False
 
 
-def write_text(path: str | os.PathLike, text: str) -> Path:
+def write_text(path: str | os.PathLike[str], text: str) -> Path:
     """Write ``text`` to ``path`` atomically (temporary file, then ``os.replace``)."""
     p = Path(path)
     with StagedFiles(p.parent) as files:
@@ -96,7 +101,7 @@ def write_text(path: str | os.PathLike, text: str) -> Path:
     return p
 
 
-def replace_directory(new: str | os.PathLike, final: str | os.PathLike) -> Path:
+def replace_directory(new: str | os.PathLike[str], final: str | os.PathLike[str]) -> Path:
     """Move the finished directory ``new`` to ``final``. An old ``final`` is renamed aside
     first and deleted only once ``new`` is in place (a directory cannot be replaced in one
     atomic step, but no moment holds neither)."""
@@ -111,7 +116,7 @@ def replace_directory(new: str | os.PathLike, final: str | os.PathLike) -> Path:
     return final
 
 
-def check_output_dir(directory: str | os.PathLike, name: str = "out") -> Path:
+def check_output_dir(directory: str | os.PathLike[str], name: str = "out") -> Path:
     """``directory`` as a Path if it is a writable directory or can be created as one (its
     nearest existing ancestor is a writable directory); else a ValueError naming ``name``.
     Creates nothing."""
@@ -129,7 +134,7 @@ def check_output_dir(directory: str | os.PathLike, name: str = "out") -> Path:
 
 
 @contextlib.contextmanager
-def replacing(path: str | os.PathLike) -> Iterator[Path]:
+def replacing(path: str | os.PathLike[str]) -> Iterator[Path]:
     """``with replacing("out/a.gif") as tmp: write(tmp)``: write to ``tmp`` (same
     directory and suffix as ``path``, so writers that pick a format from the suffix still
     do), then ``os.replace(tmp, path)``. Creates the parent directory."""

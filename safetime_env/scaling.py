@@ -14,18 +14,25 @@ Figure 13 sweep         N = 1, 6, ..., 86 in a fixed box of side sqrt(86 / 2) = 
 fixed density           N = 100, 1,000, 10,000 at 2 robots/m^2 (side sqrt(N / 2))
 ======================  ===================================================================
 
+Face layer. Imports :mod:`safetime_env.progress` and :mod:`safetime_env.report` of the face
+(and the kernel, :mod:`safetime_env.safetime`); imported by the CLI and the benchmarks.
+
 Version history: v0 (initial); v1: ``max_n`` (an integer >= 1) bounds every case, ``progress``.
 """
 
 from __future__ import annotations
 
+import os
 import time
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 from scipy.spatial import cKDTree
 
 from ._checks import as_int
 from .progress import progress_bar
+from .report import markdown_table
 from .safetime import BACKENDS, default_backend, safe_times
 
 __all__ = ["V_MAX", "W_MAX", "HORIZON", "RADIUS", "DENSITY", "random_scene", "run_case", "run_scaling",
@@ -40,7 +47,8 @@ FIG13_SIDE = float(np.sqrt(86 / DENSITY))
 THESIS_MAX_N = 1000
 
 
-def random_scene(rng: np.random.Generator, n: int, side: float, radius: float = RADIUS):
+def random_scene(rng: np.random.Generator, n: int, side: float,
+                 radius: float = RADIUS) -> tuple[np.ndarray, np.ndarray]:
     """Poses uniform in ``[0, side]^2`` with no two centres closer than ``2 radius``
     (conflicting robots are redrawn), headings and commands uniform."""
     xy = rng.uniform(0.0, side, (n, 2))
@@ -57,7 +65,7 @@ def random_scene(rng: np.random.Generator, n: int, side: float, radius: float = 
     return poses, commands
 
 
-def _time_call(fn, reps: int) -> float:
+def _time_call(fn: Callable[[], object], reps: int) -> float:
     ts = []
     for _ in range(reps):
         t0 = time.perf_counter()
@@ -66,28 +74,31 @@ def _time_call(fn, reps: int) -> float:
     return float(np.median(ts))
 
 
-def run_case(rng, n: int, side: float, scenes: int, reps: int, thesis: bool) -> dict:
+def run_case(rng: np.random.Generator, n: int, side: float, scenes: int, reps: int,
+             thesis: bool) -> dict[str, Any]:
     """Median times (s) of the certified kernel (each available backend) and of the thesis
     method, and the unsafe fractions, over ``scenes`` scenes."""
-    kw = dict(v_max=V_MAX, w_max=W_MAX, horizon=HORIZON)
+    kw: dict[str, Any] = dict(v_max=V_MAX, w_max=W_MAX, horizon=HORIZON)
     backends = [b for b in BACKENDS if b == "numpy" or default_backend() == b]
-    t_cert = {b: [] for b in backends}
-    t_th, unsafe, unsafe0 = [], [], []
+    t_cert: dict[str, list[float]] = {b: [] for b in backends}
+    t_th: list[float] = []
+    unsafe: list[float] = []
+    unsafe0: list[float] = []
     for _ in range(scenes):
         poses, commands = random_scene(rng, n, side)
         cert = safe_times(poses, commands, radius=RADIUS, **kw)
         for b in backends:
             safe_times(poses, commands, radius=RADIUS, backend=b, **kw)  # warm (compiles once)
-            t_cert[b].append(_time_call(lambda: safe_times(poses, commands, radius=RADIUS, backend=b, **kw),
+            t_cert[b].append(_time_call(lambda b=b: safe_times(poses, commands, radius=RADIUS, backend=b, **kw),
                                         reps))
         if thesis:
             th = safe_times(poses, commands, radius=RADIUS, method="thesis", **kw)
             cert0 = safe_times(poses, commands, radius=0.0, **kw)
             t_th.append(_time_call(lambda: safe_times(poses, commands, radius=RADIUS, method="thesis", **kw),
                                    max(1, reps // 4)))
-            unsafe.append(np.mean(th > cert + 1e-9))
-            unsafe0.append(np.mean(th > cert0 + 1e-9))
-    row = {"n": n, "side": side, "backend": default_backend(),
+            unsafe.append(float(np.mean(th > cert + 1e-9)))
+            unsafe0.append(float(np.mean(th > cert0 + 1e-9)))
+    row: dict[str, Any] = {"n": n, "side": side, "backend": default_backend(),
            "cert": float(np.median(t_cert[default_backend()])),
            "cert_numpy": float(np.median(t_cert["numpy"]))}
     if thesis:
@@ -95,7 +106,8 @@ def run_case(rng, n: int, side: float, scenes: int, reps: int, thesis: bool) -> 
     return row
 
 
-def run_scaling(quick: bool = False, max_n: int = 10_000, seed: int = 0, progress: bool = False) -> list[dict]:
+def run_scaling(quick: bool = False, max_n: int = 10_000, seed: int = 0,
+                progress: bool = False) -> list[dict[str, Any]]:
     """All cases of the study with at most ``max_n`` robots; ``quick`` is a test-sized run
     (its times mean little); ``progress``: a bar over the cases (tqdm)."""
     max_n = as_int("max_n", max_n, 1)
@@ -118,18 +130,19 @@ def run_scaling(quick: bool = False, max_n: int = 10_000, seed: int = 0, progres
     return rows
 
 
-def format_scaling_table(rows: list[dict]) -> str:
+def format_scaling_table(rows: list[dict[str, Any]]) -> str:
+    """The study's Markdown table, the t(1000) / t(100) ratios and what "unsafe" means."""
     backend = rows[0]["backend"] if rows else "numpy"
-    lines = [f"| N | scene | certified ms ({backend}) | certified ms (NumPy) | thesis ms | thesis / certified "
-             f"| thesis / certified NumPy | unsafe | unsafe (r = 0) |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    cells = []
     for r in rows:
-        head = f"| {r['n']} | {r['label']} | {r['cert'] * 1e3:.3f} | {r['cert_numpy'] * 1e3:.3f} |"
+        head = [str(r["n"]), r["label"], f"{r['cert'] * 1e3:.3f}", f"{r['cert_numpy'] * 1e3:.3f}"]
         if "thesis" in r:
-            lines.append(f"{head} {r['thesis'] * 1e3:.2f} | {r['thesis'] / r['cert']:.1f} | "
-                         f"{r['thesis'] / r['cert_numpy']:.1f} | {r['unsafe']:.1%} | {r['unsafe0']:.1%} |")
+            cells.append([*head, f"{r['thesis'] * 1e3:.2f}", f"{r['thesis'] / r['cert']:.1f}",
+                          f"{r['thesis'] / r['cert_numpy']:.1f}", f"{r['unsafe']:.1%}", f"{r['unsafe0']:.1%}"])
         else:
-            lines.append(f"{head} skipped | | | | |")
+            cells.append([*head, "skipped", "", "", "", ""])
+    lines = [markdown_table(["N", "scene", f"certified ms ({backend})", "certified ms (NumPy)", "thesis ms",
+                             "thesis / certified", "thesis / certified NumPy", "unsafe", "unsafe (r = 0)"], cells)]
     by_n = {r["n"]: r for r in rows if "Fig13" not in r["label"]}
     if 100 in by_n and 1000 in by_n:
         lines.append(f"\nt(1000) / t(100) = {by_n[1000]['cert'] / by_n[100]['cert']:.2f} ({backend}), "
@@ -139,7 +152,7 @@ def format_scaling_table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def plot_scaling(rows: list[dict], path) -> str:
+def plot_scaling(rows: list[dict[str, Any]], path: str | os.PathLike[str]) -> str:
     import matplotlib
 
     matplotlib.use("Agg")

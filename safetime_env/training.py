@@ -1,6 +1,6 @@
 """Training and cross-evaluation of shared-parameter PPO policies (Stable-Baselines3 + SuperSuit).
 
-This is the "face" layer (DESIGN section 5): it may import everything. One PPO policy acts
+One PPO policy acts
 for every robot from that robot's own observation (parameter sharing, decentralized
 execution): SuperSuit turns a ``patrol_v0`` parallel env of N robots into a vector env of N
 single-agent envs (``pettingzoo_env_to_vec_env_v1``) and concatenates ``n_envs`` copies of
@@ -13,11 +13,13 @@ function                                     what
 ``make_vec_env(n_envs, seed, *, shield...)`` the SB3 vector env (:class:`PatrolVecEnv`)
 ``train(*, total_timesteps, seed, shield,``  PPO ("MlpPolicy", CPU), CSV (+ TensorBoard if
 ``out_dir, ...) -> TrainResult``             installed) logs, ``model.zip``, ``config.json``
-``evaluate(model, *, seeds, shield...)``     one episode per seed, flat records
-``cross_evaluate(models, seeds, ...)``       every model with and without the shield
-``summarize(records, by=...)``               mean and std of every metric per group
-``write_records`` / ``read_records``         CSV or JSON (by suffix), round trip
+``load_model(path)``                         the PPO model ``train`` saved, on the CPU
+``trained_with_shield(path)``                what its ``config.json`` says (or None)
 ===========================================  =================================================
+
+The cross evaluation (``evaluate``, ``cross_evaluate``, ``summarize``, ``write_records``,
+``read_records``, ``RECORD_KEYS``, ``METRIC_KEYS``) is :mod:`safetime_env.evaluation`; the
+names are re-exported here, as they were defined here before v2.
 
 Arguments of :func:`train` (those of :func:`make_vec_env` are the same env arguments):
 
@@ -93,15 +95,15 @@ the vector env's runs are the same whatever ``num_cpus``.
 learning check (``benchmarks/bench_learning.py``: shield, corridor, 4 robots, default
 channel, 300k timesteps, about 5 min on 2 shared cores) clearly beats random robots.
 
-Records (:func:`evaluate`, :func:`cross_evaluate`): one flat dict per (model,
-evaluated_with_shield, seed) with :data:`RECORD_KEYS` then every field of
-:class:`~safetime_env.experiments.EpisodeMetrics`. "With shield" is
-``make_env(fallback="safe_time", filter=filter)``; "without" is the bare env,
-``make_env(fallback=None)`` (stop on loss).
+Face layer. Imports :mod:`safetime_env.experiments`, :mod:`safetime_env.evaluation` (for the
+re-exports), :mod:`safetime_env.outputs`, :mod:`safetime_env.report` and the agents' loaders;
+imported by the CLI and the examples only.
 
 Version history: v0 (initial); v1: outputs staged (:mod:`safetime_env.outputs`): a failed run keeps
 the earlier ``model.zip``, ``config.json`` and ``logs/``; :func:`cross_evaluate` loads every
-model before the first episode, ``progress=``, ``trained=``; :func:`trained_with_shield`.
+model before the first episode, ``progress=``, ``trained=``; :func:`trained_with_shield`; v2: the
+cross evaluation in :mod:`safetime_env.evaluation`, the loaders in
+:mod:`safetime_env.agents.loading` (every name still here).
 """
 
 from __future__ import annotations
@@ -131,11 +133,14 @@ from supersuit.vector.concat_vec_env import ConcatVecEnv
 from supersuit.vector.multiproc_vec import ProcConcatVec, decompress_info, numpy_deepcopy
 from supersuit.vector.sb3_vector_wrapper import SB3VecEnvWrapper
 
-from . import comms
-from .experiments import EpisodeMetrics, make_env, run_episode
-from .experiments import torch_threads as _torch_threads
-from .outputs import StagedFiles, check_output_dir, replace_directory, write_text
-from .progress import progress_bar
+from ._checks import as_int
+from .agents.loading import SB3_CONFIG_FILE, SB3_MODEL_FILE, trained_with_shield
+from .agents.loading import load_sb3_model as load_model
+from .evaluation import METRIC_KEYS, RECORD_KEYS, cross_evaluate, evaluate, read_records, summarize, write_records
+from .experiments import ChannelSpec, channel_model, make_env
+from .experiments import torch_threads as torch_threads_  # train() has an argument torch_threads
+from .outputs import StagedFiles, check_output_dir, replace_directory
+from .report import json_default
 
 __all__ = [
     "DEFAULT_PPO_KWARGS", "METRIC_KEYS", "RECORD_KEYS", "PatrolVecEnv", "TrainConfig", "TrainResult",
@@ -161,30 +166,14 @@ _RESERVED_PPO = frozenset({"policy", "env", "seed", "device", "verbose", "tensor
 _PPO_ARGS = frozenset(inspect.signature(PPO.__init__).parameters) - {"self"}
 _LOG_FORMATS = ("stdout", "csv", "log", "json", "tensorboard")
 
-#: Identifying keys of a record, before the metric fields.
-RECORD_KEYS = ("model", "trained_with_shield", "evaluated_with_shield", "fallback", "filter", "seed",
-               "scenario", "n_robots", "max_cycles", "channel")
-#: The metric fields of a record (those of :class:`EpisodeMetrics`).
-METRIC_KEYS = tuple(f.name for f in dataclasses.fields(EpisodeMetrics))
-
-
 def tensorboard_available() -> bool:
     """True if the ``tensorboard`` package (needed by SB3's TensorBoard logger) is importable."""
     return importlib.util.find_spec("tensorboard") is not None
 
 
-def _check_int(name, value, low):
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
-        raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
-    return int(value)
-
-
-def _channel_dict(channel) -> dict | None:
+def _channel_dict(channel: ChannelSpec) -> dict[str, Any]:
     """The channel spec as a JSON-able dict (``None`` = perfect link)."""
-    from .patrol_v0 import DEFAULT_CHANNEL
-
-    model = comms.make_channel(DEFAULT_CHANNEL if channel == "default" else channel)
-    return model.to_dict()
+    return channel_model(channel).to_dict()
 
 
 # ---------------------------------------------------------------------------- vector env
@@ -196,7 +185,7 @@ class PatrolVecEnv(SB3VecEnvWrapper):
     module docstring for the traps it handles. Use it as a context manager, or ``close()``.
     """
 
-    def __init__(self, venv, n_envs: int, n_agents: int):
+    def __init__(self, venv: ConcatVecEnv | ProcConcatVec, n_envs: int, n_agents: int) -> None:
         if not isinstance(venv, (ConcatVecEnv, ProcConcatVec)):
             raise ValueError(f"venv must be SuperSuit's ConcatVecEnv or ProcConcatVec, got {type(venv).__name__}")
         super().__init__(venv)
@@ -205,7 +194,7 @@ class PatrolVecEnv(SB3VecEnvWrapper):
         self.n_envs = int(n_envs)
         self.n_agents = int(n_agents)
         self._pending_seed: int | None = None
-        self._pending_options: dict | None = None
+        self._pending_options: dict[str, Any] | None = None
         self.closed = False
 
     # SB3 API --------------------------------------------------------------------------
@@ -214,16 +203,16 @@ class PatrolVecEnv(SB3VecEnvWrapper):
         if seed is None:
             self._pending_seed = None
             return [None] * self.num_envs
-        self._pending_seed = _check_int("seed", seed, 0)
+        self._pending_seed = as_int("seed", seed, 0)
         return [self._pending_seed + k for k in range(self.n_envs) for _ in range(self.n_agents)]
 
-    def set_options(self, options: dict | None = None) -> None:
+    def set_options(self, options: dict[str, Any] | None = None) -> None:
         """Reset options (e.g. ``{"poses": ...}``) for every copy at the next reset."""
         if options is not None and not isinstance(options, dict):
             raise ValueError(f"options must be a dict or None (the same for every copy), got {type(options).__name__}")
         self._pending_options = options
 
-    def reset(self, seed: int | None = None, options: dict | None = None):
+    def reset(self, seed: int | None = None, options: dict[str, Any] | None = None) -> np.ndarray:
         if seed is not None:
             self.seed(seed)
         if options is not None:
@@ -238,18 +227,19 @@ class PatrolVecEnv(SB3VecEnvWrapper):
         self.reset_infos = list(infos)
         return observations
 
-    def _reset_workers(self, seed, options):
+    def _reset_workers(self, seed: int | None, options: dict[str, Any] | None,
+                       ) -> tuple[np.ndarray, list[dict[str, Any]]]:
         # Each worker holds a ConcatVecEnv that adds its local index j to the seed it gets,
         # so worker i must get seed + (global index of its first copy), not seed + i.
         v = self.venv
         for i, pipe in enumerate(v.pipes):
             first = v.idx_starts[i] // self.n_agents
             pipe.send(("reset", (None if seed is None else seed + first, options)))
-        compressed = v._receive_info()
+        compressed = v._receive_info()  # SuperSuit's own step of its reset (no public way to send seeds)
         infos = decompress_info(v.num_envs, v.idx_starts, compressed)
         return numpy_deepcopy(v.observations_buffers), infos
 
-    def step_wait(self):
+    def step_wait(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict[str, Any]]]:
         observations, rewards, terminations, truncations, infos = self.venv.step_wait()
         terminations = np.asarray(terminations, dtype=bool)
         truncations = np.asarray(truncations, dtype=bool)
@@ -259,7 +249,7 @@ class PatrolVecEnv(SB3VecEnvWrapper):
             infos[i]["TimeLimit.truncated"] = True
         return observations, np.asarray(rewards, dtype=np.float32), terminations | truncations, infos
 
-    def get_attr(self, attr_name: str, indices=None) -> list[Any]:
+    def get_attr(self, attr_name: str, indices: int | Iterable[int] | None = None) -> list[Any]:
         # SB3's VecEnv.__init__ (e.g. of VecMonitor) asks for render_mode per env; the
         # concatenated gymnasium vector env has no get_attr, so answer from here.
         if attr_name == "render_mode":
@@ -271,27 +261,27 @@ class PatrolVecEnv(SB3VecEnvWrapper):
             self.closed = True
             self.venv.close()
 
-    def __enter__(self):
+    def __enter__(self) -> PatrolVecEnv:
         return self
 
-    def __exit__(self, *exc):
+    def __exit__(self, *exc: object) -> bool:
         self.close()
         return False
 
 
 def make_vec_env(n_envs: int, seed: int | None, *, shield: bool, scenario: str = "corridor", n_robots: int | None = 4,
-                 channel: Any = "default", max_cycles: int | None = None, filter: str | None = None,
-                 num_cpus: int = 1, **env_kwargs) -> PatrolVecEnv:
+                 channel: ChannelSpec = "default", max_cycles: int | None = None, filter: str | None = None,
+                 num_cpus: int = 1, **env_kwargs: Any) -> PatrolVecEnv:
     """``n_envs`` copies of the (shielded or bare) patrol env as one SB3 vector env.
 
     ``seed`` is applied at the first ``reset()`` (copy ``k`` gets ``seed + k``; ``None``:
     unseeded). ``env_kwargs`` go to :func:`safetime_env.patrol_v0.parallel_env`. Close the
     result (or use it in a ``with`` block), in particular with ``num_cpus > 1``.
     """
-    n_envs = _check_int("n_envs", n_envs, 1)
-    num_cpus = _check_int("num_cpus", num_cpus, 1)
+    n_envs = as_int("n_envs", n_envs, 1)
+    num_cpus = as_int("num_cpus", num_cpus, 1)
     if seed is not None:
-        seed = _check_int("seed", seed, 0)
+        seed = as_int("seed", seed, 0)
     if not isinstance(shield, (bool, np.bool_)):
         raise ValueError(f"shield must be True or False, got {shield!r}")
     if filter is not None and not shield:
@@ -320,7 +310,7 @@ class TrainConfig:
     shield: bool
     scenario: str = "corridor"
     n_robots: int | None = 4
-    channel: Any = "default"
+    channel: ChannelSpec = "default"
     max_cycles: int | None = None
     filter: str | None = None
     n_envs: int = 4
@@ -328,17 +318,17 @@ class TrainConfig:
     ppo_kwargs: Mapping[str, Any] = field(default_factory=dict)
     torch_threads: int | None = 1
 
-    def __post_init__(self):
-        _check_int("total_timesteps", self.total_timesteps, 1)
-        _check_int("seed", self.seed, 0)
-        _check_int("n_envs", self.n_envs, 1)
-        _check_int("num_cpus", self.num_cpus, 1)
+    def __post_init__(self) -> None:
+        as_int("total_timesteps", self.total_timesteps, 1)
+        as_int("seed", self.seed, 0)
+        as_int("n_envs", self.n_envs, 1)
+        as_int("num_cpus", self.num_cpus, 1)
         if self.n_robots is not None:
-            _check_int("n_robots", self.n_robots, 1)
+            as_int("n_robots", self.n_robots, 1)
         if self.max_cycles is not None:
-            _check_int("max_cycles", self.max_cycles, 1)
+            as_int("max_cycles", self.max_cycles, 1)
         if self.torch_threads is not None:
-            _check_int("torch_threads", self.torch_threads, 1)
+            as_int("torch_threads", self.torch_threads, 1)
         if not isinstance(self.shield, (bool, np.bool_)):
             raise ValueError(f"shield must be True or False, got {self.shield!r}")
         if not isinstance(self.scenario, str):
@@ -406,8 +396,8 @@ class TrainResult:
                 "notes": list(self.notes)}
 
 
-def _resolve_log_formats(log_formats) -> tuple[tuple[str, ...], tuple[str, ...]]:
-    notes = []
+def _resolve_log_formats(log_formats: str | Iterable[str] | None) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    notes: list[str] = []
     if log_formats is None:
         formats = ["csv", "tensorboard"]
         if not tensorboard_available():
@@ -426,16 +416,9 @@ def _resolve_log_formats(log_formats) -> tuple[tuple[str, ...], tuple[str, ...]]
     return tuple(formats), tuple(notes)
 
 
-def _json_default(obj):
-    if isinstance(obj, Path):
-        return str(obj)
-    if isinstance(obj, np.generic):
-        return obj.item()
-    return repr(obj)  # e.g. a torch activation class in policy_kwargs
-
-
-def train(*, total_timesteps: int, seed: int, shield: bool, out_dir: str | os.PathLike, scenario: str = "corridor",
-          n_robots: int | None = 4, channel: Any = "default", max_cycles: int | None = None, filter: str | None = None,
+def train(*, total_timesteps: int, seed: int, shield: bool, out_dir: str | os.PathLike[str], scenario: str = "corridor",
+          n_robots: int | None = 4, channel: ChannelSpec = "default", max_cycles: int | None = None,
+          filter: str | None = None,
           n_envs: int = 4, num_cpus: int = 1, progress_bar: bool = True, log_formats: Iterable[str] | None = None,
           ppo_kwargs: Mapping[str, Any] | None = None, torch_threads: int | None = 1) -> TrainResult:
     """Train a shared-parameter PPO policy; writes ``model.zip``, ``config.json``, ``logs/``."""
@@ -446,14 +429,14 @@ def train(*, total_timesteps: int, seed: int, shield: bool, out_dir: str | os.Pa
     out = check_output_dir(out_dir, "out_dir")
     out.mkdir(parents=True, exist_ok=True)
     log_dir = out / "logs"
-    model_path = out / "model.zip"
+    model_path = out / SB3_MODEL_FILE
     # The logs of this run go to a temporary directory beside the old ones and replace them,
     # with model.zip and config.json, only once training has succeeded: a failed run
     # leaves an earlier run's outputs as they were.
     staged_logs = Path(tempfile.mkdtemp(prefix=".logs.", dir=out))
     try:
         # The with block closes the vector env even on errors (SuperSuit's workers would outlive the run).
-        with _torch_threads(config.torch_threads), make_vec_env(
+        with torch_threads_(config.torch_threads), make_vec_env(
                 config.n_envs, config.seed, shield=config.shield, filter=config.filter, num_cpus=config.num_cpus,
                 **config.env_arguments) as vec:
             # VecMonitor: per-robot episode returns and lengths in the logs (rollout/ep_rew_mean).
@@ -473,7 +456,7 @@ def train(*, total_timesteps: int, seed: int, shield: bool, out_dir: str | os.Pa
             finally:
                 logger.close()
             timesteps = int(model.num_timesteps)
-            result = TrainResult(model_path=model_path, log_dir=log_dir, config_path=out / "config.json",
+            result = TrainResult(model_path=model_path, log_dir=log_dir, config_path=out / SB3_CONFIG_FILE,
                                  seconds=seconds, timesteps=timesteps, log_formats=formats, notes=notes,
                                  config=config)
             import stable_baselines3
@@ -487,228 +470,9 @@ def train(*, total_timesteps: int, seed: int, shield: bool, out_dir: str | os.Pa
                                  "torch": torch.__version__}}
             with StagedFiles(out) as files:
                 model.save(str(files.path(model_path.name)))
-                files.path(result.config_path.name).write_text(json.dumps(meta, indent=2, default=_json_default)
+                files.path(result.config_path.name).write_text(json.dumps(meta, indent=2, default=json_default)
                                                                + "\n")
         replace_directory(staged_logs, log_dir)
     finally:
         shutil.rmtree(staged_logs, ignore_errors=True)  # gone already after a success
     return result
-
-
-# ---------------------------------------------------------------------------- evaluation
-def load_model(path: str | os.PathLike) -> PPO:
-    """A PPO model from ``model.zip`` (or the directory :func:`train` wrote), on the CPU."""
-    p = Path(path)
-    if p.is_dir():
-        p = p / "model.zip"
-    if not p.is_file():
-        raise ValueError(f"model_path {str(path)!r}: no such model file")
-    return PPO.load(str(p), device="cpu")
-
-
-def trained_with_shield(path: str | os.PathLike) -> bool | None:
-    """From the ``config.json`` that :func:`train` writes beside the model, if any."""
-    p = Path(path)
-    cfg = (p if p.is_dir() else p.parent) / "config.json"
-    try:
-        return bool(json.loads(cfg.read_text())["config"]["shield"])
-    except (OSError, KeyError, ValueError, TypeError):
-        return None
-
-
-def _as_policy(name, model, deterministic=True):
-    """A path, an SB3 model (``predict``) or a :class:`~safetime_env.agents.Policy` -> (policy, trained_with_shield)."""
-    from .agents import SB3Policy
-
-    if isinstance(model, (str, os.PathLike)):
-        return SB3Policy(load_model(model), deterministic=deterministic), trained_with_shield(model)
-    if callable(getattr(model, "act", None)) and callable(getattr(model, "reset", None)):
-        return model, None
-    if callable(getattr(model, "predict", None)):
-        return SB3Policy(model, deterministic=deterministic), None
-    raise ValueError(f"model {name!r} must be a model path, an SB3 model or a Policy, got {type(model).__name__}")
-
-
-def _as_seeds(seeds) -> list[int]:
-    if isinstance(seeds, (int, np.integer)) and not isinstance(seeds, bool):
-        seeds = range(_check_int("seeds", seeds, 1))
-    try:
-        out = [_check_int("seeds", s, 0) for s in seeds]
-    except TypeError:
-        raise ValueError(f"seeds must be a count or an iterable of integers >= 0, got {seeds!r}") from None
-    if not out:
-        raise ValueError("seeds must not be empty")
-    return out
-
-
-def _evaluate_policy(name, policy, trained, seeds, shield, scenario, n_robots, channel, max_cycles,
-                     filter, env_kwargs, on_episode=None) -> list[dict[str, Any]]:
-    env = make_env(scenario, fallback="safe_time" if shield else None, filter=filter if shield else None,
-                   n_robots=n_robots, channel=channel, max_cycles=max_cycles, **env_kwargs)
-    base = env.unwrapped
-    channel_json = json.dumps(_channel_dict(channel), sort_keys=True)
-    records = []
-    try:
-        for seed in seeds:
-            metrics = run_episode(env, policy, seed)
-            records.append({
-                "model": name, "trained_with_shield": trained, "evaluated_with_shield": bool(shield),
-                "fallback": "safe_time" if shield else "none", "filter": (filter if shield else None) or "none",
-                "seed": seed, "scenario": base.scenario.name, "n_robots": base.scenario.n_robots,
-                "max_cycles": base.max_cycles, "channel": channel_json, **metrics.to_dict(),
-            })
-            if on_episode is not None:
-                on_episode()
-    finally:
-        env.close()
-    return records
-
-
-def evaluate(model, *, seeds, shield: bool = True, name: str | None = None, scenario: str = "corridor",
-             n_robots: int | None = 4, channel: Any = "default", max_cycles: int | None = None,
-             filter: str | None = None, deterministic: bool = True, torch_threads: int | None = 1,
-             **env_kwargs) -> list[dict[str, Any]]:
-    """One episode per seed of ``model`` (a path, an SB3 model or a Policy), with or without the shield.
-
-    ``seeds``: an iterable of integers, or a count n for seeds ``0 .. n-1``. Returns one
-    record per seed (module docstring). ``deterministic`` picks the mean action of a model.
-    """
-    if not isinstance(shield, (bool, np.bool_)):
-        raise ValueError(f"shield must be True or False, got {shield!r}")
-    seeds = _as_seeds(seeds)
-    if name is None:
-        name = "model"
-        if isinstance(model, (str, os.PathLike)):  # the directory train() wrote
-            name = Path(model).name if Path(model).is_dir() else Path(model).parent.name
-    policy, trained = _as_policy(name, model, deterministic)
-    with _torch_threads(torch_threads):
-        return _evaluate_policy(name, policy, trained, seeds, bool(shield), scenario, n_robots, channel, max_cycles,
-                                filter, env_kwargs)
-
-
-def cross_evaluate(models: Mapping[str, Any], seeds, *, modes: Iterable[bool] = (True, False),
-                   scenario: str = "corridor", n_robots: int | None = 4, channel: Any = "default",
-                   max_cycles: int | None = None, filter: str | None = None, deterministic: bool = True,
-                   torch_threads: int | None = 1, progress: bool = False,
-                   trained: Mapping[str, bool | None] | None = None, **env_kwargs) -> list[dict[str, Any]]:
-    """Every model of ``{name: path | SB3 model | Policy}`` evaluated in every mode on the same seeds.
-
-    ``modes``: ``True`` = with the shield (``safe_time``, plus ``filter``), ``False`` = the
-    bare env (stop on loss). Records are ordered model, mode, seed. ``trained_with_shield``
-    comes from a path's ``config.json`` or, for models given as objects, from
-    ``trained[name]`` (``None`` if unknown). ``progress``: a bar over the episodes (tqdm).
-    """
-    if not isinstance(models, Mapping) or not models:
-        raise ValueError("models must be a non-empty dict {name: model path | SB3 model | Policy}")
-    modes = list(modes)
-    if not modes or any(not isinstance(m, (bool, np.bool_)) for m in modes):
-        raise ValueError(f"modes must be a non-empty list of True (shield) / False (bare env), got {modes!r}")
-    seeds = _as_seeds(seeds)
-    trained = dict(trained or {})
-    unknown = sorted(set(trained) - set(models))
-    if unknown:
-        raise ValueError(f"trained names models that are not evaluated: {unknown}")
-    policies = {}
-    for name, model in models.items():  # every model loads before the first episode
-        policy, from_config = _as_policy(name, model, deterministic)
-        policies[name] = (policy, from_config if from_config is not None else trained.get(name))
-    records = []
-    with progress_bar(len(models) * len(modes) * len(seeds), "evaluation episodes", "ep", progress) as bar:
-        for name, (policy, trained_flag) in policies.items():
-            for shield in modes:
-                with _torch_threads(torch_threads):
-                    records += _evaluate_policy(str(name), policy, trained_flag, seeds, bool(shield), scenario,
-                                                n_robots, channel, max_cycles, filter, env_kwargs, bar.update)
-    return records
-
-
-def summarize(records: Iterable[Mapping[str, Any]], by: Iterable[str] = ("model", "evaluated_with_shield"),
-              ) -> list[dict[str, Any]]:
-    """Per group of ``by`` keys (first-seen order): ``episodes``, then for every metric its
-    mean (``metric``) and sample std (``metric_std``), NaNs ignored (NaN if all are NaN)."""
-    by = tuple(by)
-    groups: dict[tuple, list[Mapping[str, Any]]] = {}
-    for r in records:
-        missing = [k for k in by if k not in r]
-        if missing:
-            raise ValueError(f"record has no keys {missing} (by={by})")
-        groups.setdefault(tuple(r[k] for k in by), []).append(r)
-    out = []
-    for key, rows in groups.items():
-        row: dict[str, Any] = dict(zip(by, key))
-        row["episodes"] = len(rows)
-        for m in METRIC_KEYS:
-            x = np.array([float(r[m]) for r in rows], dtype=float)
-            finite = x[~np.isnan(x)]
-            row[m] = float(np.mean(finite)) if finite.size else float("nan")
-            row[f"{m}_std"] = float(np.std(finite, ddof=1)) if finite.size > 1 else float("nan")
-        out.append(row)
-    return out
-
-
-def _encode(value):
-    # Strict JSON: NaN -> null, +-inf -> "inf" / "-inf" (read_records restores them).
-    if isinstance(value, (float, np.floating)):
-        v = float(value)
-        if math.isnan(v):
-            return None
-        if math.isinf(v):
-            return "inf" if v > 0 else "-inf"
-        return v
-    if isinstance(value, np.generic):
-        return value.item()
-    return value
-
-
-def write_records(records: Iterable[Mapping[str, Any]], path: str | os.PathLike) -> Path:
-    """Write records as CSV (``.csv``) or JSON (``.json``, a list of objects), atomically (an
-    earlier file is replaced only by a complete new one); returns the path."""
-    p = Path(path)
-    records = [dict(r) for r in records]
-    if p.suffix not in (".csv", ".json"):
-        raise ValueError(f"path must end in .csv or .json, got {str(path)!r}")
-    if p.suffix == ".json":
-        return write_text(p, json.dumps([{k: _encode(v) for k, v in r.items()} for r in records], indent=1,
-                                        allow_nan=False) + "\n")
-    keys = list(dict.fromkeys(k for r in records for k in r))
-    with StagedFiles(p.parent) as files, files.path(p.name).open("w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=keys)
-        writer.writeheader()
-        for r in records:
-            writer.writerow({k: ("" if r.get(k) is None else r.get(k)) for k in keys})
-    return p
-
-
-def _decode_csv(text: str):
-    if text == "":
-        return None
-    if text in ("True", "False"):
-        return text == "True"
-    for kind in (int, float):
-        try:
-            return kind(text)
-        except ValueError:
-            pass
-    return text
-
-
-def read_records(path: str | os.PathLike) -> list[dict[str, Any]]:
-    """Read what :func:`write_records` wrote (numbers, booleans, NaN and inf restored)."""
-    p = Path(path)
-    if p.suffix == ".json":
-        rows = json.loads(p.read_text())
-        out = []
-        for r in rows:
-            row = {}
-            for k, v in r.items():
-                if v is None and k in METRIC_KEYS:
-                    v = float("nan")
-                elif v in ("inf", "-inf") and k in METRIC_KEYS:
-                    v = float(v)
-                row[k] = v
-            out.append(row)
-        return out
-    if p.suffix == ".csv":
-        with p.open(newline="") as fh:
-            return [{k: _decode_csv(v) for k, v in r.items()} for r in csv.DictReader(fh)]
-    raise ValueError(f"path must end in .csv or .json, got {str(path)!r}")

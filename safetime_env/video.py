@@ -31,10 +31,15 @@ argument            default             meaning
 :func:`compare_video` writes the GIF (always, Pillow through imageio) and an MP4 (H.264
 through imageio-ffmpeg, part of the ``render`` extra) when asked and installed; each file
 replaces an existing one only once it is complete.
+
+Face layer. Imports :mod:`safetime_env.experiments`, :mod:`safetime_env.outputs`,
+:mod:`safetime_env.progress` and :mod:`safetime_env.report` of the face (and the renderer);
+imported by the CLI.
 """
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import time
 from collections.abc import Iterator, Sequence
@@ -44,8 +49,11 @@ from typing import Any
 
 import numpy as np
 
+from .experiments import ChannelSpec, make_env, make_policy, patrol_env
 from .outputs import replacing
+from .progress import progress_bar
 from .render import TEXT, WHITE, Renderer, check_frames, playback_text, save_gif, surface_to_array
+from .report import fallback_label
 
 __all__ = ["DEFAULT_FALLBACKS", "PanelCounts", "CompareFrame", "CompareResult", "compare_frames",
            "compare_video", "save_mp4", "mp4_available"]
@@ -82,6 +90,8 @@ class CompareFrame:
 
 @dataclass(frozen=True)
 class CompareResult:
+    """What :func:`compare_video` wrote, and the counters at the end of the episode."""
+
     gif: Path
     mp4: Path | None  # None: not asked for, or imageio-ffmpeg missing (``mp4_skipped`` says)
     mp4_skipped: str | None
@@ -94,12 +104,8 @@ class CompareResult:
     seconds: float
 
 
-def _fallback_name(fb) -> str:
-    return fb if isinstance(fb, str) else f"timeout {float(fb):g} s"
-
-
-def _counts(infos: dict, agents: Sequence[str]) -> PanelCounts:
-    def total(key):
+def _counts(infos: dict[str, dict[str, Any]], agents: Sequence[str]) -> PanelCounts:
+    def total(key: str) -> int:
         return sum(int(infos[a][key]) for a in agents)
 
     # each robot-robot contact is counted for both robots (as run_episode halves it)
@@ -110,7 +116,7 @@ def _counts(infos: dict, agents: Sequence[str]) -> PanelCounts:
 class _Text:
     """pygame text rendered into NumPy strips (pygame is what the panels use already)."""
 
-    def __init__(self, size: int):
+    def __init__(self, size: int) -> None:
         os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
         import pygame
 
@@ -133,13 +139,11 @@ class _Text:
 
 
 def compare_frames(scenario: str = "corridor", fallbacks: Sequence[str | float] = DEFAULT_FALLBACKS, *,
-                   seed: int = 0, steps: int = 300, channel: Any = "default", filter: str | None = None,
+                   seed: int = 0, steps: int = 300, channel: ChannelSpec = "default", filter: str | None = None,
                    policy: str = "patrol", fps: int = 10, panel_size: tuple[int, int] = (520, 440),
                    note: str = "", **env_kwargs: Any) -> Iterator[CompareFrame]:
     """Yield the composed picture of every step (module docstring), the panels stepped in
     lock step. Raises RuntimeError if the panels' packet losses ever differ."""
-    from .experiments import make_env, make_policy
-
     fallbacks = tuple(fallbacks)
     if len(fallbacks) < 1:
         raise ValueError("fallbacks must name at least one fallback")
@@ -151,12 +155,12 @@ def compare_frames(scenario: str = "corridor", fallbacks: Sequence[str | float] 
             for fb in fallbacks]
     renderers: list[Renderer] = []
     try:
-        bases = [e.unwrapped for e in envs]
+        bases = [patrol_env(e) for e in envs]
         dt = bases[0].scenario.dt
         speed = fps * dt
         policies = [make_policy(policy, seed=seed) for _ in fallbacks]
         renderers += [Renderer("rgb_array", size=panel_size, legend=False) for _ in fallbacks]
-        observations = []
+        observations: list[dict[str, np.ndarray]] = []
         for env, pol in zip(envs, policies):
             pol.reset(seed)
             observations.append(env.reset(seed=seed)[0])
@@ -172,7 +176,9 @@ def compare_frames(scenario: str = "corridor", fallbacks: Sequence[str | float] 
         legend = renderers[0].legend_image(width)
         gap = np.full((1, _GAP, 3), _GAP_COLOUR, dtype=np.uint8)
         while all(e.agents for e in envs):
-            panels, counts, links = [], [], []
+            panels: list[np.ndarray] = []
+            counts: list[PanelCounts] = []
+            links: list[list[bool]] = []
             for env, base, pol, ren, k in zip(envs, bases, policies, renderers, range(len(envs))):
                 obs, _, _, _, infos = env.step(pol.act(observations[k], base.host_view()))
                 observations[k] = obs
@@ -204,12 +210,10 @@ def compare_frames(scenario: str = "corridor", fallbacks: Sequence[str | float] 
 
 def mp4_available() -> bool:
     """imageio-ffmpeg (the ``render`` extra) is importable."""
-    import importlib.util
-
     return importlib.util.find_spec("imageio_ffmpeg") is not None
 
 
-def save_mp4(frames, path, fps: float) -> Path:
+def save_mp4(frames: Sequence[np.ndarray], path: str | os.PathLike[str], fps: float) -> Path:
     """Write ``frames`` (equal ``(H, W, 3)`` uint8 arrays) as an H.264 MP4 (yuv420p, so
     that browsers play it; odd sizes are padded with white to even) through
     imageio-ffmpeg; replaces ``path`` only once the new file is complete."""
@@ -220,8 +224,8 @@ def save_mp4(frames, path, fps: float) -> Path:
 
     h, w = arrs[0].shape[:2]
     he, we = h + h % 2, w + w % 2
-    path = Path(path)
-    with replacing(path) as tmp:
+    target = Path(path)
+    with replacing(target) as tmp:
         writer = imageio_ffmpeg.write_frames(str(tmp), (we, he), fps=float(fps), codec="libx264",
                                              pix_fmt_in="rgb24", pix_fmt_out="yuv420p", macro_block_size=2,
                                              output_params=["-movflags", "+faststart"])
@@ -233,7 +237,7 @@ def save_mp4(frames, path, fps: float) -> Path:
                 writer.send(np.ascontiguousarray(a))
         finally:
             writer.close()
-    return path
+    return target
 
 
 def compare_video(gif_path: str | os.PathLike, scenario: str = "corridor",
@@ -248,22 +252,15 @@ def compare_video(gif_path: str | os.PathLike, scenario: str = "corridor",
     fps = kwargs.get("fps", 10)
     steps = kwargs.get("steps", 300)
     t0 = time.perf_counter()
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-
-        bar = tqdm(total=steps, desc=f"video ({scenario}: {', '.join(map(_fallback_name, fallbacks))})",
-                   unit="step")
-    images, last = [], None
-    try:
+    images: list[np.ndarray] = []
+    last: CompareFrame | None = None
+    with progress_bar(steps, f"video ({scenario}: {', '.join(map(fallback_label, fallbacks))})", "step",
+                      progress) as bar:
         for cf in compare_frames(scenario, fallbacks, **kwargs):
             images.append(cf.image)
             last = cf
-            if bar is not None:
-                bar.update(1)
-    finally:
-        if bar is not None:
-            bar.close()
+            bar.update(1)
+    assert last is not None  # compare_frames yields at least one frame (steps >= 1)
     gif = save_gif(images, gif_path, fps=fps)
     mp4_path, skipped = None, None
     if mp4:
@@ -272,6 +269,6 @@ def compare_video(gif_path: str | os.PathLike, scenario: str = "corridor",
         else:
             skipped = "imageio-ffmpeg is not installed (pip install 'safetime_env[render]')"
     return CompareResult(gif=gif, mp4=mp4_path, mp4_skipped=skipped, frames=len(images),
-                         fallbacks=tuple(_fallback_name(f) for f in fallbacks), counts=last.counts,
+                         fallbacks=tuple(fallback_label(f) for f in fallbacks), counts=last.counts,
                          panel_boxes=last.panel_boxes, counter_boxes=last.counter_boxes,
                          playback_speed=last.playback_speed, seconds=time.perf_counter() - t0)

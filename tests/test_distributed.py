@@ -15,13 +15,12 @@ import numpy as np
 import pytest
 import ray  # noqa: F401  (a missing extra must fail the suite, not skip it)
 
-from safetime_env import distributed
+from safetime_env import distributed, rllib
 from safetime_env.ablation import Task, make_tasks, run_ablation
-from safetime_env.distributed import (
-    ENV_NAME, POLICY_META, SHARED_MODULE, SHIELDED_ENV_NAME, RLlibPolicy, load_policy, make_rllib_env,
-    ray_map, register_envs, rllib_train,
-)
+from safetime_env.agents.loading import POLICY_META, RLlibPolicy, load_policy
+from safetime_env.distributed import ray_map
 from safetime_env.experiments import make_env, run_episode
+from safetime_env.rllib import ENV_NAME, SHARED_MODULE, SHIELDED_ENV_NAME, make_rllib_env, register_envs, rllib_train
 
 TINY = dict(max_cycles=24, train_batch_size=48, minibatch_size=48, num_epochs=1, eval_episodes=1, progress=False)
 
@@ -46,7 +45,8 @@ def _valid_actions(actions, agents):
 # ----------------------------------------------------------------------------- imports
 def test_core_package_does_not_import_ray():
     probe = ("import sys, safetime_env, safetime_env.ablation, safetime_env.cli, safetime_env.experiments, "
-             "safetime_env.distributed, safetime_env.wrappers, safetime_env.agents; "
+             "safetime_env.distributed, safetime_env.wrappers, safetime_env.agents, safetime_env.agents.loading, "
+             "safetime_env.grid, safetime_env.evaluation, safetime_env.report; "
              "from safetime_env import patrol_v0; "
              "print(sorted(m for m in sys.modules if m == 'ray' or m.startswith('ray.')))")
     out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True)
@@ -268,11 +268,24 @@ def test_load_policy_dispatches_on_the_path(tmp_path):
         load_policy(tmp_path / "empty")
 
 
-def test_lazy_adapter_class_is_importable_and_picklable():
+def test_adapter_class_is_importable_and_picklable():
     import pickle
 
-    cls = distributed.PatrolMultiAgentEnv
-    assert cls is distributed.PatrolMultiAgentEnv and cls.__module__ == "safetime_env.distributed"
+    cls = rllib.PatrolMultiAgentEnv
+    assert cls.__module__ == "safetime_env.rllib" and cls.__qualname__ == "PatrolMultiAgentEnv"
     assert pickle.loads(pickle.dumps(cls)) is cls
     with pytest.raises(AttributeError):
         distributed.NoSuchThing  # noqa: B018
+
+
+def test_names_that_moved_out_of_distributed_still_work_and_say_where_they_went():
+    from safetime_env import agents
+
+    for name, home in distributed.MOVED.items():
+        with pytest.warns(DeprecationWarning, match=rf"safetime_env\.distributed\.{name} moved to {home}"):
+            value = getattr(distributed, name)
+        assert value is getattr(rllib if home == "safetime_env.rllib" else agents.loading, name)
+    with pytest.warns(DeprecationWarning, match="safetime_env.rllib"):
+        from safetime_env.distributed import rllib_train as old  # the old import line
+    assert old is rllib_train
+    assert "PatrolMultiAgentEnv" not in distributed.__all__ and set(distributed.__all__) <= set(dir(distributed))

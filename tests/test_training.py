@@ -15,11 +15,12 @@ import torch
 from stable_baselines3 import PPO
 
 from safetime_env.agents import RandomPolicy, SB3Policy
-from safetime_env.experiments import make_env
-from safetime_env.training import (
-    METRIC_KEYS, RECORD_KEYS, TrainConfig, _resolve_log_formats, cross_evaluate, evaluate, load_model, make_vec_env,
-    read_records, summarize, tensorboard_available, train, write_records,
+from safetime_env.agents.loading import load_sb3_model as load_model
+from safetime_env.evaluation import (
+    METRIC_KEYS, RECORD_KEYS, cross_evaluate, evaluate, read_records, summarize, write_records,
 )
+from safetime_env.experiments import make_env
+from safetime_env.training import TrainConfig, _resolve_log_formats, make_vec_env, tensorboard_available, train
 
 ROOT = Path(__file__).resolve().parents[1]
 # Tiny runs: 1 env copy of 4 robots, rollouts of 128 steps x 4 robots = 512 timesteps.
@@ -285,3 +286,13 @@ def test_write_records_replaces_a_file_only_when_complete(tmp_path):
     assert path.read_text() == "earlier\n" and [p.name for p in tmp_path.iterdir()] == ["records.json"]
     write_records([{"model": "m", "seed": 0}], path)
     assert read_records(path) == [{"model": "m", "seed": 0}]
+
+
+def test_the_evaluation_names_are_still_in_training():
+    import safetime_env.evaluation as evaluation
+    import safetime_env.training as training
+
+    for name in ("METRIC_KEYS", "RECORD_KEYS", "cross_evaluate", "evaluate", "read_records", "summarize",
+                 "write_records"):
+        assert getattr(training, name) is getattr(evaluation, name) and name in training.__all__
+    assert training.load_model is load_model

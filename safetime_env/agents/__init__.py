@@ -8,9 +8,15 @@ name                   what
 ``PatrolController``   the thesis's waypoint patrol with barrier certificates (Def. 15)
 ``RandomPolicy``       seeded uniform actions, optionally smoothed in time
 ``SB3Policy``          adapter for a trained Stable-Baselines3 model (observations only)
+``RLlibPolicy``        an RLlib checkpoint as a policy (:mod:`.loading`)
+``load_policy``        a trained policy from a path: SB3 ``model.zip`` or RLlib checkpoint
 =====================  ==================================================================
 
-Version history: v0 (initial).
+Nothing here imports the face layer (experiments, training, rllib, cli, ...): the face
+imports the agents, never the other way round.
+
+Version history: v0 (initial); v1: ``load_policy`` and ``RLlibPolicy`` (from
+``safetime_env.distributed``).
 """
 
 from __future__ import annotations
@@ -21,7 +27,8 @@ if __name__ != "safetime_env.agents":  # e.g. ``import agents`` from the reposit
         "subpackage: import safetime_env.agents (e.g. from safetime_env.agents import PatrolController)")
 
 from .base import Policy, SB3Policy
+from .loading import RLlibPolicy, load_policy
 from .patrol import PatrolController
 from .random import RandomPolicy
 
-__all__ = ["Policy", "PatrolController", "RandomPolicy", "SB3Policy"]
+__all__ = ["Policy", "PatrolController", "RLlibPolicy", "RandomPolicy", "SB3Policy", "load_policy"]

@@ -23,13 +23,15 @@ Version history: v0 (initial).
 
 from __future__ import annotations
 
-from typing import Protocol, runtime_checkable
+from collections.abc import Sequence
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from safetime_env.host import HostView
 
-__all__ = ["Policy", "SB3Policy", "clip_actions"]
+__all__ = ["ActionPredictor", "Policy", "SB3Policy", "clip_actions"]
 
 
 @runtime_checkable
@@ -43,7 +45,13 @@ class Policy(Protocol):
     def __call__(self, observations: dict[str, np.ndarray], host: HostView) -> dict[str, np.ndarray]: ...
 
 
-def clip_actions(agents, actions) -> dict[str, np.ndarray]:
+class ActionPredictor(Protocol):
+    """What :class:`SB3Policy` needs of a model: Stable-Baselines3's ``predict``."""
+
+    def predict(self, observation: np.ndarray, *, deterministic: bool = ...) -> tuple[Any, Any]: ...
+
+
+def clip_actions(agents: Sequence[str], actions: ArrayLike) -> dict[str, np.ndarray]:
     """(N, 2) array -> ``{agent: float32 (2,)}`` clipped to the action box ``[-1, 1]^2``."""
     a = np.clip(np.asarray(actions, dtype=np.float64).reshape(len(agents), 2), -1.0, 1.0)
     a = a.astype(np.float32)
@@ -57,7 +65,7 @@ class SB3Policy:
     returning ``(actions (N, 2), state)`` (Stable-Baselines3's signature).
     """
 
-    def __init__(self, model, deterministic: bool = True):
+    def __init__(self, model: ActionPredictor, deterministic: bool = True) -> None:
         if not callable(getattr(model, "predict", None)):
             raise ValueError(f"model must have a predict(obs, deterministic=...) method, got {type(model).__name__}")
         self.model = model
