@@ -27,7 +27,6 @@ loss pattern for every variant):
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import statistics
 import time
 

@@ -137,7 +137,8 @@ def format_tables(res: dict) -> str:
         f"Ray warm {', '.join(f'{x:.1f}' for x in a['ray_warm_runs_s'])} s)",
         "",
         markdown_table(["executor", "seconds", "episodes / min", "vs local"], [
-            [name, f"{a[key + '_s']:.1f}", f"{a[key + '_per_min']:.1f}", f"{a[key + '_per_min'] / a['local_per_min']:.2f}"]
+            [name, f"{a[key + '_s']:.1f}", f"{a[key + '_per_min']:.1f}",
+             f"{a[key + '_per_min'] / a['local_per_min']:.2f}"]
             for name, key in (("local processes (workers=2)", "local"), ("Ray tasks, cold (2 CPUs)", "ray_cold"),
                               ("Ray tasks, warm (2 CPUs)", "ray_warm"))]),
     ]

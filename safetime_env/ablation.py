@@ -163,13 +163,15 @@ def check_claims(rows: Sequence[Record]) -> list[Record]:
         if long_st and long_sp:
             add(f"(1) long outages: safe_time keeps the patrol moving (filter={flt})",
                 long_st["waypoints_per_robot_minute"] > long_sp["waypoints_per_robot_minute"],
-                f"waypoints/robot-min {long_st['waypoints_per_robot_minute']:.2f} vs stop {long_sp['waypoints_per_robot_minute']:.2f}")
+                f"waypoints/robot-min {long_st['waypoints_per_robot_minute']:.2f} "
+                f"vs stop {long_sp['waypoints_per_robot_minute']:.2f}")
         short_st = _find(rows, fallback="safe_time", filter=flt, dropout="ge_loss0.3_burst1", policy="patrol")
         short_sp = _find(rows, fallback="stop", filter=flt, dropout="ge_loss0.3_burst1", policy="patrol")
         if short_st and short_sp:
             add(f"(2) short outages: no stop-and-go (filter={flt})",
                 short_st["stops_per_robot_minute"] < short_sp["stops_per_robot_minute"],
-                f"stops/robot-min {short_st['stops_per_robot_minute']:.2f} vs stop {short_sp['stops_per_robot_minute']:.2f}")
+                f"stops/robot-min {short_st['stops_per_robot_minute']:.2f} "
+                f"vs stop {short_sp['stops_per_robot_minute']:.2f}")
     safe = [r for r in rows if r["fallback"] == "safe_time" and (r["policy"] == "patrol" or r["filter"] == "cbf")]
     if safe:
         total = sum(r["collisions"] + r["wall_collisions"] for r in safe)

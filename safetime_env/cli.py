@@ -352,10 +352,11 @@ def cmd_train(args: argparse.Namespace) -> int:
     if args.backend == "rllib":
         from .rllib import rllib_train  # imports Ray
 
-        result = rllib_train(total_timesteps=args.timesteps, seed=args.seed, shield=shield,
-                             out_dir=args.out, scenario=args.scenario, n_robots=args.n_robots,
-                             address=args.address, num_env_runners=args.num_env_runners,
-                             progress=not args.quiet)
+        ran = rllib_train(total_timesteps=args.timesteps, seed=args.seed, shield=shield,
+                          out_dir=args.out, scenario=args.scenario, n_robots=args.n_robots,
+                          address=args.address, num_env_runners=args.num_env_runners,
+                          progress=not args.quiet)
+        model_path, log_dir, seconds = ran.model_path, ran.log_dir, ran.seconds
     else:
         from .training import TrainConfig, train  # imports torch, SB3, SuperSuit
 
@@ -367,7 +368,8 @@ def cmd_train(args: argparse.Namespace) -> int:
         result = train(total_timesteps=args.timesteps, seed=args.seed, shield=shield, out_dir=args.out,
                        scenario=args.scenario, n_robots=args.n_robots, n_envs=args.n_envs,
                        progress_bar=not args.quiet)
-    print(f"saved {result.model_path} (logs in {result.log_dir}) after {result.seconds:.1f} s")
+        model_path, log_dir, seconds = result.model_path, result.log_dir, result.seconds
+    print(f"saved {model_path} (logs in {log_dir}) after {seconds:.1f} s")
     return 0
 
 

@@ -39,7 +39,7 @@ import math
 import os
 from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -81,7 +81,8 @@ def _as_seeds(seeds: int | Iterable[int]) -> list[int]:
     if isinstance(seeds, (int, np.integer)) and not isinstance(seeds, bool):
         seeds = range(as_int("seeds", seeds, 1))
     try:
-        out = [as_int("seeds", s, 0) for s in seeds]
+        # cast: a bool is no count, and iterating it raises the TypeError below
+        out = [as_int("seeds", s, 0) for s in cast("Iterable[int]", seeds)]
     except TypeError:
         raise ValueError(f"seeds must be a count or an iterable of integers >= 0, got {seeds!r}") from None
     if not out:

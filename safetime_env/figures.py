@@ -40,6 +40,7 @@ from .report import fallback_label
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
+    from matplotlib.typing import LineStyleType
 
 __all__ = ["FALLBACK_STYLE", "FILTER_STYLE", "POLICY_METRICS", "ablation_figure", "plot_ablation", "series"]
 
@@ -52,7 +53,8 @@ FALLBACK_STYLE = {
     "safe_time": ("#009E73", "o"),
 }
 _EXTRA_STYLES = [("#56B4E9", "P"), ("#F0E442", "X"), ("#000000", "*"), ("#999999", "h")]
-FILTER_STYLE = {"none": "-", "cbf": "--"}
+FILTER_STYLE: dict[str, LineStyleType] = {"none": "-", "cbf": "--"}
+_OTHER_FILTER: LineStyleType = ":"
 
 _COUNTS = ("collisions", "wall_collisions", "collisions_open_loop")
 
@@ -161,7 +163,7 @@ def ablation_figure(records: Sequence[Mapping[str, Any]], policy: str, *,
                 s = data[metric].get((fb, flt))
                 if s is None:
                     continue
-                style = FILTER_STYLE.get(flt, ":")
+                style = FILTER_STYLE.get(flt, _OTHER_FILTER)
                 ax.errorbar(s["loss"] + offsets[(fb, flt)], s["mean"], yerr=s["std"], color=colour,
                             marker=marker, markersize=5, linestyle=style, linewidth=1.4, capsize=2,
                             elinewidth=0.8, markerfacecolor="white" if style != "-" else colour,
@@ -180,8 +182,8 @@ def ablation_figure(records: Sequence[Mapping[str, Any]], policy: str, *,
     # (line style; hollow markers for cbf).
     handles = [Line2D([], [], color=_style(fb, k)[0], marker=_style(fb, k)[1], linestyle="-",
                       label=fallback_label(fb)) for k, fb in enumerate(fallbacks)]
-    handles += [Line2D([], [], color="0.3", linestyle=FILTER_STYLE.get(flt, ":"), marker="o",
-                       markerfacecolor="white" if FILTER_STYLE.get(flt, ":") != "-" else "0.3",
+    handles += [Line2D([], [], color="0.3", linestyle=FILTER_STYLE.get(flt, _OTHER_FILTER), marker="o",
+                       markerfacecolor="white" if FILTER_STYLE.get(flt, _OTHER_FILTER) != "-" else "0.3",
                        label=f"filter {flt}") for flt in filters]
     fig.legend(handles=handles, title="fallback, filter", loc="outside right upper", fontsize=9)
 
@@ -200,8 +202,9 @@ def ablation_figure(records: Sequence[Mapping[str, Any]], policy: str, *,
 
 def _identical(group: Sequence[Mapping[str, np.ndarray] | None]) -> bool:
     """The series in ``group`` (dicts of :func:`series`, or None) all exist and agree."""
-    if any(s is None for s in group):
+    present = [s for s in group if s is not None]
+    if len(present) < len(group):
         return False
-    first = group[0]
+    first = present[0]
     return all(np.array_equal(s["loss"], first["loss"]) and np.allclose(s["mean"], first["mean"], equal_nan=True)
-               and np.allclose(s["std"], first["std"], equal_nan=True) for s in group[1:])
+               and np.allclose(s["std"], first["std"], equal_nan=True) for s in present[1:])

@@ -19,7 +19,7 @@ import itertools
 import json
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -105,7 +105,7 @@ def make_tasks(grid: Mapping[str, Sequence[Any]] | None = None, seeds: int | Ite
     unknown = set(grid) - known
     if unknown:
         raise ValueError(f"unknown grid axes {sorted(unknown)}; known: {sorted(known)}")
-    full = default_grid()
+    full: dict[str, Sequence[Any]] = dict(default_grid())
     full.update(grid)
     dropouts: list[Dropout] = []
     for d in full["dropout"]:
@@ -152,7 +152,8 @@ def _seed_list(seeds: int | Iterable[int]) -> list[int]:
     if isinstance(seeds, (int, np.integer)) and not isinstance(seeds, bool):
         return list(range(as_int("seeds", seeds, 1)))
     try:
-        out = [as_int("seeds", s, 0) for s in seeds]
+        # cast: a bool is no count, and iterating it raises the TypeError below
+        out = [as_int("seeds", s, 0) for s in cast("Iterable[int]", seeds)]
     except TypeError:
         raise ValueError(f"seeds must be a count >= 1 or integers >= 0, got {seeds!r}") from None
     if len(set(out)) != len(out):

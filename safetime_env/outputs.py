@@ -85,12 +85,11 @@ class StagedFiles:
         self._staged.clear()
 
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
-                 tb: TracebackType | None) -> bool:
+                 tb: TracebackType | None) -> None:
         if exc_type is None:
             self.commit()
         else:
             self.discard()
-        return False
 
 
 def write_text(path: str | os.PathLike[str], text: str) -> Path:

@@ -51,8 +51,8 @@ class _NoBar:
     def __enter__(self) -> _NoBar:
         return self
 
-    def __exit__(self, *exc: object) -> bool:
-        return False
+    def __exit__(self, *exc: object) -> None:
+        return None
 
 
 def progress_bar(total: int, desc: str, unit: str = "it", enabled: bool = True) -> ProgressBar:

@@ -139,6 +139,7 @@ from ray.rllib.core.rl_module.default_model_config import DefaultModelConfig
 from ray.rllib.core.rl_module.multi_rl_module import MultiRLModuleSpec
 from ray.rllib.core.rl_module.rl_module import RLModuleSpec
 from ray.rllib.env.multi_agent_env import MultiAgentEnv
+from ray.rllib.utils.typing import AgentID, EpisodeType, MultiAgentDict
 from ray.rllib.utils.metrics import (
     ENV_RUNNER_RESULTS, EPISODE_LEN_MEAN, EPISODE_RETURN_MEAN, LEARNER_RESULTS, NUM_AGENT_STEPS_SAMPLED_LIFETIME,
     NUM_ENV_STEPS_SAMPLED_LIFETIME, NUM_EPISODES_LIFETIME,
@@ -192,7 +193,7 @@ def _make_env(config: Mapping[str, Any] | None, shielded: bool, **overrides: Any
                     render_mode=opts["render_mode"], **kwargs)
 
 
-class PatrolMultiAgentEnv(MultiAgentEnv):  # type: ignore[misc]  # RLlib's class is untyped
+class PatrolMultiAgentEnv(MultiAgentEnv):
     """``patrol_v0`` (shielded if ``env_config['fallback']`` is set) as an RLlib
     ``MultiAgentEnv``. See the module docstring for the env_config keys and for what
     RLlib's ``ParallelPettingZooEnv`` gets wrong (render, agent order, a stale agents
@@ -205,22 +206,24 @@ class PatrolMultiAgentEnv(MultiAgentEnv):  # type: ignore[misc]  # RLlib's class
         self.render_mode: str | None = opts["render_mode"]
         self.par_env = _make_env(config, shielded)
         # Fixed team, in index order (see the module docstring).
-        self.possible_agents = list(self.par_env.possible_agents)
-        self.agents = list(self.possible_agents)
-        self._agent_ids = set(self.possible_agents)  # old-stack attribute RLlib's env checker looks for
-        self.observation_spaces = {a: self.par_env.observation_space(a) for a in self.possible_agents}
-        self.action_spaces = {a: self.par_env.action_space(a) for a in self.possible_agents}
-        self.observation_space = gymnasium.spaces.Dict(self.observation_spaces)
-        self.action_space = gymnasium.spaces.Dict(self.action_spaces)
+        team = [str(a) for a in self.par_env.possible_agents]  # robot_0 ... robot_{N-1}
+        self.possible_agents = list(team)
+        self.agents = list(team)
+        self._agent_ids = set(team)  # old-stack attribute RLlib's env checker looks for
+        self.observation_spaces = {a: self.par_env.observation_space(a) for a in team}
+        self.action_spaces = {a: self.par_env.action_space(a) for a in team}
+        self.observation_space = gymnasium.spaces.Dict({a: self.observation_spaces[a] for a in team})
+        self.action_space = gymnasium.spaces.Dict({a: self.action_spaces[a] for a in team})
 
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None,
-              ) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]]]:
+    # RLlib's MultiAgentEnv subclasses gymnasium.Env but returns per-agent dicts from reset
+    # and step: RLlib's signatures, not gymnasium's (the override mypy reports is RLlib's).
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None,  # type: ignore[override]
+              ) -> tuple[MultiAgentDict, MultiAgentDict]:
         observations, infos = self.par_env.reset(seed=seed, options=options)
         return observations, infos
 
-    def step(self, action_dict: dict[str, np.ndarray]) -> tuple[dict[str, np.ndarray], dict[str, float],
-                                                               dict[str, bool], dict[str, bool],
-                                                               dict[str, dict[str, Any]]]:
+    def step(self, action_dict: MultiAgentDict,  # type: ignore[override]
+             ) -> tuple[MultiAgentDict, MultiAgentDict, MultiAgentDict, MultiAgentDict, MultiAgentDict]:
         observations, rewards, terminations, truncations, infos = self.par_env.step(action_dict)
         terminations = dict(terminations)
         truncations = dict(truncations)
@@ -263,12 +266,12 @@ def register_envs() -> tuple[str, str]:
 
 
 # ----------------------------------------------------------------------------- PPO
-def _map_shared(agent_id: str, episode: object = None, **kwargs: object) -> str:
+def _map_shared(agent_id: AgentID, episode: EpisodeType | None = None, **kwargs: object) -> str:
     return SHARED_MODULE
 
 
-def _map_per_robot(agent_id: str, episode: object = None, **kwargs: object) -> str:
-    return agent_id
+def _map_per_robot(agent_id: AgentID, episode: EpisodeType | None = None, **kwargs: object) -> str:
+    return str(agent_id)  # the agent ids are the module ids (robot_0, ...)
 
 
 def ppo_config(env_config: Mapping[str, Any], *, shielded: bool, agents: Sequence[str], shared: bool = True,
@@ -368,8 +371,8 @@ def rllib_train(*, total_timesteps: int, seed: int, shield: bool, out_dir: str |
 
     ``shield``: train inside :class:`SafeTimeShield` (``fallback``, ``filter``) or on the
     bare env. ``channel``: ``"default"`` = the env's default dropout
-    (``patrol_v0.DEFAULT_CHANNEL``), ``None`` = a perfect link, or a channel spec. ``address``: see :func:`ray_session` (``None``: the running Ray,
-    or a local one). Iterations run until ``total_timesteps`` agent steps are sampled
+    (``patrol_v0.DEFAULT_CHANNEL``), ``None`` = a perfect link, or a channel spec.
+    ``address``: see :func:`ray_session` (``None``: the running Ray, or a local one). Iterations run until ``total_timesteps`` agent steps are sampled
     (at least one). The checkpoint goes to ``out_dir/checkpoint`` (also every
     ``checkpoint_every`` iterations); ``out_dir/logs`` gets ``progress.csv`` and
     ``evaluation.json``: the trained policy (:class:`RLlibPolicy`, deterministic) over
@@ -404,7 +407,7 @@ def rllib_train(*, total_timesteps: int, seed: int, shield: bool, out_dir: str |
         env_config["fallback"] = fallback
         env_config["filter"] = filter
     probe = make_rllib_env(env_config, shielded=shield)  # validates the config before Ray starts
-    agents = list(probe.possible_agents)
+    agents = [str(a) for a in probe.possible_agents]
     probe.close()
 
     out = check_output_dir(out_dir, "out_dir")

@@ -22,6 +22,7 @@ Version history: v0 (initial); v1: ``max_n`` (an integer >= 1) bounds every case
 
 from __future__ import annotations
 
+import functools
 import os
 import time
 from collections.abc import Callable
@@ -89,8 +90,8 @@ def run_case(rng: np.random.Generator, n: int, side: float, scenes: int, reps: i
         cert = safe_times(poses, commands, radius=RADIUS, **kw)
         for b in backends:
             safe_times(poses, commands, radius=RADIUS, backend=b, **kw)  # warm (compiles once)
-            t_cert[b].append(_time_call(lambda b=b: safe_times(poses, commands, radius=RADIUS, backend=b, **kw),
-                                        reps))
+            t_cert[b].append(_time_call(functools.partial(safe_times, poses, commands, radius=RADIUS, backend=b,
+                                                          **kw), reps))
         if thesis:
             th = safe_times(poses, commands, radius=RADIUS, method="thesis", **kw)
             cert0 = safe_times(poses, commands, radius=0.0, **kw)
@@ -113,6 +114,8 @@ def run_scaling(quick: bool = False, max_n: int = 10_000, seed: int = 0,
     max_n = as_int("max_n", max_n, 1)
     seed = as_int("seed", seed, 0)
     rng = np.random.default_rng(seed)
+    fig13: tuple[int, ...]
+    dense: tuple[int, ...]
     if quick:
         fig13, dense, scenes, reps = (1, 6, 16), (100, 1000), 1, 3
     else:

@@ -108,12 +108,10 @@ cross evaluation in :mod:`safetime_env.evaluation`, the loaders in
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import importlib.util
 import inspect
 import json
-import math
 import os
 import shutil
 import tempfile
@@ -264,9 +262,8 @@ class PatrolVecEnv(SB3VecEnvWrapper):
     def __enter__(self) -> PatrolVecEnv:
         return self
 
-    def __exit__(self, *exc: object) -> bool:
+    def __exit__(self, *exc: object) -> None:
         self.close()
-        return False
 
 
 def make_vec_env(n_envs: int, seed: int | None, *, shield: bool, scenario: str = "corridor", n_robots: int | None = 4,
@@ -402,7 +399,8 @@ def _resolve_log_formats(log_formats: str | Iterable[str] | None) -> tuple[tuple
         formats = ["csv", "tensorboard"]
         if not tensorboard_available():
             formats.remove("tensorboard")
-            notes.append("tensorboard is not installed: logging CSV only (pip install tensorboard for TensorBoard logs)")
+            notes.append("tensorboard is not installed: logging CSV only "
+                         "(pip install tensorboard for TensorBoard logs)")
     else:
         if isinstance(log_formats, str):
             log_formats = (log_formats,)

@@ -45,11 +45,12 @@ import time
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
-from .experiments import ChannelSpec, make_env, make_policy, patrol_env
+from . import experiments
+from .experiments import ChannelSpec, patrol_env
 from .outputs import replacing
 from .progress import progress_bar
 from .render import TEXT, WHITE, Renderer, check_frames, playback_text, save_gif, surface_to_array
@@ -151,14 +152,14 @@ def compare_frames(scenario: str = "corridor", fallbacks: Sequence[str | float] 
         raise ValueError(f"steps must be a positive integer, got {steps!r}")
     if isinstance(fps, bool) or not isinstance(fps, (int, np.integer)) or fps < 1:
         raise ValueError(f"fps must be a positive integer, got {fps!r}")
-    envs = [make_env(scenario, fallback=fb, filter=filter, channel=channel, max_cycles=int(steps), **env_kwargs)
-            for fb in fallbacks]
+    envs = [experiments.make_env(scenario, fallback=fb, filter=filter, channel=channel, max_cycles=int(steps),
+                                 **env_kwargs) for fb in fallbacks]
     renderers: list[Renderer] = []
     try:
         bases = [patrol_env(e) for e in envs]
         dt = bases[0].scenario.dt
         speed = fps * dt
-        policies = [make_policy(policy, seed=seed) for _ in fallbacks]
+        policies = [experiments.make_policy(policy, seed=seed) for _ in fallbacks]
         renderers += [Renderer("rgb_array", size=panel_size, legend=False) for _ in fallbacks]
         observations: list[dict[str, np.ndarray]] = []
         for env, pol in zip(envs, policies):
@@ -184,7 +185,7 @@ def compare_frames(scenario: str = "corridor", fallbacks: Sequence[str | float] 
                 observations[k] = obs
                 links.append([infos[a]["link"] for a in agents])
                 counts.append(_counts(infos, agents))
-                panels.append(ren.render(base.render_frame()))
+                panels.append(cast(np.ndarray, ren.render(base.render_frame())))  # rgb_array: the frame
             if any(li != links[0] for li in links[1:]):
                 raise RuntimeError(f"the panels' packet losses differ at t = {bases[0].host_view().time:.1f} s: "
                                    "the channel must not depend on the fallback")

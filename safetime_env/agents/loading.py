@@ -128,7 +128,7 @@ class RLlibPolicy:
             if mid not in self.module_ids:
                 raise ValueError(f"{POLICY_META} maps agent {agent!r} to module {mid!r}, which is not in the "
                                  f"checkpoint (modules: {self.module_ids})")
-        self._dist = {mid: self.module[mid].get_inference_action_dist_cls() for mid in self.module_ids}
+        self._dist: dict[str, Any] = {mid: self.module[mid].get_inference_action_dist_cls() for mid in self.module_ids}
         self._rng = np.random.default_rng(None)
 
     def module_of(self, agent: str) -> str:
@@ -157,7 +157,7 @@ class RLlibPolicy:
             obs = np.stack([np.asarray(observations[agents[k]], dtype=np.float32) for k in idx])
             with torch.no_grad():
                 out = self.module[mid].forward_inference({"obs": torch.from_numpy(obs)})
-                logits = out["action_dist_inputs"]
+                logits: Any = out["action_dist_inputs"]  # a torch tensor (RLlib types it as a union)
                 if self.deterministic:
                     a = self._dist[mid].from_logits(logits).to_deterministic().sample().numpy()
                 else:

@@ -1,0 +1,78 @@
+"""The face layer's imports run one way (the order of the ``safetime_env.cli`` docstring),
+the agents never import the face, and no face module imports another module's private name.
+
+Read from the source (every import, also those inside functions), so a lazy import that
+closes a cycle fails here as much as a top-level one.
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+PACKAGE = Path(__file__).resolve().parents[1] / "safetime_env"
+
+#: The face modules, bottom to top: a module may import only face modules of a lower rank.
+RANKS = {
+    "outputs": 0, "progress": 0, "report": 0,
+    "experiments": 1,
+    "grid": 2,
+    "evaluation": 3, "figures": 3, "distributed": 3, "scaling": 3, "video": 3,
+    "ablation": 4,
+    "training": 5,
+    "rllib": 6,
+    "cli": 7,
+    "__main__": 8,
+}
+
+
+def _imports(path: Path) -> list[tuple[str, list[str]]]:
+    """``(module, names)`` of every import in ``path``, modules as ``safetime_env.x.y``."""
+    package = "safetime_env" + "".join(f".{p}" for p in path.relative_to(PACKAGE).parent.parts)
+    out = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            out += [(alias.name, []) for alias in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            base = package.rsplit(".", node.level - 1)[0] if node.level else ""
+            module = ".".join(p for p in (base, node.module or "") if p)
+            names = [alias.name for alias in node.names]
+            if node.module is None:  # from . import x: the submodules x
+                out += [(f"{module}.{n}", []) for n in names]
+            else:
+                out.append((module, names))
+    return out
+
+
+def _face(module: str) -> str | None:
+    parts = module.split(".")
+    return parts[1] if parts[0] == "safetime_env" and len(parts) > 1 and parts[1] in RANKS else None
+
+
+@pytest.mark.parametrize("name", sorted(RANKS))
+def test_face_modules_import_only_lower_face_modules(name):
+    higher = sorted({f for m, _ in _imports(PACKAGE / f"{name}.py") if (f := _face(m)) and RANKS[f] >= RANKS[name]})
+    assert higher == [], f"safetime_env.{name} imports {higher}, which are not below it"
+
+
+def test_every_face_module_has_a_rank():
+    # a new module of the package's top level is either core (below) or given a rank here
+    core = {"__init__", "_checks", "_safetime_jit", "batch_world", "comms", "firmware", "host", "neighbours",
+            "patrol_v0", "reachability", "render", "safetime", "scenarios", "unicycle", "world"}
+    for path in PACKAGE.glob("*.py"):
+        assert path.stem in RANKS or path.stem in core, f"{path.name}: add it to RANKS (face) or to core"
+
+
+def test_the_agents_never_import_the_face():
+    for path in sorted((PACKAGE / "agents").glob("*.py")):
+        face = sorted({f for m, _ in _imports(path) if (f := _face(m))})
+        assert face == [], f"agents/{path.name} imports the face: {face}"
+
+
+@pytest.mark.parametrize("name", sorted(set(RANKS) - {"__main__"}) + ["agents/loading", "agents/base"])
+def test_no_private_name_crosses_a_module_boundary(name):
+    private = sorted(f"{m}.{n}" for m, names in _imports(PACKAGE / f"{name}.py") for n in names
+                     if n.startswith("_") and m.startswith("safetime_env"))
+    assert private == [], f"{name} imports private names: {private}"
