@@ -47,8 +47,11 @@ import os
 import platform
 import sys
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from types import ModuleType
+from typing import Any
 
 import numpy as np
 
@@ -67,7 +70,7 @@ class Case:
     peer: str | None = None         # the peer case, named "<name> N=<n>"
     target: float | None = None     # required ratio vs the peer
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         if self.kind not in ("patrol", "mpe"):
             raise ValueError(f"kind must be 'patrol' or 'mpe', got {self.kind!r}")
         if self.n < 1 or self.steps < 1:
@@ -89,7 +92,7 @@ def _key(case: Case) -> str:
     return f"{case.name} N={case.n}"
 
 
-def make_env(case: Case, max_cycles: int):
+def make_env(case: Case, max_cycles: int) -> Any:
     """The parallel env of ``case``, its episodes ``max_cycles`` steps long."""
     if case.kind == "patrol":
         from safetime_env import patrol_v0
@@ -98,7 +101,7 @@ def make_env(case: Case, max_cycles: int):
     return simple_spread_module().parallel_env(N=case.n, continuous_actions=True, max_cycles=max_cycles)
 
 
-def simple_spread_module():
+def simple_spread_module() -> ModuleType:
     """MPE's ``simple_spread`` module: ``simple_spread_v4`` (mpe2 >= 1.2, the same
     scenario renamed) or, from an older mpe2, ``simple_spread_v3``."""
     try:
@@ -116,7 +119,7 @@ def simple_spread_module():
                        "nor simple_spread_v3")
 
 
-def action_pool(env, rng: np.random.Generator, size: int) -> list[dict]:
+def action_pool(env: Any, rng: np.random.Generator, size: int) -> list[dict[str, np.ndarray]]:
     """``size`` dicts of uniform random actions within each agent's Box action space."""
     pool = []
     for _ in range(size):
@@ -131,7 +134,7 @@ def action_pool(env, rng: np.random.Generator, size: int) -> list[dict]:
 class _Runner:
     """An env, its action pool and its position in the pool."""
 
-    def __init__(self, case: Case, steps: int, warmup: int, repeats: int, seed: int):
+    def __init__(self, case: Case, steps: int, warmup: int, repeats: int, seed: int) -> None:
         self.case, self.steps = case, steps
         self.env = make_env(case, max_cycles=warmup + steps * repeats + 10)
         self.env.reset(seed=seed)
@@ -160,8 +163,8 @@ class _Runner:
         self.env.close()
 
 
-def run(cases=CASES, repeats: int = 7, warmup: int = 50, seed: int = 0, scale: float = 1.0,
-        quick: bool = False) -> list[dict]:
+def run(cases: Sequence[Case] = CASES, repeats: int = 7, warmup: int = 50, seed: int = 0, scale: float = 1.0,
+        quick: bool = False) -> list[dict[str, Any]]:
     """Measure every case (see the module docstring); returns one row per case."""
     if quick:
         repeats, warmup = 1, 1
@@ -199,7 +202,7 @@ def run(cases=CASES, repeats: int = 7, warmup: int = 50, seed: int = 0, scale: f
     return rows
 
 
-def format_table(rows: list[dict]) -> str:
+def format_table(rows: list[dict[str, Any]]) -> str:
     head = f"{'scenario':<17} {'N':>5} {'steps/s':>10} {'ratio vs peer':>22} {'target':>8} {'result':>7}"
     lines = [head, "-" * len(head)]
     for row in rows:
@@ -214,7 +217,7 @@ def format_table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def _parse(argv):
+def _parse(argv: Sequence[str] | None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--quick", action="store_true", help="smoke run: 3 steps per scenario, one block")
     p.add_argument("--repeats", type=int, default=7, help="timed blocks per scenario (median)")
@@ -226,7 +229,7 @@ def _parse(argv):
     return p.parse_args(argv)
 
 
-def main(argv=None) -> dict:
+def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     args = _parse(argv)
     config = {
         "quick": args.quick, "repeats": 1 if args.quick else args.repeats,

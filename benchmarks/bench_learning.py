@@ -32,7 +32,9 @@ import argparse
 import json
 import sys
 import time
+from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from scipy import stats
@@ -45,7 +47,7 @@ from safetime_env.training import train
 EVAL_SEED0 = 10_000  # evaluation seeds start here, away from the training seeds (seed + k)
 
 
-def _parse(argv):
+def _parse(argv: Sequence[str] | None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--timesteps", type=int, default=300_000, help="PPO budget in robot-steps")
     p.add_argument("--seed", type=int, default=0)
@@ -61,15 +63,15 @@ def _parse(argv):
     return p.parse_args(argv)
 
 
-def _row(name, s):
-    def ms(key, fmt):
+def _row(name: str, s: Mapping[str, Any]) -> str:
+    def ms(key: str, fmt: str) -> str:
         return f"{s[key]:{fmt}} +- {s[key + '_std']:{fmt}}"
 
     return (f"{name:<8} {ms('waypoints_per_robot_minute', '6.2f'):>18} {ms('collisions', '5.1f'):>14} "
             f"{ms('wall_collisions', '5.1f'):>14} {ms('mean_reward', '7.3f'):>18}")
 
 
-def main(argv=None) -> dict:
+def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     args = _parse(argv)
     out = Path(args.out)
     ppo_kwargs = {"n_steps": args.n_steps, "batch_size": args.batch_size, "learning_rate": args.lr,

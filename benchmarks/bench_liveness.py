@@ -29,6 +29,8 @@ from __future__ import annotations
 import argparse
 import statistics
 import time
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -48,7 +50,7 @@ CONTROLLERS = {
 }
 
 
-def patrol_rows(seeds: int, seconds: float) -> list[dict]:
+def patrol_rows(seeds: int, seconds: float) -> list[dict[str, Any]]:
     rows = []
     for scenario, n, channel_name, channel in (("arena", 20, "perfect link", PERFECT),
                                                ("arena", 20, "30 % loss, bursts of 10", BURSTY),
@@ -69,7 +71,7 @@ def patrol_rows(seeds: int, seconds: float) -> list[dict]:
     return rows
 
 
-def composition_rows(seeds: int, seconds: float) -> list[dict]:
+def composition_rows(seeds: int, seconds: float) -> list[dict[str, Any]]:
     """Mean safe time sent on the ablation's long-outage setting, and what the same states
     would get if safe times had to keep open-loop robots in the filter's safe set: robots
     ``4 l + safety_margin`` farther apart (bodies ``D + 2 l`` apart keep look-ahead points
@@ -109,7 +111,7 @@ def composition_rows(seeds: int, seconds: float) -> list[dict]:
                         f"{wall_extra:.3f} m), same states", "mean safe time": float(np.mean(kept))}]
 
 
-def _states(n: int, steps: int) -> list[tuple]:
+def _states(n: int, steps: int) -> list[tuple[Any, ...]]:
     """(poses, nominal, params, ...) of patrol and random+cbf runs under bursty loss."""
     states = []
     for policy in ("patrol", "random"):
@@ -126,7 +128,7 @@ def _states(n: int, steps: int) -> list[tuple]:
     return states
 
 
-def filter_rows(n: int, steps: int, repeats: int) -> list[dict]:
+def filter_rows(n: int, steps: int, repeats: int) -> list[dict[str, Any]]:
     states = _states(n, steps)
     params = BarrierParams()
     recovering = 0
@@ -154,7 +156,7 @@ def filter_rows(n: int, steps: int, repeats: int) -> list[dict]:
     return rows
 
 
-def main(argv=None) -> dict:
+def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--quick", action="store_true", help="tiny episodes (a smoke test, not a measurement)")
     parser.add_argument("--seeds", type=int, default=5, help="episodes per row (default 5)")

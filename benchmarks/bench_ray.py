@@ -39,7 +39,9 @@ import os
 import sys
 import tempfile
 import time
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any, TypeVar
 
 import numpy as np
 
@@ -48,12 +50,13 @@ from safetime_env.distributed import ray_map, ray_session
 from safetime_env.report import json_default, markdown_table
 from safetime_env.rllib import rllib_train
 
+T = TypeVar("T")
 N_ROBOTS = 4
 FRAGMENT = 256  # SB3 n_steps per robot-env: 256 * 4 copies = 1024 env steps per rollout, as RLlib's batch
 N_COPIES = 4
 
 
-def _parse(argv):
+def _parse(argv: Sequence[str] | None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--quick", action="store_true", help="smoke run: tiny grid, one PPO iteration")
     p.add_argument("--seeds", type=int, default=4, help="seeds per ablation cell")
@@ -66,13 +69,13 @@ def _parse(argv):
     return p.parse_args(argv)
 
 
-def _timed(fn):
+def _timed(fn: Callable[[], T]) -> tuple[T, float]:
     t = time.perf_counter()
     out = fn()
     return out, time.perf_counter() - t
 
 
-def bench_ablation(seeds: int, steps: int, repeats: int, quick: bool) -> dict:
+def bench_ablation(seeds: int, steps: int, repeats: int, quick: bool) -> dict[str, Any]:
     fallbacks = ["stop", "safe_time"] if quick else ["stop", "hold", 0.5, "thesis", "safe_time"]
     dropouts = ["ge_loss0.3_burst25"] if quick else ["ge_loss0.3_burst1", "ge_loss0.3_burst25"]
     tasks = make_tasks({"fallback": fallbacks, "filter": [None], "dropout": dropouts, "policy": ["patrol"]},
@@ -100,7 +103,7 @@ def bench_ablation(seeds: int, steps: int, repeats: int, quick: bool) -> dict:
             "ray_warm_per_min": per_min(warm_med)}
 
 
-def bench_sb3(timesteps: int, epochs: int, out: Path) -> dict:
+def bench_sb3(timesteps: int, epochs: int, out: Path) -> dict[str, Any]:
     from safetime_env.training import train
 
     t = time.perf_counter()
@@ -115,7 +118,7 @@ def bench_sb3(timesteps: int, epochs: int, out: Path) -> dict:
             "env_steps_per_s_with_setup": env_steps / total}
 
 
-def bench_rllib(timesteps: int, epochs: int, runners: int, out: Path) -> dict:
+def bench_rllib(timesteps: int, epochs: int, runners: int, out: Path) -> dict[str, Any]:
     t = time.perf_counter()
     r = rllib_train(total_timesteps=timesteps, seed=0, shield=True, out_dir=out, n_robots=N_ROBOTS,
                     num_env_runners=runners, train_batch_size=FRAGMENT * N_COPIES, minibatch_size=256,
@@ -127,7 +130,7 @@ def bench_rllib(timesteps: int, epochs: int, runners: int, out: Path) -> dict:
             "env_steps_per_s_with_setup": r.env_steps / total, "setup_s": r.setup_seconds}
 
 
-def format_tables(res: dict) -> str:
+def format_tables(res: dict[str, Any]) -> str:
     a = res["ablation"]
     lines = [
         f"Ablation: {a['episodes']} episodes ({a['cells']} cells x {a['episodes'] // a['cells']} seeds, "
@@ -159,7 +162,7 @@ def format_tables(res: dict) -> str:
     return "\n".join(lines)
 
 
-def main(argv=None) -> dict:
+def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     args = _parse(argv)
     if args.quick:
         args.seeds, args.steps, args.repeats, args.timesteps, args.epochs, args.runners = 2, 40, 1, 4096, 2, [1]

@@ -26,6 +26,8 @@ Version history: v0 (initial); v1: the per-robot limits row.
 from __future__ import annotations
 
 import os
+from collections.abc import Callable, Sequence
+from typing import Any
 
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
@@ -59,7 +61,7 @@ def _pin_one_cpu() -> str:
         return "not pinned (no sched_setaffinity)"
 
 
-def _median_time(fn, reps: int) -> float:
+def _median_time(fn: Callable[[], object], reps: int) -> float:
     fn()  # warm (the first numba call compiles or loads the cache)
     ts = []
     for _ in range(reps):
@@ -69,7 +71,7 @@ def _median_time(fn, reps: int) -> float:
     return float(np.median(ts))
 
 
-def run_mixed(n: int = 1000, scenes: int = 3, reps: int = 21, seed: int = 0) -> dict:
+def run_mixed(n: int = 1000, scenes: int = 3, reps: int = 21, seed: int = 0) -> dict[str, Any]:
     """Median ms per call with per-robot limits (and with the team's largest limits as
     scalars, on the same scenes) at ``n`` robots, 2 robots/m^2, for each available backend."""
     rng = np.random.default_rng(seed)
@@ -96,7 +98,7 @@ def run_mixed(n: int = 1000, scenes: int = 3, reps: int = 21, seed: int = 0) -> 
     return row
 
 
-def format_mixed_row(row: dict) -> str:
+def format_mixed_row(row: dict[str, Any]) -> str:
     backend = row["backend"]
     lines = [f"| N | scene | per-robot limits ms ({backend}) | scalar (team max) ms ({backend}) | per-robot ms (NumPy) "
              "| scalar ms (NumPy) | limited |", "|---|---|---|---|---|---|---|"]
@@ -109,7 +111,7 @@ def format_mixed_row(row: dict) -> str:
     return "\n".join(lines)
 
 
-def main(argv=None) -> list[dict]:
+def main(argv: Sequence[str] | None = None) -> list[dict[str, Any]]:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="small, test-sized run")
     parser.add_argument("--seed", type=int, default=0)

@@ -27,6 +27,8 @@ import argparse
 import statistics
 import sys
 import time
+from collections.abc import Callable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -37,7 +39,7 @@ from safetime_env.safetime import default_backend
 from safetime_env.wrappers import SafeTimeShield
 
 
-def _rate(step, steps: int, repeats: int) -> float:
+def _rate(step: Callable[[int], object], steps: int, repeats: int) -> float:
     """Median steps/s of ``repeats`` runs of ``steps`` calls (after one warm-up run)."""
     step(min(steps, 20))
     rates = []
@@ -56,7 +58,7 @@ def env_rate(scenario: str, n: int, *, shield: str | None, filter: str | None, s
     inner_step = env.step
     inner = [0.0]
 
-    def timed_step(actions):
+    def timed_step(actions: dict[str, np.ndarray]) -> Any:
         t = time.perf_counter()
         out = inner_step(actions)
         inner[0] += time.perf_counter() - t
@@ -71,9 +73,9 @@ def env_rate(scenario: str, n: int, *, shield: str | None, filter: str | None, s
     controller = PatrolController() if policy == "patrol" else None
     base = env.unwrapped
     state = {"k": 0, "obs": obs}
-    own = []
+    own: list[float] = []
 
-    def run(k):
+    def run(k: int) -> None:
         inner[0] = 0.0
         t = time.perf_counter()
         for _ in range(k):
@@ -125,7 +127,7 @@ def filter_solver_ms(n: int, steps: int, repeats: int) -> dict[str, float]:
         if not compiled:
             cbf._JIT_FILTER = False
         try:
-            def run(k, solver=solver):
+            def run(k: int, solver: str = solver) -> None:
                 for i in range(k):
                     host, nominal, params = states[i % len(states)]
                     cbf.barrier_filter(host.poses, nominal, radii=host.radii, walls=host.walls,
@@ -151,7 +153,7 @@ def robotarium_rate(n: int, steps: int, repeats: int) -> float | None:
     controller = create_clf_unicycle_position_controller()
     goals = np.vstack((rng.uniform(-1.4, 1.4, n), rng.uniform(-0.8, 0.8, n)))
 
-    def run(k):
+    def run(k: int) -> None:
         for _ in range(k):
             x = r.get_poses()
             dxu = controller(x, goals)
@@ -166,7 +168,7 @@ def robotarium_rate(n: int, steps: int, repeats: int) -> float | None:
         return _rate(run, steps, repeats)
 
 
-def main(argv=None) -> list[dict]:
+def main(argv: Sequence[str] | None = None) -> list[dict[str, Any]]:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--quick", action="store_true", help="tiny step counts (a smoke test, not a measurement)")
     args = parser.parse_args(argv)

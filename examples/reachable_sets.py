@@ -28,6 +28,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+from collections.abc import Sequence
 from pathlib import Path
 
 import matplotlib
@@ -42,7 +43,7 @@ FIG9_TIMES = (2.0, 5.0, 12.0, 25.0)
 SMALL_TIMES = (0.5, 1.0, 1.5)
 
 
-def _closed(poly):
+def _closed(poly: np.ndarray) -> np.ndarray:
     return np.vstack((poly, poly[:1]))
 
 
@@ -85,7 +86,8 @@ def figure9(out: Path, n: int, dpi: int) -> Path:
     return path
 
 
-def figure_small_t(out: Path, n: int, samples: int, rng: np.random.Generator, dpi: int):
+def figure_small_t(out: Path, n: int, samples: int, rng: np.random.Generator,
+                   dpi: int) -> tuple[Path, list[tuple[float, int, int, float, int, int]]]:
     fig, axes = plt.subplots(1, len(SMALL_TIMES), figsize=(5.2 * len(SMALL_TIMES), 5.4))
     stats = []
     for ax, t in zip(np.atleast_1d(axes), SMALL_TIMES):
@@ -129,7 +131,7 @@ def figure_small_t(out: Path, n: int, samples: int, rng: np.random.Generator, dp
     return path, stats
 
 
-def main(argv=None) -> list[str]:
+def main(argv: Sequence[str] | None = None) -> list[str]:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", default=os.path.join("out", "figures"), help="output directory")
     parser.add_argument("--samples", type=int, default=6000, help="sampled positions per small-t panel")

@@ -23,13 +23,15 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from safetime_env.evaluation import cross_evaluate, summarize, write_records
 from safetime_env.training import train
 
 
-def _parse(argv):
+def _parse(argv: Sequence[str] | None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--timesteps", type=int, default=200_000, help="PPO timesteps (robot-steps) per model")
     p.add_argument("--out", default="out/ppo", help="output directory")
@@ -46,7 +48,7 @@ def _parse(argv):
     return p.parse_args(argv)
 
 
-def main(argv=None) -> dict:
+def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     args = _parse(argv)
     out = Path(args.out)
     channel = {"kind": "gilbert_elliott", "mean_loss": args.loss, "mean_burst": args.burst}

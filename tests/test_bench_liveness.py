@@ -4,23 +4,14 @@ belong to the benchmark's own runs)."""
 
 from __future__ import annotations
 
-import importlib.util
 import math
-import sys
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+from scripts import script
 
 
 def test_quick_main_fills_every_table(capsys):
-    spec = importlib.util.spec_from_file_location("bench_liveness", ROOT / "benchmarks" / "bench_liveness.py")
-    bench = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = bench
-    try:
-        spec.loader.exec_module(bench)
+    with script("benchmarks/bench_liveness.py") as bench:
         out = bench.main(["--quick"])
-    finally:
-        sys.modules.pop(spec.name, None)
     printed = capsys.readouterr().out
     assert len(out["patrol"]) == 6 and {r["patrol"] for r in out["patrol"]} == set(bench.CONTROLLERS)
     assert all(r["contacts"] == 0 and r["waypoints"] >= 0 for r in out["patrol"])

@@ -4,23 +4,14 @@ measures every case and the peer. It asserts the shape of the results, never a s
 
 from __future__ import annotations
 
-import importlib.util
 import math
-import sys
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+from scripts import script
 
 
 def test_quick_main_measures_every_case_and_the_peer(capsys):
-    spec = importlib.util.spec_from_file_location("bench_shield", ROOT / "benchmarks" / "bench_shield.py")
-    bench = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = bench
-    try:
-        spec.loader.exec_module(bench)
+    with script("benchmarks/bench_shield.py") as bench:
         rows = bench.main(["--quick"])
-    finally:
-        sys.modules.pop(spec.name, None)
     out = capsys.readouterr().out
     cases = [r["case"] for r in rows]
     assert cases == ["corridor N=4", "arena N=20", "arena N=100", "patrol N=20"]

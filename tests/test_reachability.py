@@ -5,7 +5,6 @@ test for ellipse ∩ disc (E5) with inflation (E3), plus the figure script."""
 
 from __future__ import annotations
 
-import importlib.util
 from pathlib import Path
 
 import numpy as np
@@ -17,6 +16,7 @@ from scipy.spatial import ConvexHull, cKDTree
 from safetime_env import reachability as rs
 from safetime_env.reachability import T_STAR, alpha
 from safetime_env.unicycle import arc_pose
+from scripts import script
 
 HALF_PI = 0.5 * np.pi
 # Normalized horizons: tiny, below/at/above pi/2, around T_STAR, around the t ~ 2.034 where
@@ -537,12 +537,9 @@ def test_in_reachable_set_inflation_is_sound_and_disc_cuts_the_ellipse():
 
 # ------------------------------------------------------------------------ the figures
 def test_figure_script_writes_non_trivial_pngs(tmp_path):
-    spec = importlib.util.spec_from_file_location(
-        "reachable_sets_example", Path(__file__).resolve().parents[1] / "examples" / "reachable_sets.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    paths = module.main(["--out", str(tmp_path / "figs"), "--samples", "300", "--dpi", "40",
-                         "--resolution", "60"])
+    with script("examples/reachable_sets.py") as module:
+        paths = module.main(["--out", str(tmp_path / "figs"), "--samples", "300", "--dpi", "40",
+                             "--resolution", "60"])
     assert len(paths) == 2
     import matplotlib.image as mpimg
 

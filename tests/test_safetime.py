@@ -7,10 +7,6 @@ set, ellipse ∩ disc (superset test, E3), on a dense grid of horizons.
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -27,13 +23,11 @@ from safetime_env.reachability import (
 )
 from safetime_env.safetime import SafeTimeReport, safe_times, safe_times_detailed
 from safetime_env.unicycle import arc_pose, arc_positions
+from scripts import script
 
 VM, WM, H = 0.254, 2.0 * np.pi, 2.0
 KW = dict(v_max=VM, w_max=WM, horizon=H)
 UNIT = VM / WM
-ROOT = Path(__file__).resolve().parents[1]
-
-
 
 
 @pytest.fixture(autouse=True, params=kernel.BACKENDS)
@@ -875,12 +869,8 @@ def test_keywords_are_required():
 
 
 def test_benchmark_quick_mode_runs(capsys):
-    path = ROOT / "benchmarks" / "bench_safetime.py"
-    spec = importlib.util.spec_from_file_location("bench_safetime", path)
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules["bench_safetime"] = mod
-    spec.loader.exec_module(mod)
-    rows = mod.main(["--quick"])
+    with script("benchmarks/bench_safetime.py") as mod:
+        rows = mod.main(["--quick"])
     out = capsys.readouterr().out
     assert "certified ms" in out and "t(1000) / t(100)" in out
     assert {r["n"] for r in rows} >= {1, 6, 100, 1000}

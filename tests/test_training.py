@@ -4,7 +4,6 @@ model acts for every robot, and the cross evaluation writes complete records."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
 from pathlib import Path
@@ -21,8 +20,8 @@ from safetime_env.evaluation import (
 )
 from safetime_env.experiments import make_env
 from safetime_env.training import TrainConfig, _resolve_log_formats, make_vec_env, tensorboard_available, train
+from scripts import script
 
-ROOT = Path(__file__).resolve().parents[1]
 # Tiny runs: 1 env copy of 4 robots, rollouts of 128 steps x 4 robots = 512 timesteps.
 TINY = {"n_envs": 1, "max_cycles": 64, "progress_bar": False,
         "ppo_kwargs": {"n_steps": 128, "batch_size": 128, "n_epochs": 4}}
@@ -229,11 +228,9 @@ def test_cross_evaluate_records_both_modes(tiny, tmp_path):
 
 
 def test_example_train_ppo_runs_tiny(tmp_path):
-    spec = importlib.util.spec_from_file_location("train_ppo", ROOT / "examples" / "train_ppo.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    out = module.main(["--timesteps", "1024", "--out", str(tmp_path), "--n-envs", "1", "--max-cycles", "64",
-                       "--eval-seeds", "1", "--eval-max-cycles", "30", "--train-shield", "both"])
+    with script("examples/train_ppo.py") as module:
+        out = module.main(["--timesteps", "1024", "--out", str(tmp_path), "--n-envs", "1", "--max-cycles", "64",
+                           "--eval-seeds", "1", "--eval-max-cycles", "30", "--train-shield", "both"])
     assert set(out["models"]) == {"trained_shield", "trained_bare"}
     assert all(Path(p).is_file() for p in out["models"].values())
     records = read_records(out["records"])
