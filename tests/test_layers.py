@@ -1,5 +1,6 @@
 """The face layer's imports run one way (the order of the ``safetime_env.cli`` docstring),
-the agents never import the face, and no face module imports another module's private name.
+the core and the agents never import the face, and no face module imports another module's
+private name.
 
 Read from the source (every import, also those inside functions), so a lazy import that
 closes a cycle fails here as much as a top-level one.
@@ -57,12 +58,19 @@ def test_face_modules_import_only_lower_face_modules(name):
     assert higher == [], f"safetime_env.{name} imports {higher}, which are not below it"
 
 
-def test_every_face_module_has_a_rank():
-    # a new module of the package's top level is either core (below) or given a rank here
-    core = {"__init__", "_checks", "_safetime_jit", "batch_world", "comms", "firmware", "host", "neighbours",
-            "patrol_v0", "reachability", "render", "safetime", "scenarios", "unicycle", "world"}
-    for path in PACKAGE.glob("*.py"):
-        assert path.stem in RANKS or path.stem in core, f"{path.name}: add it to RANKS (face) or to core"
+#: What the core (every top-level module without a rank) may take from the face: the atomic
+#: file writer, which the renderer's screenshots share with the face's outputs.
+CORE_MAY_IMPORT = {"outputs"}
+
+
+def test_the_core_never_imports_the_face():
+    # a module without a rank is core; a new face module importing the face fails here until
+    # it is given a rank in RANKS
+    for path in sorted(PACKAGE.glob("*.py")) + sorted((PACKAGE / "wrappers").glob("*.py")):
+        if path.parent == PACKAGE and path.stem in RANKS:
+            continue
+        face = sorted({f for m, _ in _imports(path) if (f := _face(m))} - CORE_MAY_IMPORT)
+        assert face == [], f"{path.relative_to(PACKAGE)} imports the face {face}: give it a rank in RANKS if it is face"
 
 
 def test_the_agents_never_import_the_face():
