@@ -17,7 +17,7 @@ LOCK_UPGRADE ?= --upgrade
 export SDL_VIDEODRIVER ?= dummy
 export MPLBACKEND ?= Agg
 
-.PHONY: test demo bench install lock clean
+.PHONY: test lint demo bench install lock clean
 
 # A new lock gets a new venv: installing over an old one would keep packages the lock dropped.
 # --no-deps everywhere: the lock is complete (pip check proves it), so pip resolves nothing;
@@ -45,7 +45,13 @@ lock:
 		--constraint requirements/constraints.in --output-file $(LOCK) pyproject.toml
 	! grep -iE '^(nvidia-|triton==)' $(LOCK) || { echo "$(LOCK) pulls a CUDA build of torch: see requirements/constraints.in"; exit 1; }
 
-test: $(STAMP)
+# Static checks first (configured in pyproject.toml): ruff, then mypy (its cache, .mypy_cache,
+# makes a second run take seconds).
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/mypy
+
+test: lint
 	$(PY) -m pytest -q -n 2 --durations=15
 
 demo: $(STAMP)

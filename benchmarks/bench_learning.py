@@ -86,8 +86,8 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
 
     seeds = list(range(EVAL_SEED0, EVAL_SEED0 + args.eval_seeds))
     start = time.perf_counter()
-    records = cross_evaluate({"ppo": result.model_path, "random": RandomPolicy(smooth=0.8), "patrol": PatrolController()},
-                             seeds, modes=(True,), **env)
+    policies = {"ppo": result.model_path, "random": RandomPolicy(smooth=0.8), "patrol": PatrolController()}
+    records = cross_evaluate(policies, seeds, modes=(True,), **env)
     print(f"evaluated {len(records)} episodes of {records[0]['steps']} steps in {time.perf_counter() - start:.0f} s")
     write_records(records, out / "eval.csv")
     summary = {row["model"]: row for row in summarize(records, by=("model",))}
@@ -100,8 +100,9 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     ratio = summary["ppo"]["waypoints_per_robot_minute"] / max(summary["random"]["waypoints_per_robot_minute"], 1e-12)
     test = stats.ttest_ind(wp["ppo"], wp["random"], equal_var=False, alternative="greater")
     holds = bool(ratio >= 2.0 and test.pvalue < 0.01)
+    vs_patrol = summary["ppo"]["waypoints_per_robot_minute"] / summary["patrol"]["waypoints_per_robot_minute"]
     print(f"\nPPO / random patrol progress: {ratio:.2f}x (Welch one-sided p = {test.pvalue:.2g}); "
-          f"PPO / patrol controller: {summary['ppo']['waypoints_per_robot_minute'] / summary['patrol']['waypoints_per_robot_minute']:.2f}")
+          f"PPO / patrol controller: {vs_patrol:.2f}")
     print(f"claim 'PPO with the shield clearly beats random on patrol progress in {result.timesteps} timesteps': "
           f"{'HOLDS' if holds else 'DOES NOT HOLD'}")
     report = {"timesteps": result.timesteps, "train_seconds": result.seconds, "ppo_kwargs": ppo_kwargs,

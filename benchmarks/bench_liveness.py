@@ -119,7 +119,7 @@ def _states(n: int, steps: int) -> list[tuple[Any, ...]]:
                        n_robots=n, channel=BURSTY, max_cycles=10**9)
         obs, _ = env.reset(seed=0)
         ctrl = PatrolController() if policy == "patrol" else RandomPolicy(seed=0, smooth=0.8)
-        for k in range(steps):
+        for _ in range(steps):
             host = env.unwrapped.host_view()
             nominal = ctrl.nominal(host) if policy == "patrol" else np.stack(
                 [a for a in ctrl.act(obs, host).values()]) * np.array([host.v_max, host.w_max])

@@ -77,7 +77,7 @@ def run_mixed(n: int = 1000, scenes: int = 3, reps: int = 21, seed: int = 0) -> 
     rng = np.random.default_rng(seed)
     side = float(np.sqrt(n / DENSITY))
     backends = [b for b in BACKENDS if b == "numpy" or default_backend() == b]
-    times = {(b, kind): [] for b in backends for kind in ("mixed", "scalar")}
+    times: dict[tuple[str, str], list[float]] = {(b, kind): [] for b in backends for kind in ("mixed", "scalar")}
     limited = []
     for _ in range(scenes):
         poses, _ = random_scene(rng, n, side, radius=MIXED_R[1])

@@ -6,10 +6,11 @@ Measures env steps per second (median of repeats, random actions from a seeded R
 ``patrol_v0`` bare, wrapped in ``SafeTimeShield`` (certified safe times) and with the
 barrier filter as well, for corridor N = 4 and arena N = 20 / 100; the patrol
 controller's cost per step; the barrier filter's cost on the states of a patrol run,
-compiled (numba) and in NumPy with either QP solver (exact active set, OSQP); and the full loop "patrol controller + barrier certificates"
-at N = 20, next to the Robotarium simulator (robotarium-python-simulator from PyPI: its
-unicycle position controller + unicycle barrier certificates with boundary, the field's
-usual unicycle testbed simulator) at N = 20, measured in the same run.
+compiled (numba) and in NumPy with either QP solver (exact active set, OSQP); and the full
+loop "patrol controller + barrier certificates" at N = 20, next to the Robotarium
+simulator (robotarium-python-simulator from PyPI: its unicycle position controller +
+unicycle barrier certificates with boundary, the field's usual unicycle testbed simulator)
+at N = 20, measured in the same run.
 
 Two overheads are printed: end to end (bare steps/s over shielded steps/s; the shielded
 robots also keep moving through outages, which costs the simulator a little) and the

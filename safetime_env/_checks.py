@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import numbers
+from typing import TypeGuard
 
 import numpy as np
 
@@ -18,7 +19,7 @@ import numpy as np
 REAL_KINDS = "iuf"
 
 
-def as_walls(walls) -> np.ndarray:
+def as_walls(walls: object) -> np.ndarray:
     """``None`` or an ``(M, 2, 2)`` array of finite segment end points -> a float
     ``(M, 2, 2)`` array (``None`` and empty inputs give ``(0, 2, 2)``); else ValueError
     naming ``walls``."""
@@ -37,8 +38,9 @@ def as_walls(walls) -> np.ndarray:
     return w
 
 
-def is_real(value: object) -> bool:
-    """A real scalar: a Python or NumPy int or float, not a bool (finite or not)."""
+def is_real(value: object) -> TypeGuard[float]:
+    """A real scalar: a Python or NumPy int or float, not a bool (finite or not). (For the
+    type checker a float: every one of them compares and converts as a float does.)"""
     # float first: the common case, and cheaper than the numbers.Real ABC check
     return type(value) is float or (isinstance(value, (numbers.Real, np.integer, np.floating))
                                     and not isinstance(value, (bool, np.bool_)))

@@ -52,11 +52,19 @@ from typing import Any, cast
 
 import numpy as np
 
+from . import figures
 from ._checks import as_int
 from .distributed import ray_map
-from . import figures
 from .grid import (
-    DROPOUTS, FIGURE_BURST, FIGURE_LOSSES, Dropout, Task, check_tasks, default_grid, figure_tasks, make_tasks,
+    DROPOUTS,
+    FIGURE_BURST,
+    FIGURE_LOSSES,
+    Dropout,
+    Task,
+    check_tasks,
+    default_grid,
+    figure_tasks,
+    make_tasks,
     run_task,
 )
 from .outputs import StagedFiles

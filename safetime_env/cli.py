@@ -58,7 +58,14 @@ from pathlib import Path
 from typing import Any
 
 from .ablation import (
-    DROPOUTS, check_claims, check_tasks, figure_tasks, format_table, make_tasks, run_ablation, write_outputs,
+    DROPOUTS,
+    check_claims,
+    check_tasks,
+    figure_tasks,
+    format_table,
+    make_tasks,
+    run_ablation,
+    write_outputs,
 )
 from .ablation import summarize as summarize_cells
 from .agents import PatrolController
@@ -484,7 +491,7 @@ def build_parser() -> argparse.ArgumentParser:
                 "ablation.json, ablation_<policy>.png in --out, a table and the thesis's claims. With --check "
                 "the exit code is 1 when a claim fails (or none applies), for scripts.")
     _option(a, "--fallbacks", nargs="+", type=_fallback, default=["stop", "hold", 0.5, "thesis", "safe_time"],
-                   metavar="FALLBACK", help=f"fallbacks of the grid: {', '.join(FALLBACK_NAMES)} or timeouts in seconds")
+            metavar="FALLBACK", help=f"fallbacks of the grid: {', '.join(FALLBACK_NAMES)} or timeouts in seconds")
     _option(a, "--filters", nargs="+", default=["none", "cbf"], choices=FILTER_NAMES, help="barrier filters")
     drop = a.add_mutually_exclusive_group()
     _option(drop, "--dropouts", nargs="+", default=None, choices=sorted(DROPOUTS), metavar="DROPOUT",

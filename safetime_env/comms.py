@@ -319,7 +319,7 @@ class GilbertElliott(ChannelModel):
                              "stationary distribution is undefined)")
 
     @classmethod
-    def from_mean_loss_burst(cls, mean_loss: float, mean_burst: float) -> "GilbertElliott":
+    def from_mean_loss_burst(cls, mean_loss: float, mean_burst: float) -> GilbertElliott:
         """Simple Gilbert model (loss_good 0, loss_bad 1) with the given stationary loss
         rate and mean burst length in packets: ``r = 1/mean_burst``, ``p = r m / (1 - m)``."""
         m = _real("mean_loss", mean_loss, lo=0.0, hi=1.0, lo_open=True, hi_open=True)

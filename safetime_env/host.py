@@ -38,6 +38,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ._checks import as_real_array
 from .scenarios import TRACKING_SIGMAS  # the bound on tracking error the host's margins assume
@@ -83,7 +84,7 @@ class HostView:
         v, w = np.broadcast_arrays(np.asarray(self.v_max, dtype=float), np.asarray(self.w_max, dtype=float))
         return np.stack((v, w), axis=-1)
 
-    def commands_to_actions(self, commands) -> dict[str, np.ndarray]:
+    def commands_to_actions(self, commands: ArrayLike) -> dict[str, np.ndarray]:
         """``[v, omega]`` (N, 2) -> the env's normalized actions ``{agent: (v/v_max, omega/w_max)}``."""
         scaled = np.asarray(commands, dtype=np.float64) / self.limits
         scaled = np.clip(scaled, -1.0, 1.0).astype(np.float32)

@@ -43,7 +43,7 @@ def tree_pairs(points: np.ndarray, radius: float) -> np.ndarray:
     return pairs if pairs.shape[0] else np.zeros((0, 2), dtype=np.intp)
 
 
-def check_scene_size(scene_size, n: int) -> int:
+def check_scene_size(scene_size: object, n: int) -> int:
     """``scene_size`` validated against a team of ``n`` robots (``None``: one scene of n)."""
     if scene_size is None:
         return n

@@ -86,7 +86,10 @@ Version history: v0 (initial).
 
 from __future__ import annotations
 
+from typing import Literal, overload
+
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.optimize import brentq
 from scipy.spatial import ConvexHull
 
@@ -130,7 +133,7 @@ _ELLIPSE_ITERATIONS = 110
 
 
 # --------------------------------------------------------------------------- validation
-def _times(t, name: str = "t", allow_inf: bool = True) -> np.ndarray:
+def _times(t: ArrayLike, name: str = "t", allow_inf: bool = True) -> np.ndarray:
     """``t`` as a float array, every entry >= 0 (and finite unless ``allow_inf``)."""
     arr = np.asarray(t, dtype=float)
     bad = np.isnan(arr) | (arr < 0) | (~np.isfinite(arr) & (not allow_inf))
@@ -139,27 +142,27 @@ def _times(t, name: str = "t", allow_inf: bool = True) -> np.ndarray:
     return arr
 
 
-def _positive(value, name: str) -> np.ndarray:
+def _positive(value: ArrayLike, name: str) -> np.ndarray:
     arr = np.asarray(value, dtype=float)
     if not np.all(np.isfinite(arr) & (arr > 0)):
         raise ValueError(f"{name} must be finite and > 0, got {value!r}")
     return arr
 
 
-def _scalar_time(t, name: str = "t") -> float:
+def _scalar_time(t: ArrayLike, name: str = "t") -> float:
     arr = np.asarray(t, dtype=float)
     if arr.ndim != 0 or not np.isfinite(arr) or arr <= 0:
         raise ValueError(f"{name} must be a finite scalar > 0, got {t!r}")
     return float(arr)
 
 
-def _count(n, name: str, minimum: int) -> int:
+def _count(n: object, name: str, minimum: int) -> int:
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < minimum:
         raise ValueError(f"{name} must be an integer >= {minimum}, got {n!r}")
     return int(n)
 
 
-def _polygon(poly, name: str) -> np.ndarray:
+def _polygon(poly: ArrayLike, name: str) -> np.ndarray:
     arr = np.asarray(poly, dtype=float)
     if arr.ndim != 2 or arr.shape[1] != 2 or arr.shape[0] < 3 or not np.all(np.isfinite(arr)):
         raise ValueError(f"{name} must be a finite (P, 2) array with P >= 3, got shape {arr.shape}")
@@ -167,7 +170,7 @@ def _polygon(poly, name: str) -> np.ndarray:
 
 
 # ------------------------------------------------------------------- Theorem 1 and K(t)
-def alpha(t):
+def alpha(t: ArrayLike) -> np.ndarray:
     """Half-height of K(t) (Eq 14): ``1 - cos t`` for ``t <= pi/2``, ``t - pi/2 + 1`` after.
 
     It is the largest ``|p_y|`` over R(t) (Eq 19). Normalized; broadcasts over ``t``.
@@ -176,7 +179,7 @@ def alpha(t):
     return np.where(t <= _HALF_PI, 1.0 - np.cos(np.minimum(t, _HALF_PI)), t - _HALF_PI + 1.0)
 
 
-def _axes(t, printed: bool):
+def _axes(t: ArrayLike, printed: bool) -> tuple[np.ndarray, np.ndarray]:
     t = _times(t)
     al = alpha(t)
     small = t <= T_STAR
@@ -187,7 +190,7 @@ def _axes(t, printed: bool):
     return a, b
 
 
-def ellipse_axes(t):
+def ellipse_axes(t: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """Semi-axes ``(a, b)`` (along heading, lateral) of the corrected minimum-area ellipse
     of K(t), normalized units; broadcasts over ``t >= 0`` (``inf`` allowed); ``t = 0``
     gives ``(0, 0)``.
@@ -199,7 +202,7 @@ def ellipse_axes(t):
     return _axes(t, printed=False)
 
 
-def thesis_ellipse_axes(t):
+def thesis_ellipse_axes(t: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """Theorem 1 **exactly as printed** (Eq 36-38, B = 1/alpha^2): lateral semi-axis ``alpha``.
 
     Unsound (E1 in docs/errata.md): it excludes reachable points such as ``(1, alpha)``. Kept only as
@@ -209,7 +212,7 @@ def thesis_ellipse_axes(t):
     return _axes(t, printed=True)
 
 
-def _real_axes(mu, v_max, w_max, printed: bool):
+def _real_axes(mu: ArrayLike, v_max: ArrayLike, w_max: ArrayLike, printed: bool) -> tuple[np.ndarray, np.ndarray]:
     mu = _times(mu, "mu")
     v_max = _positive(v_max, "v_max")
     w_max = _positive(w_max, "w_max")
@@ -217,7 +220,7 @@ def _real_axes(mu, v_max, w_max, printed: bool):
     return denormalize_length(a, v_max, w_max), denormalize_length(b, v_max, w_max)
 
 
-def reachable_ellipse(mu, v_max: float, w_max: float):
+def reachable_ellipse(mu: ArrayLike, v_max: ArrayLike, w_max: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """Semi-axes in metres ``(a, b)`` (along heading, lateral) of the corrected ellipse
     enclosing the reachable set after ``mu`` seconds (E1, E6). Broadcasts over ``mu``
     (and over array ``v_max``/``w_max``); ``mu = 0`` gives ``(0, 0)``; ``mu`` must be >= 0,
@@ -225,7 +228,7 @@ def reachable_ellipse(mu, v_max: float, w_max: float):
     return _real_axes(mu, v_max, w_max, printed=False)
 
 
-def thesis_reachable_ellipse(mu, v_max: float, w_max: float):
+def thesis_reachable_ellipse(mu: ArrayLike, v_max: ArrayLike, w_max: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """Real-unit version of :func:`thesis_ellipse_axes` (unsound; baseline only)."""
     return _real_axes(mu, v_max, w_max, printed=True)
 
@@ -241,7 +244,7 @@ def _quadrant_boundary(t: float, n: int) -> np.ndarray:
     pieces.append(np.column_stack((np.sin(q) + s * np.cos(q), 1.0 - np.cos(q) + s * np.sin(q))))
     if t > _HALF_PI:
         # C_a: p_x decreases strictly in u (dp_x/du = -(2 + d) cos u), so one crossing of x = 0.
-        def px(u):
+        def px(u: float) -> float:
             return np.cos(u) - (2.0 + t - _HALF_PI - u) * np.sin(u)
 
         u_hi = min(t - _HALF_PI, _HALF_PI)
@@ -265,7 +268,7 @@ def _quadrant_boundary(t: float, n: int) -> np.ndarray:
     return np.concatenate(pieces)
 
 
-def boundary(t, n: int = 200) -> np.ndarray:
+def boundary(t: float, n: int = 200) -> np.ndarray:
     """Exact boundary of R(t) (Eq 10-12) as a closed counter-clockwise polygon ``(P, 2)``.
 
     Normalized units, robot at the origin heading along +x. ``t`` a scalar > 0; ``n``
@@ -282,7 +285,7 @@ def boundary(t, n: int = 200) -> np.ndarray:
     return np.concatenate((top, bottom))
 
 
-def convex_hull(t, n: int = 200) -> np.ndarray:
+def convex_hull(t: float, n: int = 200) -> np.ndarray:
     """Polygon ``(P, 2)`` of conv(R(t)) (Definition 9): the convex hull (scipy ConvexHull)
     of :func:`boundary`, counter-clockwise. Normalized units; ``t`` scalar > 0."""
     pts = boundary(t, n)
@@ -290,7 +293,7 @@ def convex_hull(t, n: int = 200) -> np.ndarray:
     return pts[hull.vertices]  # 2-D hull vertices come counter-clockwise
 
 
-def k_set(t, n: int = 200) -> np.ndarray:
+def k_set(t: float, n: int = 200) -> np.ndarray:
     """Polygon ``(2n, 2)`` of K(t) (Proposition 1, Eq 14): the disc of radius ``t`` cut by
     ``|p_y| <= alpha(t)``, counter-clockwise; ``n`` vertices on each of its two arcs
     (the straight top and bottom edges join them). Normalized units; ``t`` scalar > 0."""
@@ -302,7 +305,7 @@ def k_set(t, n: int = 200) -> np.ndarray:
     return t * np.column_stack((np.cos(ang), np.sin(ang)))
 
 
-def ellipse_polygon(t, n: int = 400, thesis: bool = False) -> np.ndarray:
+def ellipse_polygon(t: float, n: int = 400, thesis: bool = False) -> np.ndarray:
     """Polygon ``(n, 2)`` of the corrected (or, with ``thesis=True``, the printed) Theorem 1
     ellipse, counter-clockwise, vertices on the ellipse. Normalized; ``t`` scalar > 0."""
     t = _scalar_time(t)
@@ -312,7 +315,7 @@ def ellipse_polygon(t, n: int = 400, thesis: bool = False) -> np.ndarray:
     return np.column_stack((a * np.cos(ang), b * np.sin(ang)))
 
 
-def polygon_area(poly) -> float:
+def polygon_area(poly: ArrayLike) -> float:
     """Area of a simple polygon ``(P, 2)`` (shoelace formula), >= 0 whatever the orientation."""
     p = _polygon(poly, "poly")
     x, y = p[:, 0], p[:, 1]
@@ -320,7 +323,7 @@ def polygon_area(poly) -> float:
 
 
 # ------------------------------------------------------------------------------- areas
-def _x_minus_sin(x):
+def _x_minus_sin(x: ArrayLike) -> np.ndarray:
     """``x - sin x`` without cancellation for small ``x`` (odd Taylor series up to x^17)."""
     x = np.asarray(x, dtype=float)
     x2 = x * x
@@ -332,7 +335,7 @@ def _x_minus_sin(x):
     return np.where(np.abs(x) < 0.5, series, x - np.sin(x))
 
 
-def area_conv(t, quadrant: bool = False):
+def area_conv(t: ArrayLike, quadrant: bool = False) -> np.ndarray:
     """Area of conv(R(t)), normalized. Full area by default; ``quadrant=True`` gives the
     first-quadrant area, which is what Eq 21-23 print (full = 4x).
 
@@ -347,7 +350,7 @@ def area_conv(t, quadrant: bool = False):
     return area if quadrant else 4.0 * area
 
 
-def area_k(t, quadrant: bool = False):
+def area_k(t: ArrayLike, quadrant: bool = False) -> np.ndarray:
     """Area of K(t) (Eq 24), normalized, any ``t >= 0``. Full area by default;
     ``quadrant=True`` gives the first-quadrant value that Eq 24 prints (full = 4x).
     Per quadrant: ``(t^2/2)(asin(alpha/t) + sin(2 asin(alpha/t))/2)``. Broadcasts."""
@@ -358,7 +361,7 @@ def area_k(t, quadrant: bool = False):
     return area if quadrant else 4.0 * area
 
 
-def area_ellipse(t, quadrant: bool = False, thesis: bool = False):
+def area_ellipse(t: ArrayLike, quadrant: bool = False, thesis: bool = False) -> np.ndarray:
     """Area ``pi a b`` of the corrected (``thesis=True``: printed) ellipse, normalized.
     Full area by default, ``quadrant=True`` a quarter of it. Broadcasts over ``t``."""
     a, b = (thesis_ellipse_axes if thesis else ellipse_axes)(t)
@@ -366,7 +369,7 @@ def area_ellipse(t, quadrant: bool = False, thesis: bool = False):
     return 0.25 * area if quadrant else area
 
 
-def jaccard_conv_k(t):
+def jaccard_conv_k(t: ArrayLike) -> np.ndarray:
     """Jaccard distance d_J(conv R(t), K(t)) = 1 - A(conv R) / A(K) (Eq 20; conv R ⊆ K by
     Proposition 1). Any ``t > 0``; tends to 0 as t grows (Eq 28). Broadcasts."""
     t = _times(t)
@@ -375,7 +378,7 @@ def jaccard_conv_k(t):
     return 1.0 - area_conv(t) / area_k(t)
 
 
-def jaccard_k_ellipse(t):
+def jaccard_k_ellipse(t: ArrayLike) -> np.ndarray:
     """Jaccard distance d_J(K(t), corrected ellipse) = 1 - A(K) / A(ellipse) (Eq 39; K is
     inside the corrected ellipse, not inside the printed one). Any ``t > 0``; tends to 0
     as t grows (Eq 40). Broadcasts."""
@@ -416,7 +419,7 @@ def _clip(subject: np.ndarray, clip: np.ndarray) -> np.ndarray:
     return out
 
 
-def intersect_polygons(poly_a, poly_b) -> np.ndarray:
+def intersect_polygons(poly_a: ArrayLike, poly_b: ArrayLike) -> np.ndarray:
     """Polygon ``(Q, 2)`` of ``X ∩ Y`` for two simple polygons ``(P, 2)``, at least one of
     them convex (Sutherland-Hodgman clip of the other by the convex one, made counter-
     clockwise). ``Q`` may be 0 (disjoint). ValueError if neither polygon is convex."""
@@ -434,7 +437,7 @@ def intersect_polygons(poly_a, poly_b) -> np.ndarray:
     return _clip(subject, clip)
 
 
-def jaccard(poly_a, poly_b) -> float:
+def jaccard(poly_a: ArrayLike, poly_b: ArrayLike) -> float:
     """Jaccard distance (Eq 13) ``1 - A(X ∩ Y) / A(X ∪ Y)`` of two simple polygons ``(P, 2)``,
     at least one of them convex (see :func:`intersect_polygons`)."""
     inter = intersect_polygons(poly_a, poly_b)
@@ -450,8 +453,14 @@ def jaccard(poly_a, poly_b) -> float:
 _KINDS = ("random", "C", "CS", "C|C", "C|CS")
 
 
-def sample_reachable(rng, t, n: int, segments: int = 4, families: bool = True,
-                     return_controls: bool = False):
+@overload
+def sample_reachable(rng: np.random.Generator, t: ArrayLike, n: int, segments: int = ..., families: bool = ...,
+                     return_controls: Literal[False] = ...) -> np.ndarray: ...
+@overload
+def sample_reachable(rng: np.random.Generator, t: ArrayLike, n: int, segments: int = ..., families: bool = ...,
+                     *, return_controls: Literal[True]) -> tuple[np.ndarray, np.ndarray, np.ndarray]: ...
+def sample_reachable(rng: np.random.Generator, t: ArrayLike, n: int, segments: int = 4, families: bool = True,
+                     return_controls: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Endpoints of ``n`` random admissible controls run from the origin, heading +x, for
     normalized time ``t`` (scalar or broadcastable to ``(n,)``, >= 0).
 
@@ -529,7 +538,8 @@ def sample_reachable(rng, t, n: int, segments: int = 4, families: bool = True,
 
 
 # ------------------------------------------------------------------ distance, membership
-def ellipse_distance(points, a, b, iterations: int = _ELLIPSE_ITERATIONS):
+def ellipse_distance(points: ArrayLike, a: ArrayLike, b: ArrayLike, iterations: int = _ELLIPSE_ITERATIONS,
+                     ) -> np.ndarray:
     """Euclidean distance from ``points (..., 2)`` to the filled, centred, axis-aligned
     ellipse ``(x/a)^2 + (y/b)^2 <= 1``; 0 inside. ``a``, ``b`` >= 0 broadcast against
     ``points[..., 0]``; either order (a < b is fine); ``b = 0`` (or ``a = 0``) is the
@@ -602,8 +612,8 @@ def ellipse_distance(points, a, b, iterations: int = _ELLIPSE_ITERATIONS):
     return np.where(np.isinf(e1), 0.0, d)
 
 
-def in_reachable_set(points, mu, v_max: float = 1.0, w_max: float = 1.0, pose=None,
-                     inflate=0.0, thesis: bool = False):
+def in_reachable_set(points: ArrayLike, mu: ArrayLike, v_max: ArrayLike = 1.0, w_max: ArrayLike = 1.0,
+                     pose: ArrayLike | None = None, inflate: ArrayLike = 0.0, thesis: bool = False) -> np.ndarray:
     """Whether ``points (..., 2)`` are within ``inflate`` of the set enclosing everything a
     unicycle can reach in ``mu`` (E5 in docs/errata.md, E3).
 

@@ -586,7 +586,7 @@ class Renderer:
             rows = self._layout_legend(items, width, scale_bar=scale is not None)
         for row in rows:
             cy = y + fh // 2
-            for kind, col, text, x, iw in row:
+            for kind, col, text, x, _width in row:
                 cx = x + icon // 2
                 r = max(3, fh // 2 - 1)
                 tx = x + icon + 4

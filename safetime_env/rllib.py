@@ -139,11 +139,16 @@ from ray.rllib.core.rl_module.default_model_config import DefaultModelConfig
 from ray.rllib.core.rl_module.multi_rl_module import MultiRLModuleSpec
 from ray.rllib.core.rl_module.rl_module import RLModuleSpec
 from ray.rllib.env.multi_agent_env import MultiAgentEnv
-from ray.rllib.utils.typing import AgentID, EpisodeType, MultiAgentDict
 from ray.rllib.utils.metrics import (
-    ENV_RUNNER_RESULTS, EPISODE_LEN_MEAN, EPISODE_RETURN_MEAN, LEARNER_RESULTS, NUM_AGENT_STEPS_SAMPLED_LIFETIME,
-    NUM_ENV_STEPS_SAMPLED_LIFETIME, NUM_EPISODES_LIFETIME,
+    ENV_RUNNER_RESULTS,
+    EPISODE_LEN_MEAN,
+    EPISODE_RETURN_MEAN,
+    LEARNER_RESULTS,
+    NUM_AGENT_STEPS_SAMPLED_LIFETIME,
+    NUM_ENV_STEPS_SAMPLED_LIFETIME,
+    NUM_EPISODES_LIFETIME,
 )
+from ray.rllib.utils.typing import AgentID, EpisodeType, MultiAgentDict
 from ray.tune.registry import register_env
 
 from ._checks import as_int
@@ -372,11 +377,12 @@ def rllib_train(*, total_timesteps: int, seed: int, shield: bool, out_dir: str |
     ``shield``: train inside :class:`SafeTimeShield` (``fallback``, ``filter``) or on the
     bare env. ``channel``: ``"default"`` = the env's default dropout
     (``patrol_v0.DEFAULT_CHANNEL``), ``None`` = a perfect link, or a channel spec.
-    ``address``: see :func:`ray_session` (``None``: the running Ray, or a local one). Iterations run until ``total_timesteps`` agent steps are sampled
-    (at least one). The checkpoint goes to ``out_dir/checkpoint`` (also every
-    ``checkpoint_every`` iterations); ``out_dir/logs`` gets ``progress.csv`` and
-    ``evaluation.json``: the trained policy (:class:`RLlibPolicy`, deterministic) over
-    ``eval_episodes`` episodes (seeds ``eval_seed + k``) with :func:`run_episode`.
+    ``address``: see :func:`ray_session` (``None``: the running Ray, or a local one).
+    Iterations run until ``total_timesteps`` agent steps are sampled (at least one). The
+    checkpoint goes to ``out_dir/checkpoint`` (also every ``checkpoint_every`` iterations);
+    ``out_dir/logs`` gets ``progress.csv`` and ``evaluation.json``: the trained policy
+    (:class:`RLlibPolicy`, deterministic) over ``eval_episodes`` episodes (seeds
+    ``eval_seed + k``) with :func:`run_episode`.
     ``torch_threads``: torch intra-op threads in this process (where the learner runs)
     while training, as the SB3 backend (``None``: leave torch's setting); env runners are
     Ray actors of one CPU each.

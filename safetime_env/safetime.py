@@ -131,7 +131,8 @@ never late. Rounding is absorbed by raising every clearance by ``1e-12 m`` plus
 point-to-segment distance (the segment is static: speed ``|v_i|``). Pairs run vectorized
 in lock-step over flat arrays, finished pairs are compacted away, and a pair whose
 certified ``mu`` exceeds robot i's best finished value is dropped (it cannot lower the
-minimum of Eq 48; ties finish, so the limiter is the smallest index attaining it). A pair's result does not depend on the other pairs in the call.
+minimum of Eq 48; ties finish, so the limiter is the smallest index attaining it). A
+pair's result does not depend on the other pairs in the call.
 *Bounded memory.* The march holds about 0.7 kB per pair, and robots stacked at one point
 have N (N - 1) pairs (2.8 GB at N = 2,000 in one piece): beyond ``_PAIR_CHUNK`` pairs
 (a cheap grid bound, then an exact count, decide) the pairs are generated and marched in
@@ -177,13 +178,16 @@ own limits).
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
+from typing import Any, cast
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.spatial import cKDTree
 
-from ._checks import as_real, as_real_array, as_walls, is_real
 from . import backend as kernel_backend
+from ._checks import as_real, as_real_array, as_walls, is_real
 from .backend import BACKENDS, default_backend
 from .neighbours import check_scene_size, scene_pairs
 from .reachability import T_STAR, reachable_ellipse, thesis_reachable_ellipse
@@ -261,16 +265,16 @@ class SafeTimeReport:
 # ----------------------------------------------------------------------------- validation
 
 
-def _positive(name, x):
+def _positive(name: str, x: object) -> float:
     # as_real refuses True, "0.3" and 1j, which float() would take as numbers
     return as_real(name, x, low=0.0, low_open=True)
 
 
-def _nonneg(name, x):
+def _nonneg(name: str, x: object) -> float:
     return as_real(name, x, low=0.0)
 
 
-def _array(name, x, shape_tail):
+def _array(name: str, x: object, shape_tail: tuple[int, ...]) -> np.ndarray:
     a = as_real_array(name, x)
     if a.size == 0 and a.ndim <= 1 + len(shape_tail):
         a = a.reshape((0,) + shape_tail)  # [] or np.zeros((0, k)): no robots
@@ -282,7 +286,7 @@ def _array(name, x, shape_tail):
     return a
 
 
-def _per_robot(name, x, n, positive):
+def _per_robot(name: str, x: object, n: int, positive: bool) -> np.ndarray:
     """A scalar or an ``(n,)`` array of finite numbers (``> 0`` if ``positive``, else
     ``>= 0``) -> a float ``(n,)`` array (a scalar is repeated); ValueError naming ``name``."""
     if isinstance(x, (bool, np.bool_)):
@@ -299,12 +303,12 @@ def _per_robot(name, x, n, positive):
     return a
 
 
-def _unchecked_per_robot(x, n):
+def _unchecked_per_robot(x: float | np.ndarray, n: int) -> np.ndarray:
     """``check=False``: a float (N,) array as it is, anything else repeated N times."""
     return x if isinstance(x, np.ndarray) and x.ndim == 1 else np.full(n, float(x))
 
 
-def _scalar_limit(name, a):
+def _scalar_limit(name: str, a: np.ndarray) -> float:
     """The thesis method's scalar limit: the common value of a per-robot array, else a
     ValueError (Def 17 has one set for all neighbours)."""
     if a.size and np.any(a != a[0]):
@@ -313,7 +317,10 @@ def _scalar_limit(name, a):
     return float(a[0]) if a.size else 1.0
 
 
-def _validate(poses, commands, v_max, w_max, radius, horizon, walls, margin, method, tol, max_iter):
+def _validate(poses: object, commands: object, v_max: object, w_max: object, radius: object, horizon: object,
+              walls: object, margin: object, method: object, tol: object, max_iter: object,
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, float, np.ndarray, float, str,
+                         float, int]:
     poses = _array("poses", poses, (3,))
     commands = _array("commands", commands, (2,))
     n = poses.shape[0]
@@ -336,7 +343,7 @@ def _validate(poses, commands, v_max, w_max, radius, horizon, walls, margin, met
 # ------------------------------------------------------------------------ certified pieces
 
 
-def _taylor_root(g0, g1, g2):
+def _taylor_root(g0: np.ndarray, g1: np.ndarray, g2: np.ndarray) -> np.ndarray:
     """First ``s > 0`` with ``g0 + g1 s - g2 s^2 / 2 = 0`` (``g2 >= 0``); 0 where ``g0 <= 0``,
     ``inf`` where the quadratic stays positive. Written without cancellation."""
     g0 = np.maximum(g0, 0.0)
@@ -347,7 +354,8 @@ def _taylor_root(g0, g1, g2):
     return np.where(g0 > 0.0, s, 0.0)
 
 
-def _ellipse_axes_and_rates(mu, v_max, w_max):
+def _ellipse_axes_and_rates(mu: np.ndarray, v_max: float | np.ndarray, w_max: float | np.ndarray,
+                            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Corrected Theorem-1 semi-axes (metres) for ``0 <= mu < T_STAR / w_max`` (the formula
     of :func:`~safetime_env.reachability.reachable_ellipse`, without its input checks since
     this is the hot loop, and without its cancellation in ``1 - cos t`` at small t), and the
@@ -368,7 +376,7 @@ def _ellipse_axes_and_rates(mu, v_max, w_max):
     return an * unit, _SQRT2 * al * unit, ap, _SQRT2 * dal, t
 
 
-def _window_rate_sup(ap0, t1):
+def _window_rate_sup(ap0: np.ndarray, t1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Sups of the normalized axis rates over ``[t0, t1]`` (``t0 < T_STAR``, ``ap0 = a'(t0)``):
     ``a'`` decreases on ``[0, T_STAR]`` and is 1 on the disc after; ``b' = sqrt 2 sin t`` on
     ``[0, pi/2]``, sqrt 2 up to ``T_STAR``, 1 after (checked in the tests)."""
@@ -379,7 +387,8 @@ def _window_rate_sup(ap0, t1):
     return A, B
 
 
-def _ellipse_gap(ux, uy, a, b, iters=NEWTON_STEPS):
+def _ellipse_gap(ux: np.ndarray, uy: np.ndarray, a: np.ndarray, b: np.ndarray, iters: int = NEWTON_STEPS,
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Certified lower bound of ``dist((ux, uy), E(a, b))`` (axis-aligned, centred; negative
     inside) and the outward unit normal ``(nx, ny)`` it uses.
 
@@ -445,7 +454,7 @@ _PAIR_CHUNK = 1 << 18
 _THESIS_PAIR_CHUNK = 1 << 14
 
 
-def _pair_count_bound(xy, radius) -> int:
+def _pair_count_bound(xy: np.ndarray, radius: float) -> int:
     """An upper bound of the ordered pairs ``i != j`` within ``radius`` of each other, in
     O(N): such a pair lies in the same or in adjacent cells of a grid of side ``>= radius``
     (coarsened to at most 4 N cells, so that spread-out robots cost no more)."""
@@ -466,7 +475,8 @@ def _pair_count_bound(xy, radius) -> int:
     return int((counts * around).sum()) - n
 
 
-def _pair_chunks(xy, reach_radius, chunk, brute_n=_BRUTE_N):
+def _pair_chunks(xy: np.ndarray, reach_radius: float, chunk: int, brute_n: int = _BRUTE_N,
+                 ) -> Iterator[tuple[np.ndarray, np.ndarray]]:
     """Ordered pairs ``(I, J)``, ``i != j``, within ``reach_radius`` of each other, in
     chunks of at most ``chunk`` pairs (one chunk when they fit, as before chunking; a robot
     with more than ``chunk`` neighbours has its own chunk, linear in N). Up to ``brute_n``
@@ -510,7 +520,8 @@ def _pair_chunks(xy, reach_radius, chunk, brute_n=_BRUTE_N):
         start = stop
 
 
-def _march(S, rows, evaluate, tol, horizon, max_iter, val, best):
+def _march(S: np.ndarray, rows: tuple[int, int, int], evaluate: _Evaluator, tol: float, horizon: float,
+           max_iter: int, val: np.ndarray, best: np.ndarray) -> int:
     """Lock-step conservative advancement, shared by robot pairs and robot-wall pairs.
 
     ``S`` is the state (rows x pairs), ``rows = (MU, OWN, PID)``. ``evaluate(S)`` returns at
@@ -544,11 +555,15 @@ def _march(S, rows, evaluate, tol, horizon, max_iter, val, best):
     return it
 
 
+#: ``evaluate(S) -> (F, step)`` of :func:`_march`: certified gap and step of every pair.
+_Evaluator = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
+
 # state rows of the robot-pair loop (_VJ, _WJ, _TSJ: the neighbour j's limits, T_STAR / w_max[j])
 _UX, _UY, _CPSI, _SPSI, _V, _W, _RHO, _SP, _KAP, _ILD, _OWN, _PID, _MU, _VJ, _WJ, _TSJ = range(16)
 
 
-def _arc_frame(S, CP, SP, V, W, MU):
+def _arc_frame(S: np.ndarray, CP: int, SP: int, V: int, W: int, MU: int,
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Position offset ``v mu sinc(w mu / 2) (cos, sin)(psi + w mu / 2)`` (Eq 41, chord form)
     and heading ``(cos, sin)(psi + w mu)``, with two trig calls (angle addition from the
     stored ``cos psi``, ``sin psi``)."""
@@ -565,12 +580,12 @@ def _arc_frame(S, CP, SP, V, W, MU):
     return ln * (cp * ch - sp * sh), ln * (sp * ch + cp * sh), cp * c2 - sp * s2, sp * c2 + cp * s2
 
 
-def _robot_evaluator(horizon):
+def _robot_evaluator(horizon: float) -> _Evaluator:
     """The certified gap and step of robot pairs; the neighbour j's limits are per pair
     (rows ``_VJ``, ``_WJ``; ``_TSJ = T_STAR / w_max[j]``, beyond which j's corrected
     ellipse is its disc: E = D)."""
 
-    def evaluate(S):
+    def evaluate(S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         mu = S[_MU]
         vj = S[_VJ]
         dx, dy, ex, ey = _arc_frame(S, _CPSI, _SPSI, _V, _W, _MU)
@@ -580,11 +595,14 @@ def _robot_evaluator(horizon):
         F = d - vj * mu - S[_RHO]
         g1 = S[_V] * (ux * ex + uy * ey) / d - vj         # d/dmu of the disc gap
         step = np.maximum(np.maximum(F, 0.0) * S[_ILD], _taylor_root(F, g1, S[_KAP]))
-        idx = np.flatnonzero(mu < S[_TSJ])                # the ellipse can bind before t*
-        if idx.size == mu.size:
+        binding = np.flatnonzero(mu < S[_TSJ])            # the ellipse can bind before t*
+        idx: np.ndarray | slice
+        if binding.size == mu.size:
             idx = slice(None)                             # all of them: views, not copies
-        elif idx.size == 0:
+        elif binding.size == 0:
             return F, step
+        else:
+            idx = binding
         me = mu[idx]
         ke = S[_KAP, idx]
         ve = vj[idx]
@@ -611,8 +629,9 @@ def _robot_evaluator(horizon):
     return evaluate
 
 
-def _certified_robots(poses, commands, radii, v_max, w_max, horizon, margin, tol, max_iter, best,
-                      detailed=True):
+def _certified_robots(poses: np.ndarray, commands: np.ndarray, radii: np.ndarray, v_max: np.ndarray,
+                      w_max: np.ndarray, horizon: float, margin: float, tol: float, max_iter: int, best: np.ndarray,
+                      detailed: bool = True) -> tuple[np.ndarray, np.ndarray, int, int]:
     """Pairwise safe times for robots; updates ``best`` (N,) in place. Returns
     ``(robot_best, limiter, n_pairs, n_iter)``: per robot the least certified pair value
     (``inf`` if none) and the smallest neighbour index attaining it (only if ``detailed``),
@@ -636,7 +655,8 @@ def _certified_robots(poses, commands, radii, v_max, w_max, horizon, margin, tol
     return robot_best, limiter, n_pairs, it
 
 
-def _merge_minimum(best_val, best_arg, owner, other, val):
+def _merge_minimum(best_val: np.ndarray, best_arg: np.ndarray, owner: np.ndarray, other: np.ndarray,
+                   val: np.ndarray) -> None:
     """Fold the pairs ``(owner, other, val)`` into the per-robot minimum ``best_val`` and the
     smallest ``other`` attaining it ``best_arg`` (in place; chunk by chunk gives the same as
     all pairs at once)."""
@@ -650,7 +670,9 @@ def _merge_minimum(best_val, best_arg, owner, other, val):
     best_val[lower] = chunk_val[lower]
 
 
-def _march_robot_pairs(I, J, rob, commands, horizon, margin, tol, max_iter, best):
+def _march_robot_pairs(I: np.ndarray, J: np.ndarray, rob: np.ndarray, commands: np.ndarray, horizon: float,
+                       margin: float, tol: float, max_iter: int, best: np.ndarray,
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
     """One chunk of ordered pairs: ``(I, J, val, n_iter)`` after the disc-bound filter,
     ``val`` = final certified value per pair (``inf`` where dropped). Robot i runs its
     command; the set is j's, from j's limits ``rob[6:8, J]``."""
@@ -716,7 +738,7 @@ def _march_robot_pairs(I, J, rob, commands, horizon, margin, tol, max_iter, best
  _WMU) = range(15)
 
 
-def _wall_evaluate(S):
+def _wall_evaluate(S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     # _arc_frame and _taylor_root inlined with fewer numpy calls (this loop dominates the
     # cost at small N): the heading at mu is the half-angle direction turned by w mu / 2 again
     mu = S[_WMU]
@@ -751,7 +773,9 @@ def _wall_evaluate(S):
     return F, step
 
 
-def _certified_walls(poses, commands, radii, horizon, walls, margin, tol, max_iter, best):
+def _certified_walls(poses: np.ndarray, commands: np.ndarray, radii: np.ndarray, horizon: float, walls: np.ndarray,
+                     margin: float, tol: float, max_iter: int, best: np.ndarray,
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
     """Robot-wall safe times; updates ``best`` in place. Returns ``(I, W, val, n_iter)``."""
     n, m = poses.shape[0], walls.shape[0]
     e = np.zeros(0, dtype=np.intp)
@@ -822,7 +846,8 @@ def _certified_walls(poses, commands, radii, horizon, walls, margin, tol, max_it
     return I, W, val, it
 
 
-def _argmin_index(n, owner, other, val, target):
+def _argmin_index(n: int, owner: np.ndarray, other: np.ndarray, val: np.ndarray, target: np.ndarray,
+                  ) -> np.ndarray:
     """For each robot, the smallest ``other`` index among pairs with ``val == target[owner]``."""
     out = np.full(n, np.iinfo(np.intp).max, dtype=np.intp)
     if owner.size:
@@ -831,16 +856,18 @@ def _argmin_index(n, owner, other, val, target):
     return out
 
 
-def _certified(poses, commands, radii, v_max, w_max, horizon, walls, margin, wall_margin, tol,
-               max_iter, detailed=True):
+def _certified(poses: np.ndarray, commands: np.ndarray, radii: np.ndarray, v_max: np.ndarray, w_max: np.ndarray,
+               horizon: float, walls: np.ndarray, margin: float, wall_margin: float, tol: float, max_iter: int,
+               detailed: bool = True) -> SafeTimeReport | np.ndarray:
     # inf / nan from 0-divisions are handled explicitly (np.where / comparisons)
     with np.errstate(all="ignore"):
         return _certified_impl(poses, commands, radii, v_max, w_max, horizon, walls, margin,
                                wall_margin, tol, max_iter, detailed)
 
 
-def _certified_impl(poses, commands, radii, v_max, w_max, horizon, walls, margin, wall_margin, tol,
-                    max_iter, detailed):
+def _certified_impl(poses: np.ndarray, commands: np.ndarray, radii: np.ndarray, v_max: np.ndarray,
+                    w_max: np.ndarray, horizon: float, walls: np.ndarray, margin: float, wall_margin: float,
+                    tol: float, max_iter: int, detailed: bool) -> SafeTimeReport | np.ndarray:
     n = poses.shape[0]
     best = np.full(n, horizon)   # Eq 48, updated as pairs finish
     robot_best, jr, n_robot_pairs, it_r = _certified_robots(
@@ -876,8 +903,10 @@ def _certified_impl(poses, commands, radii, v_max, w_max, horizon, walls, margin
 # ---------------------------------------------------------------------------- thesis method
 
 
-def _thesis_J(ux0, uy0, psi, v, w, mu, v_max, w_max):
-    """Def 17's cost ``J = Z^T H_j(mu) Z`` with the printed ellipse; broadcasts over mu."""
+def _thesis_J(pair: Sequence[np.ndarray], mu: np.ndarray, v_max: float, w_max: float) -> np.ndarray:
+    """Def 17's cost ``J = Z^T H_j(mu) Z`` with the printed ellipse; broadcasts over mu.
+    ``pair`` is ``(ux0, uy0, psi, v, w)``: i's offset in j's frame, heading and command."""
+    ux0, uy0, psi, v, w = pair
     dx, dy, _ = chord(psi, v, w, mu)
     zx = ux0 + dx
     zy = uy0 + dy
@@ -888,7 +917,8 @@ def _thesis_J(ux0, uy0, psi, v, w, mu, v_max, w_max):
     return np.where(np.isnan(J), 0.0, J)
 
 
-def _thesis(poses, commands, v_max, w_max, horizon):
+def _thesis(poses: np.ndarray, commands: np.ndarray, v_max: float, w_max: float, horizon: float,
+            ) -> SafeTimeReport:
     n = poses.shape[0]
     limiter = np.full(n, -1, dtype=np.intp)
     r_nb = 2.0 * horizon * v_max  # Def 12
@@ -917,7 +947,8 @@ def _thesis(poses, commands, v_max, w_max, horizon):
                           int(P), int(it))
 
 
-def _thesis_pairs(I, J, poses, commands, v_max, w_max, horizon):
+def _thesis_pairs(I: np.ndarray, J: np.ndarray, poses: np.ndarray, commands: np.ndarray, v_max: float,
+                  w_max: float, horizon: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
     """Def 17 on one chunk of ordered pairs: ``(I, J, s_ij, n_iter)`` for the pairs closer
     than ``2 L v_max`` (strictly, as printed)."""
     if I.size == 0:
@@ -936,7 +967,7 @@ def _thesis_pairs(I, J, poses, commands, v_max, w_max, horizon):
     s_ij = np.zeros(P)
     mu0 = min(_TH_MU0, horizon)
     mu = np.full(P, mu0)
-    Jmu = _thesis_J(*prm, mu, v_max, w_max)
+    Jmu = _thesis_J(prm, mu, v_max, w_max)
     act = np.flatnonzero(Jmu > 1.0)       # J(mu_0) <= 1: no feasible start, s_ij = 0
     mu, Jmu = mu[act], Jmu[act]
     halve = _TH_BETA ** np.arange(_TH_HALVINGS)
@@ -945,12 +976,12 @@ def _thesis_pairs(I, J, poses, commands, v_max, w_max, horizon):
         p = [x[act] for x in prm]
         lo = np.maximum(mu - _TH_GRAD_H, 0.0)
         hi = np.minimum(mu + _TH_GRAD_H, horizon)
-        g = (_thesis_J(*p, hi, v_max, w_max) - _thesis_J(*p, lo, v_max, w_max)) / (hi - lo)
+        g = (_thesis_J(p, hi, v_max, w_max) - _thesis_J(p, lo, v_max, w_max)) / (hi - lo)
         # Armijo trial steps s beta^m with s = L / |J'|: the first trial spans the horizon
         gam = (horizon / np.maximum(np.abs(g), 1e-300))[:, None] * halve[None, :]
         trial = np.clip(mu[:, None] - gam * g[:, None], 0.0, horizon)
         pc = [x[:, None] for x in p]
-        Jt = _thesis_J(*pc, trial, v_max, w_max)
+        Jt = _thesis_J(pc, trial, v_max, w_max)
         ok = (Jt > 1.0) & (Jt <= Jmu[:, None] + _TH_SIGMA * g[:, None] * (trial - mu[:, None]))
         anyok = ok.any(axis=1)
         first = np.argmax(ok, axis=1)
@@ -969,8 +1000,10 @@ def _thesis_pairs(I, J, poses, commands, v_max, w_max, horizon):
 # ----------------------------------------------------------------------- compiled backend
 
 
-def _certified_jit(poses, commands, radii, v_max, w_max, horizon, walls, margin, wall_margin, tol,
-                   max_iter, detailed=True, scene_size=None):
+def _certified_jit(poses: np.ndarray, commands: np.ndarray, radii: np.ndarray, v_max: np.ndarray,
+                   w_max: np.ndarray, horizon: float, walls: np.ndarray, margin: float, wall_margin: float,
+                   tol: float, max_iter: int, detailed: bool = True, scene_size: int | None = None,
+                   ) -> SafeTimeReport | np.ndarray:
     jit = kernel_backend.compiled_kernel()
     n = poses.shape[0]
     # Def 12's neighbour radius, grown by the radii (all pairs of small scenes instead)
@@ -988,7 +1021,8 @@ def _certified_jit(poses, commands, radii, v_max, w_max, horizon, walls, margin,
     return SafeTimeReport(times, limiter, wall, axes, disc, "certified", int(n_pairs), int(n_iter))
 
 
-def _by_scene(kernel, per_robot, *args, scene_size):
+def _by_scene(kernel: Callable[..., Any], per_robot: tuple[np.ndarray, ...], *args: Any, scene_size: int,
+              ) -> SafeTimeReport:
     """A NumPy kernel run on each scene alone (``kernel(*per_robot arrays of the scene,
     *args)``), the reports joined (limiter indices made global): what each scene gets on its
     own, bit for bit."""
@@ -1005,8 +1039,10 @@ def _by_scene(kernel, per_robot, *args, scene_size):
 # ------------------------------------------------------------------------------ public API
 
 
-def _run(poses, commands, v_max, w_max, radius, horizon, walls, margin, wall_radius, method, tol,
-         max_iter, backend, detailed, scene_size=None, check=True):
+def _run(poses: Any, commands: Any, v_max: Any, w_max: Any, radius: Any, horizon: Any, walls: Any, margin: Any,
+         wall_radius: Any, method: Any, tol: Any, max_iter: Any, backend: str | None, detailed: bool,
+         scene_size: int | None = None, check: bool = True) -> SafeTimeReport | np.ndarray:
+    # Any: checked here (check=True) or valid by the caller's construction (check=False)
     if check:
         (poses, commands, v_max, w_max, radii, horizon, walls, margin, method, tol,
          max_iter) = _validate(poses, commands, v_max, w_max, radius, horizon, walls, margin,
@@ -1052,10 +1088,12 @@ def _run(poses, commands, v_max, w_max, radius, horizon, walls, margin, wall_rad
                       max_iter, detailed)
 
 
-def safe_times_detailed(poses, commands, *, v_max: float | np.ndarray, w_max: float | np.ndarray,
-                        radius: float | np.ndarray, horizon, walls=None,
-                        margin=0.0, wall_radius=0.0, method="certified", tol=TOL, max_iter=MAX_ITER,
-                        backend=None, scene_size=None, check=True) -> SafeTimeReport:
+def safe_times_detailed(poses: ArrayLike, commands: ArrayLike, *, v_max: float | np.ndarray,
+                        w_max: float | np.ndarray, radius: float | np.ndarray, horizon: float,
+                        walls: ArrayLike | None = None, margin: float = 0.0, wall_radius: float = 0.0,
+                        method: str = "certified", tol: float = TOL, max_iter: int = MAX_ITER,
+                        backend: str | None = None, scene_size: int | None = None,
+                        check: bool = True) -> SafeTimeReport:
     """Safe times and what limits them, as a :class:`SafeTimeReport`.
 
     Same arguments as :func:`safe_times` (see the module docstring). ``times`` equals
@@ -1065,14 +1103,15 @@ def safe_times_detailed(poses, commands, *, v_max: float | np.ndarray, w_max: fl
     scalars; ``v_max`` / ``w_max`` finite positive scalars or float (N,) arrays); anything
     else is then undefined behaviour.
     """
-    return _run(poses, commands, v_max, w_max, radius, horizon, walls, margin, wall_radius, method,
-                tol, max_iter, backend, True, scene_size, check)
+    report = _run(poses, commands, v_max, w_max, radius, horizon, walls, margin, wall_radius, method,
+                  tol, max_iter, backend, True, scene_size, check)
+    return cast(SafeTimeReport, report)  # detailed=True: always the report
 
 
-def safe_times(poses, commands, *, v_max: float | np.ndarray, w_max: float | np.ndarray,
-               radius: float | np.ndarray, horizon, walls=None, margin=0.0,
-               wall_radius=0.0, method="certified", tol=TOL, max_iter=MAX_ITER, backend=None,
-               scene_size=None) -> np.ndarray:
+def safe_times(poses: ArrayLike, commands: ArrayLike, *, v_max: float | np.ndarray, w_max: float | np.ndarray,
+               radius: float | np.ndarray, horizon: float, walls: ArrayLike | None = None, margin: float = 0.0,
+               wall_radius: float = 0.0, method: str = "certified", tol: float = TOL, max_iter: int = MAX_ITER,
+               backend: str | None = None, scene_size: int | None = None) -> np.ndarray:
     """Safe time of every robot (Eq 48), ``(N,)`` seconds in ``[0, horizon]``.
 
     ``method="certified"`` (default) returns a certified lower bound of the first time robot

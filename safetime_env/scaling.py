@@ -95,8 +95,8 @@ def run_case(rng: np.random.Generator, n: int, side: float, scenes: int, reps: i
         if thesis:
             th = safe_times(poses, commands, radius=RADIUS, method="thesis", **kw)
             cert0 = safe_times(poses, commands, radius=0.0, **kw)
-            t_th.append(_time_call(lambda: safe_times(poses, commands, radius=RADIUS, method="thesis", **kw),
-                                   max(1, reps // 4)))
+            t_th.append(_time_call(functools.partial(safe_times, poses, commands, radius=RADIUS, method="thesis",
+                                                     **kw), max(1, reps // 4)))
             unsafe.append(float(np.mean(th > cert + 1e-9)))
             unsafe0.append(float(np.mean(th > cert0 + 1e-9)))
     row: dict[str, Any] = {"n": n, "side": side, "backend": default_backend(),

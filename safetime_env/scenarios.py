@@ -363,7 +363,8 @@ class Scenario:
             return np.zeros(0, dtype=np.intp)
         p = self._lookahead_points(pos, phi)
         gap = self.lookahead_clearance
-        near_wall = _point_segment_distance(p, self.walls).min(axis=1) < self.radius + self.lookahead + self.wall_radius + gap
+        wall_reach = self.radius + self.lookahead + self.wall_radius + gap
+        near_wall = _point_segment_distance(p, self.walls).min(axis=1) < wall_reach
         pairs = cKDTree(p).query_pairs(2.0 * (self.radius + self.lookahead) + gap, output_type="ndarray")
         return np.union1d(np.flatnonzero(near_wall), pairs.max(axis=1, initial=-1)).astype(np.intp)
 
@@ -448,12 +449,12 @@ class Scenario:
         return dataclasses.asdict(self)
 
     @classmethod
-    def from_dict(cls, d: dict) -> "Scenario":
+    def from_dict(cls, d: dict) -> Scenario:
         """Build from a dict of fields; unknown keys are an error naming them."""
         _check_keys(d)
         return cls(**d)
 
-    def replace(self, **kw) -> "Scenario":
+    def replace(self, **kw) -> Scenario:
         """A copy with some fields changed (validated again); unknown keys are errors."""
         _check_keys(kw)
         return dataclasses.replace(self, **kw)

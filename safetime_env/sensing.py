@@ -256,7 +256,9 @@ class Sensing:
         idx = np.take_along_axis(idx, order, axis=1)
         return idx, np.take_along_axis(present, order, axis=1)
 
-    def _neighbour_features(self, others, pose, velocity, x, y, idx, present, out, limits) -> None:
+    def _neighbour_features(self, others: np.ndarray, pose: np.ndarray, velocity: np.ndarray, x: np.ndarray,
+                            y: np.ndarray, idx: np.ndarray, present: np.ndarray, out: np.ndarray,
+                            limits: np.ndarray) -> None:
         """Write the (M, m, 7) features of the m nearest neighbours into ``out``: ``others``
         (M, m, 3) their tracked poses (indices ``idx``), ``x``, ``y`` (M, m) their scaled
         robot-frame positions, ``present`` (M, m) within range (else all zeros)."""
@@ -270,7 +272,7 @@ class Sensing:
         if not present.all():
             out[~present] = 0.0  # out of range: padding
 
-    def _ray_distances(self, pose, out) -> None:
+    def _ray_distances(self, pose: np.ndarray, out: np.ndarray) -> None:
         """Write the (M, R) ray distances ``/ ray_range`` into ``out``, uncapped (inf for no
         hit): the observation's clip caps them at 1."""
         m_walls = len(self.walls)

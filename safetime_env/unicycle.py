@@ -54,6 +54,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 __all__ = [
     "normalize_length",
@@ -70,7 +71,7 @@ __all__ = [
 _EPS = np.finfo(float).eps  # np.sinc's stand-in for 0 (its sin(eps) / eps is exactly 1)
 
 
-def _limit(value, name: str):
+def _limit(value: ArrayLike, name: str) -> np.ndarray:
     """A speed limit: finite and > 0 (scalar or array), else ValueError naming it."""
     arr = np.asarray(value, dtype=float)
     if not np.all(np.isfinite(arr) & (arr > 0)):
@@ -78,34 +79,34 @@ def _limit(value, name: str):
     return arr
 
 
-def _trailing(arr, size: int, name: str) -> np.ndarray:
+def _trailing(arr: ArrayLike, size: int, name: str) -> np.ndarray:
     arr = np.asarray(arr, dtype=float)
     if arr.ndim < 1 or arr.shape[-1] != size:
         raise ValueError(f"{name} must have a trailing axis of {size}, got shape {arr.shape}")
     return arr
 
 
-def normalize_length(length, v_max: float, w_max: float):
+def normalize_length(length: ArrayLike, v_max: ArrayLike, w_max: ArrayLike) -> np.ndarray:
     """Real metres -> normalized length (Appendix A: ``x_n = x * w_max / v_max``)."""
     return np.asarray(length, dtype=float) * (_limit(w_max, "w_max") / _limit(v_max, "v_max"))
 
 
-def denormalize_length(length, v_max: float, w_max: float):
+def denormalize_length(length: ArrayLike, v_max: ArrayLike, w_max: ArrayLike) -> np.ndarray:
     """Normalized length -> metres (inverse of :func:`normalize_length`)."""
     return np.asarray(length, dtype=float) * (_limit(v_max, "v_max") / _limit(w_max, "w_max"))
 
 
-def normalize_time(mu, w_max: float):
+def normalize_time(mu: ArrayLike, w_max: ArrayLike) -> np.ndarray:
     """Real seconds -> normalized time (Appendix A: ``t_n = w_max * t``)."""
     return np.asarray(mu, dtype=float) * _limit(w_max, "w_max")
 
 
-def denormalize_time(t, w_max: float):
+def denormalize_time(t: ArrayLike, w_max: ArrayLike) -> np.ndarray:
     """Normalized time -> real seconds (inverse of :func:`normalize_time`)."""
     return np.asarray(t, dtype=float) / _limit(w_max, "w_max")
 
 
-def sinc(x):
+def sinc(x: ArrayLike) -> np.ndarray:
     """Unnormalized ``sin(x) / x`` with ``sinc(0) = 1``, accurate for tiny ``x``."""
     # Exactly np.sinc(x / pi) (NumPy's own steps, so bit for bit the same values) without
     # its per-call np.finfo look-up, which dominates for the small arrays of one env step.
@@ -114,7 +115,8 @@ def sinc(x):
     return np.sin(y) / y
 
 
-def chord(phi, v, omega, mu):
+def chord(phi: float | np.ndarray, v: float | np.ndarray, omega: float | np.ndarray,
+          mu: float | np.ndarray) -> tuple[np.ndarray, np.ndarray, float | np.ndarray]:
     """Displacement ``Z_f(mu) - z`` and heading change of the arc of Eq 41, in chord form.
 
     Returns ``(dx, dy, dphi)`` broadcast over the inputs.
@@ -125,7 +127,7 @@ def chord(phi, v, omega, mu):
     return length * np.cos(mid), length * np.sin(mid), omega * mu
 
 
-def arc_pose(pose, command, mu):
+def arc_pose(pose: ArrayLike, command: ArrayLike, mu: ArrayLike) -> np.ndarray:
     """Pose after running ``command`` open-loop for ``mu`` seconds from ``pose`` (Eq 41/52).
 
     ``pose[..., 3]``, ``command[..., 2]``, ``mu`` broadcastable to ``pose[..., 0]``.
@@ -138,7 +140,7 @@ def arc_pose(pose, command, mu):
     return np.stack(np.broadcast_arrays(x + dx, y + dy, phi + dphi), axis=-1)
 
 
-def arc_positions(pose, command, mu):
+def arc_positions(pose: ArrayLike, command: ArrayLike, mu: ArrayLike) -> np.ndarray:
     """Positions ``Z_f(mu)`` for many horizons: ``pose (N, 3)``, ``command (N, 2)``,
     ``mu (K,)`` -> ``(N, K, 2)``."""
     pose = _trailing(pose, 3, "pose")
@@ -153,7 +155,9 @@ def arc_positions(pose, command, mu):
     return np.stack((pose[..., 0] + dx, pose[..., 1] + dy), axis=-1)
 
 
-def chord_velocity(phi, v, omega, dt: float, out=None):
+def chord_velocity(phi: float | np.ndarray, v: float | np.ndarray, omega: float | np.ndarray,
+                   dt: float | np.ndarray, out: tuple[np.ndarray, np.ndarray] | None = None,
+                   ) -> tuple[np.ndarray, np.ndarray]:
     """World-frame velocity ``(vx, vy)`` that moves a body along the chord of one arc step.
 
     Integrating this constant velocity for ``dt`` seconds (together with ``omega`` for the

@@ -143,7 +143,8 @@ _POS_STRIDE = _POS_LAYOUT.float_stride
 # iterators pymunk.batch uses, from the cffi module it imports) with the block made once;
 # if this pymunk is laid out differently, it calls the public pymunk.batch functions.
 try:
-    from pymunk._chipmunk_cffi import ffi as _ffi, lib as _lib
+    from pymunk._chipmunk_cffi import ffi as _ffi
+    from pymunk._chipmunk_cffi import lib as _lib
 
     _ITERATORS = {
         "get_bodies": (_lib.cpSpaceEachBody,

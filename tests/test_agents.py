@@ -10,7 +10,6 @@ waypoints counter-clockwise on the centreline, a waypoint reached within 0.15 m.
 
 from __future__ import annotations
 
-
 import numpy as np
 import pytest
 from scipy import stats
@@ -19,6 +18,7 @@ from safetime_env.agents import PatrolController, Policy, RandomPolicy, SB3Polic
 from safetime_env.host import HostView
 from safetime_env.unicycle import arc_pose, arc_positions
 from safetime_env.wrappers.cbf import BarrierParams
+
 from geometry import segment_distance
 
 V, W, DT, SUB = 0.254, 2.0 * np.pi, 0.2, 10
@@ -357,7 +357,7 @@ def test_sb3_policy_acts_per_agent_from_observations_in_one_batch():
     batch, deterministic = model.calls[0]
     assert batch.shape == (4, 3) and deterministic is True
     np.testing.assert_array_equal(batch, np.stack(list(obs.values())))
-    for i, agent in enumerate(obs):
+    for agent in obs:
         expected = np.clip(3.0 * obs[agent][:2], -1, 1)
         assert actions[agent].dtype == np.float32
         np.testing.assert_allclose(actions[agent], expected, rtol=1e-6)

@@ -11,8 +11,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from safetime_env import neighbours
 from safetime_env import backend as backend_module
+from safetime_env import neighbours
 from safetime_env import safetime as kernel
 from safetime_env.safetime import safe_times, safe_times_detailed
 

@@ -14,12 +14,13 @@ import numpy as np
 import pytest
 import qpsolvers
 from hypothesis import given, settings
-from scipy import sparse
 from hypothesis import strategies as st
+from scipy import sparse
 
 from safetime_env.unicycle import arc_pose, arc_positions, chord
 from safetime_env.wrappers import cbf
 from safetime_env.wrappers.cbf import BarrierParams, FilterReport, barrier_filter
+
 from geometry import segment_distance
 
 V, W, DT, SUB = 0.254, 2.0 * np.pi, 0.2, 10
@@ -587,7 +588,7 @@ def test_recovers_into_the_safe_set_when_it_can():
     gap = lambda p: segment_distance(p[:, :2] + params.lookahead * np.c_[np.cos(p[:, 2]), np.sin(p[:, 2])],  # noqa: E731
                                      walls).min() - d_w
     assert gap(pose) < 0
-    for step in range(12):
+    for _ in range(12):
         out, rep = barrier_filter(pose, np.array([[V, 0.0]]), radii=R, walls=walls, v_max=V, w_max=W, dt=DT)
         if not rep.recovering[0]:
             break
@@ -595,7 +596,9 @@ def test_recovers_into_the_safe_set_when_it_can():
         assert min(body_gaps(pose, out, walls, DT, np.ones(1, bool))[1:]) > 0.0
         pose = arc_pose(pose, out, DT)
         assert gap(pose) > before
-    assert step < 12 and gap(pose) >= -1e-9
+    else:  # was `assert step < 12` after the loop, which range(12) always met
+        pytest.fail("still recovering after 12 steps")
+    assert gap(pose) >= -1e-9
 
 
 @pytest.mark.parametrize("seed", range(4))

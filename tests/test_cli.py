@@ -17,9 +17,9 @@ import pytest
 
 from safetime_env.ablation import FIGURE_LOSSES, METRICS
 from safetime_env.cli import main, model_labels
+from safetime_env.evaluation import read_records
 from safetime_env.figures import series
 from safetime_env.render import PURPLE
-from safetime_env.evaluation import read_records
 
 ROOT = Path(__file__).resolve().parents[1]
 

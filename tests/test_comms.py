@@ -296,7 +296,7 @@ def test_compose_is_and_of_components():
     lost = run(model, n, k, seed=11)
     assert abs(lost.mean() - 0.75) < Z * math.sqrt(0.75 * 0.25 / (n * k))
     with pytest.raises(ValueError, match="stationary"):
-        Compose(Bernoulli(0.1), Scripted([])).stationary_loss
+        _ = Compose(Bernoulli(0.1), Scripted([])).stationary_loss
 
 
 # ----------------------------------------------------------------------------- RNG discipline

@@ -109,7 +109,8 @@ def test_adapter_matches_the_pettingzoo_env_step_for_step():
 
 # ----------------------------------------------------------------------------- ablation on Ray
 def test_ray_ablation_equals_local_run_record_by_record(ray_local):
-    grid = {"fallback": ["stop", "safe_time"], "filter": [None], "dropout": ["ge_loss0.3_burst25"], "policy": ["patrol"]}
+    grid = {"fallback": ["stop", "safe_time"], "filter": [None], "dropout": ["ge_loss0.3_burst25"],
+            "policy": ["patrol"]}
     tasks = make_tasks(grid, seeds=2, max_cycles=40)
     assert len(tasks) == 4
     local = run_ablation(tasks, workers=1, progress=False)

@@ -82,7 +82,8 @@ def test_every_declared_requirement_is_pinned_within_its_range(pins):
             problems.append(f"{req} ({where}) is not in the lock")
         elif not req.specifier.contains(pins[name], prereleases=True):
             problems.append(f"{req} ({where}) but the lock pins {pins[name]}")
-    assert not problems, "requirements/lock.txt disagrees with pyproject.toml (run `make lock`):\n" + "\n".join(problems)
+    assert not problems, ("requirements/lock.txt disagrees with pyproject.toml (run `make lock`):\n"
+                          + "\n".join(problems))
 
 
 def test_lock_holds_the_cpu_torch_and_no_cuda_packages(pins):
@@ -98,7 +99,8 @@ def test_lock_is_for_the_running_interpreter():
 
 
 def test_parse_lock_refuses_ranges_and_duplicates():
-    assert parse_lock("a==1.0 \\\n    --hash=sha256:00\n    # via b\nB_c==2\n") == {"a": Version("1.0"), "b-c": Version("2")}
+    lock = "a==1.0 \\\n    --hash=sha256:00\n    # via b\nB_c==2\n"
+    assert parse_lock(lock) == {"a": Version("1.0"), "b-c": Version("2")}
     with pytest.raises(AssertionError, match="exact"):
         parse_lock("a>=1.0\n")
     with pytest.raises(AssertionError, match="twice"):

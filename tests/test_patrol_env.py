@@ -210,7 +210,7 @@ def test_firmware_fallback_timing_through_the_env():
     env.reset(seed=0)
     act = {a: np.array([0.3, 0.2], np.float32) for a in env.agents}
     modes, links, poses = [], [], []
-    for k in range(20):
+    for _ in range(20):
         env.unwrapped.set_safe_times(np.array([0.9, 0.9]))
         _, _, _, _, infos = env.step(act)
         modes.append(infos["robot_0"]["mode"])

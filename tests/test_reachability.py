@@ -16,6 +16,7 @@ from scipy.spatial import ConvexHull, cKDTree
 from safetime_env import reachability as rs
 from safetime_env.reachability import T_STAR, alpha
 from safetime_env.unicycle import arc_pose
+
 from scripts import script
 
 HALF_PI = 0.5 * np.pi
@@ -272,7 +273,7 @@ def test_area_conv_small_t_branch_is_accurate_and_continuous():
     t = np.array([1e-6, 1e-3, 0.2, 0.49, 0.51, 1.0])
     series = []
     for ti in t:
-        ref, _ = quad(lambda q: (ti - q) * np.sin(q) * np.cos(q) + (ti - q) ** 2 * np.cos(q) ** 2, 0, ti,
+        ref, _ = quad(lambda q, ti=ti: (ti - q) * np.sin(q) * np.cos(q) + (ti - q) ** 2 * np.cos(q) ** 2, 0, ti,
                       epsabs=0, epsrel=1e-13)
         series.append(ref)
     np.testing.assert_allclose(rs.area_conv(t, quadrant=True), series, rtol=1e-10)

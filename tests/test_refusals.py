@@ -66,7 +66,7 @@ def test_shield_around_an_aec_env_is_refused_saying_what_to_pass():
 def test_the_suggested_aec_view_of_the_shield_works():
     aec = patrol_v0.to_aec(SafeTimeShield(patrol_v0.parallel_env(max_cycles=3), fallback="hold"))
     aec.reset(seed=0)
-    for agent in aec.agent_iter():
+    for _agent in aec.agent_iter():
         *_, terminated, truncated, info = aec.last()
         aec.step(None if terminated or truncated else np.zeros(2, np.float32))
     assert info["shield_fallback"] == "hold" and info["safe_time"] == float("inf")

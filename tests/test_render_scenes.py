@@ -213,7 +213,7 @@ def test_limiting_set_is_drawn_whenever_an_open_loop_robot_has_one(scenario, n, 
             on = (q[:, 0] >= ax) & (q[:, 0] < ax + aw) & (q[:, 1] >= ay) & (q[:, 1] < ay + ah)
             blue = (img[q[on, 1], q[on, 0]] == np.array(R.BLUE, np.uint8)).all(axis=-1)
             assert on.any() and blue.mean() >= 0.25, (base._time, i, blue.mean())
-        for i, k in r.last_limit_walls:
+        for _, k in r.last_limit_walls:
             mid = np.rint(r.to_pixels(f.walls[k].mean(axis=0))).astype(int)
             assert colour_of(img, *mid) == R.BLUE
         drawn += len(want)

@@ -7,6 +7,8 @@ set, ellipse ∩ disc (superset test, E3), on a dense grid of horizons.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -23,6 +25,7 @@ from safetime_env.reachability import (
 )
 from safetime_env.safetime import SafeTimeReport, safe_times, safe_times_detailed
 from safetime_env.unicycle import arc_pose, arc_positions
+
 from scripts import script
 
 VM, WM, H = 0.254, 2.0 * np.pi, 2.0
@@ -793,7 +796,7 @@ def test_detailed_report_is_consistent():
         else:
             assert rep.times[i] == H and w == -1 and np.isnan(rep.limiter_axes[i]).all()
     assert n_robot > 0 and n_wall > 0
-    with pytest.raises(Exception):
+    with pytest.raises(dataclasses.FrozenInstanceError):
         rep.times = None  # frozen
 
 

@@ -17,6 +17,7 @@ from safetime_env import safetime as kernel
 from safetime_env.reachability import in_reachable_set, sample_reachable
 from safetime_env.safetime import safe_times
 from safetime_env.unicycle import arc_pose, arc_positions
+
 from geometry import segment_distance
 
 V, W, L, R = 0.254, 2 * np.pi, 2.0, 0.05

@@ -93,7 +93,9 @@ def test_stop_is_jerkier_and_slower_than_safe_time(safe_time_runs):
     assert _sum(stop, "collisions") + _sum(stop, "wall_collisions") == 0
     assert _sum(stop, "stops_per_robot_minute") > 1.5 * _sum(safe_time_runs, "stops_per_robot_minute")
     assert _sum(stop, "waypoints_per_robot_minute") < _sum(safe_time_runs, "waypoints_per_robot_minute")
-    assert np.mean([m.moving_outage_fraction for m in stop]) < np.mean([m.moving_outage_fraction for m in safe_time_runs])
+    outage = {name: np.mean([m.moving_outage_fraction for m in runs]) for name, runs in
+              (("stop", stop), ("safe_time", safe_time_runs))}
+    assert outage["stop"] < outage["safe_time"]
 
 
 @pytest.mark.slow

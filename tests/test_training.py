@@ -16,10 +16,17 @@ from stable_baselines3 import PPO
 from safetime_env.agents import RandomPolicy, SB3Policy
 from safetime_env.agents.loading import load_sb3_model as load_model
 from safetime_env.evaluation import (
-    METRIC_KEYS, RECORD_KEYS, cross_evaluate, evaluate, read_records, summarize, write_records,
+    METRIC_KEYS,
+    RECORD_KEYS,
+    cross_evaluate,
+    evaluate,
+    read_records,
+    summarize,
+    write_records,
 )
 from safetime_env.experiments import make_env
 from safetime_env.training import TrainConfig, _resolve_log_formats, make_vec_env, tensorboard_available, train
+
 from scripts import script
 
 # Tiny runs: 1 env copy of 4 robots, rollouts of 128 steps x 4 robots = 512 timesteps.

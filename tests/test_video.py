@@ -13,10 +13,11 @@ import imageio_ffmpeg  # the render extra: an MP4 writer must be there, no skip
 import numpy as np
 import pytest
 
-from safetime_env import experiments, render as R, video
-from safetime_env.outputs import replacing
+from safetime_env import experiments, video
+from safetime_env import render as R
 from safetime_env.agents import PatrolController
 from safetime_env.cli import main
+from safetime_env.outputs import replacing
 
 LOSSY = {"kind": "compose", "models": [
     {"kind": "gilbert_elliott", "mean_loss": 0.4, "mean_burst": 6.0},

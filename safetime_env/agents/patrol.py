@@ -278,7 +278,7 @@ class PatrolController:
             return side
         reach = float(self.barrier.wall_distance(np.max(host.radii))) + host.wall_radius
 
-        def blocked(direction):
+        def blocked(direction: np.ndarray) -> np.ndarray:
             return np.logical_or.reduce([
                 _wall_distance(obstacle + (f * big)[:, None] * direction, walls) < reach for f in (0.5, 1.0)])
 
@@ -355,7 +355,7 @@ class PatrolController:
         self._update_turn(nominal, filtered, report)
         return filtered
 
-    def _update_turn(self, nominal, filtered, report):
+    def _update_turn(self, nominal: np.ndarray, filtered: np.ndarray, report: FilterReport) -> None:
         """Rightward rotation of next step's nominal: ``bias`` for a constrained robot,
         growing by ``bias`` per step while it stays stalled (its filtered speed below a
         quarter of its nominal speed), up to ``max_bias``; 0 once unconstrained."""

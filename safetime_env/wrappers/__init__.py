@@ -7,6 +7,8 @@ barrier-certificate filter that lets a policy meet Definition 15.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, Any
+
 if __name__ != "safetime_env.wrappers":  # e.g. ``import wrappers`` from the repository's root
     raise ImportError(
         "the top-level folder wrappers/ is a link to safetime_env/wrappers, the package's own "
@@ -14,8 +16,11 @@ if __name__ != "safetime_env.wrappers":  # e.g. ``import wrappers`` from the rep
 
 __all__ = ["SafeTimeShield"]
 
+if TYPE_CHECKING:  # what the lazy attribute below is, for type checkers and editors
+    from .safety import SafeTimeShield
 
-def __getattr__(name: str):
+
+def __getattr__(name: str) -> Any:
     # Lazy, so that importing the barrier filter alone does not import the environment.
     if name == "SafeTimeShield":
         from .safety import SafeTimeShield

@@ -228,16 +228,17 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Any, Literal, NamedTuple, TypeGuard
 
 import numpy as np
-from scipy.spatial import cKDTree
+from numpy.typing import ArrayLike
 
 from safetime_env._checks import as_real_array, as_walls, is_real
+from safetime_env.backend import default_backend
 from safetime_env.host import TRACKING_SIGMAS
 from safetime_env.neighbours import check_scene_size, scene_pairs, scene_tree_pairs
-from safetime_env.backend import default_backend
 
 __all__ = ["BarrierParams", "FilterReport", "barrier_filter", "SOLVERS"]
 
@@ -260,7 +261,7 @@ _CHUNK = 200_000
 _BLOCK = 16
 
 
-def _is_finite_real(value) -> bool:
+def _is_finite_real(value: object) -> TypeGuard[float]:
     return is_real(value) and math.isfinite(value)
 
 
@@ -279,7 +280,7 @@ class BarrierParams:
     position_error: float = 0.0
     heading_error: float = 0.0
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         for name in ("gamma", "lookahead"):
             value = getattr(self, name)
             if not (_is_finite_real(value) and value > 0):
@@ -298,7 +299,7 @@ class BarrierParams:
             raise ValueError(f"solver must be one of {SOLVERS}, got {self.solver!r}")
 
     @classmethod
-    def from_dict(cls, d: dict) -> "BarrierParams":
+    def from_dict(cls, d: Mapping[str, Any]) -> BarrierParams:
         """Build from a mapping; unknown keys are an error that names them."""
         names = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(d) - names)
@@ -307,7 +308,7 @@ class BarrierParams:
         return cls(**d)
 
     def with_tracking_noise(self, position_std: float, heading_std: float = 0.0, sigmas: float = TRACKING_SIGMAS,
-                            ) -> "BarrierParams":
+                            ) -> BarrierParams:
         """Margins grown for tracking noise: ``e = sigmas (position_std + lookahead
         heading_std)`` bounds the error of a tracked look-ahead point (a heading off by d
         moves it by l d); ``safety_margin`` grows by ``2 e`` (both robots), ``wall_margin``
@@ -323,20 +324,20 @@ class BarrierParams:
                                    position_error=self.position_error + position,
                                    heading_error=self.heading_error + heading)
 
-    def pair_distance(self, r_i, r_j):
+    def pair_distance(self, r_i: ArrayLike, r_j: ArrayLike) -> np.ndarray:
         """``D_ij``: smallest look-ahead distance between two robots (m)."""
         return np.asarray(r_i) + np.asarray(r_j) + 2.0 * self.lookahead + self.safety_margin
 
-    def wall_distance(self, r_i):
+    def wall_distance(self, r_i: ArrayLike) -> np.ndarray:
         """``D_w``: smallest look-ahead distance from a wall (m)."""
         return np.asarray(r_i) + self.lookahead + self.wall_margin
 
-    def body_pair_distance(self, r_i, r_j):
+    def body_pair_distance(self, r_i: ArrayLike, r_j: ArrayLike) -> np.ndarray:
         """Smallest centre distance the recovery rows keep between two robots (m):
         ``r_i + r_j + body_margin + 2 position_error``."""
         return np.asarray(r_i) + np.asarray(r_j) + (self.body_margin + 2.0 * self.position_error)
 
-    def body_wall_distance(self, r_i, wall_radius: float = 0.0):
+    def body_wall_distance(self, r_i: ArrayLike, wall_radius: float = 0.0) -> np.ndarray:
         """Smallest centre distance the recovery rows keep from a wall segment (m):
         ``r_i + wall_radius + body_margin + position_error``."""
         return np.asarray(r_i) + (wall_radius + self.body_margin + self.position_error)
@@ -385,7 +386,7 @@ class FilterReport:
 # ----------------------------------------------------------------------------- inputs
 
 
-def _as_array(value, name, shape_tail, n=None):
+def _as_array(value: object, name: str, shape_tail: tuple[int, ...], n: int | None = None) -> np.ndarray:
     try:
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError) as exc:
@@ -399,7 +400,7 @@ def _as_array(value, name, shape_tail, n=None):
     return arr
 
 
-def _limit_array(name, value, n):
+def _limit_array(name: str, value: object, n: int) -> np.ndarray:
     """A speed limit: a finite positive scalar (repeated) or an (N,) array of them."""
     if _is_finite_real(value):
         if not value > 0:
@@ -417,7 +418,9 @@ def _limit_array(name, value, n):
     return arr
 
 
-def _check_inputs(poses, commands, radii, walls, v_max, w_max, dt, params):
+def _check_inputs(poses: object, commands: object, radii: object, walls: object, v_max: object, w_max: object,
+                  dt: float, params: object,
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     poses = _as_array(poses, "poses", (3,))
     n = poses.shape[0]
     commands = _as_array(commands, "commands", (2,), n)
@@ -463,7 +466,8 @@ def _scalar_limits(v_max: float, w_max: float, dt: float, params: BarrierParams)
     return params.point_speed(v_max, w_max), _kappa(w_max, dt), math.cos(sweep), math.sin(sweep)
 
 
-def _robot_limits(v_max, w_max, dt, params, uniform=False) -> _Limits:
+def _robot_limits(v_max: np.ndarray, w_max: np.ndarray, dt: float, params: BarrierParams, uniform: bool = False,
+                  ) -> _Limits:
     """:class:`_Limits` of (N,) ``v_max``, ``w_max`` (``uniform``: known to be one kind). A
     team of one kind gets the scalar formulas (so equal limits give the scalar filter's
     numbers bit for bit); a mixed team the same formulas vectorized. Both filter paths read
@@ -478,6 +482,12 @@ def _robot_limits(v_max, w_max, dt, params, uniform=False) -> _Limits:
 
 
 # ------------------------------------------------------------------------- assembly
+
+#: ``(rows (K, 2), rhs (K,), row owners (K,), extra)`` of a set of linear rows ``a . x >= b``:
+#: extra is the degenerate owners (:func:`_rows`) or ``recovering`` (:func:`_recovery_rows`).
+_Rows = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+#: ``(filtered, failed, clearance, n_constraints, recovering)`` of one filter pass.
+_Filtered = tuple[np.ndarray, np.ndarray, np.ndarray, int, np.ndarray]
 
 
 class _Barriers(NamedTuple):
@@ -494,7 +504,8 @@ class _Barriers(NamedTuple):
     body_big: np.ndarray  # (K,) the centre distance the recovery rows keep
 
 
-def _barriers(poses, r, walls, lim: _Limits, dt, params, wall_radius=0.0, scene_size=None) -> _Barriers:
+def _barriers(poses: np.ndarray, r: np.ndarray, walls: np.ndarray, lim: _Limits, dt: float, params: BarrierParams,
+              wall_radius: float = 0.0, scene_size: int | None = None) -> _Barriers:
     """Every barrier constraint, vectorized.
 
     ``d`` points from the other robot (or the wall's closest point) to the owner's
@@ -553,7 +564,8 @@ def _barriers(poses, r, walls, lim: _Limits, dt, params, wall_radius=0.0, scene_
                      np.concatenate(shares), heading, np.concatenate(body_ds), np.concatenate(body_bigs))
 
 
-def _to_segments(points, a, ab, ab2, paired=False):
+def _to_segments(points: np.ndarray, a: np.ndarray, ab: np.ndarray, ab2: np.ndarray, paired: bool = False,
+                 ) -> tuple[np.ndarray, np.ndarray]:
     """Vectors from the closest points of segments ``a + t ab`` to ``points`` and their
     lengths: all (N, M) combinations, or row by row with ``paired`` (N points, N segments)."""
     rel = points - a if paired else points[:, None, :] - a[None]
@@ -576,7 +588,8 @@ def _kappa(w_max: float, dt: float) -> float:
     return float(np.sinc(_SINC_LOW / np.pi))
 
 
-def _arc_terms(ne, nperp, l, v_max, w_max, dt, kappa):
+def _arc_terms(ne: np.ndarray, nperp: np.ndarray, l: float, v_max: np.ndarray, w_max: np.ndarray, dt: float,
+               kappa: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``kappa`` and ``c`` of the sampled-data bound ``n . Delta p / tau >= min(y, kappa y)
     - c |x2|`` (module docstring): what a held arc costs over the continuous condition.
     ``v_max``, ``w_max``, ``kappa`` (``_kappa(w_max, dt)``): the owner's, per barrier."""
@@ -584,7 +597,8 @@ def _arc_terms(ne, nperp, l, v_max, w_max, dt, kappa):
     return kappa, c
 
 
-def _rows(bars: _Barriers, lim: _Limits, dt, params, relaxed=False, slow=1.0):
+def _rows(bars: _Barriers, lim: _Limits, dt: float, params: BarrierParams, relaxed: bool = False,
+          slow: float = 1.0) -> _Rows:
     """Four linear rows ``a . x >= b`` per barrier, in normalized-command coordinates.
 
     ``min(y, kappa y) - c |x2| >= -gamma share h / (2 ||d||)`` with ``y = n . u`` (see the
@@ -631,7 +645,7 @@ def _rows(bars: _Barriers, lim: _Limits, dt, params, relaxed=False, slow=1.0):
     return rows[binding], rhs[binding], row_owner[binding], degenerate
 
 
-def _recovery_rows(bars: _Barriers, n, lim: _Limits, dt, params):
+def _recovery_rows(bars: _Barriers, n: int, lim: _Limits, dt: float, params: BarrierParams) -> _Rows:
     """The body rows of the robots outside the safe set (some ``h < 0``): bounds on
     ``x1 = v / v_max`` that keep every body clear over the period (module docstring,
     "Outside the safe set"; the owner's own ``v_max``, heading sweep). Returns rows, rhs, row
@@ -670,11 +684,12 @@ def _recovery_rows(bars: _Barriers, n, lim: _Limits, dt, params):
     return rows[binding], rhs[binding], row_owner[binding], recovering
 
 
-def _box_rows():
+def _box_rows() -> tuple[np.ndarray, np.ndarray]:
     return np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]]), -np.ones(4)
 
 
-def _padded(rows, rhs, row_owner, robots, n):
+def _padded(rows: np.ndarray, rhs: np.ndarray, row_owner: np.ndarray, robots: np.ndarray, n: int,
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per-robot padded constraint stacks (S, m, 2), (S, m) incl. the 4 box rows.
 
     Padding rows are ``0 . x >= -1`` (always true).
@@ -703,7 +718,7 @@ def _padded(rows, rhs, row_owner, robots, n):
 # -------------------------------------------------------------------------- solvers
 
 
-def _active_set(a, b, x0):
+def _active_set(a: np.ndarray, b: np.ndarray, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Exact minimizer of ``||x - x0||^2`` s.t. ``a x >= b`` for many 2-D problems.
 
     a (S, m, 2), b (S, m), x0 (S, 2) with x0 infeasible -> x (S, 2), feasible (S,).
@@ -734,7 +749,8 @@ def _active_set(a, b, x0):
     return out, found
 
 
-def _vertices(a, b, x0, viol, an2):
+def _vertices(a: np.ndarray, b: np.ndarray, x0: np.ndarray, viol: np.ndarray, an2: np.ndarray,
+              ) -> tuple[np.ndarray, np.ndarray]:
     """Step (2) of :func:`_active_set`: the closest feasible vertex with a violated row."""
     s, m, _ = a.shape
     a0, a1 = a[..., 0], a[..., 1]
@@ -774,7 +790,7 @@ def _vertices(a, b, x0, viol, an2):
     return out, found
 
 
-def _compiled_filter():
+def _compiled_filter() -> Callable[..., Any] | None:
     """``_cbf_jit.filter_commands`` when the safe-time kernel's default backend is numba
     (the ``fast`` extra, :func:`safetime_env.backend.default_backend`), else ``None``."""
     global _JIT_FILTER
@@ -787,11 +803,13 @@ def _compiled_filter():
     return _JIT_FILTER
 
 
-_JIT_FILTER = None  # the compiled filter once imported; False forces NumPy (tests)
+#: the compiled filter once imported; False forces NumPy (tests)
+_JIT_FILTER: Callable[..., Any] | Literal[False] | None = None
 
 
-def _filter_compiled(filter_commands, poses, commands, r, walls, lim: _Limits, dt, params, wall_radius,
-                     scene_size):
+def _filter_compiled(filter_commands: Callable[..., Any], poses: np.ndarray, commands: np.ndarray, r: np.ndarray,
+                     walls: np.ndarray, lim: _Limits, dt: float, params: BarrierParams, wall_radius: float,
+                     scene_size: int) -> _Filtered:
     """barrier_filter's assembly and QP in one compiled pass (``_cbf_jit.filter_commands``):
     the same barriers, rows and solver, robot by robot. Returns ``(filtered, failed,
     clearance, n_constraints, recovering)``."""
@@ -811,7 +829,8 @@ def _filter_compiled(filter_commands, poses, commands, r, walls, lim: _Limits, d
         float(params.body_wall_distance(0.0, wall_radius)), c(lim.cos_a), c(lim.sin_a), lo, hi, _SLOW)
 
 
-def _filter_numpy(poses, commands, r, walls, lim: _Limits, dt, params, wall_radius, scene_size):
+def _filter_numpy(poses: np.ndarray, commands: np.ndarray, r: np.ndarray, walls: np.ndarray, lim: _Limits,
+                  dt: float, params: BarrierParams, wall_radius: float, scene_size: int) -> _Filtered:
     """barrier_filter in NumPy, all robots at once: ``(filtered, failed, clearance,
     n_constraints, recovering)``."""
     n = poses.shape[0]
@@ -824,7 +843,7 @@ def _filter_numpy(poses, commands, r, walls, lim: _Limits, dt, params, wall_radi
     body = _recovery_rows(bars, n, lim, dt, params)
     recovering = body[3]
 
-    def problem(relaxed, slow):
+    def problem(relaxed: bool, slow: float) -> _Rows:
         rows, rhs, row_owner, degenerate = _rows(bars, lim, dt, params, relaxed, slow)
         parts = [(rows, rhs, row_owner), body[:3]]
         if slow < 1.0:  # the band's own box, |x1| <= slow
@@ -877,7 +896,8 @@ def _filter_numpy(poses, commands, r, walls, lim: _Limits, dt, params, wall_radi
     return filtered, failed, clearance, int(len(bars.owner)), recovering
 
 
-def _solve_active_set(rows, rhs, row_owner, robots, x0, n):
+def _solve_active_set(rows: np.ndarray, rhs: np.ndarray, row_owner: np.ndarray, robots: np.ndarray, x0: np.ndarray,
+                      n: int) -> tuple[np.ndarray, np.ndarray]:
     a, b, counts = _padded(rows, rhs, row_owner, robots, n)
     x = np.zeros((len(robots), 2))
     ok = np.zeros(len(robots), bool)
@@ -897,7 +917,8 @@ def _solve_active_set(rows, rhs, row_owner, robots, x0, n):
     return x, ok
 
 
-def _osqp_block(a_rows, b_rows, owner_local, x0):
+def _osqp_block(a_rows: np.ndarray, b_rows: np.ndarray, owner_local: np.ndarray, x0: np.ndarray,
+                ) -> tuple[np.ndarray, bool]:
     """One block-diagonal OSQP problem; returns (x, status_ok)."""
     import osqp
     from scipy import sparse
@@ -926,7 +947,8 @@ def _osqp_block(a_rows, b_rows, owner_local, x0):
     return np.asarray(res.x).reshape(s, 2), True
 
 
-def _feasible(rows, rhs, row_owner_local, x, tol):
+def _feasible(rows: np.ndarray, rhs: np.ndarray, row_owner_local: np.ndarray, x: np.ndarray, tol: float,
+              ) -> np.ndarray:
     """(S,) every row of each robot holds at x (and the box)."""
     inbox = np.all(np.abs(x) <= 1.0 + tol, axis=1)
     if len(rhs) == 0:
@@ -937,7 +959,8 @@ def _feasible(rows, rhs, row_owner_local, x, tol):
     return inbox & ~bad
 
 
-def _solve_osqp(rows, rhs, row_owner, robots, x0, n):
+def _solve_osqp(rows: np.ndarray, rhs: np.ndarray, row_owner: np.ndarray, robots: np.ndarray, x0: np.ndarray,
+                n: int) -> tuple[np.ndarray, np.ndarray]:
     local = np.full(n, -1)
     local[robots] = np.arange(len(robots))
     sel = local[row_owner] >= 0
@@ -959,9 +982,10 @@ def _solve_osqp(rows, rhs, row_owner, robots, x0, n):
 # ------------------------------------------------------------------------------ API
 
 
-def barrier_filter(poses, commands, *, radii, walls=None, v_max: float | np.ndarray, w_max: float | np.ndarray,
-                   dt: float, params=BarrierParams(), wall_radius=0.0,
-                   scene_size=None) -> tuple[np.ndarray, FilterReport]:
+def barrier_filter(poses: ArrayLike, commands: ArrayLike, *, radii: ArrayLike, walls: ArrayLike | None = None,
+                   v_max: float | np.ndarray, w_max: float | np.ndarray, dt: float,
+                   params: BarrierParams = BarrierParams(), wall_radius: float = 0.0,
+                   scene_size: int | None = None) -> tuple[np.ndarray, FilterReport]:
     """Filter nominal unicycle commands so that Definition 15 holds over the next period.
 
     See the module docstring for the constraints and the discrete-time argument.

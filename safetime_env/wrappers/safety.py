@@ -77,7 +77,7 @@ from __future__ import annotations
 
 import numbers
 from collections.abc import Mapping
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from pettingzoo import AECEnv, ParallelEnv
@@ -89,12 +89,15 @@ from safetime_env.safetime import SafeTimeReport
 
 from .fallbacks import FALLBACKS, FallbackRule, make_fallback
 
+if TYPE_CHECKING:
+    from .cbf import BarrierParams
+
 __all__ = ["SafeTimeShield", "FALLBACKS"]
 
 FILTERS = (None, "cbf")
 
 
-def _check_env(env) -> None:
+def _check_env(env: object) -> None:
     """Refuse what the shield cannot wrap, saying what to pass instead."""
     if isinstance(env, AECEnv):
         raise ValueError(
@@ -120,8 +123,8 @@ def _check_env(env) -> None:
 class SafeTimeShield(BaseParallelWrapper):
     """Host-side safety layer; see the module docstring."""
 
-    def __init__(self, env: ParallelEnv, fallback: str | float = "safe_time", filter: str | None = None,
-                 margin: float | None = None, filter_params: Any = None):
+    def __init__(self, env: ParallelEnv, fallback: str | float | FallbackRule = "safe_time", filter: str | None = None,
+                 margin: float | None = None, filter_params: BarrierParams | Mapping[str, Any] | None = None) -> None:
         _check_env(env)
         if isinstance(fallback, FallbackRule):
             pass  # a rule of the caller's own (safetime_env.wrappers.fallbacks)
@@ -179,14 +182,16 @@ class SafeTimeShield(BaseParallelWrapper):
         sc = self.env.unwrapped.scenario
         return 2.0 * TRACKING_SIGMAS * (float(sc.tracking_noise) + float(sc.heading_noise) * sc.v_max * sc.horizon)
 
-    def reset(self, seed=None, options=None):
+    def reset(self, seed: int | None = None, options: dict[str, Any] | None = None,
+              ) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]]]:
         observations, infos = self.env.reset(seed=seed, options=options)
         self.last_report = None  # after the env's reset: a refused reset changes nothing
         self._add_infos(infos, self._all_false, self._all_zero, self._all_false, self._all_false,
                         self._no_limiter)
         return observations, infos
 
-    def step(self, actions):
+    def step(self, actions: Mapping[str, np.ndarray]) -> tuple[
+            dict[str, np.ndarray], dict[str, float], dict[str, bool], dict[str, bool], dict[str, dict[str, Any]]]:
         base = self.env.unwrapped
         if not base.agents:
             raise RuntimeError("SafeTimeShield.step() called before reset() or after the episode ended; "
@@ -197,6 +202,7 @@ class SafeTimeShield(BaseParallelWrapper):
         active = failed = recovering = self._all_false
         correction = self._all_zero
         if self.filter == "cbf":
+            assert self.filter_params is not None  # made in __init__ with filter="cbf"
             filtered, report = self._barrier_filter(
                 host.poses, commands, radii=host.radii, walls=host.walls, v_max=host.v_max,
                 w_max=host.w_max, dt=host.dt, wall_radius=host.wall_radius,
@@ -227,7 +233,8 @@ class SafeTimeShield(BaseParallelWrapper):
                         self._no_limiter if sent.report is None else sent.limiter)
         return observations, rewards, terminations, truncations, infos
 
-    def _add_infos(self, infos, active, correction, failed, recovering, limiter):
+    def _add_infos(self, infos: dict[str, dict[str, Any]], active: np.ndarray, correction: np.ndarray,
+                   failed: np.ndarray, recovering: np.ndarray, limiter: np.ndarray) -> None:
         index = self._agent_index
         name = self.fallback_name
         active, correction, failed, recovering, limiter = (
@@ -242,5 +249,5 @@ class SafeTimeShield(BaseParallelWrapper):
             info["filter_recovering"] = recovering[i]
             info["safe_time_limiter"] = limiter[i]
 
-    def __str__(self):
+    def __str__(self) -> str:
         return f"SafeTimeShield<{self.fallback_name}, filter={self.filter}>({self.env})"
