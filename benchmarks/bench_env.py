@@ -186,10 +186,10 @@ def run(cases: Sequence[Case] = CASES, repeats: int = 7, warmup: int = 50, seed:
         for r in runners:
             r.close()
     by_key = {_key(r.case): r for r in runners}
-    rows = []
+    rows: list[dict[str, Any]] = []
     for r in runners:
         case = r.case
-        row = {
+        row: dict[str, Any] = {
             "scenario": case.label, "n": case.n, "steps_per_block": r.steps,
             "steps_per_s": float(np.median(r.rates)), "block_rates": [float(x) for x in r.rates],
             "peer": case.peer, "ratio": None, "target": case.target, "passed": None,

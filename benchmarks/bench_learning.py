@@ -40,7 +40,7 @@ import numpy as np
 from scipy import stats
 
 from safetime_env.agents import PatrolController, RandomPolicy
-from safetime_env.evaluation import cross_evaluate, summarize, write_records
+from safetime_env.evaluation import Model, cross_evaluate, summarize, write_records
 from safetime_env.report import json_default
 from safetime_env.training import train
 
@@ -74,9 +74,9 @@ def _row(name: str, s: Mapping[str, Any]) -> str:
 def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     args = _parse(argv)
     out = Path(args.out)
-    ppo_kwargs = {"n_steps": args.n_steps, "batch_size": args.batch_size, "learning_rate": args.lr,
+    ppo_kwargs: dict[str, Any] = {"n_steps": args.n_steps, "batch_size": args.batch_size, "learning_rate": args.lr,
                   "gamma": args.gamma, "ent_coef": args.ent_coef}
-    env = {"scenario": "corridor", "n_robots": 4, "channel": "default"}
+    env: dict[str, Any] = {"scenario": "corridor", "n_robots": 4, "channel": "default"}
     print(f"training PPO with the shield: corridor, N=4, GE 20 % loss / bursts of 5, {args.timesteps} timesteps, "
           f"seed {args.seed}, n_envs {args.n_envs}, {ppo_kwargs}", flush=True)
     result = train(total_timesteps=args.timesteps, seed=args.seed, shield=True, out_dir=out, n_envs=args.n_envs,
@@ -86,7 +86,8 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
 
     seeds = list(range(EVAL_SEED0, EVAL_SEED0 + args.eval_seeds))
     start = time.perf_counter()
-    policies = {"ppo": result.model_path, "random": RandomPolicy(smooth=0.8), "patrol": PatrolController()}
+    policies: dict[str, Model] = {"ppo": result.model_path, "random": RandomPolicy(smooth=0.8),
+                                  "patrol": PatrolController()}
     records = cross_evaluate(policies, seeds, modes=(True,), **env)
     print(f"evaluated {len(records)} episodes of {records[0]['steps']} steps in {time.perf_counter() - start:.0f} s")
     write_records(records, out / "eval.csv")

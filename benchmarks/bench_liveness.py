@@ -30,7 +30,7 @@ import argparse
 import statistics
 import time
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -44,7 +44,7 @@ PERFECT = None
 BURSTY = {"kind": "gilbert_elliott", "mean_loss": 0.3, "mean_burst": 10.0}
 SHORT = {"kind": "gilbert_elliott", "mean_loss": 0.3, "mean_burst": 1.0}
 LONG = {"kind": "gilbert_elliott", "mean_loss": 0.3, "mean_burst": 25.0}
-CONTROLLERS = {
+CONTROLLERS: dict[str, dict[str, Any]] = {
     "v0 settings (circulate=0, spin_angle=pi/2)": dict(circulate=0.0, spin_angle=np.pi / 2),
     "v1 (default)": {},
 }
@@ -121,10 +121,14 @@ def _states(n: int, steps: int) -> list[tuple[Any, ...]]:
         ctrl = PatrolController() if policy == "patrol" else RandomPolicy(seed=0, smooth=0.8)
         for _ in range(steps):
             host = env.unwrapped.host_view()
-            nominal = ctrl.nominal(host) if policy == "patrol" else np.stack(
-                [a for a in ctrl.act(obs, host).values()]) * np.array([host.v_max, host.w_max])
+            if isinstance(ctrl, PatrolController):
+                nominal = ctrl.nominal(host)
+                actions = ctrl.act(obs, host)
+            else:
+                nominal = np.stack([a for a in ctrl.act(obs, host).values()]) * np.array([host.v_max, host.w_max])
+                actions = host.commands_to_actions(nominal)
             states.append((host, nominal))
-            obs, *_ = env.step(host.commands_to_actions(nominal) if policy == "random" else ctrl.act(obs, host))
+            obs, *_ = env.step(actions)
     return states
 
 
@@ -133,7 +137,8 @@ def filter_rows(n: int, steps: int, repeats: int) -> list[dict[str, Any]]:
     params = BarrierParams()
     recovering = 0
     rows = []
-    for name, jit in (("compiled (numba)", None), ("NumPy", False)):
+    variants: tuple[tuple[str, Literal[False] | None], ...] = (("compiled (numba)", None), ("NumPy", False))
+    for name, jit in variants:
         saved = cbf._JIT_FILTER
         cbf._JIT_FILTER = jit
         try:

@@ -33,6 +33,7 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUME
     os.environ.setdefault(_var, "1")
 
 import argparse  # noqa: E402
+import functools  # noqa: E402
 import time  # noqa: E402
 
 import numpy as np  # noqa: E402
@@ -86,7 +87,8 @@ def run_mixed(n: int = 1000, scenes: int = 3, reps: int = 21, seed: int = 0) -> 
         for kind, limits in (("mixed", dict(v_max=vm, w_max=wm)), ("scalar", dict(v_max=vm.max(), w_max=wm.max()))):
             kw = dict(radius=radii, horizon=HORIZON, **limits)
             for b in backends:
-                times[b, kind].append(_median_time(lambda: safe_times(poses, commands, backend=b, **kw), reps))
+                times[b, kind].append(_median_time(functools.partial(safe_times, poses, commands, backend=b, **kw),
+                                                   reps))
         s = safe_times(poses, commands, v_max=vm, w_max=wm, radius=radii, horizon=HORIZON)
         limited.append(np.mean(s < HORIZON))
     row = {"n": n, "side": side, "label": "per-robot limits", "backend": default_backend(),

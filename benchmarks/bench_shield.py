@@ -66,7 +66,7 @@ def env_rate(scenario: str, n: int, *, shield: str | None, filter: str | None, s
         return out
 
     if shield is not None:
-        env.step = timed_step  # instance attribute: the wrapper calls it
+        env.step = timed_step  # type: ignore[method-assign]  # instance attribute: the wrapper calls it
         env = SafeTimeShield(env, fallback=shield, filter=filter)
     obs, _ = env.reset(seed=0)
     rng = np.random.default_rng(0)
@@ -175,7 +175,7 @@ def main(argv: Sequence[str] | None = None) -> list[dict[str, Any]]:
     args = parser.parse_args(argv)
     steps, repeats = (20, 1) if args.quick else (400, 5)
 
-    rows = []
+    rows: list[dict[str, Any]] = []
     for scenario, n in (("corridor", 4), ("arena", 20), ("arena", 100)):
         k = steps if n <= 20 else max(steps // 4, 10)
         bare, _ = env_rate(scenario, n, shield=None, filter=None, steps=k, repeats=repeats)

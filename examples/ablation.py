@@ -20,7 +20,7 @@ def main(argv: Sequence[str] | None = None) -> list[dict[str, Any]]:
     parser.add_argument("--out", default="out/ablation_example")
     args = parser.parse_args(argv)
 
-    grid = {
+    grid: dict[str, list[Any]] = {
         "fallback": ["stop", "hold", "safe_time"],
         "filter": [None],
         "dropout": ["ge_loss0.3_burst1", "ge_loss0.3_burst25"],  # short and long outages

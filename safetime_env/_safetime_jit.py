@@ -30,6 +30,7 @@ Version history: v0 (initial); v1: per-robot limits (``v_max``, ``w_max`` arrays
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from numba import njit
@@ -40,7 +41,7 @@ from .safetime import ABS_SLACK, MAX_CIRCLE, NEWTON_STEPS, REL_SLACK
 _SQRT2 = math.sqrt(2.0)
 _HALF_PI = 0.5 * math.pi
 
-_JIT = dict(cache=True, nogil=True, error_model="numpy")
+_JIT: dict[str, Any] = dict(cache=True, nogil=True, error_model="numpy")
 
 
 @njit(**_JIT)

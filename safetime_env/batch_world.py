@@ -39,9 +39,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numba import njit
+from numpy.typing import ArrayLike
 
 from ._checks import as_walls
 from .unicycle import chord_velocity
@@ -50,7 +52,7 @@ from .world import COLLISION_SLOP, PROJECTION_ITERATIONS
 __all__ = ["BatchWorld", "BatchContacts"]
 
 _RESOLVED_TOL = 1e-12  # as world._RESOLVED_TOL: overlap beyond the slop that counts as rounding
-_JIT = dict(cache=True, nogil=True, error_model="numpy")
+_JIT: dict[str, Any] = dict(cache=True, nogil=True, error_model="numpy")
 
 
 @dataclass(frozen=True)
@@ -261,7 +263,8 @@ def _sorted_events(ev: np.ndarray) -> np.ndarray:
 class BatchWorld:
     """``n_copies`` copies of a World (see the module docstring)."""
 
-    def __init__(self, walls, radii, wall_radius: float = 0.005, n_copies: int = 1):
+    def __init__(self, walls: ArrayLike | None, radii: ArrayLike, wall_radius: float = 0.005,
+                 n_copies: int = 1) -> None:
         self._walls = as_walls(walls)
         r = np.asarray(radii, dtype=float)
         if r.ndim != 1 or r.shape[0] < 1 or not np.all(np.isfinite(r)) or np.any(r <= 0):
@@ -297,7 +300,7 @@ class BatchWorld:
         """(B, N, 3) ``[x, y, phi]`` (``phi`` unwrapped)."""
         return np.concatenate((self._pos, self._phi[..., None]), axis=2)
 
-    def reset(self, poses, copies=None) -> None:
+    def reset(self, poses: ArrayLike, copies: ArrayLike | None = None) -> None:
         """Place copies (all, or those listed in ``copies``) at ``poses``, at rest."""
         idx = np.arange(self._n_copies) if copies is None else np.asarray(copies, dtype=np.intp)
         p = np.asarray(poses, dtype=float)
@@ -308,7 +311,7 @@ class BatchWorld:
         self._held_rr[idx] = 0
         self._held_rw[idx] = 0
 
-    def run(self, sub_commands, h: float) -> BatchContacts:
+    def run(self, sub_commands: ArrayLike, h: float) -> BatchContacts:
         """``S`` sub-steps of ``h`` seconds; ``sub_commands`` (S, B, N, 2) ``[v, omega]``."""
         c = np.asarray(sub_commands, dtype=float)
         b, n = self._n_copies, self.n_robots

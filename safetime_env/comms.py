@@ -82,7 +82,7 @@ import math
 import numbers
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -105,8 +105,8 @@ __all__ = [
 
 
 # ----------------------------------------------------------------------------- validation
-def _real(name: str, value, *, lo=-math.inf, hi=math.inf, lo_open=False, hi_open=False,
-          finite=True) -> float:
+def _real(name: str, value: object, *, lo: float = -math.inf, hi: float = math.inf, lo_open: bool = False,
+          hi_open: bool = False, finite: bool = True) -> float:
     """A real number in the given range, as float; ValueError naming ``name`` otherwise."""
     if type(value) is float:  # the per-step case; the ABC check below costs more than this
         x = value
@@ -123,12 +123,12 @@ def _real(name: str, value, *, lo=-math.inf, hi=math.inf, lo_open=False, hi_open
     return x
 
 
-def _check_rng(rng) -> None:
+def _check_rng(rng: object) -> None:
     if not isinstance(rng, np.random.Generator):
         raise ValueError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
 
 
-def _check_n(n_robots) -> int:
+def _check_n(n_robots: object) -> int:
     if isinstance(n_robots, bool) or not isinstance(n_robots, numbers.Integral) or n_robots < 0:
         raise ValueError(f"n_robots must be a non-negative integer, got {n_robots!r}")
     return int(n_robots)
@@ -190,13 +190,13 @@ class ChannelModel:
     kind: ClassVar[str] = ""
     _state_type: ClassVar[type] = MemorylessState
 
-    def reset(self, n_robots: int, rng: np.random.Generator):
+    def reset(self, n_robots: int, rng: np.random.Generator) -> Any:
         """Initial channel state for ``n_robots`` robots, drawn from ``rng``."""
         n = _check_n(n_robots)
         _check_rng(rng)
         return self._reset(n, rng)
 
-    def sample(self, state, k: int, t: float, dt: float, rng: np.random.Generator):
+    def sample(self, state: Any, k: int, t: float, dt: float, rng: np.random.Generator) -> tuple[Any, np.ndarray]:
         """Delivery of the packets of period ``k`` (sent at ``t = k * dt``).
 
         Returns ``(new_state, delivered)`` with ``delivered`` a (N,) bool array.
@@ -234,7 +234,7 @@ class ChannelModel:
         raise NotImplementedError
 
     # subclasses implement these two
-    def _reset(self, n: int, rng):
+    def _reset(self, n: int, rng: np.random.Generator) -> Any:
         return MemorylessState(n)
 
     def _sample(self, state, k, t, dt, rng):
@@ -634,7 +634,7 @@ def _check_keys(kind: str, given: set, required: set, optional: set) -> None:
         raise ValueError(f"missing key(s) {missing} for channel kind {kind!r}")
 
 
-def make_channel(spec=None) -> ChannelModel:
+def make_channel(spec: ChannelModel | dict[str, Any] | str | None = None) -> ChannelModel:
     """Build a channel model from ``None`` (Perfect), a model (returned as is) or a dict
     ``{"kind": ..., **parameters}``; unknown kinds or keys raise ValueError naming them."""
     if spec is None:

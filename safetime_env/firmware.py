@@ -50,8 +50,10 @@ from __future__ import annotations
 import math
 import numbers
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ._checks import is_real
 
@@ -80,7 +82,7 @@ assert STOPPED - OPEN_LOOP == 1
 TIME_RTOL = 1e-9
 
 
-def _float_array(name: str, value, shape_desc: str, ndim: int, width: int | None = None):
+def _float_array(name: str, value: object, shape_desc: str, ndim: int, width: int | None = None) -> np.ndarray:
     try:
         arr = np.array(value, dtype=float)
     except (TypeError, ValueError):
@@ -126,7 +128,7 @@ class FirmwareState:
             object.__setattr__(self, name, arr)
 
     @classmethod
-    def _trusted(cls, command: np.ndarray, safe_time: np.ndarray, stamp: np.ndarray):
+    def _trusted(cls, command: np.ndarray, safe_time: np.ndarray, stamp: np.ndarray) -> FirmwareState:
         """A state from arrays already known valid (fresh float arrays from :func:`step`):
         the public constructor's checks, skipped in the per-step hot path."""
         self = object.__new__(cls)
@@ -171,7 +173,8 @@ def _sub_step_ends(substeps: int) -> np.ndarray:
     return ends
 
 
-def step(state: FirmwareState, packets, delivered, t: float, dt: float, substeps: int, *,
+def step(state: FirmwareState, packets: ArrayLike, delivered: ArrayLike, t: float | np.ndarray, dt: float,
+         substeps: int, *,
          check: bool = True) -> tuple[FirmwareState, np.ndarray, np.ndarray]:
     """Run one host period ``[t, t + dt)`` on every robot (see the module docstring).
 
@@ -182,8 +185,8 @@ def step(state: FirmwareState, packets, delivered, t: float, dt: float, substeps
     may then also be an (N,) array of per-robot period starts (the vector env's copies
     restart at 0 on their own).
     """
-    if not check:
-        return _step_trusted(state, packets, delivered, t, dt, substeps)
+    if not check:  # valid by construction: arrays already
+        return _step_trusted(state, cast(np.ndarray, packets), cast(np.ndarray, delivered), t, dt, substeps)
     if not isinstance(state, FirmwareState):
         raise ValueError(f"state must be a FirmwareState, got {type(state).__name__}")
     n = state.command.shape[0]
@@ -216,8 +219,8 @@ def step(state: FirmwareState, packets, delivered, t: float, dt: float, substeps
     return _step_trusted(state, packets, delivered, t, dt, substeps)
 
 
-def _step_trusted(state: FirmwareState, packets: np.ndarray, delivered: np.ndarray, t,
-                  dt: float, substeps: int):
+def _step_trusted(state: FirmwareState, packets: np.ndarray, delivered: np.ndarray, t: float | np.ndarray,
+                  dt: float, substeps: int) -> tuple[FirmwareState, np.ndarray, np.ndarray]:
     """:func:`step` after its argument checks (``t`` a float or an (N,) array)."""
     stamp = state.stamp
     packet_safe = packets[:, 2]
@@ -226,7 +229,8 @@ def _step_trusted(state: FirmwareState, packets: np.ndarray, delivered: np.ndarr
     # (the _deadline_substeps count), i.e. iff s + 1 <= x: the same comparison without the
     # floor, and a robot that never received a packet (t_k = -inf: x = -inf, or nan if its
     # safe time is inf) fails it as it should.
-    x = (stamp + state.safe_time - t + TIME_RTOL * (abs(t) + h)) / h
+    t_size = cast("float | np.ndarray", abs(t))  # (abs of the union is not inferred)
+    x = (stamp + state.safe_time - t + TIME_RTOL * (t_size + h)) / h
     open_loop = ~delivered & (_sub_step_ends(substeps) <= x)  # (substeps, N)
 
     # CLOSED_LOOP if delivered, else STOPPED, minus 1 (STOPPED -> OPEN_LOOP) while open-loop
@@ -247,7 +251,7 @@ def _step_trusted(state: FirmwareState, packets: np.ndarray, delivered: np.ndarr
     return new_state, sub_commands, modes
 
 
-def mode_at_end(sub_modes) -> np.ndarray:
+def mode_at_end(sub_modes: ArrayLike) -> np.ndarray:
     """(N,) int8: each robot's mode after the period, i.e. ``sub_modes[-1]``."""
     sub_modes = np.asarray(sub_modes)
     if sub_modes.ndim != 2 or sub_modes.shape[0] < 1:

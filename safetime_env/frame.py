@@ -49,6 +49,7 @@ import numbers
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 __all__ = [
     "ROUTE_MODES", "FALLBACK_KINDS", "CLOSED_LOOP", "OPEN_LOOP", "STOPPED", "ELLIPSE_POINTS",
@@ -180,7 +181,7 @@ def _as_array(name, value, dtype, tail):
     return arr
 
 
-def ellipse_polygons(ellipses, n_points: int = ELLIPSE_POINTS) -> np.ndarray:
+def ellipse_polygons(ellipses: ArrayLike, n_points: int = ELLIPSE_POINTS) -> np.ndarray:
     """Polygons ``(E, n_points, 2)`` of ellipses ``(E, 5)`` rows ``[cx, cy, a, b, angle]``
     (a along ``angle``); rows with any non-finite entry give NaN polygons."""
     e = np.asarray(ellipses, dtype=float).reshape(-1, 5)
@@ -368,9 +369,11 @@ def resolve_routes(mode: str, frame: Frame) -> str:
     """``"next"`` or ``"all"``: what ``mode`` (one of :data:`ROUTE_MODES`) draws for ``frame``."""
     if mode != "auto":
         return mode
-    p = frame.routes.shape[1]
+    routes = frame.routes
+    assert routes is not None  # Frame made it (N, P, 2)
+    p = routes.shape[1]
     if p == 0:
         return "next"
-    distinct = len(np.unique(frame.routes.reshape(-1, 2), axis=0))
+    distinct = len(np.unique(routes.reshape(-1, 2), axis=0))
     crowded = frame.n_robots > AUTO_ROUTES_MAX_ROBOTS or distinct > AUTO_ROUTES_MAX_WAYPOINTS
     return "next" if crowded else "all"

@@ -12,17 +12,22 @@ Version history: v0 (initial: out of ``render``).
 from __future__ import annotations
 
 import numbers
+from collections.abc import Iterable, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .frame import BLACK, BLUE, DARK_RED, GREEN, GREY, LIGHT_BLUE, LIGHT_PURPLE, PURPLE, RED, TEXT, WALL, WHITE
 from .outputs import replacing
 
+if TYPE_CHECKING:
+    import pygame
+
 __all__ = ["surface_to_array", "check_frames", "save_gif", "save_png"]
 
 
-def surface_to_array(surface) -> np.ndarray:
+def surface_to_array(surface: pygame.Surface) -> np.ndarray:
     """A pygame Surface as a writable ``(H, W, 3)`` uint8 image (row-major RGB: one copy,
     where surfarray's column-major array needs a transpose and a second copy)."""
     import pygame
@@ -31,7 +36,7 @@ def surface_to_array(surface) -> np.ndarray:
     return np.frombuffer(pygame.image.tobytes(surface, "RGB"), dtype=np.uint8).reshape(h, w, 3).copy()
 
 
-def _check_image(name, a) -> np.ndarray:
+def _check_image(name: str, a: object) -> np.ndarray:
     a = np.asarray(a)
     if a.ndim != 3 or a.shape[2] != 3 or a.dtype != np.uint8 or 0 in a.shape:
         raise ValueError(f"{name} must be a non-empty (H, W, 3) uint8 array, got "
@@ -39,13 +44,13 @@ def _check_image(name, a) -> np.ndarray:
     return a
 
 
-def check_frames(frames) -> list[np.ndarray]:
+def check_frames(frames: Iterable[object]) -> list[np.ndarray]:
     """``frames`` as a non-empty list of equal ``(H, W, 3)`` uint8 arrays, else ValueError
     naming the bad one."""
-    frames = list(frames)
-    if not frames:
+    items = list(frames)
+    if not items:
         raise ValueError("frames must not be empty")
-    arrs = [_check_image(f"frames[{k}]", a) for k, a in enumerate(frames)]
+    arrs = [_check_image(f"frames[{k}]", a) for k, a in enumerate(items)]
     if any(a.shape != arrs[0].shape for a in arrs):
         raise ValueError(f"frames must all have the same shape, got {sorted({a.shape for a in arrs})}")
     return arrs
@@ -57,7 +62,7 @@ _GIF_COLOURS = (WHITE, WALL, GREEN, RED, DARK_RED, BLUE, LIGHT_BLUE, TEXT, GREY,
 _GIF_SAMPLES = 12  # frames sampled for the rest of the palette
 
 
-def _gif_palette(arrs) -> np.ndarray:
+def _gif_palette(arrs: Sequence[np.ndarray]) -> np.ndarray:
     """One palette ``(256, 3)`` uint8 for every frame: the drawing colours exactly, then a
     median cut (Pillow) of a few evenly spaced frames (anti-aliased text and lines)."""
     from PIL import Image
@@ -66,6 +71,7 @@ def _gif_palette(arrs) -> np.ndarray:
     sample = Image.fromarray(np.concatenate([arrs[k] for k in picks], axis=0))
     rest = sample.quantize(colors=256 - len(_GIF_COLOURS), method=Image.Quantize.MEDIANCUT,
                            dither=Image.Dither.NONE).getpalette()
+    assert rest is not None  # a quantized (mode P) image has a palette
     flat = [c for col in _GIF_COLOURS for c in col] + list(rest)
     return np.array((flat + [0] * 768)[:768], dtype=np.uint8).reshape(256, 3)
 
@@ -75,7 +81,7 @@ class _NearestColour:
     given palette looks colours up in coarse cells: it turned white into (252, 252, 252)).
     A lookup table over 24-bit colours, filled for the colours the frames hold."""
 
-    def __init__(self, palette: np.ndarray):
+    def __init__(self, palette: np.ndarray) -> None:
         self._palette = palette.astype(np.int32)
         self._lut = np.full(1 << 24, -1, dtype=np.int16)
 
@@ -92,7 +98,7 @@ class _NearestColour:
         return idx.astype(np.uint8)
 
 
-def save_gif(frames, path, fps: float = 5) -> Path:
+def save_gif(frames: Iterable[object], path: str | Path, fps: float = 5) -> Path:
     """Write ``frames`` (list of equal ``(H, W, 3)`` uint8 arrays) as an animated GIF that
     loops forever, ``1/fps`` s per frame. An existing file at ``path`` is replaced only once
     the new one is complete. Returns the path.
@@ -122,7 +128,7 @@ def save_gif(frames, path, fps: float = 5) -> Path:
     return path
 
 
-def save_png(frame_array, path) -> Path:
+def save_png(frame_array: object, path: str | Path) -> Path:
     """Write one ``(H, W, 3)`` uint8 picture as PNG (replacing ``path`` only once the new
     file is complete). Returns the path."""
     a = _check_image("frame_array", frame_array)

@@ -89,15 +89,43 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .frame import (
-    BLACK, BLUE, DARK_RED, ELLIPSE_POINTS, FALLBACK_KINDS,
-    GREEN, GREY, LIGHT_BLUE, LIGHT_PURPLE, LINK_COLOURS, OPEN_LOOP, PURPLE, RED, ROUTE_MODES, STOPPED, TEXT, WALL,
-    WHITE, Fallback, Frame, LabelBox, ScaleBar, ellipse_polygons, playback_text, resolve_routes,
+    BLACK,
+    BLUE,
+    DARK_RED,
+    ELLIPSE_POINTS,
+    FALLBACK_KINDS,
+    GREEN,
+    GREY,
+    LIGHT_BLUE,
+    LIGHT_PURPLE,
+    LINK_COLOURS,
+    OPEN_LOOP,
+    PURPLE,
+    RED,
+    ROUTE_MODES,
+    STOPPED,
+    TEXT,
+    WALL,
+    WHITE,
+    Fallback,
+    Frame,
+    LabelBox,
+    ScaleBar,
+    ellipse_polygons,
+    playback_text,
+    resolve_routes,
 )
 from .images import check_frames, save_gif, save_png, surface_to_array
+
+if TYPE_CHECKING:
+    import pygame
 
 __all__ = [
     "RENDER_MODES",
@@ -121,6 +149,12 @@ __all__ = [
 
 RENDER_MODES = ("human", "rgb_array")
 
+_Colour = tuple[int, int, int]
+#: a legend item ``(kind, colour, text)``, and placed in a row ``(kind, colour, text, x, width)``
+_Item = tuple[str, _Colour, str]
+_Placed = tuple[str, _Colour, str, int, int]
+_Rect = tuple[float, float, float, float]
+
 
 def _format_safe_time(s: float) -> str:
     if np.isnan(s):
@@ -130,7 +164,7 @@ def _format_safe_time(s: float) -> str:
     return f"{s:.2f} s"
 
 
-def _finite_runs(points: np.ndarray):
+def _finite_runs(points: np.ndarray) -> list[slice]:
     """Maximal runs of consecutive finite rows of ``points`` (K, 2), as index slices."""
     ok = np.isfinite(points).all(axis=1)
     edges = np.flatnonzero(np.diff(np.concatenate(([0], ok.astype(np.int8), [0]))))
@@ -169,7 +203,7 @@ class Renderer:
     metadata = {"render_modes": list(RENDER_MODES)}
 
     def __init__(self, render_mode: str, size: tuple[int, int] = (800, 560), fps: int = 5,
-                 routes: str = "auto", playback_speed: float | None = None, legend: bool = True):
+                 routes: str = "auto", playback_speed: float | None = None, legend: bool = True) -> None:
         if render_mode not in RENDER_MODES:
             raise ValueError(f"render_mode must be one of {RENDER_MODES}, got {render_mode!r}")
         try:
@@ -202,10 +236,10 @@ class Renderer:
         self._font = pygame.font.Font(None, max(14, round(unit / 22)))      # safe times
         self._font_small = pygame.font.Font(None, max(12, round(unit / 28)))  # labels, legend
         self._font_title = pygame.font.Font(None, max(16, round(unit / 19)))
-        self._surface = pygame.Surface((w, h))
-        self._window = None
-        self._clock = None
-        self._last_bounds = None
+        self._surface: pygame.Surface | None = pygame.Surface((w, h))  # None once closed
+        self._window: pygame.Surface | None = None
+        self._clock: pygame.time.Clock | None = None
+        self._last_bounds: _Rect | None = None
 
         pad = max(4, round(unit / 80))
         self._pad = pad
@@ -244,7 +278,7 @@ class Renderer:
         m = self._margin
         return min((aw - 2 * m) / (b[2] - b[0]), (ah - 2 * m) / (b[3] - b[1]))
 
-    def to_pixels(self, xy, bounds: tuple[float, float, float, float] | None = None) -> np.ndarray:
+    def to_pixels(self, xy: ArrayLike, bounds: tuple[float, float, float, float] | None = None) -> np.ndarray:
         """World points ``(..., 2)`` (m) to float pixel coordinates ``(..., 2)`` (column,
         row; row 0 at the top). ``np.rint`` of the result is the pixel the renderer draws.
         ``bounds`` defaults to the last rendered frame's bounds."""
@@ -259,7 +293,7 @@ class Renderer:
         py = cy - s * (xy[..., 1] - 0.5 * (b[1] + b[3]))  # y up
         return np.stack([px, py], axis=-1)
 
-    def _bounds(self, bounds):
+    def _bounds(self, bounds: ArrayLike | None) -> _Rect:
         if bounds is None:
             if self._last_bounds is None:
                 raise ValueError("bounds not given and no frame rendered yet")
@@ -267,7 +301,8 @@ class Renderer:
         b = np.asarray(bounds, dtype=float)
         if b.shape != (4,) or not np.isfinite(b).all() or b[2] <= b[0] or b[3] <= b[1]:
             raise ValueError(f"bounds must be finite (xmin, ymin, xmax, ymax), got {bounds!r}")
-        return tuple(float(v) for v in b)
+        x0, y0, x1, y1 = (float(v) for v in b)
+        return x0, y0, x1, y1
 
     # ---- drawing --------------------------------------------------------------------
     def render(self, frame: Frame) -> np.ndarray | None:
@@ -275,24 +310,25 @@ class Renderer:
         in the window (ticking at ``fps``) and return None."""
         if not isinstance(frame, Frame):
             raise ValueError(f"frame must be a Frame, got {type(frame).__name__}")
-        if self._surface is None:
+        surface = self._surface
+        if surface is None:
             raise ValueError("render called after close")
         self._last_bounds = frame.bounds
-        self._draw(frame)
+        self._draw(frame, surface)
         if self.render_mode == "rgb_array":
-            return surface_to_array(self._surface)
-        self._show()
+            return surface_to_array(surface)
+        self._show(surface)
         return None
 
-    def _show(self):
+    def _show(self, surface: pygame.Surface) -> None:
         pg = self._pg
-        if self._window is None:
+        if self._window is None or self._clock is None:
             pg.display.init()
             self._window = pg.display.set_mode(self.size)
             pg.display.set_caption("safetime_env")
             self._clock = pg.time.Clock()
         pg.event.pump()  # keep the window responsive
-        self._window.blit(self._surface, (0, 0))
+        self._window.blit(surface, (0, 0))
         pg.display.flip()
         self._clock.tick(self.fps)
 
@@ -304,8 +340,11 @@ class Renderer:
             self._clock = None
         self._surface = None
 
-    def _draw(self, f: Frame):
-        pg, surf = self._pg, self._surface
+    def _draw(self, f: Frame, surf: pygame.Surface) -> None:
+        pg = self._pg
+        # (Frame fills these in; None is only what a caller may pass)
+        assert f.routes is not None and f.next_waypoint is not None
+        assert f.limit_walls is not None and f.path_ends is not None
         surf.fill(WHITE)
         # World drawing stays in its area: big reachable sets must not run over the legend.
         surf.set_clip(pg.Rect(*self._area))
@@ -355,11 +394,11 @@ class Renderer:
                 x, y = int(c[0]), int(c[1])
                 pg.draw.polygon(surf, PURPLE, [(x, y - rr), (x + rr, y), (x, y + rr), (x - rr, y)], 2)
                 boxes.append(pg.Rect(x - rr, y - rr, 2 * rr + 1, 2 * rr + 1))
-        self.last_waypoint_boxes = tuple(tuple(int(v) for v in b) for b in boxes)
+        self.last_waypoint_boxes = tuple((int(b.x), int(b.y), int(b.w), int(b.h)) for b in boxes)
 
         # Open-loop paths of robots without a packet this step.
         ghosts, path_segments = [], []
-        for i in np.flatnonzero(~f.link):
+        for i in np.flatnonzero(~f.link).tolist():
             runs = _finite_runs(f.paths[i])
             for run in runs:
                 seg = rint(self.to_pixels(f.paths[i][run]))
@@ -396,15 +435,16 @@ class Renderer:
             a, b = wall_px[k]
             pg.draw.line(surf, BLUE, a.tolist(), b.tolist(), self._wall_width)
 
-        self._draw_labels(f, c_int, r_int, heading, boxes + ghosts, path_segments)
+        self._draw_labels(f, surf, c_int, r_int, heading, boxes + ghosts, path_segments)
         surf.set_clip(None)
-        self._draw_header(f)
+        self._draw_header(f, surf)
         self.last_scale_bar = self._draw_legend(
-            self._surface, self._area[1] + self._area[3],
+            surf, self._area[1] + self._area[3],
             self._legend_items(has_routes and routes == "all") if self.legend else [], s)
 
     # ---- labels ---------------------------------------------------------------------
-    def _label_blocks(self, f: Frame):
+    def _label_blocks(self, f: Frame,
+                      ) -> list[tuple[tuple[int, float, int], int, list[tuple[pygame.font.Font, str, _Colour]]]]:
         """``(priority, robot, [(font, text, colour), ...])`` for every robot with text,
         in placement order."""
         shown = f.shown_safe_times()
@@ -433,8 +473,9 @@ class Renderer:
         blocks.sort(key=lambda b: b[0])
         return blocks
 
-    def _draw_labels(self, f: Frame, c_int, r_int, heading, marker_boxes, path_segments):
-        pg, surf = self._pg, self._surface
+    def _draw_labels(self, f: Frame, surf: pygame.Surface, c_int: np.ndarray, r_int: np.ndarray, heading: np.ndarray,
+                     marker_boxes: Sequence[pygame.Rect], path_segments: list[tuple[list[int], list[int]]]) -> None:
+        pg = self._pg
         area = pg.Rect(*self._area)
         # Hard obstacles: every robot's disc, every waypoint marker and every end-of-path
         # ring; walls and open-loop paths only if no other place is left (text over a
@@ -445,7 +486,9 @@ class Renderer:
         half_wall = self._wall_width // 2 + 1
         walls = np.rint(self.to_pixels(f.walls)).astype(int).tolist() if len(f.walls) else []
         walls += path_segments
-        placed, dropped, out = [], [], []
+        placed: list[pygame.Rect] = []
+        dropped: list[int] = []
+        out: list[LabelBox] = []
         gap = 3
         diag = 1.0 / math.sqrt(2.0)
         dirs = [(1, 0), (-1, 0), (0, -1), (0, 1), (diag, -diag), (-diag, -diag), (diag, diag), (-diag, diag)]
@@ -490,7 +533,7 @@ class Renderer:
         self.last_dropped_labels = tuple(dropped)
 
     # ---- header and legend ----------------------------------------------------------
-    def _fit(self, font, text: str, width: int) -> str:
+    def _fit(self, font: pygame.font.Font, text: str, width: int) -> str:
         """``text`` shortened with an ellipsis to at most ``width`` pixels."""
         if font.size(text)[0] <= width:
             return text
@@ -498,8 +541,8 @@ class Renderer:
             text = text[:-1]
         return text + "..." if text else ""
 
-    def _draw_header(self, f: Frame):
-        surf, pad, w = self._surface, self._pad, self.size[0]
+    def _draw_header(self, f: Frame, surf: pygame.Surface) -> None:
+        pad, w = self._pad, self.size[0]
         t_img = self._font_title.render(f"t = {f.time:.1f} s", True, TEXT)
         surf.blit(t_img, (w - pad - t_img.get_width(), pad))
         room = w - 4 * pad - t_img.get_width()
@@ -518,8 +561,8 @@ class Renderer:
             text = self._fit(self._font_small, text, w - 4 * pad - right)
             surf.blit(self._font_small.render(text, True, GREY), (pad, y2))
 
-    def _legend_items(self, routes_drawn: bool):
-        items = [("disc", GREEN, "packet received"), ("disc", RED, "no packet: open loop"),
+    def _legend_items(self, routes_drawn: bool) -> list[_Item]:
+        items: list[_Item] = [("disc", GREEN, "packet received"), ("disc", RED, "no packet: open loop"),
                  ("stopped", DARK_RED, "stopped"), ("line", RED, "open-loop path, ring: its end"),
                  ("ellipse", BLUE, "limiting neighbour's reachable set"), ("wall", BLUE, "limiting wall"),
                  ("next", PURPLE, "next waypoint")]
@@ -528,7 +571,7 @@ class Renderer:
         items.append(("text", TEXT, "safe time (open loop, or < L)"))
         return items
 
-    def _item_width(self, kind, text):
+    def _item_width(self, kind: str, text: str) -> int:
         icon = 2 * self._font_small.get_height()
         if kind == "scale":
             return self._scale_room + 4 + self._font_small.size("500 mm")[0] + 3 * self._pad
@@ -536,10 +579,12 @@ class Renderer:
             icon = self._font.size("1.3 s")[0]
         return icon + 4 + self._font_small.size(text)[0] + 3 * self._pad
 
-    def _layout_legend(self, items, width: int, scale_bar: bool = True):
+    def _layout_legend(self, items: Sequence[_Item], width: int, scale_bar: bool = True) -> list[list[_Placed]]:
         """Rows of legend items ``(kind, colour, text, x, width)`` that fit ``width``, and
         the scale bar right-aligned in the last row (or a row of its own)."""
-        rows, row, used = [], [], self._pad
+        rows: list[list[_Placed]] = []
+        row: list[_Placed] = []
+        used = self._pad
         for kind, col, text in items:
             iw = self._item_width(kind, text)
             if row and used + iw > width:
@@ -570,7 +615,8 @@ class Renderer:
         self._draw_legend(surf, 0, items, None, rows, rule=False)
         return surface_to_array(surf)
 
-    def _draw_legend(self, surf, y0: int, items, scale: float | None, rows=None, rule: bool = True):
+    def _draw_legend(self, surf: pygame.Surface, y0: int, items: Sequence[_Item], scale: float | None,
+                     rows: list[list[_Placed]] | None = None, rule: bool = True) -> ScaleBar | None:
         """Draw the legend rows from pixel row ``y0`` of ``surf``; returns the scale bar
         drawn (None without ``scale``)."""
         pg, pad = self._pg, self._pad
@@ -617,13 +663,14 @@ class Renderer:
                     surf.blit(sample, (x, cy - sample.get_height() // 2))
                     tx = x + sample.get_width() + 4
                 if kind == "scale":
+                    assert scale is not None  # a scale item only with a scale
                     bar = self._draw_scale_bar(surf, x, cy, scale)
                 else:
                     surf.blit(font.render(text, True, TEXT), (tx, y))
             y += ls + pad
         return bar
 
-    def _draw_scale_bar(self, surf, x: int, cy: int, scale: float) -> ScaleBar:
+    def _draw_scale_bar(self, surf: pygame.Surface, x: int, cy: int, scale: float) -> ScaleBar:
         pg = self._pg
         metres = _nice_length(self._scale_room / scale)
         length = int(round(metres * scale))

@@ -129,7 +129,7 @@ import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import gymnasium
 import numpy as np
@@ -225,16 +225,19 @@ class PatrolMultiAgentEnv(MultiAgentEnv):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None,  # type: ignore[override]
               ) -> tuple[MultiAgentDict, MultiAgentDict]:
         observations, infos = self.par_env.reset(seed=seed, options=options)
-        return observations, infos
+        return cast(MultiAgentDict, observations), cast(MultiAgentDict, infos)  # agent ids are str
 
     def step(self, action_dict: MultiAgentDict,  # type: ignore[override]
              ) -> tuple[MultiAgentDict, MultiAgentDict, MultiAgentDict, MultiAgentDict, MultiAgentDict]:
-        observations, rewards, terminations, truncations, infos = self.par_env.step(action_dict)
-        terminations = dict(terminations)
-        truncations = dict(truncations)
-        terminations["__all__"] = bool(terminations) and all(terminations.values())
-        truncations["__all__"] = bool(truncations) and all(truncations.values())
-        return observations, rewards, terminations, truncations, infos
+        # RLlib's ids are Hashable; ours are the str robot names
+        observations, rewards, terminations, truncations, infos = self.par_env.step(
+            cast(dict[str, Any], action_dict))
+        done = cast(MultiAgentDict, dict(terminations))
+        cut = cast(MultiAgentDict, dict(truncations))
+        done["__all__"] = bool(terminations) and all(terminations.values())
+        cut["__all__"] = bool(truncations) and all(truncations.values())
+        return (cast(MultiAgentDict, observations), cast(MultiAgentDict, rewards), done, cut,
+                cast(MultiAgentDict, infos))
 
     def render(self) -> Any:
         return self.par_env.render()

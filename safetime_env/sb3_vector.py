@@ -122,8 +122,8 @@ class VectorVecEnv(VecEnv):
 
     def get_attr(self, attr_name: str, indices: int | Iterable[int] | None = None) -> list[Any]:
         if attr_name == "render_mode":
-            return [None] * len(self._get_indices(indices))
-        return [getattr(self.venv, attr_name)] * len(self._get_indices(indices))
+            return [None] * len(list(self._get_indices(indices)))
+        return [getattr(self.venv, attr_name)] * len(list(self._get_indices(indices)))
 
     def set_attr(self, attr_name: str, value: Any, indices: int | Iterable[int] | None = None) -> None:
         raise AttributeError(f"the vector backend's copies share one env object: cannot set {attr_name!r} "
@@ -132,10 +132,10 @@ class VectorVecEnv(VecEnv):
     def env_method(self, method_name: str, *method_args: Any, indices: int | Iterable[int] | None = None,
                    **method_kwargs: Any) -> list[Any]:
         method = getattr(self.venv, method_name)
-        return [method(*method_args, **method_kwargs)] * len(self._get_indices(indices))
+        return [method(*method_args, **method_kwargs)] * len(list(self._get_indices(indices)))
 
     def env_is_wrapped(self, wrapper_class: type, indices: int | Iterable[int] | None = None) -> list[bool]:
-        return [False] * len(self._get_indices(indices))
+        return [False] * len(list(self._get_indices(indices)))
 
     def get_images(self) -> Sequence[np.ndarray | None]:
         raise NotImplementedError("the vector backend does not render: use patrol_v0.parallel_env for pictures")

@@ -97,7 +97,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -120,31 +122,32 @@ _RING_ATTEMPTS = 50
 _BOX_ROUNDS = 10_000
 
 
-def _is_int(x) -> bool:
+def _is_int(x: object) -> bool:
     return isinstance(x, (int, np.integer)) and not isinstance(x, (bool, np.bool_))
 
 
-def _rect(name: str, value) -> tuple[float, float, float, float]:
+def _rect(name: str, value: Iterable[object]) -> tuple[float, float, float, float]:
     try:
         t = tuple(value)
     except TypeError:
         raise ValueError(f"{name} must be (xmin, ymin, xmax, ymax), got {value!r}") from None
-    if len(t) != 4 or not all(is_real(v) and math.isfinite(v) for v in t):
+    numbers = [v for v in t if is_real(v) and math.isfinite(v)]
+    if len(t) != 4 or len(numbers) != 4:
         raise ValueError(f"{name} must be 4 finite numbers (xmin, ymin, xmax, ymax), got {value!r}")
-    t = tuple(float(v) for v in t)
-    if not (t[0] < t[2] and t[1] < t[3]):
-        raise ValueError(f"{name} must have xmin < xmax and ymin < ymax, got {t}")
-    return t
+    x0, y0, x1, y1 = (float(v) for v in numbers)
+    if not (x0 < x1 and y0 < y1):
+        raise ValueError(f"{name} must have xmin < xmax and ymin < ymax, got {(x0, y0, x1, y1)}")
+    return x0, y0, x1, y1
 
 
-def _rect_walls(r) -> np.ndarray:
+def _rect_walls(r: tuple[float, float, float, float]) -> np.ndarray:
     """The 4 sides of a rectangle, counter-clockwise from the bottom-left corner."""
     x0, y0, x1, y1 = r
     c = np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], dtype=float)
     return np.stack((c, np.roll(c, -1, axis=0)), axis=1)
 
 
-def _point_segment_distance(p, walls) -> np.ndarray:
+def _point_segment_distance(p: np.ndarray, walls: np.ndarray) -> np.ndarray:
     """(N, M) distances from points (N, 2) to segments (M, 2, 2)."""
     a, b = walls[None, :, 0], walls[None, :, 1]
     ab = b - a
@@ -182,7 +185,7 @@ class Scenario:
 
     # ------------------------------------------------------------------ validation
     def __post_init__(self) -> None:
-        def setf(k, v):
+        def setf(k: str, v: object) -> None:
             object.__setattr__(self, k, v)
 
         if not isinstance(self.name, str) or not self.name:
@@ -209,7 +212,7 @@ class Scenario:
         else:
             self._validate_box()
 
-    def _validate_ring(self, setf) -> None:
+    def _validate_ring(self, setf: Callable[[str, object], None]) -> None:
         if self.outer is None or self.inner is None:
             raise ValueError("outer and inner must both be given for layout 'ring'")
         outer, inner = _rect("outer", self.outer), _rect("inner", self.inner)
@@ -219,14 +222,14 @@ class Scenario:
                 and inner[2] < outer[2] and inner[3] < outer[3]):
             raise ValueError(f"inner {inner} must lie strictly inside outer {outer}")
         need = 2.0 * self.wall_margin
-        if self.corridor_width < need:
+        if self._ring_corridor_width() < need:
             raise ValueError(
-                f"inner: the corridor is {self.corridor_width:.4g} m wide at its narrowest, "
+                f"inner: the corridor is {self._ring_corridor_width():.4g} m wide at its narrowest, "
                 f"less than 2 * (radius + wall_radius + clearance) = {need:.4g} m")
-        if self.n_robots > self.max_robots:
+        if self.n_robots > self._ring_max_robots():
             raise ValueError(
                 f"n_robots={self.n_robots} does not fit scenario {self.name!r}: at most "
-                f"{self.max_robots} robots (loop {self.loop_length:.3f} m long, robots at "
+                f"{self._ring_max_robots()} robots (loop {self._ring_loop_length():.3f} m long, robots at "
                 f"least {self._arc_spacing:.4f} m apart along it)")
 
     def _validate_box(self) -> None:
@@ -235,7 +238,7 @@ class Scenario:
                 raise ValueError(
                     f"{k} is only for layout 'ring'; a 'box' is sized by density, got {k}="
                     f"{getattr(self, k)!r}")
-        usable = self.box_side - 2.0 * self.wall_margin
+        usable = self._box_side() - 2.0 * self.wall_margin
         if usable <= 2.0 * self.radius + self.clearance:
             raise ValueError(
                 f"density={self.density} makes the box ({self.box_side:.4g} m) too small for "
@@ -262,14 +265,22 @@ class Scenario:
         """Box: side sqrt(N / density), m; ring: None."""
         if self.layout != "box":
             return None
+        return self._box_side()
+
+    def _box_side(self) -> float:
         return math.sqrt(self.n_robots / self.density)
+
+    def _rects(self) -> tuple[tuple[float, float, float, float], tuple[float, float, float, float]]:
+        """A ring's ``(outer, inner)`` (both set for a ring: checked at construction)."""
+        assert self.outer is not None and self.inner is not None, self.layout
+        return self.outer, self.inner
 
     @property
     def bounds(self) -> tuple[float, float, float, float]:
         """(xmin, ymin, xmax, ymax) of the walled area, m."""
         if self.layout == "ring":
-            return self.outer
-        h = 0.5 * self.box_side
+            return self._rects()[0]
+        h = 0.5 * self._box_side()
         return (-h, -h, h, h)
 
     @property
@@ -277,7 +288,7 @@ class Scenario:
         """(M, 2, 2) wall segments: the outer rectangle, then the inner block (ring)."""
         w = _rect_walls(self.bounds)
         if self.layout == "ring":
-            w = np.concatenate((w, _rect_walls(self.inner)), axis=0)
+            w = np.concatenate((w, _rect_walls(self._rects()[1])), axis=0)
         return w
 
     @property
@@ -285,12 +296,15 @@ class Scenario:
         """Ring: the narrowest of the four corridor sides, m; box: None."""
         if self.layout != "ring":
             return None
-        o, i = self.outer, self.inner
+        return self._ring_corridor_width()
+
+    def _ring_corridor_width(self) -> float:
+        o, i = self._rects()
         return min(i[0] - o[0], i[1] - o[1], o[2] - i[2], o[3] - i[3])
 
     @property
     def _centreline(self) -> tuple[float, float, float, float]:
-        o, i = self.outer, self.inner
+        o, i = self._rects()
         return (0.5 * (o[0] + i[0]), 0.5 * (o[1] + i[1]),
                 0.5 * (o[2] + i[2]), 0.5 * (o[3] + i[3]))
 
@@ -301,6 +315,9 @@ class Scenario:
         (the loop closes from the last waypoint back to the first); box: None."""
         if self.layout != "ring":
             return None
+        return self._ring_waypoints()
+
+    def _ring_waypoints(self) -> np.ndarray:
         corners = _rect_walls(self._centreline)[:, 0]
         pts = []
         for k in range(4):
@@ -320,9 +337,12 @@ class Scenario:
     @property
     def loop_length(self) -> float | None:
         """Ring: length of the closed waypoint loop, m; box: None."""
-        w = self.waypoints
-        if w is None:
+        if self.layout != "ring":
             return None
+        return self._ring_loop_length()
+
+    def _ring_loop_length(self) -> float:
+        w = self._ring_waypoints()
         return float(np.linalg.norm(np.roll(w, -1, axis=0) - w, axis=1).sum())
 
     @property
@@ -335,10 +355,13 @@ class Scenario:
         grows with N)."""
         if self.layout != "ring":
             return None
-        return int(math.floor(self.loop_length / self._arc_spacing + 1e-9))
+        return self._ring_max_robots()
+
+    def _ring_max_robots(self) -> int:
+        return int(math.floor(self._ring_loop_length() / self._arc_spacing + 1e-9))
 
     # ------------------------------------------------------------------ placement
-    def initial_conditions(self, rng: np.random.Generator):
+    def initial_conditions(self, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``poses (N, 3), routes (N, W, 2), next_waypoint (N,) int64`` from ``rng`` only."""
         if not isinstance(rng, np.random.Generator):
             raise ValueError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
@@ -381,8 +404,8 @@ class Scenario:
         along it, keep their look-ahead points apart (``sqrt 2 (2 r + 2 l + clearance)``)."""
         return math.sqrt(2.0) * (2.0 * (self.radius + self.lookahead) + self.lookahead_clearance)
 
-    def _ring_initial(self, rng):
-        wp = self.waypoints
+    def _ring_initial(self, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        wp = self._ring_waypoints()
         n, n_wp = self.n_robots, len(wp)
         seg = np.roll(wp, -1, axis=0) - wp
         seg_len = np.linalg.norm(seg, axis=1)
@@ -390,9 +413,9 @@ class Scenario:
         length = cum[-1]
         gap = length / n
         along_max = 0.25 * max(0.0, gap - self._arc_spacing)
-        lat_max = 0.5 * max(0.0, 0.5 * self.corridor_width - self.wall_margin)
+        lat_max = 0.5 * max(0.0, 0.5 * self._ring_corridor_width() - self.wall_margin)
 
-        def place(phase, along, lat):
+        def place(phase: float, along: np.ndarray, lat: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             s = np.mod(phase + gap * np.arange(n) + along, length)
             k = np.clip(np.searchsorted(cum, s, side="right") - 1, 0, n_wp - 1)
             u = seg[k] / seg_len[k, None]
@@ -418,7 +441,7 @@ class Scenario:
         poses = np.column_stack((p, phi))
         return poses, np.repeat(wp[None], n, axis=0), nxt.astype(np.int64)
 
-    def _box_initial(self, rng):
+    def _box_initial(self, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         n, m = self.n_robots, self.wall_margin
         x0, y0, x1, y1 = self.bounds
         lo, hi = np.array([x0 + m, y0 + m]), np.array([x1 - m, y1 - m])
@@ -444,17 +467,17 @@ class Scenario:
         return np.column_stack((pos, phi)), routes, np.zeros(n, dtype=np.int64)
 
     # ------------------------------------------------------------------ dict / replace
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         """Plain dict of the fields (``Scenario.from_dict`` inverts it)."""
         return dataclasses.asdict(self)
 
     @classmethod
-    def from_dict(cls, d: dict) -> Scenario:
+    def from_dict(cls, d: Mapping[str, Any]) -> Scenario:
         """Build from a dict of fields; unknown keys are an error naming them."""
         _check_keys(d)
         return cls(**d)
 
-    def replace(self, **kw) -> Scenario:
+    def replace(self, **kw: Any) -> Scenario:
         """A copy with some fields changed (validated again); unknown keys are errors."""
         _check_keys(kw)
         return dataclasses.replace(self, **kw)
@@ -463,14 +486,14 @@ class Scenario:
 _FIELDS = tuple(f.name for f in dataclasses.fields(Scenario))
 
 
-def _check_keys(d) -> None:
+def _check_keys(d: Iterable[str]) -> None:
     unknown = sorted(set(d) - set(_FIELDS))
     if unknown:
         raise ValueError(f"unknown Scenario field(s): {', '.join(unknown)} "
                          f"(known: {', '.join(_FIELDS)})")
 
 
-_PRESETS: dict[str, dict] = {
+_PRESETS: dict[str, dict[str, Any]] = {
     # Thesis 4.6: GRITSBot limits, L = 2 s; a Robotarium-sized ring corridor 0.5 m wide.
     "corridor": dict(
         name="corridor", layout="ring", n_robots=4, v_max=0.254, w_max=2.0 * math.pi,
@@ -493,7 +516,7 @@ def list_scenarios() -> tuple[str, ...]:
     return tuple(_PRESETS)
 
 
-def make_scenario(name: str, /, **overrides) -> Scenario:
+def make_scenario(name: str, /, **overrides: Any) -> Scenario:
     """The preset ``name`` with ``overrides`` applied; unknown names/keys -> ValueError."""
     if name not in _PRESETS:
         raise ValueError(f"unknown scenario {name!r}; known: {', '.join(_PRESETS)}")

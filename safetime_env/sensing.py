@@ -216,6 +216,7 @@ class Sensing:
         """The (m, 2) per-robot limits of m robots: copies of the team, consecutive."""
         key = -m  # beside the templates of _constants (keyed by m >= 0)
         if key not in self._cache:
+            assert self.robot_limits is not None  # called for a mixed team only
             self._cache[key] = (np.tile(self.robot_limits, (m // self.scenario.n_robots, 1)),)
         return self._cache[key][0]
 

@@ -90,11 +90,14 @@ Version history: v0 (initial).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any, cast
 
 import numpy as np
 import pymunk
 import pymunk.batch as pmb
+from numpy.typing import ArrayLike
 
 from ._checks import as_walls
 from .unicycle import chord_velocity, sinc
@@ -146,7 +149,7 @@ try:
     from pymunk._chipmunk_cffi import ffi as _ffi
     from pymunk._chipmunk_cffi import lib as _lib
 
-    _ITERATORS = {
+    _ITERATORS: dict[str, tuple[Any, Any]] | None = {
         "get_bodies": (_lib.cpSpaceEachBody,
                        _ffi.addressof(_lib, "pmSpaceBodyGetIteratorFuncBatched")),
         "set_bodies": (_lib.cpSpaceEachBody,
@@ -156,11 +159,12 @@ try:
     }
 except (ImportError, AttributeError):  # pragma: no cover - depends on the pymunk build
     _ITERATORS = None
-_PUBLIC_BATCH = {"get_bodies": pmb.get_space_bodies, "set_bodies": pmb.set_space_bodies,
-                 "get_arbiters": pmb.get_space_arbiters}
+_PUBLIC_BATCH: dict[str, Callable[..., None]] = {
+    "get_bodies": pmb.get_space_bodies, "set_bodies": pmb.set_space_bodies, "get_arbiters": pmb.get_space_arbiters}
 
 
-def _batch_call(kind: str, space: pymunk.Space, fields, buffer: pmb.Buffer):
+def _batch_call(kind: str, space: pymunk.Space, fields: pmb.BodyFields | pmb.ArbiterFields, buffer: pmb.Buffer,
+                ) -> Callable[[], None]:
     """A no-argument callable doing ``pymunk.batch.<kind>(space, fields, buffer)``, kind
     ``get_bodies``, ``set_bodies`` or ``get_arbiters``; a getter clears ``buffer`` first
     (so it holds this call's data only), a setter reads all of it."""
@@ -169,7 +173,7 @@ def _batch_call(kind: str, space: pymunk.Space, fields, buffer: pmb.Buffer):
         if kind == "set_bodies":
             return lambda: public(space, fields, buffer)
 
-        def get_public():
+        def get_public() -> None:
             buffer.clear()
             public(space, fields, buffer)
         return get_public
@@ -182,7 +186,7 @@ def _batch_call(kind: str, space: pymunk.Space, fields, buffer: pmb.Buffer):
     if kind == "set_bodies":
         records = buffer._float_arr
 
-        def set_():
+        def set_() -> None:
             # As pymunk.batch.set_space_bodies: the iterator reads the records from the start.
             num, records.num = records.num, 0
             each(cspace, iterator, data)
@@ -190,7 +194,7 @@ def _batch_call(kind: str, space: pymunk.Space, fields, buffer: pmb.Buffer):
         return set_
     clear = buffer.clear
 
-    def get():
+    def get() -> None:
         clear()
         each(cspace, iterator, data)
     return get
@@ -230,14 +234,14 @@ class _ContactRecorder:
         self.robot_robot: list[tuple[int, int, int]] = []
         self.robot_wall: list[tuple[int, int, int]] = []
 
-    def begin_robot_robot(self, arbiter, space, data) -> None:
+    def begin_robot_robot(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data: object) -> None:
         a, b = arbiter.shapes
         i, j = a.robot_index, b.robot_index
         self.robot_robot.append((min(i, j), max(i, j), self.substep))
         # The World resolves the contact itself (module doc); pymunk only reports it.
         arbiter.process_collision = False
 
-    def begin_robot_wall(self, arbiter, space, data) -> None:
+    def begin_robot_wall(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data: object) -> None:
         a, b = arbiter.shapes
         if a.collision_type == WALL_COLLISION_TYPE:  # pymunk orders them as registered
             a, b = b, a
@@ -356,7 +360,8 @@ def _project(pos, radii, rr, rw, geometry, wall_radius):
     return moved
 
 
-def _project_one(pos, radii, i, j, n_robots, wall_geometry, wall_radius) -> bool:
+def _project_one(pos: np.ndarray, radii: Sequence[float], i: int, j: int, n_robots: int,
+                 wall_geometry: Sequence[tuple[float, ...]], wall_radius: float) -> bool:
     """:func:`_project` of a single pair, robot ``i`` with robot ``j < n_robots`` or with
     wall ``j - n_robots``, in Python floats: the same IEEE operations in the same order as
     the vectorized sweep (so bit for bit its result), without numpy's per-call cost, which
@@ -388,7 +393,8 @@ def _project_one(pos, radii, i, j, n_robots, wall_geometry, wall_radius) -> bool
     return True
 
 
-def _project_few(pos, radii, pairs, n_robots, wall_geometry, wall_radius) -> bool:
+def _project_few(pos: np.ndarray, radii: Sequence[float], pairs: Sequence[tuple[int, int]], n_robots: int,
+                 wall_geometry: Sequence[tuple[float, ...]], wall_radius: float) -> bool:
     """:func:`_project` of a few pairs ``pairs`` (sorted ``(i, j)``, robot ``i`` with robot
     ``j < n_robots`` or with wall ``j - n_robots``), in Python floats: the same Jacobi sweeps
     with the same IEEE operations and summation order (so its result bit for bit), one numpy
@@ -444,7 +450,8 @@ def _project_few(pos, radii, pairs, n_robots, wall_geometry, wall_radius) -> boo
                 x, y = xy[b]
                 xy[b] = [x + px, y + py]
             break
-        delta, count = {}, {}
+        delta: dict[int, tuple[float, float]] = {}
+        count: dict[int, float] = {}
         for b, px, py in pushes:
             dx, dy = delta.get(b, (0.0, 0.0))
             delta[b] = (dx + px, dy + py)
@@ -461,7 +468,7 @@ def _project_few(pos, radii, pairs, n_robots, wall_geometry, wall_radius) -> boo
 class World:
     """pymunk world of N circular robots and M static wall segments (see module doc)."""
 
-    def __init__(self, walls, radii, wall_radius: float = 0.005):
+    def __init__(self, walls: ArrayLike | None, radii: ArrayLike, wall_radius: float = 0.005) -> None:
         self._walls = as_walls(walls)
         r = np.asarray(radii, dtype=float)
         if r.ndim != 1 or r.shape[0] < 1:
@@ -511,8 +518,7 @@ class World:
     @property
     def space(self) -> pymunk.Space:
         """The current pymunk Space (rebuilt by every :meth:`reset`)."""
-        self._require_reset()
-        return self._space
+        return self._require_reset()
 
     @property
     def poses(self) -> np.ndarray:
@@ -537,7 +543,7 @@ class World:
         return np.stack((v, omega), axis=1)
 
     # ------------------------------------------------------------------ lifecycle
-    def reset(self, poses) -> None:
+    def reset(self, poses: ArrayLike) -> None:
         """Build a fresh Space with the robots at ``poses`` (N, 3), at rest."""
         p = np.asarray(poses, dtype=float)
         if p.shape != (self.n_robots, 3):
@@ -555,7 +561,9 @@ class World:
         # no ended contact is left for pickling (pymunk 7.4 would restore one as active,
         # and the copy would miss the begin of its next touch).
         space.collision_persistence = 1
-        bodies, wall_bodies, items = [], [], []
+        bodies: list[pymunk.Body] = []
+        wall_bodies: list[pymunk.Body] = []
+        items: list[pymunk.Body | pymunk.Shape] = []
         for i in range(self.n_robots):  # construction only; the hot path is batched
             r = float(self._radii[i])
             body = pymunk.Body(1.0, pymunk.moment_for_circle(1.0, 0.0, r),
@@ -592,12 +600,12 @@ class World:
         self._prev_pose = self._pose.copy()
         self._last_h = 0.0
 
-    def run(self, sub_commands, h: float, *, check: bool = True) -> StepContacts:
+    def run(self, sub_commands: ArrayLike, h: float, *, check: bool = True) -> StepContacts:
         """Run ``S`` sub-steps of ``h`` seconds; ``sub_commands`` (S, N, 2) ``[v, omega]``.
         ``check=False`` skips the argument checks, for callers whose sub-commands are valid
         by construction (the env: a finite float (S, N, 2) array from the firmware)."""
         if not check:
-            return self._run_trusted(sub_commands, h)
+            return self._run_trusted(cast(np.ndarray, sub_commands), h)
         self._require_reset()
         c = np.asarray(sub_commands, dtype=float)
         n = self._radii.shape[0]
@@ -646,6 +654,7 @@ class World:
         track = states[:, :, :2]
         np.multiply(records[:, rows, _COL_VEL:_COL_VEL + 2], h, out=track[1:])  # (vx h, vy h)
         rec, space = self._recorder, self._space
+        assert space is not None  # reset() made it (checked by run())
         rr_list, rw_list = rec.robot_robot, rec.robot_wall
         n_begun = len(rr_list) + len(rw_list)
         known = 0  # track[:known + 1] holds positions (after sub-step known - 1)
@@ -681,16 +690,18 @@ class World:
         return StepContacts(robot_robot=rr, robot_wall=rw, poses=out)
 
     # ------------------------------------------------------------------ internals
-    def _require_reset(self) -> None:
+    def _require_reset(self) -> pymunk.Space:
         if self._space is None:
             raise RuntimeError("World.reset(poses) must be called first")
+        return self._space
 
     def _make_buffers(self) -> None:
         """Batch buffers and the map robot -> batch record (rebuilt, never pickled)."""
+        space = self._require_reset()
         self._get_buf = pmb.Buffer()
         self._arb_buf = pmb.Buffer()
-        self._get_poses = _batch_call("get_bodies", self._space, _GET_FIELDS, self._get_buf)
-        self._get_arbiters = _batch_call("get_arbiters", self._space, _ARB_FIELDS, self._arb_buf)
+        self._get_poses = _batch_call("get_bodies", space, _GET_FIELDS, self._get_buf)
+        self._get_arbiters = _batch_call("get_arbiters", space, _ARB_FIELDS, self._arb_buf)
         self._get_poses()
         ids = np.frombuffer(self._get_buf.int_buf(), dtype=np.uintp).copy()
         self._all_id_bytes = ids.tobytes()  # the batch order of all bodies, as read
@@ -714,24 +725,26 @@ class World:
         self._id_sorter = np.argsort(all_ids)
         self._id_index = {b: k for k, b in enumerate(all_ids.tolist())}
         self._sorted_ids = all_ids[self._id_sorter]
-        self._vel_buffers = None  # (records (S, n_records, stride), S Buffers), made on demand
+        # (records (S, n_records, stride), S setters), made on demand
+        self._vel_buffers: tuple[np.ndarray, list[Callable[[], None]]] | None = None
         # Static bodies sit at the origin (segments carry world coordinates).
         self._pos_rec = np.zeros((self._n_records, _POS_STRIDE))
         self._pos_buf = pmb.Buffer()
         self._pos_buf.set_float_buf(self._pos_rec)
-        self._set_positions = _batch_call("set_bodies", self._space, _POS_FIELDS, self._pos_buf)
+        self._set_positions = _batch_call("set_bodies", space, _POS_FIELDS, self._pos_buf)
 
-    def _velocity_buffers(self, n_sub: int):
+    def _velocity_buffers(self, n_sub: int) -> tuple[np.ndarray, list[Callable[[], None]]]:
         """Velocity records for ``n_sub`` sub-steps and, per sub-step, the batch call that
         sets its slice; kept between calls (rebuilt when ``n_sub`` changes)."""
         cached = self._vel_buffers
         if cached is None or cached[0].shape[0] != n_sub:
             records = np.zeros((n_sub, self._n_records, _VEL_STRIDE))
+            space = self._require_reset()
             setters = []
             for s in range(n_sub):
                 buf = pmb.Buffer()
                 buf.set_float_buf(records[s])
-                setters.append(_batch_call("set_bodies", self._space, _VEL_FIELDS, buf))
+                setters.append(_batch_call("set_bodies", space, _VEL_FIELDS, buf))
             cached = self._vel_buffers = (records, setters)
         return cached
 
@@ -792,7 +805,7 @@ class World:
         self._pos_rec[self._robot_rows, _COL_SETPOS:_COL_SETPOS + 2] = pos
         self._set_positions()
 
-    def __getstate__(self):
+    def __getstate__(self) -> dict[str, Any]:
         d = self.__dict__.copy()
         for k in ("_get_buf", "_arb_buf", "_vel_buffers", "_pos_buf", "_pos_rec", "_get_poses",
                   "_get_arbiters", "_set_positions",
@@ -802,7 +815,7 @@ class World:
             d.pop(k, None)
         return d
 
-    def __setstate__(self, d):
+    def __setstate__(self, d: dict[str, Any]) -> None:
         self.__dict__.update(d)
         if self._space is not None:
             self._make_buffers()

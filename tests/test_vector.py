@@ -194,7 +194,8 @@ def _random_channel(draw_float, draw_kind):
         return {"kind": "bernoulli", "p": draw_float(0.0, 0.9)}
     if kind == "gilbert_elliott":
         loss = draw_float(0.05, 0.6)
-        return {"kind": "gilbert_elliott", "mean_loss": loss, "mean_burst": max(1.0, loss / (1 - loss)) + draw_float(0.5, 20.0)}
+        return {"kind": "gilbert_elliott", "mean_loss": loss,
+                "mean_burst": max(1.0, loss / (1 - loss)) + draw_float(0.5, 20.0)}
     if kind == "random_outages":
         return {"kind": "random_outages", "mean_gap": draw_float(0.3, 4.0), "mean_duration": draw_float(0.2, 3.0)}
     return {"kind": "compose", "models": [
