@@ -64,16 +64,19 @@ time origin is ``t = 0``). Sampled every ``dt``, consecutive lost packets form r
 which tends to ``d / dt`` as ``dt -> 0``. Outages shorter than a period can fall between two
 packets and then cost nothing, as on a real link.
 
-``make_channel(spec)`` accepts ``None`` (``Perfect``), a model, or a dict such as
+``make_channel(spec)`` accepts ``None`` (``Perfect``: a perfect link, wherever a channel is
+asked for), ``"default"`` (:data:`DEFAULT_CHANNEL`, the env's default dropout; resolved here
+and nowhere else), a model, or a dict such as
 ``{"kind": "gilbert_elliott", "mean_loss": 0.3, "mean_burst": 10}`` or
 ``{"kind": "compose", "models": [...]}``; ``model.to_dict()`` gives such a dict back, so
-``make_channel(m.to_dict()) == m``.
+``make_channel(m.to_dict()) == m``. :data:`ChannelSpec` is the type of such an argument.
 
 Size (about 650 lines): seven small models behind one base class, their states and the
 spec factory; each model is 30-80 lines and the factory must know them all, so they live
 together (a package of one file per model would hold more imports than code).
 
-Version history: v0 (initial).
+Version history: v0 (initial); v1: ``make_channel("default")``, :data:`DEFAULT_CHANNEL`,
+:data:`ChannelSpec`.
 """
 
 from __future__ import annotations
@@ -82,11 +85,13 @@ import math
 import numbers
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any, ClassVar
+from typing import Any, ClassVar, TypeAlias
 
 import numpy as np
 
 __all__ = [
+    "DEFAULT_CHANNEL",
+    "ChannelSpec",
     "ChannelModel",
     "Perfect",
     "Bernoulli",
@@ -634,16 +639,28 @@ def _check_keys(kind: str, given: set, required: set, optional: set) -> None:
         raise ValueError(f"missing key(s) {missing} for channel kind {kind!r}")
 
 
-def make_channel(spec: ChannelModel | dict[str, Any] | str | None = None) -> ChannelModel:
-    """Build a channel model from ``None`` (Perfect), a model (returned as is) or a dict
-    ``{"kind": ..., **parameters}``; unknown kinds or keys raise ValueError naming them."""
+#: The env's default dropout, what ``channel="default"`` stands for everywhere: Gilbert-Elliott,
+#: 20 % of the packets lost in bursts of 5 on average.
+DEFAULT_CHANNEL: dict[str, Any] = {"kind": "gilbert_elliott", "mean_loss": 0.2, "mean_burst": 5.0}
+
+#: What a ``channel=`` argument takes (:func:`make_channel`): ``None`` (a perfect link),
+#: ``"default"`` (:data:`DEFAULT_CHANNEL`), a spec dict or a channel model.
+ChannelSpec: TypeAlias = "ChannelModel | dict[str, Any] | str | None"
+
+
+def make_channel(spec: ChannelSpec = None) -> ChannelModel:
+    """Build a channel model from ``None`` (Perfect), ``"default"`` (:data:`DEFAULT_CHANNEL`),
+    a model (returned as is) or a dict ``{"kind": ..., **parameters}``; unknown kinds or keys
+    raise ValueError naming them."""
     if spec is None:
         return Perfect()
     if isinstance(spec, ChannelModel):
         return spec
+    if isinstance(spec, str) and spec == "default":
+        spec = DEFAULT_CHANNEL
     if not isinstance(spec, dict):
-        raise ValueError(f"channel spec must be None, a channel model or a dict, "
-                         f"got {type(spec).__name__}")
+        got = repr(spec) if isinstance(spec, str) else type(spec).__name__
+        raise ValueError(f'channel spec must be None, "default", a channel model or a dict, got {got}')
     if "kind" not in spec:
         raise ValueError(f"channel spec is missing 'kind' (one of {sorted(CHANNEL_KINDS)})")
     kind = spec["kind"]

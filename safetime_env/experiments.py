@@ -64,7 +64,7 @@ import numpy as np
 
 from . import comms
 from .agents import PatrolController, Policy, RandomPolicy, load_policy
-from .patrol_v0 import DEFAULT_CHANNEL, PatrolEnv, parallel_env
+from .patrol_v0 import PatrolEnv, parallel_env
 from .wrappers import SafeTimeShield
 
 __all__ = ["EpisodeMetrics", "ChannelSpec", "Env", "POLICIES", "channel_model", "make_env", "make_policy",
@@ -73,10 +73,10 @@ __all__ = ["EpisodeMetrics", "ChannelSpec", "Env", "POLICIES", "channel_model", 
 #: The policies :func:`make_policy` builds by name (``"model"`` loads one from a path).
 POLICIES = ("patrol", "random")
 
-#: What a ``channel=`` argument takes: ``None`` (a perfect link), ``"default"`` (the env's
-#: default dropout, ``patrol_v0.DEFAULT_CHANNEL``), a spec dict of
-#: :func:`safetime_env.comms.make_channel` or a channel model.
-ChannelSpec: TypeAlias = "comms.ChannelModel | dict[str, Any] | str | None"
+#: What a ``channel=`` argument takes (:data:`safetime_env.comms.ChannelSpec`): ``None`` (a
+#: perfect link), ``"default"`` (the env's default dropout, ``comms.DEFAULT_CHANNEL``), a spec
+#: dict of :func:`safetime_env.comms.make_channel` or a channel model.
+ChannelSpec: TypeAlias = comms.ChannelSpec
 #: The envs of :func:`make_env`: the bare env or the shielded one.
 Env: TypeAlias = "PatrolEnv | SafeTimeShield"
 
@@ -109,10 +109,9 @@ class EpisodeMetrics:
 
 def channel_model(channel: ChannelSpec) -> comms.ChannelModel:
     """The channel model that ``patrol_v0.parallel_env(channel=channel)`` builds, for the
-    face's records and checks; ``"default"`` is ``patrol_v0.DEFAULT_CHANNEL`` there and here."""
-    # TODO(issue 13): once comms.make_channel resolves "default" itself (the one place),
-    # this is comms.make_channel(channel).
-    return comms.make_channel(DEFAULT_CHANNEL if isinstance(channel, str) and channel == "default" else channel)
+    face's records and checks: :func:`safetime_env.comms.make_channel`, where ``None`` and
+    ``"default"`` are resolved."""
+    return comms.make_channel(channel)
 
 
 def make_env(scenario: str = "corridor", *, fallback: str | float | None = "safe_time", filter: str | None = None,

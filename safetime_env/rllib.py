@@ -379,7 +379,7 @@ def rllib_train(*, total_timesteps: int, seed: int, shield: bool, out_dir: str |
 
     ``shield``: train inside :class:`SafeTimeShield` (``fallback``, ``filter``) or on the
     bare env. ``channel``: ``"default"`` = the env's default dropout
-    (``patrol_v0.DEFAULT_CHANNEL``), ``None`` = a perfect link, or a channel spec.
+    (``comms.DEFAULT_CHANNEL``), ``None`` = a perfect link, or a channel spec.
     ``address``: see :func:`ray_session` (``None``: the running Ray, or a local one).
     Iterations run until ``total_timesteps`` agent steps are sampled (at least one). The
     checkpoint goes to ``out_dir/checkpoint`` (also every ``checkpoint_every`` iterations);

@@ -391,6 +391,16 @@ def test_make_channel_forms():
         != HostOutages(5.0, 2.0)
 
 
+def test_default_is_resolved_by_make_channel():
+    """``"default"`` stands for DEFAULT_CHANNEL (GE, 20 % loss in bursts of 5), ``None`` for a
+    perfect link; another string is refused, quoted."""
+    assert make_channel("default") == GilbertElliott.from_mean_loss_burst(0.2, 5.0)
+    assert make_channel("default") == make_channel(comms.DEFAULT_CHANNEL)
+    assert make_channel(None) == Perfect()
+    with pytest.raises(ValueError, match="got 'perfect'"):
+        make_channel("perfect")
+
+
 @pytest.mark.parametrize("spec, needle", [
     ({"kind": "bernouli", "p": 0.2}, "bernouli"),
     ({"p": 0.2}, "kind"),

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 import ray  # noqa: F401  (a missing extra must fail the suite, not skip it)
 
-from safetime_env import distributed, rllib
+from safetime_env import comms, distributed, rllib
 from safetime_env.ablation import Task, make_tasks, run_ablation
 from safetime_env.agents.loading import POLICY_META, RLlibPolicy, load_policy
 from safetime_env.distributed import ray_map
@@ -90,6 +90,14 @@ def test_env_config_is_validated():
         make_rllib_env({"filter": "cbf"})  # a filter needs the shield
     env = make_rllib_env({"fallback": "stop", "n_robots": 2})  # the bare name accepts a fallback too
     assert env.par_env.fallback == "stop" and env.possible_agents == ["robot_0", "robot_1"]
+
+
+@pytest.mark.parametrize("channel", [None, "default"])
+def test_rllib_env_channel_means_what_it_means_everywhere(channel):
+    # (it meant the env's default dropout for None in rllib_train once)
+    env = make_rllib_env({"channel": channel})
+    assert env.patrol_env.channel == comms.make_channel(channel)
+    env.close()
 
 
 def test_adapter_matches_the_pettingzoo_env_step_for_step():

@@ -13,6 +13,8 @@ from pathlib import Path
 
 import pytest
 
+from safetime_env import comms, experiments, patrol_v0
+
 PACKAGE = Path(__file__).resolve().parents[1] / "safetime_env"
 
 #: The face modules, bottom to top: a module may import only face modules of a lower rank.
@@ -84,3 +86,21 @@ def test_no_private_name_crosses_a_module_boundary(name):
     private = sorted(f"{m}.{n}" for m, names in _imports(PACKAGE / f"{name}.py") for n in names
                      if n.startswith("_") and m.startswith("safetime_env"))
     assert private == [], f"{name} imports private names: {private}"
+
+
+@pytest.mark.parametrize("channel", [None, "default", {"kind": "bernoulli", "p": 0.3}])
+def test_a_channel_argument_means_the_same_everywhere(channel):
+    """``channel=None`` is a perfect link and ``"default"`` the env's default dropout in the
+    env and in every face entry point: :func:`safetime_env.comms.make_channel` resolves both."""
+    want = comms.make_channel(channel)
+    assert patrol_v0.parallel_env(channel=channel).unwrapped.channel == want
+    assert experiments.channel_model(channel) == want
+    for fallback in (None, "safe_time"):  # bare and shielded
+        assert experiments.patrol_env(experiments.make_env("corridor", fallback=fallback, channel=channel)).channel \
+            == want
+
+
+def test_the_env_default_channel_is_the_one_of_comms():
+    # patrol_v0 still names its own copy (it is edited on another branch); until it imports
+    # comms.DEFAULT_CHANNEL the two must not drift apart
+    assert patrol_v0.DEFAULT_CHANNEL == comms.DEFAULT_CHANNEL
