@@ -221,13 +221,13 @@ class PatrolMultiAgentEnv(MultiAgentEnv):
         self.action_space = gymnasium.spaces.Dict({a: self.action_spaces[a] for a in team})
 
     # RLlib's MultiAgentEnv subclasses gymnasium.Env but returns per-agent dicts from reset
-    # and step: RLlib's signatures, not gymnasium's (the override mypy reports is RLlib's).
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None,  # type: ignore[override]
+    # and step: RLlib's signatures, not gymnasium's (mypy does not analyse Ray: pyproject.toml).
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None,
               ) -> tuple[MultiAgentDict, MultiAgentDict]:
         observations, infos = self.par_env.reset(seed=seed, options=options)
         return cast(MultiAgentDict, observations), cast(MultiAgentDict, infos)  # agent ids are str
 
-    def step(self, action_dict: MultiAgentDict,  # type: ignore[override]
+    def step(self, action_dict: MultiAgentDict,
              ) -> tuple[MultiAgentDict, MultiAgentDict, MultiAgentDict, MultiAgentDict, MultiAgentDict]:
         # RLlib's ids are Hashable; ours are the str robot names
         observations, rewards, terminations, truncations, infos = self.par_env.step(
