@@ -73,7 +73,7 @@ def env_rate(scenario: str, n: int, *, shield: str | None, filter: str | None, s
     pool = [{a: rng.uniform(-1, 1, 2).astype(np.float32) for a in env.possible_agents} for _ in range(64)]
     controller = PatrolController() if policy == "patrol" else None
     base = env.unwrapped
-    state = {"k": 0, "obs": obs}
+    state: dict[str, Any] = {"k": 0, "obs": obs}
     own: list[float] = []
 
     def run(k: int) -> None:

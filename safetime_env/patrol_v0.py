@@ -131,7 +131,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import gymnasium
 import numpy as np
@@ -142,21 +142,26 @@ from pettingzoo.utils.conversions import parallel_to_aec_wrapper
 
 from . import comms, firmware
 from ._checks import REAL_KINDS, as_int, as_real, as_real_array
+from .frame import ROUTE_MODES, Fallback
 from .host import HostView
 from .metrics import EpisodeCounters
-from .frame import ROUTE_MODES, Fallback
 from .scenarios import Scenario, make_scenario
 from .sensing import ObservationLayout, Sensing, estimate_velocity, track
 from .team import Team
 from .unicycle import chord
 from .world import World
 
-__all__ = ["EpisodeStart", "draw_episode", "vector_env", "PatrolEnv", "PatrolAECEnv", "to_aec", "env", "parallel_env", "raw_env", "DEFAULT_CHANNEL", "metadata"]
+if TYPE_CHECKING:  # lazy at run time: pygame, and the vector env imports this module
+    from .render import Renderer
+    from .vector import PatrolVectorEnv
+
+__all__ = ["EpisodeStart", "draw_episode", "vector_env", "PatrolEnv", "PatrolAECEnv", "to_aec", "env", "parallel_env",
+           "raw_env", "DEFAULT_CHANNEL", "metadata"]
 
 #: The default dropout: Gilbert-Elliott bursts, 20 % of packets lost, mean burst 5 packets.
 DEFAULT_CHANNEL = {"kind": "gilbert_elliott", "mean_loss": 0.2, "mean_burst": 5.0}
 
-metadata = {
+metadata: dict[str, Any] = {
     "render_modes": ["human", "rgb_array"],
     "name": "patrol_v0",
     "is_parallelizable": True,
@@ -239,7 +244,7 @@ class PatrolEnv(ParallelEnv):
         self.scenario = self.team.bounding(self.scenario)
         self.mixed_team = not self.team.uniform
         sc = self.scenario
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+        if render_mode is not None and render_mode not in metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
         # Every argument is checked before the channel or the world is built.
         self.n_neighbours = as_int("n_neighbours", n_neighbours, 0)
@@ -266,8 +271,8 @@ class PatrolEnv(ParallelEnv):
 
         n = sc.n_robots
         self.possible_agents = [f"robot_{i}" for i in range(n)]
-        self.agents = []
-        self._agent_set = frozenset()
+        self.agents: list[str] = []
+        self._agent_set: frozenset[str] = frozenset()
         self._index = {agent: i for i, agent in enumerate(self.possible_agents)}
         self._radii = self.team.radius.copy() if self.mixed_team else np.full(n, sc.radius, dtype=float)
         self._walls = np.asarray(sc.walls, dtype=float).reshape(-1, 2, 2)
@@ -284,7 +289,7 @@ class PatrolEnv(ParallelEnv):
         self._sensing = Sensing(sc, self.layout, self.neighbour_range, self.ray_range,
                                 limits=self._limits if self.mixed_team else None)
         self._world = World(self._walls, self._radii, wall_radius=sc.wall_radius)
-        self._renderer = None
+        self._renderer: Renderer | None = None
         self.render_routes = render_routes
         self.render_fps = None if render_fps is None else int(render_fps)
         if render_fps is not None:  # what wrappers that record videos read
@@ -296,8 +301,9 @@ class PatrolEnv(ParallelEnv):
         self._observation_space = gymnasium.spaces.Box(-1.0, 1.0, (self.layout.size,), np.float32)
         self._action_space = gymnasium.spaces.Box(-1.0, 1.0, (2,), np.float32)
         self.state_space = gymnasium.spaces.Box(-1.0, 1.0, (STATE_WIDTH * n,), np.float32)
-        self._pending_safe_times = None
-        self._pending_ellipses = None
+        self._pending_safe_times: np.ndarray | None = None
+        self._pending_ellipses: np.ndarray | None = None
+        self._pending_limit_walls: np.ndarray | None = None
         self._has_episode = False  # set by the first reset(); host_view() etc. need one
 
     @property
@@ -325,7 +331,8 @@ class PatrolEnv(ParallelEnv):
             raise ValueError(f"unknown agent {agent!r}; agents are robot_0 ... robot_{len(self._index) - 1}")
 
     # ------------------------------------------------------------------ reset
-    def reset(self, seed: int | None = None, options: dict | None = None):
+    def reset(self, seed: int | None = None, options: dict | None = None,
+              ) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]]]:
         # Every check comes before the first change: a refused reset leaves the env, its
         # RNG streams included, exactly as it was (the next step continues the old episode).
         if seed is not None and (isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer))
@@ -386,7 +393,8 @@ class PatrolEnv(ParallelEnv):
             raise RuntimeError(f"{method}() called before reset(); call reset(seed=...) first")
 
     # ------------------------------------------------------------------ host side
-    def set_safe_times(self, safe_times, ellipses=None, limit_walls=None, *, check: bool = True) -> None:
+    def set_safe_times(self, safe_times: Any, ellipses: Any = None, limit_walls: Any = None, *,
+                       check: bool = True) -> None:
         """Write the safe times into the packets of the NEXT step only (the shield's hook).
 
         ``safe_times`` (N,) seconds, ``>= 0``, ``inf`` allowed ("hold"). For pictures
@@ -470,7 +478,7 @@ class PatrolEnv(ParallelEnv):
             raise ValueError(f"action of {agent} must have shape (2,), got {a.shape}")
         return a.astype(np.float64)
 
-    def actions_to_commands(self, actions) -> tuple[np.ndarray, np.ndarray]:
+    def actions_to_commands(self, actions: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
         """Validate a full action dict -> ``(commands (N, 2) in m/s and rad/s, clipped (N,) bool)``."""
         if not isinstance(actions, dict):
             raise ValueError(f"actions must be a dict {{agent: action}}, got {type(actions).__name__}")
@@ -499,7 +507,7 @@ class PatrolEnv(ParallelEnv):
             bad = [self.possible_agents[i] for i in np.flatnonzero(~np.all(np.isfinite(raw), axis=1))]
             raise ValueError(f"actions of {bad} contain NaN or inf")
         clipped = (np.abs(raw) > 1.0).any(axis=1)
-        return np.minimum(np.maximum(raw, -1.0), 1.0) * self._limits, clipped
+        return np.minimum(np.maximum(raw, -1.0), 1.0) * self._limits, np.asarray(clipped)
 
     # ------------------------------------------------------------------ step
     def step(self, actions):
@@ -513,7 +521,8 @@ class PatrolEnv(ParallelEnv):
         packets = np.concatenate((commands, safe[:, None]), axis=1)
 
         # channel -> firmware -> physics
-        self._channel_state, delivered = self.channel.sample(self._channel_state, self._cycle, self._time, sc.dt, self._rng_channel)
+        self._channel_state, delivered = self.channel.sample(self._channel_state, self._cycle, self._time, sc.dt,
+                                                             self._rng_channel)
         delivered = np.asarray(delivered, dtype=bool)
         if delivered.shape != (n,):  # a custom channel model could get this wrong
             raise ValueError(f"the channel's delivered must have shape ({n},), got {delivered.shape}")
@@ -600,7 +609,7 @@ class PatrolEnv(ParallelEnv):
         return self._sensing.observe(self._tracked, self._tracked_vel, self._sent_commands,
                                      self._sent_safe_times, self._wp_ahead)
 
-    def _infos(self, new_contacts, clipped) -> dict:
+    def _infos(self, new_contacts: np.ndarray, clipped: np.ndarray) -> dict[str, dict[str, Any]]:
         names = firmware.MODE_NAMES
         c, t = self._metrics.counts, self._metrics.times
         agents = self.agents
@@ -703,7 +712,7 @@ class PatrolEnv(ParallelEnv):
         if self._renderer is None:
             from .render import Renderer
 
-            fps = self.metadata["render_fps"]
+            fps = int(self.metadata["render_fps"])
             # A window plays at fps; rgb_array frames only have a speed once we know their fps.
             speed = fps * self.scenario.dt if (self.render_fps is not None or self.render_mode == "human") else None
             self._renderer = Renderer(self.render_mode, fps=fps, routes=self.render_routes, playback_speed=speed)
@@ -720,7 +729,7 @@ class PatrolEnv(ParallelEnv):
         return state
 
 
-def parallel_env(**kwargs) -> PatrolEnv:
+def parallel_env(**kwargs: Any) -> PatrolEnv:
     """The parallel environment (recommended)."""
     return PatrolEnv(**kwargs)
 
@@ -752,12 +761,12 @@ def to_aec(parallel: ParallelEnv) -> OrderEnforcingWrapper:
     return OrderEnforcingWrapper(PatrolAECEnv(parallel))
 
 
-def raw_env(**kwargs) -> OrderEnforcingWrapper:
+def raw_env(**kwargs: Any) -> OrderEnforcingWrapper:
     """The AEC version: :func:`to_aec` of :class:`PatrolEnv` (order-enforced, as before)."""
     return to_aec(PatrolEnv(**kwargs))
 
 
-def vector_env(num_envs: int, **kwargs: Any):
+def vector_env(num_envs: int, **kwargs: Any) -> PatrolVectorEnv:
     """``num_envs`` copies of this env stepped together, optionally shielded
     (:class:`safetime_env.vector.PatrolVectorEnv`; the copies' batched step composes the env
     with the host-side shield, so it lives a layer above this module)."""
@@ -766,6 +775,6 @@ def vector_env(num_envs: int, **kwargs: Any):
     return PatrolVectorEnv(num_envs, **kwargs)
 
 
-def env(**kwargs) -> OrderEnforcingWrapper:
+def env(**kwargs: Any) -> OrderEnforcingWrapper:
     """The AEC version with PettingZoo's order-enforcing wrapper, as PettingZoo's ``env()``."""
     return raw_env(**kwargs)

@@ -121,9 +121,10 @@ class PatrolVectorEnv:
             seed = as_int("seed", seed, 0)
         b, n = self.num_envs, self.n_robots
         self._np_random = [seeding.np_random(None if seed is None else seed + k)[0] for k in range(b)]
+        # (every copy's entry is drawn by _start below)
         self._channel_states: list[Any] = [None] * b
-        self._rng_channel: list[np.random.Generator | None] = [None] * b
-        self._rng_noise: list[np.random.Generator | None] = [None] * b
+        self._rng_channel: list[Any] = [None] * b
+        self._rng_noise: list[Any] = [None] * b
         self._routes = np.zeros((b, n) + self._route_shape())
         self._next_wp = np.zeros((b, n), dtype=np.int64)
         self._fw = firmware.initial_state(b * n)
@@ -304,17 +305,19 @@ class PatrolVectorEnv:
         commands (as float32 actions, as the shield hands them to the env) and the safe
         times of the rule, with the shield's infos."""
         shield = self.shield
+        assert shield is not None  # step() calls this only with a shield
         host = self._host_view()
         n = self.n_robots
         infos = self._shield_zero()
         commands = np.minimum(np.maximum(raw, -1.0), 1.0) * self._limits
-        if shield.filter == "cbf":
+        params = shield.filter_params
+        if shield.filter == "cbf" and params is not None:  # (the shield sets params with cbf)
             from .wrappers.cbf import barrier_filter
 
             filtered, report = barrier_filter(
                 host.poses, commands, radii=host.radii, walls=host.walls, v_max=host.v_max, w_max=host.w_max,
                 dt=host.dt, wall_radius=host.wall_radius, scene_size=n,
-                params=shield.filter_params.with_tracking_noise(host.tracking_noise, host.heading_noise))
+                params=params.with_tracking_noise(host.tracking_noise, host.heading_noise))
             changed = report.active | report.failed
             # the shield keeps the caller's action where the filter left it alone, else
             # hands the env the filtered command as a float32 action

@@ -170,6 +170,6 @@ def make_fallback(spec: str | float | FallbackRule) -> FallbackRule:
             raise ValueError(f"fallback must be one of {FALLBACKS} or a number of seconds, got {spec!r}")
         return _RULES[spec]()
     try:
-        return TimeoutFallback(spec)  # type: ignore[arg-type]
+        return TimeoutFallback(spec)
     except ValueError as err:
         raise ValueError(f"fallback must be one of {FALLBACKS} or a number of seconds >= 0: {err}") from None
