@@ -16,6 +16,8 @@ copies; bare, ``safe_time``,
 ``safe_time`` + ``filter="cbf"``
 arena N=20, 64 copies, bare and shielded  --                     (reported)
 memory: 256 copies, 10^6 env-steps        --                     RSS growth < 20 MB
+PPO (SB3, ``DEFAULT_PPO_KWARGS``) on the  SuperSuit backend,     (reported: end to end and
+vector backend, 4 and 64 copies           4 copies               rollout collection alone)
 ========================================  =====================  ==============================
 
 Method: each case builds its vector env once (VMAS: ``vmas.make_env``), resets it with
@@ -33,7 +35,8 @@ resident set (``/proc/self/statm``) from the end of the warm-up.
 Usage::
 
     python benchmarks/bench_vector.py [--quick] [--repeats 5] [--warmup 20] [--seed 0]
-        [--scale 1.0] [--memory-steps 1000000] [--json out/bench_vector.json] [--strict]
+        [--scale 1.0] [--memory-steps 1000000] [--ppo-timesteps 131072] [--json out/bench_vector.json]
+        [--strict]
 
 ``--quick`` is a smoke run (one tiny block per case, copies 1 and 4, a short memory run:
 its numbers mean nothing). ``main(argv)`` returns ``{"config": ..., "rows": [...],
@@ -182,6 +185,54 @@ def run(repeats: int, warmup: int, seed: int, scale: float, quick: bool) -> list
     return rows
 
 
+def ppo_throughput(timesteps: int, seed: int) -> list[dict]:
+    """PPO (``training.DEFAULT_PPO_KWARGS``, one torch thread, the shielded corridor with 4
+    robots) on both training backends: robot-steps per second end to end and in rollout
+    collection alone (env + policy forward), SuperSuit with 4 copies (``safetime train``'s
+    default) against the vector backend with 4 and 64 copies."""
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecMonitor
+
+    from safetime_env.training import DEFAULT_PPO_KWARGS, make_vec_env
+
+    torch.set_num_threads(1)
+    rows: list[dict[str, Any]] = []
+    for backend, copies in (("supersuit", 4), ("vector", 4), ("vector", 64)):
+        with make_vec_env(copies, seed, shield=True, backend=backend) as vec:
+            model = PPO("MlpPolicy", VecMonitor(vec), seed=seed, device="cpu", verbose=0, **DEFAULT_PPO_KWARGS)
+            collect = model.collect_rollouts
+            spent = [0.0]
+
+            def timed(*args: Any, _collect: Any = collect, spent: list[float] = spent, **kwargs: Any) -> Any:
+                t0 = time.perf_counter()
+                out = _collect(*args, **kwargs)
+                spent[0] += time.perf_counter() - t0
+                return out
+
+            model.collect_rollouts = timed  # type: ignore[method-assign]
+            t0 = time.perf_counter()
+            model.learn(total_timesteps=timesteps)
+            total = time.perf_counter() - t0
+        rows.append({"backend": backend, "copies": copies, "robot_steps": int(model.num_timesteps),
+                     "end_to_end": model.num_timesteps / total, "collection": model.num_timesteps / spent[0],
+                     "update_share": 1.0 - spent[0] / total})
+    ref = rows[0]
+    for r in rows:
+        r["ratio_end_to_end"] = r["end_to_end"] / ref["end_to_end"]
+        r["ratio_collection"] = r["collection"] / ref["collection"]
+    return rows
+
+
+def format_ppo_table(rows: list[dict]) -> str:
+    lines = ["| PPO backend | copies | robot-steps/s end to end | vs SuperSuit | collection robot-steps/s | "
+             "vs SuperSuit | time in SB3's update |", "|---|---:|---:|---:|---:|---:|---:|"]
+    for r in rows:
+        lines.append(f"| {r['backend']} | {r['copies']} | {r['end_to_end']:,.0f} | {r['ratio_end_to_end']:.2f}x | "
+                     f"{r['collection']:,.0f} | {r['ratio_collection']:.2f}x | {100 * r['update_share']:.0f} % |")
+    return "\n".join(lines)
+
+
 def _rss_mb() -> float:
     with open("/proc/self/statm") as f:
         return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
@@ -226,12 +277,15 @@ def _parse(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--scale", type=float, default=1.0, help="multiplies the env-steps per block (4000)")
     p.add_argument("--memory-steps", type=int, default=1_000_000, help="env-steps of the memory check")
+    p.add_argument("--ppo-timesteps", type=int, default=131_072,
+                   help="robot-steps of each PPO throughput run (0: skip them)")
     p.add_argument("--json", default=None, help="also write the results to this file")
     p.add_argument("--strict", action="store_true", help="exit status 1 when a target fails")
     args = p.parse_args(argv)
-    for name in ("repeats", "warmup", "memory_steps"):
-        if getattr(args, name) < (0 if name == "warmup" else 1):
-            p.error(f"--{name.replace('_', '-')} must be {'>= 0' if name == 'warmup' else '>= 1'}")
+    for name in ("repeats", "warmup", "memory_steps", "ppo_timesteps"):
+        low = 0 if name in ("warmup", "ppo_timesteps") else 1
+        if getattr(args, name) < low:
+            p.error(f"--{name.replace('_', '-')} must be >= {low}")
     if not args.scale > 0:
         p.error("--scale must be > 0")
     return args
@@ -246,9 +300,12 @@ def main(argv: list[str] | None = None) -> dict:
     t0 = time.perf_counter()
     rows = run(repeats, warmup, args.seed, args.scale, args.quick)
     mem = memory(2_000 if args.quick else args.memory_steps, 4 if args.quick else 256, args.seed)
+    ppo = ppo_throughput(512 if args.quick else args.ppo_timesteps, args.seed) if args.ppo_timesteps else []
     config["wall_s"] = time.perf_counter() - t0
     config["loadavg_after"] = list(os.getloadavg())
     print(format_table(rows))
+    if ppo:
+        print("\n" + format_ppo_table(ppo))
     print(f"\nmemory: {mem['copies']} copies, {mem['env_steps']:,} env-steps in {mem['seconds']:.1f} s: "
           f"RSS {mem['rss_before_mb']:.0f} MB, growth {mem['rss_growth_mb']:+.1f} MB "
           f"(limit {MEMORY_LIMIT_MB:g} MB: {'ok' if mem['passed'] else 'FAILS'})")
@@ -256,7 +313,7 @@ def main(argv: list[str] | None = None) -> dict:
           f"before/after: {' '.join(f'{x:.2f}' for x in config['loadavg_before'])} / "
           f"{' '.join(f'{x:.2f}' for x in config['loadavg_after'])} on {config['cpus']} CPUs; "
           f"{config['wall_s']:.1f} s." + ("  (--quick: the numbers mean nothing)" if args.quick else ""))
-    result = {"config": config, "rows": rows, "memory": mem}
+    result = {"config": config, "rows": rows, "memory": mem, "ppo": ppo}
     if args.json:
         path = Path(args.json)
         path.parent.mkdir(parents=True, exist_ok=True)

@@ -352,7 +352,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     if args.backend == "rllib":
         _needs(parser, "--backend rllib", "ray", "ray")
     elif args.address is not None:
-        parser.error("--address is for --backend rllib (a Ray cluster); the sb3 backend runs here")
+        parser.error(f"--address is for --backend rllib (a Ray cluster); the {args.backend} backend runs here")
     _needs(parser, "train", "train", "stable_baselines3", "supersuit", "torch")
     _probe_env(parser, "--scenario/--n-robots", scenario=args.scenario, n_robots=args.n_robots,
                fallback="safe_time" if shield else None)
@@ -369,12 +369,12 @@ def cmd_train(args: argparse.Namespace) -> int:
 
         try:
             TrainConfig(total_timesteps=args.timesteps, seed=args.seed, shield=shield, scenario=args.scenario,
-                        n_robots=args.n_robots, n_envs=args.n_envs)
+                        n_robots=args.n_robots, n_envs=args.n_envs, backend=args.backend)
         except ValueError as err:
             parser.error(str(err))
         result = train(total_timesteps=args.timesteps, seed=args.seed, shield=shield, out_dir=args.out,
                        scenario=args.scenario, n_robots=args.n_robots, n_envs=args.n_envs,
-                       progress_bar=not args.quiet)
+                       progress_bar=not args.quiet, backend=args.backend)
         model_path, log_dir, seconds = result.model_path, result.log_dir, result.seconds
     print(f"saved {model_path} (logs in {log_dir}) after {seconds:.1f} s")
     return 0
@@ -529,13 +529,14 @@ def build_parser() -> argparse.ArgumentParser:
     t = command("train", cmd_train, "PPO with parameter sharing",
                 "Train one PPO policy shared by every robot, with the shield (safe_time) or on the bare env: "
                 "model.zip, config.json and logs/ in --out (RLlib: checkpoint/ and logs/).")
-    _option(t, "--backend", choices=["sb3", "rllib"], default="sb3", help="Stable-Baselines3 here, or RLlib")
+    _option(t, "--backend", choices=["vector", "supersuit", "rllib"], default="vector",
+            help="Stable-Baselines3 on the vector env (fastest), on SuperSuit's concatenated envs, or RLlib")
     _option(t, "--timesteps", type=_integer(1), default=200_000, help="robot-steps of experience")
     _option(t, "--seed", type=_integer(0), default=0, help="seed of PPO and of the envs")
     _option(t, "--no-shield", action="store_true", help="train on the bare env (stop on loss)")
     _option(t, "--scenario", default="corridor", choices=scenarios, help="the preset testbed")
     _option(t, "--n-robots", type=_integer(1), default=4, help="team size")
-    _option(t, "--n-envs", type=_integer(1), default=4, help="sb3: env copies (each with N robots)")
+    _option(t, "--n-envs", type=_integer(1), default=4, help="vector, supersuit: env copies (each with N robots)")
     _option(t, "--address", default=None,
                    help="rllib: a Ray cluster address, auto or ray://host:port (default: a local Ray)")
     _option(t, "--num-env-runners", type=_integer(0), default=1, help="rllib: env runner actors")

@@ -66,7 +66,12 @@ class VectorVecEnv(VecEnv):
             raise ValueError("the vector backend's reset takes no options (use backend='supersuit' for "
                              "reset options such as poses)")
 
-    def reset(self) -> np.ndarray:
+    def reset(self, seed: int | None = None, options: dict[str, Any] | None = None) -> np.ndarray:
+        """SB3's reset; ``seed`` (as :meth:`seed` then reset) and ``options`` (none are
+        taken) as the SuperSuit backend's ``reset`` accepts them."""
+        if seed is not None:
+            self.seed(seed)
+        self.set_options(options)
         seed, self._pending_seed = self._pending_seed, None
         obs, infos = self.venv.reset(seed=seed)
         self.reset_infos = self._robot_infos(infos)

@@ -57,6 +57,12 @@ argument             default            meaning
                                         after; ``None`` = leave torch's setting). One
                                         thread: the MLP is tiny, and on a shared 2-core box
                                         two threads made a tiny run 8x slower
+``backend``          ``"vector"``       ``"vector"``: the copies stepped together
+                                        (:func:`safetime_env.patrol_v0.vector_env`);
+                                        ``"supersuit"``: SuperSuit's concatenation (the
+                                        only one with ``num_cpus > 1``). The same
+                                        observations, rewards and dones, so the same
+                                        model for the same seed; vector is faster
 ===================  =================  =====================================================
 
 ``out_dir`` receives ``model.zip``, ``config.json`` (the :class:`TrainConfig`, the PPO
@@ -139,15 +145,22 @@ from .experiments import ChannelSpec, channel_model, make_env
 from .experiments import torch_threads as torch_threads_  # train() has an argument torch_threads
 from .outputs import StagedFiles, check_output_dir, replace_directory
 from .report import json_default
+from .sb3_vector import VectorVecEnv
 
 __all__ = [
-    "DEFAULT_PPO_KWARGS", "METRIC_KEYS", "RECORD_KEYS", "PatrolVecEnv", "TrainConfig", "TrainResult",
+    "DEFAULT_BACKEND", "DEFAULT_PPO_KWARGS", "METRIC_KEYS", "TRAIN_BACKENDS", "RECORD_KEYS", "PatrolVecEnv",
+    "TrainConfig", "TrainResult",
     "cross_evaluate", "evaluate", "load_model", "make_vec_env", "read_records", "summarize", "train",
     "tensorboard_available", "trained_with_shield", "write_records",
 ]
 
 #: PPO hyperparameters used unless ``ppo_kwargs`` overrides them. ``n_steps`` is per SB3 env
 #: (= per robot), so a rollout is ``n_steps * n_envs * N`` robot-steps (4096 by default).
+#: The SB3 vector envs of :func:`make_vec_env`: the vector env (default: measured faster,
+#: ``benchmarks/bench_vector.py`` and the README's training table) or SuperSuit's concatenation.
+TRAIN_BACKENDS = ("vector", "supersuit")
+DEFAULT_BACKEND = "vector"
+
 DEFAULT_PPO_KWARGS: dict[str, Any] = {
     "n_steps": 256,
     "batch_size": 256,
@@ -268,21 +281,40 @@ class PatrolVecEnv(SB3VecEnvWrapper):
 
 def make_vec_env(n_envs: int, seed: int | None, *, shield: bool, scenario: str = "corridor", n_robots: int | None = 4,
                  channel: ChannelSpec = "default", max_cycles: int | None = None, filter: str | None = None,
-                 num_cpus: int = 1, **env_kwargs: Any) -> PatrolVecEnv:
+                 num_cpus: int = 1, backend: str = DEFAULT_BACKEND, **env_kwargs: Any) -> PatrolVecEnv | VectorVecEnv:
     """``n_envs`` copies of the (shielded or bare) patrol env as one SB3 vector env.
 
     ``seed`` is applied at the first ``reset()`` (copy ``k`` gets ``seed + k``; ``None``:
-    unseeded). ``env_kwargs`` go to :func:`safetime_env.patrol_v0.parallel_env`. Close the
-    result (or use it in a ``with`` block), in particular with ``num_cpus > 1``.
+    unseeded). ``env_kwargs`` go to :func:`safetime_env.patrol_v0.parallel_env`.
+    ``backend``: ``"vector"`` (:func:`safetime_env.patrol_v0.vector_env` under
+    :class:`~safetime_env.sb3_vector.VectorVecEnv`, the default: faster, in process) or
+    ``"supersuit"`` (SuperSuit's concatenation of parallel envs, :class:`PatrolVecEnv`;
+    ``num_cpus > 1`` runs its worker processes); both give the same observations, rewards
+    and dones for the same seed. Close the result (or use it in a ``with`` block), in
+    particular with ``num_cpus > 1``.
     """
     n_envs = as_int("n_envs", n_envs, 1)
     num_cpus = as_int("num_cpus", num_cpus, 1)
+    if backend not in TRAIN_BACKENDS:
+        raise ValueError(f"backend must be one of {TRAIN_BACKENDS}, got {backend!r}")
     if seed is not None:
         seed = as_int("seed", seed, 0)
     if not isinstance(shield, (bool, np.bool_)):
         raise ValueError(f"shield must be True or False, got {shield!r}")
     if filter is not None and not shield:
         raise ValueError("filter needs the shield: pass shield=True to use filter='cbf'")
+    if backend == "vector":
+        if num_cpus != 1:
+            raise ValueError(f"num_cpus={num_cpus}: worker processes are for backend='supersuit'; the vector "
+                             "backend steps every copy in this process")
+        from . import patrol_v0
+
+        venv = patrol_v0.vector_env(n_envs, scenario=scenario, n_robots=n_robots, channel=channel,
+                                    max_cycles=max_cycles, fallback="safe_time" if shield else None, filter=filter,
+                                    **env_kwargs)
+        vector_vec = VectorVecEnv(venv)
+        vector_vec.seed(seed)
+        return vector_vec
     par_env = make_env(scenario, fallback="safe_time" if shield else None, filter=filter,
                        n_robots=n_robots, channel=channel, max_cycles=max_cycles, **env_kwargs)
     n_agents = len(par_env.possible_agents)
@@ -314,6 +346,7 @@ class TrainConfig:
     num_cpus: int = 1
     ppo_kwargs: Mapping[str, Any] = field(default_factory=dict)
     torch_threads: int | None = 1
+    backend: str = DEFAULT_BACKEND
 
     def __post_init__(self) -> None:
         as_int("total_timesteps", self.total_timesteps, 1)
@@ -341,6 +374,10 @@ class TrainConfig:
         if unknown:
             raise ValueError(f"ppo_kwargs has unknown PPO arguments {unknown}")
         _channel_dict(self.channel)  # a bad channel spec fails here, naming its key
+        if self.backend not in TRAIN_BACKENDS:
+            raise ValueError(f"backend must be one of {TRAIN_BACKENDS}, got {self.backend!r}")
+        if self.backend == "vector" and self.num_cpus != 1:
+            raise ValueError(f"num_cpus={self.num_cpus}: worker processes are for backend='supersuit'")
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> TrainConfig:
@@ -418,11 +455,13 @@ def train(*, total_timesteps: int, seed: int, shield: bool, out_dir: str | os.Pa
           n_robots: int | None = 4, channel: ChannelSpec = "default", max_cycles: int | None = None,
           filter: str | None = None,
           n_envs: int = 4, num_cpus: int = 1, progress_bar: bool = True, log_formats: Iterable[str] | None = None,
-          ppo_kwargs: Mapping[str, Any] | None = None, torch_threads: int | None = 1) -> TrainResult:
+          ppo_kwargs: Mapping[str, Any] | None = None, torch_threads: int | None = 1,
+          backend: str = DEFAULT_BACKEND) -> TrainResult:
     """Train a shared-parameter PPO policy; writes ``model.zip``, ``config.json``, ``logs/``."""
     config = TrainConfig(total_timesteps=total_timesteps, seed=seed, shield=bool(shield), scenario=scenario,
                          n_robots=n_robots, channel=channel, max_cycles=max_cycles, filter=filter, n_envs=n_envs,
-                         num_cpus=num_cpus, ppo_kwargs=dict(ppo_kwargs or {}), torch_threads=torch_threads)
+                         num_cpus=num_cpus, ppo_kwargs=dict(ppo_kwargs or {}), torch_threads=torch_threads,
+                         backend=backend)
     formats, notes = _resolve_log_formats(log_formats)
     out = check_output_dir(out_dir, "out_dir")
     out.mkdir(parents=True, exist_ok=True)
@@ -436,7 +475,7 @@ def train(*, total_timesteps: int, seed: int, shield: bool, out_dir: str | os.Pa
         # The with block closes the vector env even on errors (SuperSuit's workers would outlive the run).
         with torch_threads_(config.torch_threads), make_vec_env(
                 config.n_envs, config.seed, shield=config.shield, filter=config.filter, num_cpus=config.num_cpus,
-                **config.env_arguments) as vec:
+                backend=config.backend, **config.env_arguments) as vec:
             # VecMonitor: per-robot episode returns and lengths in the logs (rollout/ep_rew_mean).
             model = PPO("MlpPolicy", VecMonitor(vec), seed=config.seed, device="cpu", verbose=0,
                         **config.ppo_arguments)

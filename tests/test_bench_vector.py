@@ -27,6 +27,7 @@ def bench():
 def test_quick_main_measures_every_case_and_the_peer(bench, tmp_path, capsys):
     out = tmp_path / "bench_vector.json"
     result = bench.main(["--quick", "--json", str(out)])
+    assert [r["backend"] for r in result["ppo"]] == ["supersuit", "vector", "vector"]
     rows = result["rows"]
     assert [r["case"] for r in rows] == [c.label for c in bench.cases(quick=True)]
     for r in rows:

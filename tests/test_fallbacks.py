@@ -11,8 +11,16 @@ import pytest
 from safetime_env import patrol_v0
 from safetime_env.agents import PatrolController
 from safetime_env.wrappers import SafeTimeShield
-from safetime_env.wrappers.fallbacks import (CertifiedFallback, FallbackRule, HoldFallback, PacketTimes,
-                                             StopFallback, ThesisFallback, TimeoutFallback, make_fallback)
+from safetime_env.wrappers.fallbacks import (
+    CertifiedFallback,
+    FallbackRule,
+    HoldFallback,
+    PacketTimes,
+    StopFallback,
+    ThesisFallback,
+    TimeoutFallback,
+    make_fallback,
+)
 
 
 @pytest.mark.parametrize("spec,cls,name", [("safe_time", CertifiedFallback, "safe_time"),

@@ -17,9 +17,9 @@ SB3_KEYS = ("terminal_observation", "TimeLimit.truncated")
 @pytest.mark.parametrize("shield, filter", [(False, None), (True, None), (True, "cbf")])
 def test_vector_backend_is_the_supersuit_backend(shield, filter):
     copies, seed = 3, 7
-    ref = make_vec_env(copies, seed, shield=shield, filter=filter, max_cycles=40)
-    vec = VectorVecEnv(patrol_v0.vector_env(copies, n_robots=4, fallback="safe_time" if shield else None,
-                                            filter=filter, max_cycles=40))
+    ref = make_vec_env(copies, seed, shield=shield, filter=filter, max_cycles=40, backend="supersuit")
+    vec = make_vec_env(copies, seed, shield=shield, filter=filter, max_cycles=40, backend="vector")
+    assert isinstance(vec, VectorVecEnv)
     with ref, vec:
         assert vec.num_envs == ref.num_envs == 12
         assert vec.seed(seed) == ref.seed(seed)
@@ -69,3 +69,23 @@ def test_refusals():
             vec.step(np.zeros((2, 4, 2)))
         with pytest.raises(ValueError, match="no options"):
             vec.set_options({"poses": None})
+
+
+def test_both_backends_train_the_same_model(tmp_path):
+    """The same rollouts, so PPO learns bit for bit the same weights (the default backend,
+    vector, is only faster)."""
+    from safetime_env.training import load_model, train
+
+    weights = {}
+    for backend in ("vector", "supersuit"):
+        result = train(total_timesteps=1024, seed=3, shield=True, out_dir=tmp_path / backend, n_envs=2,
+                       progress_bar=False, backend=backend, ppo_kwargs={"n_steps": 64, "batch_size": 64, "n_epochs": 2})
+        weights[backend] = [p.detach().numpy() for p in load_model(result.model_path).policy.parameters()]
+    assert all(np.array_equal(a, b) for a, b in zip(weights["vector"], weights["supersuit"], strict=True))
+
+
+def test_backend_refusals():
+    with pytest.raises(ValueError, match="backend must be one of"):
+        make_vec_env(1, 0, shield=True, backend="nope")
+    with pytest.raises(ValueError, match="num_cpus"):
+        make_vec_env(1, 0, shield=True, num_cpus=2, backend="vector")

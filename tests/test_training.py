@@ -60,13 +60,14 @@ def test_vec_env_seeding_is_reproducible_per_copy_and_independent_of_workers():
         a = _rollout(v, 30)
     with make_vec_env(3, 5, shield=True, max_cycles=20) as v:
         b = _rollout(v, 30)
-    with make_vec_env(3, 5, shield=True, max_cycles=20, num_cpus=2) as v:
+    with make_vec_env(3, 5, shield=True, max_cycles=20, num_cpus=2, backend="supersuit") as v:
         c = _rollout(v, 30)
     with make_vec_env(3, 6, shield=True, max_cycles=20) as v:
         d = _rollout(v, 30)
     assert a.shape == (31, 12, 42)
     assert np.array_equal(a, b)
-    # Workers: copy k is still seeded with seed + k (SuperSuit alone would repeat seed + 1).
+    # SuperSuit's workers: copy k is still seeded with seed + k (SuperSuit alone would repeat
+    # seed + 1), and gives what the (default) vector backend gives.
     assert np.array_equal(a, c)
     # Copy k of seed 5 is copy k - 1 of seed 6; the copies differ from each other.
     assert np.array_equal(a[:, 4:12], d[:, 0:8])
@@ -102,7 +103,7 @@ def test_vec_env_carries_the_shield_and_flags_truncation():
 
 
 def test_vec_env_workers_are_gone_after_close():
-    v = make_vec_env(2, 0, shield=False, max_cycles=10, num_cpus=2)
+    v = make_vec_env(2, 0, shield=False, max_cycles=10, num_cpus=2, backend="supersuit")
     procs = list(v.venv.procs)
     assert all(p.is_alive() for p in procs)
     v.close()
