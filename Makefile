@@ -61,6 +61,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/bench_safetime.py
 	$(PY) benchmarks/bench_env.py
 	$(PY) benchmarks/bench_shield.py
+	$(PY) benchmarks/bench_vector.py
 
 clean:
 	rm -rf $(VENV) $(LOCK_VENV) build dist *.egg-info out

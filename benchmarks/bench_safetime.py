@@ -34,7 +34,6 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUME
 
 import argparse  # noqa: E402
 import functools  # noqa: E402
-import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
@@ -45,6 +44,7 @@ from safetime_env.scaling import (  # noqa: E402
     RADIUS,
     V_MAX,
     format_scaling_table,
+    median_time,
     random_scene,
     run_scaling,
 )
@@ -64,12 +64,7 @@ def _pin_one_cpu() -> str:
 
 def _median_time(fn: Callable[[], object], reps: int) -> float:
     fn()  # warm (the first numba call compiles or loads the cache)
-    ts = []
-    for _ in range(reps):
-        t0 = time.perf_counter()
-        fn()
-        ts.append(time.perf_counter() - t0)
-    return float(np.median(ts))
+    return median_time(fn, reps)
 
 
 def run_mixed(n: int = 1000, scenes: int = 3, reps: int = 21, seed: int = 0) -> dict[str, Any]:

@@ -8,9 +8,11 @@ mistake that a silent conversion would turn into a wrong experiment."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import numbers
-from typing import TypeGuard
+from collections.abc import Mapping
+from typing import Any, TypeGuard
 
 import numpy as np
 
@@ -97,3 +99,13 @@ def as_real_array(name: str, value: object) -> np.ndarray:
     if a.dtype.kind not in REAL_KINDS:
         raise ValueError(f"{name} must be an array of real numbers, got dtype {a.dtype}")
     return a.astype(np.float64, copy=False)
+
+
+def fields_from_dict(cls: type, data: Mapping[str, Any]) -> Any:
+    """``cls(**data)`` for a dataclass ``cls``; keys that are not its fields are a ValueError
+    naming them (the ``from_dict`` of the parameter dataclasses)."""
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - names)
+    if unknown:
+        raise ValueError(f"unknown {cls.__name__} keys {unknown}; known: {sorted(names)}")
+    return cls(**data)

@@ -80,6 +80,10 @@ World to pixels (y up, aspect kept, centred in the area between header and legen
 
 Ellipse polygon: ``c + R(angle) [a cos t, b sin t]`` for 48 values of t.
 
+Size (about 680 lines, one concept): the Renderer's drawing, label placement and legend
+share its fonts, scale and surface; what a picture shows is :mod:`safetime_env.frame`, the
+files :mod:`safetime_env.images`.
+
 Version history: v0 (initial); v1: purple hollow waypoints and routes, placed labels,
 scale bar, the fallback's meaning and the playback speed in the header, ellipse outlines
 over the robots.

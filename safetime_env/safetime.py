@@ -164,7 +164,7 @@ quarter-turn point ``(1, alpha)`` (E1); ``J`` is not convex in mu, so an Armijo 
 jump over the first entry into a later region with lower J (E2); robots have no size (E3);
 walls are ignored (E4).
 
-Size (about 1,000 lines, one concept): the certified first-entry march against robots and
+Size (about 1,100 lines, one concept): the certified first-entry march against robots and
 walls, its validation, the per-scene dispatch and the printed method it is compared with
 share the pair chunking, the minimum merging and :class:`SafeTimeReport`; split apart they
 would need those private helpers across modules. The compiled twin is

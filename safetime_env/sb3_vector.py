@@ -34,10 +34,28 @@ from ._checks import as_int
 from .firmware import MODE_NAMES
 from .vector import PatrolVectorEnv
 
-__all__ = ["VectorVecEnv"]
+__all__ = ["CopySeeding", "VectorVecEnv"]
 
 
-class VectorVecEnv(VecEnv):
+class CopySeeding:
+    """SB3's ``seed`` for ``n_envs`` copies of ``n_agents`` robot envs, shared by both
+    training backends: the seed is kept for the next reset, copy ``k`` gets ``seed + k``."""
+
+    n_envs: int
+    n_agents: int
+    num_envs: int
+    _pending_seed: int | None
+
+    def seed(self, seed: int | None = None) -> list[int | None]:
+        """Seed for the next reset: copy ``k`` gets ``seed + k``; ``None`` keeps the streams."""
+        if seed is None:
+            self._pending_seed = None
+            return [None] * self.num_envs
+        self._pending_seed = as_int("seed", seed, 0)
+        return [self._pending_seed + k for k in range(self.n_envs) for _ in range(self.n_agents)]
+
+
+class VectorVecEnv(CopySeeding, VecEnv):
     """``venv``'s copies as one SB3 vector env of ``num_envs * n_robots`` robot envs."""
 
     render_mode = None
@@ -53,14 +71,6 @@ class VectorVecEnv(VecEnv):
         self.closed = False
 
     # SB3 API --------------------------------------------------------------------------
-    def seed(self, seed: int | None = None) -> list[int | None]:
-        """Seed for the next reset: copy ``k`` gets ``seed + k``; ``None`` keeps the streams."""
-        if seed is None:
-            self._pending_seed = None
-            return [None] * self.num_envs
-        self._pending_seed = as_int("seed", seed, 0)
-        return [self._pending_seed + k for k in range(self.n_envs) for _ in range(self.n_agents)]
-
     def set_options(self, options: dict[str, Any] | list[dict[str, Any]] | None = None) -> None:
         if options:
             raise ValueError("the vector backend's reset takes no options (use backend='supersuit' for "

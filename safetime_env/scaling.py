@@ -37,7 +37,7 @@ from .report import markdown_table
 from .safetime import BACKENDS, default_backend, safe_times
 
 __all__ = ["V_MAX", "W_MAX", "HORIZON", "RADIUS", "DENSITY", "random_scene", "run_case", "run_scaling",
-           "format_scaling_table", "plot_scaling"]
+           "format_scaling_table", "plot_scaling", "median_time"]
 
 V_MAX = 0.254
 W_MAX = 2.0 * np.pi
@@ -66,7 +66,8 @@ def random_scene(rng: np.random.Generator, n: int, side: float,
     return poses, commands
 
 
-def _time_call(fn: Callable[[], object], reps: int) -> float:
+def median_time(fn: Callable[[], object], reps: int) -> float:
+    """Median wall time of ``reps`` calls of ``fn`` (s)."""
     ts = []
     for _ in range(reps):
         t0 = time.perf_counter()
@@ -90,12 +91,12 @@ def run_case(rng: np.random.Generator, n: int, side: float, scenes: int, reps: i
         cert = safe_times(poses, commands, radius=RADIUS, **kw)
         for b in backends:
             safe_times(poses, commands, radius=RADIUS, backend=b, **kw)  # warm (compiles once)
-            t_cert[b].append(_time_call(functools.partial(safe_times, poses, commands, radius=RADIUS, backend=b,
+            t_cert[b].append(median_time(functools.partial(safe_times, poses, commands, radius=RADIUS, backend=b,
                                                           **kw), reps))
         if thesis:
             th = safe_times(poses, commands, radius=RADIUS, method="thesis", **kw)
             cert0 = safe_times(poses, commands, radius=0.0, **kw)
-            t_th.append(_time_call(functools.partial(safe_times, poses, commands, radius=RADIUS, method="thesis",
+            t_th.append(median_time(functools.partial(safe_times, poses, commands, radius=RADIUS, method="thesis",
                                                      **kw), max(1, reps // 4)))
             unsafe.append(float(np.mean(th > cert + 1e-9)))
             unsafe0.append(float(np.mean(th > cert0 + 1e-9)))

@@ -137,7 +137,7 @@ from supersuit.vector.concat_vec_env import ConcatVecEnv
 from supersuit.vector.multiproc_vec import ProcConcatVec, decompress_info, numpy_deepcopy
 from supersuit.vector.sb3_vector_wrapper import SB3VecEnvWrapper
 
-from ._checks import as_int
+from ._checks import as_int, fields_from_dict
 from .agents.loading import SB3_CONFIG_FILE, SB3_MODEL_FILE, trained_with_shield
 from .agents.loading import load_sb3_model as load_model
 from .evaluation import METRIC_KEYS, RECORD_KEYS, cross_evaluate, evaluate, read_records, summarize, write_records
@@ -145,7 +145,7 @@ from .experiments import ChannelSpec, channel_model, make_env
 from .experiments import torch_threads as torch_threads_  # train() has an argument torch_threads
 from .outputs import StagedFiles, check_output_dir, replace_directory
 from .report import json_default
-from .sb3_vector import VectorVecEnv
+from .sb3_vector import CopySeeding, VectorVecEnv
 
 __all__ = [
     "DEFAULT_BACKEND", "DEFAULT_PPO_KWARGS", "METRIC_KEYS", "TRAIN_BACKENDS", "RECORD_KEYS", "PatrolVecEnv",
@@ -188,7 +188,7 @@ def _channel_dict(channel: ChannelSpec) -> dict[str, Any]:
 
 
 # ---------------------------------------------------------------------------- vector env
-class PatrolVecEnv(SB3VecEnvWrapper):
+class PatrolVecEnv(CopySeeding, SB3VecEnvWrapper):
     """SuperSuit's SB3 wrapper with a working ``seed()``, per-copy seeds and truncation flags.
 
     ``venv`` is what ``supersuit.concat_vec_envs_v1`` wraps (a ``ConcatVecEnv`` in process,
@@ -208,14 +208,7 @@ class PatrolVecEnv(SB3VecEnvWrapper):
         self._pending_options: dict[str, Any] | None = None
         self.closed = False
 
-    # SB3 API --------------------------------------------------------------------------
-    def seed(self, seed: int | None = None) -> list[int | None]:
-        """Seed for the next reset: copy ``k`` gets ``seed + k``; ``None`` keeps the streams."""
-        if seed is None:
-            self._pending_seed = None
-            return [None] * self.num_envs
-        self._pending_seed = as_int("seed", seed, 0)
-        return [self._pending_seed + k for k in range(self.n_envs) for _ in range(self.n_agents)]
+    # SB3 API (seed: CopySeeding) ----------------------------------------------------
 
     def set_options(self, options: dict[str, Any] | None = None) -> None:
         """Reset options (e.g. ``{"poses": ...}``) for every copy at the next reset."""
@@ -382,11 +375,7 @@ class TrainConfig:
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> TrainConfig:
         """From a dict (e.g. ``config.json``'s ``"config"``); unknown keys are a ValueError."""
-        names = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(data) - names)
-        if unknown:
-            raise ValueError(f"unknown TrainConfig keys {unknown}; known: {sorted(names)}")
-        return cls(**data)
+        return fields_from_dict(cls, data)
 
     @property
     def ppo_arguments(self) -> dict[str, Any]:

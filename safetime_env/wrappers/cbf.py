@@ -235,7 +235,7 @@ from typing import Any, Literal, NamedTuple, TypeGuard
 import numpy as np
 from numpy.typing import ArrayLike
 
-from safetime_env._checks import as_real_array, as_walls, is_real
+from safetime_env._checks import as_real_array, as_walls, fields_from_dict, is_real
 from safetime_env.backend import default_backend
 from safetime_env.host import TRACKING_SIGMAS
 from safetime_env.neighbours import check_scene_size, scene_pairs, scene_tree_pairs
@@ -301,11 +301,7 @@ class BarrierParams:
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> BarrierParams:
         """Build from a mapping; unknown keys are an error that names them."""
-        names = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(d) - names)
-        if unknown:
-            raise ValueError(f"unknown BarrierParams keys: {unknown} (known: {sorted(names)})")
-        return cls(**d)
+        return fields_from_dict(cls, d)
 
     def with_tracking_noise(self, position_std: float, heading_std: float = 0.0, sigmas: float = TRACKING_SIGMAS,
                             ) -> BarrierParams:
