@@ -142,6 +142,7 @@ from pettingzoo.utils.conversions import parallel_to_aec_wrapper
 
 from . import comms, firmware
 from ._checks import REAL_KINDS, as_int, as_real, as_real_array
+from .comms import DEFAULT_CHANNEL  # re-exported: patrol_v0.DEFAULT_CHANNEL is the env's default
 from .frame import ROUTE_MODES, Fallback
 from .host import HostView
 from .metrics import EpisodeCounters
@@ -152,14 +153,13 @@ from .unicycle import chord
 from .world import World
 
 if TYPE_CHECKING:  # lazy at run time: pygame, and the vector env imports this module
+    from .frame import Frame
     from .render import Renderer
     from .vector import PatrolVectorEnv
 
 __all__ = ["EpisodeStart", "draw_episode", "vector_env", "PatrolEnv", "PatrolAECEnv", "to_aec", "env", "parallel_env",
            "raw_env", "DEFAULT_CHANNEL", "metadata"]
 
-#: The default dropout: Gilbert-Elliott bursts, 20 % of packets lost, mean burst 5 packets.
-DEFAULT_CHANNEL = {"kind": "gilbert_elliott", "mean_loss": 0.2, "mean_burst": 5.0}
 
 metadata: dict[str, Any] = {
     "render_modes": ["human", "rgb_array"],
@@ -266,7 +266,7 @@ class PatrolEnv(ParallelEnv):
                                        or render_fps <= 0):
             raise ValueError(f"render_fps must be a positive integer or None, got {render_fps!r}")
 
-        self.channel = comms.make_channel(DEFAULT_CHANNEL if channel == "default" else channel)
+        self.channel = comms.make_channel(channel)  # "default": comms.DEFAULT_CHANNEL
         self.render_mode = render_mode
 
         n = sc.n_robots
@@ -318,15 +318,15 @@ class PatrolEnv(ParallelEnv):
         self._render_fallback = value
 
     # ------------------------------------------------------------------ spaces
-    def observation_space(self, agent):
+    def observation_space(self, agent: str) -> gymnasium.spaces.Box:
         self._check_agent(agent)
         return self._observation_space
 
-    def action_space(self, agent):
+    def action_space(self, agent: str) -> gymnasium.spaces.Box:
         self._check_agent(agent)
         return self._action_space
 
-    def _check_agent(self, agent):
+    def _check_agent(self, agent: str) -> None:
         if agent not in self._index:
             raise ValueError(f"unknown agent {agent!r}; agents are robot_0 ... robot_{len(self._index) - 1}")
 
@@ -510,7 +510,8 @@ class PatrolEnv(ParallelEnv):
         return np.minimum(np.maximum(raw, -1.0), 1.0) * self._limits, np.asarray(clipped)
 
     # ------------------------------------------------------------------ step
-    def step(self, actions):
+    def step(self, actions: dict[str, Any]) -> tuple[dict[str, np.ndarray], dict[str, float], dict[str, bool],
+                                                  dict[str, bool], dict[str, dict[str, Any]]]:
         if not self.agents:
             when = "after the episode ended (truncation)" if self._has_episode else "before reset()"
             raise RuntimeError(f"step() called {when}; call reset() first")
@@ -615,7 +616,7 @@ class PatrolEnv(ParallelEnv):
         agents = self.agents
         idx = None if agents == self.possible_agents else [self._index[a] for a in agents]
 
-        def col(values):  # Python scalars for the listed agents (tolist: bool, int, float)
+        def col(values: np.ndarray) -> list[Any]:  # Python scalars for the listed agents (tolist: bool, int, float)
             return (values if idx is None else values[idx]).tolist()
 
         link, safe, cost, clip = col(self._link), col(self._sent_safe_times), col(new_contacts), col(clipped)
@@ -657,7 +658,7 @@ class PatrolEnv(ParallelEnv):
         st[:, 6:8] = (target - pose[:, :2]) / self._diag
         return np.clip(st.reshape(-1), -1.0, 1.0).astype(np.float32)
 
-    def render_frame(self):
+    def render_frame(self) -> Frame:
         """The :class:`safetime_env.render.Frame` of the current step (no pygame needed)."""
         self._require_episode("render_frame")
         from .render import Frame
@@ -705,7 +706,7 @@ class PatrolEnv(ParallelEnv):
             fallback=self.render_fallback,
         )
 
-    def render(self):
+    def render(self) -> np.ndarray | None:
         if self.render_mode is None:
             gymnasium.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
             return None
@@ -718,12 +719,12 @@ class PatrolEnv(ParallelEnv):
             self._renderer = Renderer(self.render_mode, fps=fps, routes=self.render_routes, playback_speed=speed)
         return self._renderer.render(self.render_frame())
 
-    def close(self):
+    def close(self) -> None:
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
 
-    def __getstate__(self):
+    def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
         state["_renderer"] = None  # pygame surfaces do not pickle; a copy reopens its own
         return state
@@ -743,7 +744,7 @@ class PatrolAECEnv(parallel_to_aec_wrapper):
     agent, and nothing is buffered: the same agent may act again with a valid action.
     """
 
-    def step(self, action):
+    def step(self, action: Any) -> None:
         agent = self.agent_selection
         if not (self.terminations[agent] or self.truncations[agent]):  # dead steps take None
             self.env.unwrapped.check_action(agent, action)

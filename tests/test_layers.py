@@ -101,6 +101,6 @@ def test_a_channel_argument_means_the_same_everywhere(channel):
 
 
 def test_the_env_default_channel_is_the_one_of_comms():
-    # patrol_v0 still names its own copy (it is edited on another branch); until it imports
-    # comms.DEFAULT_CHANNEL the two must not drift apart
-    assert patrol_v0.DEFAULT_CHANNEL == comms.DEFAULT_CHANNEL
+    # one definition: patrol_v0 re-exports comms's, and "default" is resolved by make_channel
+    assert patrol_v0.DEFAULT_CHANNEL is comms.DEFAULT_CHANNEL
+    assert patrol_v0.parallel_env().unwrapped.channel == comms.make_channel(comms.DEFAULT_CHANNEL)
