@@ -185,11 +185,12 @@ def run(repeats: int, warmup: int, seed: int, scale: float, quick: bool) -> list
     return rows
 
 
-def ppo_throughput(timesteps: int, seed: int) -> list[dict]:
+def ppo_throughput(timesteps: int, seed: int, quick: bool = False) -> list[dict]:
     """PPO (``training.DEFAULT_PPO_KWARGS``, one torch thread, the shielded corridor with 4
     robots) on both training backends: robot-steps per second end to end and in rollout
     collection alone (env + policy forward), SuperSuit with 4 copies (``safetime train``'s
-    default) against the vector backend with 4 and 64 copies."""
+    default) against the vector backend with 4 and 64 copies (``quick``: 1, 1 and 2 copies,
+    rollouts of 32 steps and one epoch, a smoke run)."""
     import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecMonitor
@@ -198,9 +199,11 @@ def ppo_throughput(timesteps: int, seed: int) -> list[dict]:
 
     torch.set_num_threads(1)
     rows: list[dict[str, Any]] = []
-    for backend, copies in (("supersuit", 4), ("vector", 4), ("vector", 64)):
+    kwargs = {**DEFAULT_PPO_KWARGS, **({"n_steps": 32, "batch_size": 64, "n_epochs": 1} if quick else {})}
+    for backend, copies in (("supersuit", 1), ("vector", 1), ("vector", 2)) if quick else (
+            ("supersuit", 4), ("vector", 4), ("vector", 64)):
         with make_vec_env(copies, seed, shield=True, backend=backend) as vec:
-            model = PPO("MlpPolicy", VecMonitor(vec), seed=seed, device="cpu", verbose=0, **DEFAULT_PPO_KWARGS)
+            model = PPO("MlpPolicy", VecMonitor(vec), seed=seed, device="cpu", verbose=0, **kwargs)
             collect = model.collect_rollouts
             spent = [0.0]
 
@@ -300,7 +303,8 @@ def main(argv: list[str] | None = None) -> dict:
     t0 = time.perf_counter()
     rows = run(repeats, warmup, args.seed, args.scale, args.quick)
     mem = memory(2_000 if args.quick else args.memory_steps, 4 if args.quick else 256, args.seed)
-    ppo = ppo_throughput(512 if args.quick else args.ppo_timesteps, args.seed) if args.ppo_timesteps else []
+    ppo = (ppo_throughput(128 if args.quick else args.ppo_timesteps, args.seed, quick=args.quick)
+           if args.ppo_timesteps else [])
     config["wall_s"] = time.perf_counter() - t0
     config["loadavg_after"] = list(os.getloadavg())
     print(format_table(rows))
