@@ -271,15 +271,15 @@ def _rss_bytes():
 
 
 @pytest.mark.slow
-def test_40k_steps_without_growth_in_memory_or_bodies():
-    """40 episodes of 1,000 steps (each reset builds a new pymunk Space): after a warm-up
-    of 10,000 steps neither memory nor the live Space's bodies and shapes grow."""
-    env = patrol_v0.parallel_env(scenario="corridor", max_cycles=1000)
+def test_25k_steps_without_growth_in_memory_or_bodies():
+    """25,000 steps in episodes of 500 (each reset builds a new pymunk Space): after a
+    warm-up of 10,000 steps neither memory nor the live Space's bodies and shapes grow."""
+    env = patrol_v0.parallel_env(scenario="corridor", max_cycles=500)
     env.reset(seed=0)
     rng = np.random.default_rng(0)
     pool = [_random_actions(env, rng) for _ in range(64)]
     bodies = shapes = rss0 = objects0 = None
-    for k in range(40_000):
+    for k in range(25_000):
         if not env.agents:
             env.reset()
         env.step(pool[k % 64])

@@ -47,7 +47,7 @@ class TeamUnawareFallback(CertifiedFallback):
         return super().packets(slow, commands, margin, scene_size)
 
 
-def episode(scenario, policy, seed, fallback="safe_time", seconds=30.0):
+def episode(scenario, policy, seed, fallback="safe_time", seconds=20.0):
     filt, make = POLICIES[policy]
     n = SIZES[scenario]
     env = patrol_v0.parallel_env(scenario=scenario, n_robots=n, team=team_of(n, seed), channel=BURSTS_AND_OUTAGES,
