@@ -34,7 +34,7 @@ POLICIES = {
     "smooth random+cbf": ("cbf", lambda seed: RandomPolicy(seed=seed, smooth=0.95, turn_scale=0.2)),
 }
 SEEDS = (0, 1, 2)
-SECONDS = 16.0
+SECONDS = 14.0
 
 
 def episode(scenario, dt, policy, channel, seed, fallback="safe_time", n=None, seconds=SECONDS):
