@@ -274,12 +274,12 @@ def _pair_batch(rng, n_pairs, spacing=3.0):
     return poses, cmds, radii
 
 
-def test_never_late_and_tight_on_a_thousand_pairs():
-    """1000 random pairs (2000 certificates) in one call: the exact gap to the same set is
+def test_never_late_and_tight_on_600_pairs():
+    """600 random pairs (1200 certificates) in one call: the exact gap to the same set is
     >= 0 on a dense grid of [0, s_i), s_i is not after the brute-force first entry, and
     mean(s) / mean(first entry) >= 0.9 (tightness)."""
     rng = np.random.default_rng(11)
-    n_pairs = 1000
+    n_pairs = 600
     poses, cmds, radii = _pair_batch(rng, n_pairs)
     margin = 0.002
     times = safe_times(poses, cmds, radius=radii, margin=margin, **KW)

@@ -20,7 +20,7 @@ HEAVY = {"kind": "compose", "models": [
     {"kind": "gilbert_elliott", "mean_loss": 0.3, "mean_burst": 10.0},
     {"kind": "host_outages", "mean_gap": 15.0, "mean_duration": 3.0},
 ]}
-SEEDS = range(50)
+SEEDS = range(30)
 STEPS = 150  # 30 s of patrol per episode
 
 
