@@ -115,6 +115,8 @@ def test_the_venv_make_built_holds_exactly_the_lock(pins):
     installed = {canonicalize_name(d.metadata["Name"]): Version(d.version) for d in metadata.distributions(path=site)}
     installed.pop("safetime-env")  # the package itself, installed editable beside the lock
     installed.pop("pip", None)     # the venv's own installer, not a dependency
+    # the lock's installer, uv, is pinned in the Makefile's bootstrap file (not a dependency)
+    pins = {**pins, **parse_lock((ROOT / "requirements" / "bootstrap.txt").read_text())}
     differ = sorted(f"{n}: installed {installed.get(n)}, locked {pins.get(n)}"
                     for n in set(pins) | set(installed) if installed.get(n) != pins.get(n))
     assert not differ, "the venv is not the lock:\n" + "\n".join(differ)
