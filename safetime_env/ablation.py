@@ -10,7 +10,9 @@ three claims (section 5.3) on the summary.
 ==================  ================================================================
 grid axis           values (defaults of :func:`default_grid`)
 ==================  ================================================================
-``fallback``        ``stop``, ``hold``, ``0.5`` (fixed timeout, s), ``thesis``, ``safe_time``
+``fallback``        ``stop``, ``hold``, ``0.5`` (fixed timeout, s), ``thesis``, ``safe_time``,
+                    ``safe_time+plan`` (packets carry the route ahead, L = 4 s:
+                    :data:`safetime_env.experiments.PLAN_HORIZON`)
 ``filter``          ``none``, ``cbf``
 ``dropout``         Gilbert-Elliott mean loss 0.1 / 0.3 / 0.5 at bursts of 10 packets;
                     bursts of 1 (short: 0.2 s) and 25 packets (long: 5 s) at 30 % loss;

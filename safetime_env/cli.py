@@ -72,13 +72,12 @@ from .agents import PatrolController
 from .agents.loading import load_policy, trained_with_shield
 from .evaluation import cross_evaluate, write_records
 from .evaluation import summarize as summarize_records
-from .experiments import POLICIES, EpisodeMetrics, make_env, make_policy, run_episode
+from .experiments import POLICIES, SHIELD_SETTINGS, EpisodeMetrics, make_env, make_policy, run_episode
 from .outputs import StagedFiles, check_output_dir
 from .progress import progress_bar
 from .report import markdown_table
 from .scaling import format_scaling_table, plot_scaling, run_scaling
 from .scenarios import list_scenarios
-from .wrappers.safety import FALLBACKS
 
 __all__ = ["main", "build_parser", "model_labels"]
 
@@ -87,8 +86,9 @@ DEMO_CHANNEL = {"kind": "compose", "models": [
     {"kind": "gilbert_elliott", "mean_loss": 0.3, "mean_burst": 10.0},
     {"kind": "host_outages", "mean_gap": 15.0, "mean_duration": 3.0},
 ]}
-#: The shield's named fallbacks (a number of seconds is a fixed timeout).
-FALLBACK_NAMES = FALLBACKS
+#: The shield's named settings: the fallbacks and safe_time+plan (a number of seconds is a
+#: fixed timeout).
+FALLBACK_NAMES = SHIELD_SETTINGS
 FILTER_NAMES = ("none", "cbf")
 POLICY_NAMES = POLICIES
 

@@ -66,12 +66,23 @@ from . import comms
 from .agents import PatrolController, Policy, RandomPolicy, load_policy
 from .patrol_v0 import PatrolEnv, parallel_env
 from .wrappers import SafeTimeShield
+from .wrappers.safety import FALLBACKS
 
-__all__ = ["EpisodeMetrics", "ChannelSpec", "Env", "POLICIES", "channel_model", "make_env", "make_policy",
+__all__ = ["EpisodeMetrics", "ChannelSpec", "Env", "POLICIES", "PLAN_FALLBACK", "PLAN_HORIZON", "SHIELD_SETTINGS", "channel_model", "make_env", "make_policy",
            "patrol_env", "run_episode", "torch_threads"]
 
 #: The policies :func:`make_policy` builds by name (``"model"`` loads one from a path).
 POLICIES = ("patrol", "random")
+#: The shield with plans in its packets: ``safe_time`` whose packets carry the route ahead
+#: (:meth:`PatrolController.plan`) for L = :data:`PLAN_HORIZON` seconds (issue 15).
+PLAN_FALLBACK = "safe_time+plan"
+#: L (s) of ``safe_time+plan`` unless the env's ``horizon`` is given: the reachability
+#: horizon and the plan's length. In the corridor's ablation (4 robots, 10 seeds) plans
+#: gain from L = 2 to 4 s and are flat beyond (long outages: 14.2, 14.7, 14.75, 14.65
+#: waypoints/robot-min at L = 3, 4, 5, 6 s), while single commands gain nothing from it.
+PLAN_HORIZON = 4.0
+#: Every shield setting an experiment can name: the fallbacks, and the plans.
+SHIELD_SETTINGS = (*FALLBACKS, PLAN_FALLBACK)
 
 #: What a ``channel=`` argument takes (:data:`safetime_env.comms.ChannelSpec`): ``None`` (a
 #: perfect link), ``"default"`` (the env's default dropout, ``comms.DEFAULT_CHANNEL``), a spec
@@ -116,12 +127,19 @@ def channel_model(channel: ChannelSpec) -> comms.ChannelModel:
 
 def make_env(scenario: str = "corridor", *, fallback: str | float | None = "safe_time", filter: str | None = None,
              margin: float | None = None, render_mode: str | None = None, **env_kwargs: Any) -> Env:
-    """A ``patrol_v0`` parallel env, wrapped in :class:`SafeTimeShield` unless ``fallback`` is None."""
+    """A ``patrol_v0`` parallel env, wrapped in :class:`SafeTimeShield` unless ``fallback`` is
+    None; ``fallback="safe_time+plan"`` (:data:`PLAN_FALLBACK`): ``safe_time`` with packets
+    that carry the route ahead, with ``horizon`` :data:`PLAN_HORIZON` unless given."""
+    if fallback == PLAN_FALLBACK:
+        env_kwargs.setdefault("horizon", PLAN_HORIZON)
     env = parallel_env(scenario=scenario, render_mode=render_mode, **env_kwargs)
     if fallback is None:
         if filter is not None:
             raise ValueError("filter needs the shield: pass a fallback (e.g. 'stop') to use filter='cbf'")
         return env
+    if fallback == PLAN_FALLBACK:
+        return SafeTimeShield(env, fallback="safe_time", filter=filter, margin=margin,
+                              plan_horizon=env.scenario.horizon, planner=PatrolController().plan)
     return SafeTimeShield(env, fallback=fallback, filter=filter, margin=margin)
 
 

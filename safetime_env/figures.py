@@ -51,8 +51,9 @@ FALLBACK_STYLE = {
     "hold": ("#D55E00", "v"),
     "thesis": ("#CC79A7", "D"),
     "safe_time": ("#009E73", "o"),
+    "safe_time+plan": ("#000000", "*"),
 }
-_EXTRA_STYLES = [("#56B4E9", "P"), ("#F0E442", "X"), ("#000000", "*"), ("#999999", "h")]
+_EXTRA_STYLES = [("#56B4E9", "P"), ("#F0E442", "X"), ("#999999", "h")]
 FILTER_STYLE: dict[str, LineStyleType] = {"none": "-", "cbf": "--"}
 _OTHER_FILTER: LineStyleType = ":"
 

@@ -42,7 +42,21 @@ returns                ``(new_state, sub_commands (substeps, N, 2), sub_modes (s
 
 Mode codes: ``CLOSED_LOOP = 0``, ``OPEN_LOOP = 1``, ``STOPPED = 2`` (``MODE_NAMES``).
 
-Version history: v0 (initial).
+Plans (issue 15)
+================
+
+A packet may carry a *plan* instead of one command: ``plans (N, K, 3)``, arcs ``[v, omega,
+duration]`` (:mod:`safetime_env.plans`) run one after the other from the packet's stamp,
+after which the robot stands still. The timing above is unchanged; only *what* a moving
+robot runs changes: during sub-step ``s`` of period ``t`` it runs the arc active at the
+sub-step's start ``tau = t + s h - t_k`` (time since the stamp of the packet it holds),
+i.e. arc ``k`` with ``start_k <= tau < end_k`` (the same rounding slack), and ``[0, 0]``
+after the plan's end. A boundary inside a sub-step takes effect at the next sub-step's
+start, so hosts send boundaries on the sub-step grid (the shield does): then the path run
+is the path certified. A single command is the plan ``[[v, omega, inf]]``; without plans
+(``plans=None`` and a state that holds none) :func:`step` is the v0 code, bit for bit.
+
+Version history: v0 (initial); v1: plans in packets (``plans=``, ``FirmwareState.plan``).
 """
 
 from __future__ import annotations
@@ -56,6 +70,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ._checks import is_real
+from .plans import as_plans
 
 __all__ = [
     "CLOSED_LOOP",
@@ -108,6 +123,9 @@ class FirmwareState:
     command: np.ndarray
     safe_time: np.ndarray
     stamp: np.ndarray
+    #: ``None``: each robot runs ``command`` (v0); else (N, K, 3) the received plans,
+    #: ``command`` their first arcs (see *Plans* in the module docstring).
+    plan: np.ndarray | None = None
 
     def __post_init__(self):
         command = _float_array("command", self.command, "(N, 2)", 2, 2)
@@ -123,17 +141,25 @@ class FirmwareState:
         _check_safe_time("safe_time", safe_time)
         if np.isnan(stamp).any() or (stamp == np.inf).any():
             raise ValueError("stamp must be finite, or -inf for 'nothing received'")
-        for name, arr in (("command", command), ("safe_time", safe_time), ("stamp", stamp)):
+        fields = [("command", command), ("safe_time", safe_time), ("stamp", stamp)]
+        if self.plan is not None:
+            plan = as_plans(self.plan, n, name="plan")
+            if not np.array_equal(plan[:, 0, :2], command):
+                raise ValueError("command must be the first arc of each plan ([v, omega] of plan[:, 0])")
+            fields.append(("plan", plan))
+        for name, arr in fields:
             arr.setflags(write=False)
             object.__setattr__(self, name, arr)
 
     @classmethod
-    def _trusted(cls, command: np.ndarray, safe_time: np.ndarray, stamp: np.ndarray) -> FirmwareState:
+    def _trusted(cls, command: np.ndarray, safe_time: np.ndarray, stamp: np.ndarray,
+                 plan: np.ndarray | None = None) -> FirmwareState:
         """A state from arrays already known valid (fresh float arrays from :func:`step`):
         the public constructor's checks, skipped in the per-step hot path."""
         self = object.__new__(cls)
-        for name, arr in (("command", command), ("safe_time", safe_time), ("stamp", stamp)):
-            arr.setflags(write=False)
+        for name, arr in (("command", command), ("safe_time", safe_time), ("stamp", stamp), ("plan", plan)):
+            if arr is not None:
+                arr.setflags(write=False)
             object.__setattr__(self, name, arr)
         return self
 
@@ -174,10 +200,13 @@ def _sub_step_ends(substeps: int) -> np.ndarray:
 
 
 def step(state: FirmwareState, packets: ArrayLike, delivered: ArrayLike, t: float | np.ndarray, dt: float,
-         substeps: int, *,
+         substeps: int, *, plans: ArrayLike | None = None,
          check: bool = True) -> tuple[FirmwareState, np.ndarray, np.ndarray]:
     """Run one host period ``[t, t + dt)`` on every robot (see the module docstring).
 
+    ``plans``: ``None`` (each packet's command ``packets[:, :2]``) or (N, K, 3), this
+    period's plans, whose first arcs must be the packets' commands (*Plans* in the module
+    docstring).
     Returns ``(new_state, sub_commands (substeps, N, 2), sub_modes (substeps, N) int8)``.
     ``check=False`` skips the argument checks, for callers whose arguments are valid by
     construction (the env: float (N, 3) packets with finite commands and safe times >= 0,
@@ -186,7 +215,8 @@ def step(state: FirmwareState, packets: ArrayLike, delivered: ArrayLike, t: floa
     restart at 0 on their own).
     """
     if not check:  # valid by construction: arrays already
-        return _step_trusted(state, cast(np.ndarray, packets), cast(np.ndarray, delivered), t, dt, substeps)
+        return _step_trusted(state, cast(np.ndarray, packets), cast(np.ndarray, delivered), t, dt, substeps,
+                             cast("np.ndarray | None", plans))
     if not isinstance(state, FirmwareState):
         raise ValueError(f"state must be a FirmwareState, got {type(state).__name__}")
     n = state.command.shape[0]
@@ -216,12 +246,20 @@ def step(state: FirmwareState, packets: ArrayLike, delivered: ArrayLike, t: floa
     if (stamp > t).any():
         raise ValueError(f"state holds a packet stamped after t={t!r} "
                          f"(max stamp {stamp.max()!r}); t must not go backwards")
-    return _step_trusted(state, packets, delivered, t, dt, substeps)
+    if plans is not None:
+        plans = as_plans(plans, n, name="plans")
+        if not np.array_equal(plans[:, 0, :2], packets[:, :2]):
+            raise ValueError("plans[:, 0, :2] (each plan's first arc) must be the packets' commands "
+                             "packets[:, :2]")
+    return _step_trusted(state, packets, delivered, t, dt, substeps, plans)
 
 
 def _step_trusted(state: FirmwareState, packets: np.ndarray, delivered: np.ndarray, t: float | np.ndarray,
-                  dt: float, substeps: int) -> tuple[FirmwareState, np.ndarray, np.ndarray]:
+                  dt: float, substeps: int, plans: np.ndarray | None = None,
+                  ) -> tuple[FirmwareState, np.ndarray, np.ndarray]:
     """:func:`step` after its argument checks (``t`` a float or an (N,) array)."""
+    if plans is not None or state.plan is not None:
+        return _step_plans(state, packets, delivered, t, dt, substeps, plans)
     stamp = state.stamp
     packet_safe = packets[:, 2]
     h = dt / substeps
@@ -247,6 +285,56 @@ def _step_trusted(state: FirmwareState, packets: np.ndarray, delivered: np.ndarr
         new_command,
         np.where(delivered, packet_safe, state.safe_time),
         np.where(delivered, t, stamp),
+    )
+    return new_state, sub_commands, modes
+
+
+def _as_plan_rows(commands: np.ndarray, plan: np.ndarray | None, width: int) -> np.ndarray:
+    """(N, width, 3): ``plan`` padded with arcs of duration 0 (never active), or the single
+    commands as ``[[v, omega, inf]]`` when there is no plan."""
+    n = commands.shape[0]
+    out = np.zeros((n, width, 3))
+    if plan is None:
+        out[:, 0, :2] = commands
+        out[:, 0, 2] = np.inf
+    else:
+        out[:, :plan.shape[1]] = plan
+    return out
+
+
+def _step_plans(state: FirmwareState, packets: np.ndarray, delivered: np.ndarray, t: float | np.ndarray,
+                dt: float, substeps: int, plans: np.ndarray | None,
+                ) -> tuple[FirmwareState, np.ndarray, np.ndarray]:
+    """:func:`_step_trusted` for packets or states that hold plans: the same timing and
+    modes, the command of each moving sub-step taken from the plan it runs."""
+    stamp = state.stamp
+    packet_safe = packets[:, 2]
+    h = dt / substeps
+    t_size = cast("float | np.ndarray", abs(t))
+    slack = TIME_RTOL * (t_size + h)
+    x = (stamp + state.safe_time - t + slack) / h
+    open_loop = ~delivered & (_sub_step_ends(substeps) <= x)  # (substeps, N)
+    modes = np.subtract(_MODE_IF_DELIVERED.take(delivered.view(np.int8)), open_loop.view(np.int8))
+
+    width = max(1 if p is None else p.shape[1] for p in (plans, state.plan))
+    new_plan = np.where(delivered[:, None, None], _as_plan_rows(packets[:, :2], plans, width),
+                        _as_plan_rows(state.command, state.plan, width))
+    new_stamp = np.where(delivered, t, stamp)
+    # time since the stamp at each sub-step's start, and the arc active then
+    tau = (t - new_stamp) + (_sub_step_ends(substeps) - 1.0) * h        # (substeps, N)
+    ends = np.cumsum(new_plan[:, :, 2], axis=1)                          # (N, K)
+    arc = np.count_nonzero(ends[None, :, :] <= (tau + slack)[:, :, None], axis=2)  # (substeps, N)
+    running = arc < width
+    rows = np.arange(new_plan.shape[0])[None, :]
+    arc_commands = new_plan[rows, np.minimum(arc, width - 1), :2]       # (substeps, N, 2)
+    moving = (delivered | open_loop) & running
+    sub_commands = np.where(moving[..., None], arc_commands, 0.0)
+
+    new_state = FirmwareState._trusted(
+        np.ascontiguousarray(new_plan[:, 0, :2]),
+        np.where(delivered, packet_safe, state.safe_time),
+        new_stamp,
+        new_plan,
     )
     return new_state, sub_commands, modes
 

@@ -24,8 +24,7 @@ from typing import Any, cast
 import numpy as np
 
 from ._checks import as_int, as_real
-from .experiments import POLICIES, Env, make_env, make_policy, run_episode
-from .wrappers.safety import FALLBACKS
+from .experiments import POLICIES, SHIELD_SETTINGS, Env, make_env, make_policy, run_episode
 
 __all__ = ["DROPOUTS", "FIGURE_BURST", "FIGURE_LOSSES", "Dropout", "Task", "check_tasks", "default_grid",
            "figure_tasks", "ge_dropout", "make_tasks", "run_task"]
@@ -89,7 +88,7 @@ class Task:
 def default_grid() -> dict[str, list[Any]]:
     """Every axis's values in the full grid (the module docstring of :mod:`safetime_env.ablation`)."""
     return {
-        "fallback": ["stop", "hold", 0.5, "thesis", "safe_time"],
+        "fallback": ["stop", "hold", 0.5, "thesis", "safe_time", "safe_time+plan"],
         "filter": [None, "cbf"],
         "dropout": list(DROPOUTS),
         "policy": ["patrol", "random"],
@@ -142,8 +141,8 @@ def make_tasks(grid: Mapping[str, Sequence[Any]] | None = None, seeds: int | Ite
 
 def _check_fallback(fb: object) -> None:
     if isinstance(fb, str):
-        if fb not in FALLBACKS:
-            raise ValueError(f"unknown fallback {fb!r}; known: {', '.join(FALLBACKS)} or a timeout in seconds")
+        if fb not in SHIELD_SETTINGS:
+            raise ValueError(f"unknown fallback {fb!r}; known: {', '.join(SHIELD_SETTINGS)} or a timeout in seconds")
     else:
         as_real("fallback timeout", fb, low=0.0)
 

@@ -26,10 +26,15 @@ field                  shape       meaning
 ``heading_noise``      scalar      std of the tracked heading (rad), a margin for shields
 ``wall_radius``        scalar      half thickness of the walls (m): safe times and barriers
                                    keep ``r_i + wall_radius`` from each segment
+``substeps``           int         the firmware's sub-steps per period: it switches a plan's
+                                   arcs at sub-step starts (``dt / substeps`` grid)
+``waypoint_radius``    scalar      a robot reaches its waypoint within this distance (m)
+                                   (the env's rule; planners advance along the route by it)
 =====================  ==========  ======================================================
 
 Version history: v0 (initial); v1: :meth:`HostView.actions_to_commands` checks each action;
-v2: per-robot limits (mixed teams), :attr:`HostView.limits`.
+v2: per-robot limits (mixed teams), :attr:`HostView.limits`; v3: ``substeps``,
+``waypoint_radius`` (for plans in packets).
 """
 
 from __future__ import annotations
@@ -66,6 +71,8 @@ class HostView:
     tracking_noise: float = 0.0
     heading_noise: float = 0.0
     wall_radius: float = 0.0
+    substeps: int = 1
+    waypoint_radius: float = 0.15
 
     @property
     def n_robots(self) -> int:
@@ -120,8 +127,8 @@ class HostedEnv(Protocol):
     ``possible_agents``          the agents' names, robot ``i`` at index ``i``
     ``host_view()``              a :class:`HostView` (E7: what the host knows)
     ``actions_to_commands(a)``   validate a full action dict -> ``(commands (N, 2), clipped (N,))``
-    ``set_safe_times(...)``      the safe times (and their overlay) of the NEXT packets only;
-                                 ``check=False`` for arrays valid by construction
+    ``set_safe_times(...)``      the safe times (and their overlay, and ``plans``) of the NEXT
+                                 packets only; ``check=False`` for arrays valid by construction
     ``render_title``             text the pictures append to their title
     ``render_fallback``          what the pictures say a robot does on loss
     ===========================  ==============================================================
@@ -138,4 +145,4 @@ class HostedEnv(Protocol):
     def actions_to_commands(self, actions: Any) -> tuple[np.ndarray, np.ndarray]: ...
 
     def set_safe_times(self, safe_times: Any, ellipses: Any = None, limit_walls: Any = None, *,
-                       check: bool = True) -> None: ...
+                       plans: Any = None, check: bool = True) -> None: ...

@@ -146,6 +146,8 @@ from .comms import DEFAULT_CHANNEL  # re-exported: patrol_v0.DEFAULT_CHANNEL is 
 from .frame import ROUTE_MODES, Fallback
 from .host import HostView
 from .metrics import EpisodeCounters
+from .planning import remaining_plan
+from .plans import as_plans, poses_along_each
 from .scenarios import Scenario, make_scenario
 from .sensing import ObservationLayout, Sensing, estimate_velocity, track
 from .team import Team
@@ -304,6 +306,7 @@ class PatrolEnv(ParallelEnv):
         self._pending_safe_times: np.ndarray | None = None
         self._pending_ellipses: np.ndarray | None = None
         self._pending_limit_walls: np.ndarray | None = None
+        self._pending_plans: np.ndarray | None = None
         self._has_episode = False  # set by the first reset(); host_view() etc. need one
 
     @property
@@ -378,6 +381,7 @@ class PatrolEnv(ParallelEnv):
         self._pending_safe_times = None
         self._pending_ellipses = None
         self._pending_limit_walls = None
+        self._pending_plans = None
         self._tracked = track(self._world.poses, sc.tracking_noise, sc.heading_noise, self._rng_noise)
         self._tracked_vel = np.zeros((n, 2))
         self._prev_dist = self._distance_to_target()
@@ -394,7 +398,7 @@ class PatrolEnv(ParallelEnv):
 
     # ------------------------------------------------------------------ host side
     def set_safe_times(self, safe_times: Any, ellipses: Any = None, limit_walls: Any = None, *,
-                       check: bool = True) -> None:
+                       plans: Any = None, check: bool = True) -> None:
         """Write the safe times into the packets of the NEXT step only (the shield's hook).
 
         ``safe_times`` (N,) seconds, ``>= 0``, ``inf`` allowed ("hold"). For pictures
@@ -403,6 +407,10 @@ class PatrolEnv(ParallelEnv):
         ``limit_walls`` an optional (N,) index of the limiting wall segment (-1: none).
         The overlay travels with its packet: a robot that runs a packet open-loop shows
         that packet's overlay. Without a call the host sends 0 (stop on loss).
+        ``plans``: ``None`` (each packet carries its command) or (N, K, 3) arcs ``[v,
+        omega, duration]`` (:mod:`safetime_env.plans`) whose first arcs must be the
+        commands of the next step's actions (checked in :meth:`step`); the firmware runs
+        them from the packet's stamp, then stands still.
         ``check=False`` skips the checks, for a caller whose arrays are valid by
         construction and fresh every step (the shield: the kernel's output); it calls this
         every step, where the checks would cost ~10 us.
@@ -411,9 +419,11 @@ class PatrolEnv(ParallelEnv):
             self._pending_safe_times = np.array(safe_times, dtype=float)  # the caller keeps its own
             self._pending_ellipses = ellipses
             self._pending_limit_walls = limit_walls
+            self._pending_plans = plans
             return
-        s = np.asarray(safe_times, dtype=float)
         n = self.scenario.n_robots
+        self._pending_plans = None if plans is None else as_plans(plans, n, name="plans").copy()
+        s = np.asarray(safe_times, dtype=float)
         if s.shape != (n,):
             raise ValueError(f"safe_times must have shape ({n},), got {s.shape}")
         if not (s >= 0).all():  # NaN fails the comparison too
@@ -457,6 +467,8 @@ class PatrolEnv(ParallelEnv):
             tracking_noise=sc.tracking_noise,
             heading_noise=sc.heading_noise,
             wall_radius=sc.wall_radius,
+            substeps=sc.substeps,
+            waypoint_radius=self.waypoint_radius,
         )
 
     def check_action(self, agent: str, action: Any) -> np.ndarray:
@@ -520,6 +532,10 @@ class PatrolEnv(ParallelEnv):
         commands, clipped = self.actions_to_commands(actions)
         safe = self._pending_safe_times if self._pending_safe_times is not None else np.zeros(n)
         packets = np.concatenate((commands, safe[:, None]), axis=1)
+        plans = self._pending_plans
+        if plans is not None and not np.array_equal(plans[:, 0, :2], commands):
+            raise ValueError("the plans set by set_safe_times(plans=...) must start with the commands of "
+                             "this step's actions (plans[:, 0, :2] == the actions as [v, omega])")
 
         # channel -> firmware -> physics
         self._channel_state, delivered = self.channel.sample(self._channel_state, self._cycle, self._time, sc.dt,
@@ -529,7 +545,7 @@ class PatrolEnv(ParallelEnv):
             raise ValueError(f"the channel's delivered must have shape ({n},), got {delivered.shape}")
         # The packets, delivery and times are valid by construction: skip step()'s checks.
         self._fw, sub_commands, sub_modes = firmware.step(self._fw, packets, delivered, self._time, sc.dt,
-                                                          sc.substeps, check=False)
+                                                          sc.substeps, plans=plans, check=False)
         contacts = self._world.run(sub_commands, sc.dt / sc.substeps, check=False)
 
         # bookkeeping of what the host sent (its memory, E7)
@@ -547,6 +563,7 @@ class PatrolEnv(ParallelEnv):
         self._pending_safe_times = None
         self._pending_ellipses = None
         self._pending_limit_walls = None
+        self._pending_plans = None
         self._link = delivered
         self._modes = sub_modes[-1].astype(np.int8)
         self._cycle += 1
@@ -673,7 +690,12 @@ class PatrolEnv(ParallelEnv):
         frac = np.linspace(0.0, 1.0, _PATH_POINTS)
         mu = remaining[:, None] * frac[None, :]  # (N, K)
         paths = np.full((sc.n_robots, _PATH_POINTS, 2), np.nan)
-        if np.any(moving):
+        if np.any(moving) and self._fw.plan is not None:
+            idx = np.flatnonzero(moving)
+            # The rest of the plan it runs, from the current pose, to where its safe time ends.
+            rest = remaining_plan(self._fw.plan[idx], self._time - self._fw.stamp[idx])
+            paths[idx] = poses_along_each(pose[idx], rest, mu[idx])[..., :2]
+        elif np.any(moving):
             idx = np.flatnonzero(moving)
             cmd = self._fw.command[idx]
             # The remaining open-loop path from the current pose under the command it runs.

@@ -58,6 +58,7 @@ from .host import HostView
 from .metrics import EpisodeCounters
 from .patrol_v0 import PatrolEnv, draw_episode
 from .sensing import Sensing, estimate_velocity, track
+from .planning import build_plans
 from .wrappers.safety import SafeTimeShield
 
 __all__ = ["PatrolVectorEnv", "vector_env", "AUTORESET_MODE"]
@@ -75,20 +76,21 @@ class PatrolVectorEnv:
     def __init__(self, num_envs: int, *, scenario: Any = "corridor", n_robots: int | None = None,
                  fallback: str | float | None = None, filter: str | None = None, channel: Any = "default",
                  max_cycles: int | None = None, margin: float | None = None, filter_params: Any = None,
-                 **env_kwargs: Any):
+                 plan_horizon: float = 0.0, planner: Any = None, **env_kwargs: Any):
         self.num_envs = as_int("num_envs", num_envs, 1)
         # One env of the copies parses and checks every argument: the same checks, the same
         # derived values (a vector env accepts exactly what parallel_env accepts).
         self.single = PatrolEnv(scenario=scenario, n_robots=n_robots, channel=channel, max_cycles=max_cycles,
                                 **env_kwargs)
         if fallback is None:
-            if filter is not None or margin is not None or filter_params is not None:
-                raise ValueError("filter, margin and filter_params need the shield: pass a fallback "
-                                 "(e.g. fallback='stop') to use them")
+            if (filter is not None or margin is not None or filter_params is not None or plan_horizon
+                    or planner is not None):
+                raise ValueError("filter, margin, filter_params, plan_horizon and planner need the shield: pass "
+                                 "a fallback (e.g. fallback='stop') to use them")
             self.shield = None
         else:
             self.shield = SafeTimeShield(self.single, fallback=fallback, filter=filter, margin=margin,
-                                         filter_params=filter_params)
+                                         filter_params=filter_params, plan_horizon=plan_horizon, planner=planner)
         sc = self.scenario = self.single.scenario
         self.n_robots = n = sc.n_robots
         b = self.num_envs
@@ -194,8 +196,9 @@ class PatrolVectorEnv:
         b, n = self.num_envs, self.n_robots
         raw = self._check_actions(actions)
         shield_infos = self._shield_zero()
+        plans = None
         if self.shield is not None:
-            raw, safe, shield_infos = self._shield_step(raw)
+            raw, safe, plans, shield_infos = self._shield_step(raw)
         else:
             safe = np.zeros(b * n)
         clipped = (np.abs(raw) > 1.0).any(axis=1)
@@ -213,7 +216,7 @@ class PatrolVectorEnv:
         delivered = delivered.reshape(b * n)
         t_robot = np.repeat(time, n)
         self._fw, sub_commands, sub_modes = firmware.step(self._fw, packets, delivered, t_robot, sc.dt,
-                                                          sc.substeps, check=False)
+                                                          sc.substeps, plans=plans, check=False)
         contacts = self._world.run(sub_commands.reshape(sc.substeps, b, n, 2), sc.substep_dt)
 
         self._sent_commands = commands
@@ -298,12 +301,14 @@ class PatrolVectorEnv:
             last_safe_times=self._sent_safe_times, radii=self._radii, walls=self._walls,
             bounds=np.asarray(sc.bounds, dtype=float), v_max=self._v_max, w_max=self._w_max, horizon=sc.horizon,
             routes=self._routes.reshape((-1,) + self._routes.shape[2:]), next_waypoint=self._next_wp.reshape(-1),
-            tracking_noise=sc.tracking_noise, heading_noise=sc.heading_noise, wall_radius=sc.wall_radius)
+            tracking_noise=sc.tracking_noise, heading_noise=sc.heading_noise, wall_radius=sc.wall_radius,
+            substeps=sc.substeps, waypoint_radius=self.single.waypoint_radius)
 
-    def _shield_step(self, raw: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict]:
+    def _shield_step(self, raw: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, dict]:
         """The shield's step (SafeTimeShield.step, every copy at once): the filter's
-        commands (as float32 actions, as the shield hands them to the env) and the safe
-        times of the rule, with the shield's infos."""
+        commands (as float32 actions, as the shield hands them to the env), the safe
+        times of the rule and the plans (None without), with the shield's infos. The
+        planner sees every copy's robots at once (rows of one host view)."""
         shield = self.shield
         assert shield is not None  # step() calls this only with a shield
         host = self._host_view()
@@ -325,12 +330,15 @@ class PatrolVectorEnv:
             commands = np.minimum(np.maximum(raw, -1.0), 1.0) * self._limits
             infos.update(filter_active=report.active, filter_correction=report.correction,
                          filter_failed=report.failed, filter_recovering=report.recovering)
-        sent = shield.rule.packets(host, commands, shield.margin, scene_size=n)
+        plans = None
+        if shield.planner is not None:
+            plans = build_plans(host, commands, shield.plan_horizon, shield.planner)
+        sent = shield.rule.packets(host, commands if plans is None else plans, shield.margin, scene_size=n)
         if sent.report is not None:
             # the kernel names limiters by global row; each copy's infos name its own robots
             limiter = sent.limiter
             infos["safe_time_limiter"] = np.where(limiter >= 0, limiter % n, limiter)
-        return raw, np.array(sent.times, dtype=float), infos
+        return raw, np.array(sent.times, dtype=float), plans, infos
 
     def _shield_zero(self) -> dict:
         if self.shield is None:
@@ -369,10 +377,16 @@ def _restart_firmware(state: firmware.FirmwareState, rows: np.ndarray) -> firmwa
     command[rows] = 0.0
     safe_time[rows] = 0.0
     stamp[rows] = -np.inf
-    return firmware.FirmwareState(command, safe_time, stamp)
+    plan = None
+    if state.plan is not None:  # the rows hold the plan of "nothing received": [[0, 0, inf]]
+        plan = state.plan.copy()
+        plan[rows] = 0.0
+        plan[rows, 0, 2] = np.inf
+    return firmware.FirmwareState(command, safe_time, stamp, plan)
 
 
 def vector_env(num_envs: int, **kwargs: Any) -> PatrolVectorEnv:
     """:class:`PatrolVectorEnv`; the arguments are those of ``patrol_v0.parallel_env`` plus
-    ``fallback``, ``filter``, ``margin``, ``filter_params`` (as ``SafeTimeShield``)."""
+    ``fallback``, ``filter``, ``margin``, ``filter_params``, ``plan_horizon``, ``planner``
+    (as ``SafeTimeShield``)."""
     return PatrolVectorEnv(num_envs, **kwargs)

@@ -18,6 +18,7 @@ import pytest
 
 from safetime_env.agents import PatrolController, RandomPolicy
 from safetime_env.experiments import make_env, run_episode
+from safetime_env.wrappers.safety import SafeTimeShield
 
 SCENARIOS = {"corridor": (4, 6, 8), "testbed": (4, 6, 8), "arena": (12, 20, 30)}
 DTS = (0.05, 0.1, 0.2, 0.3)
@@ -106,3 +107,37 @@ def test_without_the_deadlock_remedies_the_arena_gridlocks():
     env = make_env("arena", fallback="safe_time", n_robots=20, channel=None, max_cycles=400)
     m = run_episode(env, PatrolController(circulate=0.0, spin_angle=np.pi / 2), seed=0)
     assert m.longest_standstill > 10.0
+
+
+# ----------------------------------------------------------------------------- plans (issue 15)
+PLAN_CHANNELS = ("bursts+host outages", "random outages")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scenario,dt", list(itertools.product(SCENARIOS, DTS)))
+def test_plans_never_touch_anything(scenario, dt):
+    """Packets that carry the route ahead (``safe_time+plan``): no contact of any kind on
+    every scenario and host period, for the patrol and for a random policy whose command
+    the route plan continues; the team size and seed vary with the cell."""
+    for k, policy in enumerate(("patrol", "random+cbf")):
+        channel = PLAN_CHANNELS[(k + DTS.index(dt)) % 2]  # both channels for each policy and scenario
+        seed = (k + DTS.index(dt)) % 3
+        m = episode(scenario, dt, policy, channel, seed, fallback="safe_time+plan")
+        assert m.loss_rate > 0.1
+        assert (m.collisions, m.wall_collisions) == (0, 0), (policy, channel, seed, m)
+        assert m.filter_failures == 0, (policy, channel, seed, m)
+
+
+@pytest.mark.slow
+def test_plans_under_hold_collide():
+    """The control: the same plans with ``hold`` (run the whole plan whatever the
+    neighbours do) collide on that grid."""
+    contacts = 0
+    for scenario, dt in itertools.product(SCENARIOS, (0.1, 0.2)):
+        base = make_env(scenario, fallback=None, n_robots=SCENARIOS[scenario][2], dt=dt,
+                        channel=CHANNELS["bursts+host outages"], max_cycles=int(round(SECONDS / dt)))
+        env = SafeTimeShield(base, fallback="hold", plan_horizon=base.scenario.horizon,
+                             planner=PatrolController().plan)
+        m = run_episode(env, PatrolController(), seed=0)
+        contacts += m.collisions + m.wall_collisions
+    assert contacts > 0

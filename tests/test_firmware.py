@@ -303,3 +303,72 @@ def test_helper_validation():
         fw.open_loop_remaining(state, float("inf"))
     with pytest.raises(ValueError, match="sub_modes"):
         fw.mode_at_end(np.zeros(3))
+
+
+# ----------------------------------------------------------------------------- plans (issue 15)
+def _random_periods(rng, n, periods):
+    packets = [np.column_stack((rng.uniform(-0.2, 0.2, n), rng.uniform(-2, 2, n), rng.choice([0.0, 0.25, 0.7, INF], n)))
+               for _ in range(periods)]
+    delivered = [rng.random(n) < 0.5 for _ in range(periods)]
+    return packets, delivered
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_single_arc_plans_run_exactly_as_commands(seed):
+    """A plan [[v, omega, inf]] is the packet's command: the same sub-commands and modes."""
+    rng = np.random.default_rng(seed)
+    n, dt, substeps = 7, 0.1, 4
+    packets, delivered = _random_periods(rng, n, 12)
+    a, b = fw.initial_state(n), fw.initial_state(n)
+    for k, (p, d) in enumerate(zip(packets, delivered)):
+        plans = np.concatenate((p[:, None, :2], np.full((n, 1, 1), INF)), axis=2)
+        a, sub_a, mode_a = fw.step(a, p, d, k * dt, dt, substeps)
+        b, sub_b, mode_b = fw.step(b, p, d, k * dt, dt, substeps, plans=plans)
+        assert np.array_equal(sub_a, sub_b) and np.array_equal(mode_a, mode_b)
+        assert np.array_equal(a.command, b.command) and b.plan is not None
+
+
+def test_a_plan_runs_arc_by_arc_from_its_stamp_then_stands_still():
+    """Arcs switch at their boundaries (on the sub-step grid), the robot stands still after
+    the plan's end although its safe time has not passed, and stops at the deadline."""
+    dt, substeps = 0.1, 5  # h = 0.02
+    plan = np.array([[[0.1, 0.0, 0.1], [0.2, 1.0, 0.06], [0.0, -1.0, 0.14], [0.3, 0.0, 0.1]]])  # 0.4 s
+    state = fw.initial_state(1)
+    state, subs, modes = fw.step(state, np.array([[0.1, 0.0, 10.0]]), np.array([True]), 0.0, dt, substeps,
+                                 plans=plan)
+    got = [subs[:, 0]]
+    for k in range(1, 6):  # lost from here on
+        state, subs, modes = fw.step(state, np.array([[0.0, 0.0, 0.0]]), np.array([False]), k * dt, dt, substeps)
+        got.append(subs[:, 0])
+        assert np.all(modes == OPEN_LOOP)  # safe time 10 s: still open-loop
+    got = np.concatenate(got)  # (30, 2), one row per sub-step of 0.02 s
+    ends = np.cumsum(plan[0, :, 2])
+    for s, row in enumerate(got):
+        tau = s * 0.02
+        arc = int(np.count_nonzero(ends <= tau + 1e-9))
+        want = plan[0, arc, :2] if arc < 4 else [0.0, 0.0]
+        assert row.tolist() == list(want), (s, row, want)
+
+
+def test_a_plan_stops_at_its_safe_time():
+    dt, substeps = 0.1, 2
+    plan = np.array([[[0.2, 0.0, INF]], [[0.2, 0.0, 0.1]]]).reshape(2, 1, 3)
+    state, _, _ = fw.step(fw.initial_state(2), np.array([[0.2, 0.0, 0.25], [0.2, 0.0, 0.25]]),
+                          np.array([True, True]), 0.0, dt, substeps, plans=plan)
+    state, subs, modes = fw.step(state, np.zeros((2, 3)), np.array([False, False]), dt, dt, substeps)
+    assert subs[:, 0, 0].tolist() == [0.2, 0.2] and subs[:, 1, 0].tolist() == [0.0, 0.0]
+    state, subs, modes = fw.step(state, np.zeros((2, 3)), np.array([False, False]), 2 * dt, dt, substeps)
+    assert modes[:, 0].tolist() == [OPEN_LOOP, STOPPED]  # the deadline 0.25 s: after the first sub-step
+    assert subs[0, 0, 0] == 0.2 and subs[1, 0, 0] == 0.0
+
+
+def test_plans_are_checked():
+    state = fw.initial_state(2)
+    packets = np.array([[0.1, 0.0, 1.0], [0.1, 0.0, 1.0]])
+    with pytest.raises(ValueError, match="first arc"):
+        fw.step(state, packets, np.array([True, True]), 0.0, 0.1, 2, plans=np.array([[[0.2, 0.0, 1.0]]] * 2))
+    with pytest.raises(ValueError, match="plans"):
+        fw.step(state, packets, np.array([True, True]), 0.0, 0.1, 2, plans=np.zeros((2, 3)))
+    with pytest.raises(ValueError, match="plans"):
+        fw.step(state, packets, np.array([True, True]), 0.0, 0.1, 2,
+                plans=np.array([[[0.1, 0.0, -1.0]]] * 2))

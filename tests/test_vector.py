@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from safetime_env import firmware, patrol_v0
+from safetime_env.agents import PatrolController
 from safetime_env.wrappers import SafeTimeShield
 
 MODE_CODES = {"closed_loop": firmware.CLOSED_LOOP, "open_loop": firmware.OPEN_LOOP, "stopped": firmware.STOPPED}
@@ -34,14 +35,24 @@ CASES = [
     ("arena", "compose", "safe_time", "cbf", {"n_robots": 10, "tracking_noise": 0.003, "heading_noise": 0.01}),
     ("corridor", "scripted", 0.5, None, {"n_robots": 6}),
     ("arena", "bernoulli", None, None, {"n_robots": 40}),  # the neighbour tree, not brute force
+    ("corridor", "compose", "safe_time", "cbf", {"dt": 0.1, "plan_horizon": 3.0}),  # plans in packets
+    ("testbed", "gilbert_elliott", "hold", None, {"plan_horizon": 2.0}),
 ]
+
+
+def _plan_kwargs(extra: dict) -> tuple[dict, dict]:
+    """(env kwargs, shield kwargs): ``plan_horizon`` goes to the shield with the route planner."""
+    env_kw = dict(extra)
+    horizon = env_kw.pop("plan_horizon", 0.0)
+    return env_kw, ({"plan_horizon": horizon, "planner": PatrolController().plan} if horizon else {})
 
 
 def _singles(b, scenario, channel, fallback, filter, extra, max_cycles):
     envs = []
+    env_kw, shield_kw = _plan_kwargs(extra)
     for _ in range(b):
-        env = patrol_v0.parallel_env(scenario=scenario, channel=channel, max_cycles=max_cycles, **extra)
-        envs.append(env if fallback is None else SafeTimeShield(env, fallback=fallback, filter=filter))
+        env = patrol_v0.parallel_env(scenario=scenario, channel=channel, max_cycles=max_cycles, **env_kw)
+        envs.append(env if fallback is None else SafeTimeShield(env, fallback=fallback, filter=filter, **shield_kw))
     return envs
 
 
@@ -65,8 +76,9 @@ def _assert_info_equal(vinfo: dict, k: int, sinfo: dict, agents, where: str) -> 
                          ids=[f"{c[0]}-{c[1]}-{c[2]}-{c[3]}" for c in CASES])
 def test_copy_k_is_the_single_env(scenario, channel, fallback, filter, extra):
     b, seed, max_cycles, steps = 3, 11, 45, 100  # two autoresets
+    env_kw, shield_kw = _plan_kwargs(extra)
     venv = patrol_v0.vector_env(b, scenario=scenario, channel=CHANNELS[channel], fallback=fallback,
-                                filter=filter, max_cycles=max_cycles, **extra)
+                                filter=filter, max_cycles=max_cycles, **env_kw, **shield_kw)
     singles = _singles(b, scenario, CHANNELS[channel], fallback, filter, extra, max_cycles)
     agents = venv.possible_agents
     vobs, vinfo = venv.reset(seed=seed)

@@ -80,23 +80,30 @@ argument           default       meaning
 ``circulate_       0.15          range (m) beyond ``D_ij`` where neighbours count
 range``
 ``radial``         0.5           share of the right-hand rule pushing away from neighbours
+``plan_arcs``      8             arcs of the route plan :meth:`plan` returns
 =================  ============  ==========================================================
 
 ``act(observations, host)`` returns the env's normalized actions; ``commands(host)``
-returns ``[v, omega]`` (N, 2); ``last_report`` holds the last
+returns ``[v, omega]`` (N, 2); ``plan(host, start, horizon)`` is the route ahead as a plan
+for packets (a :data:`~safetime_env.planning.Planner`: ``SafeTimeShield(env,
+plan_horizon=L, planner=PatrolController().plan)``); ``last_report`` holds the last
 :class:`~safetime_env.wrappers.cbf.FilterReport` (``None`` before the first call or with
 ``avoid=False``), for infos and metrics.
 
 Version history: v0 (initial); v1: the right-hand rule (``circulate``, ``radial``,
-``circulate_range``), turning in place beyond ``spin_angle``.
+``circulate_range``), turning in place beyond ``spin_angle``; v2: :meth:`plan` (the route
+ahead for plans in packets), ``plan_arcs``.
 """
 
 from __future__ import annotations
+
+from dataclasses import replace
 
 import numpy as np
 from scipy.spatial import cKDTree
 
 from safetime_env.host import TRACKING_SIGMAS, HostView
+from safetime_env.unicycle import arc_pose
 from safetime_env.wrappers.cbf import BarrierParams, FilterReport, barrier_filter
 
 __all__ = ["PatrolController", "STEERING"]
@@ -112,7 +119,10 @@ class PatrolController:
                  max_bias: float | None = None, noise_sigmas: float = TRACKING_SIGMAS,
                  steering: str = "pursuit", carrot: float = 0.4, overshoot: float = 0.1,
                  circulate: float = 2.0, circulate_range: float = 0.15, radial: float = 0.5,
-                 spin_angle: float = np.pi / 3):
+                 spin_angle: float = np.pi / 3, plan_arcs: int = 8):
+        if isinstance(plan_arcs, bool) or not isinstance(plan_arcs, (int, np.integer)) or plan_arcs < 1:
+            raise ValueError(f"plan_arcs must be an int >= 1, got {plan_arcs!r}")
+        self.plan_arcs = int(plan_arcs)
         if steering not in STEERING:
             raise ValueError(f"steering must be one of {STEERING}, got {steering!r}")
         if not (isinstance(carrot, (int, float, np.number)) and np.isfinite(carrot) and carrot > 0):
@@ -334,6 +344,31 @@ class PatrolController:
         spin = np.abs(alpha) > self.spin_angle
         w = np.where(spin, np.clip(self.gain * alpha, -host.w_max, host.w_max), w)
         return np.stack((v, w), axis=1)
+
+    def plan(self, host: HostView, start: np.ndarray, horizon: float) -> np.ndarray:
+        """The route ahead as a plan (a :data:`safetime_env.planning.Planner`): from the
+        poses ``start`` (N, 3), ``plan_arcs`` arcs of ``horizon / plan_arcs`` seconds each,
+        every one the pure-pursuit arc (:meth:`_pursuit`) from where the previous one
+        ends, with the next waypoint advanced as the env does (within
+        ``host.waypoint_radius``). Neighbours play no part: the safe time certifies the
+        plan against them. Returns (N, plan_arcs, 3) arcs ``[v, omega, duration]``."""
+        n = host.n_robots
+        k = self.plan_arcs
+        arc_time = float(horizon) / k
+        poses = np.array(start, dtype=float)
+        nxt = np.array(host.next_waypoint)
+        routes = np.asarray(host.routes, dtype=float)
+        rows = np.arange(n)
+        width = routes.shape[1]
+        arcs = np.empty((n, k, 3))
+        arcs[:, :, 2] = arc_time
+        for a in range(k):  # over arcs, vectorized over robots
+            gap = routes[rows, nxt] - poses[:, :2]
+            nxt = np.where(np.hypot(gap[:, 0], gap[:, 1]) < host.waypoint_radius, (nxt + 1) % width, nxt)
+            command = self._pursuit(replace(host, poses=poses, next_waypoint=nxt))
+            arcs[:, a, :2] = command
+            poses = arc_pose(poses, command, arc_time)
+        return arcs
 
     def filter_params(self, host: HostView) -> BarrierParams:
         """The barrier parameters with margins grown for the host's tracking noise

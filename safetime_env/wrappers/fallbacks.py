@@ -68,7 +68,8 @@ class FallbackRule:
 
     def packets(self, host: HostView, commands: np.ndarray, margin: float,
                 scene_size: int | None = None) -> PacketTimes:
-        """The safe times of the packets about to be sent with ``commands`` (N, 2);
+        """The safe times of the packets about to be sent with ``commands`` (N, 2), or
+        with plans (N, K, 3) (:mod:`safetime_env.plans`);
         ``scene_size``: the host view holds independent copies of a scene of that many
         robots (the vector env), each to get what it would get alone."""
         raise NotImplementedError

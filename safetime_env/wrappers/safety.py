@@ -44,7 +44,25 @@ argument            default      meaning
                                  a dict of its fields); its margins grow for tracking
                                  noise each step (``with_tracking_noise``, 4 sigma);
                                  only with ``filter="cbf"``
+``plan_horizon``    0            seconds of plan per packet; 0: each packet carries its
+                                 command alone (the thesis's packet)
+``planner``         ``None``     with ``plan_horizon > 0``: a :data:`Planner`, e.g.
+                                 ``PatrolController().plan`` (the route ahead)
 ==================  ===========  ======================================================
+
+Plans in packets
+================
+
+With ``plan_horizon > 0`` every packet carries a plan (:mod:`safetime_env.plans`): its
+first arc is the (filtered) command for one host period ``dt``, then the planner's arcs
+from where that command leads, ``planner(host, start, horizon)`` with ``start`` (N, 3)
+the poses after the first period and ``horizon = plan_horizon - dt``; after the plan the
+robot stands still. The shield moves the planner's arc boundaries to the firmware's
+sub-step grid (``dt / host.substeps``: the firmware switches arcs only there, so the path
+certified is the path run) and cuts the plan at ``plan_horizon``. The safe time written
+certifies the whole plan (:func:`safetime_env.safetime.safe_times` on plans). A policy's
+own action stays the command of the period; the planner says what follows it. The
+``thesis`` fallback has no plans (the printed method is for single commands).
 
 Refused with a ``ValueError`` that says what to pass instead: an AEC env (wrap the parallel
 env, then :func:`safetime_env.patrol_v0.to_aec`), an env that is already shielded (the
@@ -70,7 +88,8 @@ says what the fallback does.
 
 Version history: v0 (initial); v1: refuses AEC and shielded envs, non-number margins, stray
 ``filter_params``; ``filter_params`` may be a dict; the ``thesis`` fallback reports its
-limiter and overlay too (same safe times); ``render_fallback``.
+limiter and overlay too (same safe times); ``render_fallback``; v2: plans in packets
+(``plan_horizon``, ``planner``).
 """
 
 from __future__ import annotations
@@ -85,6 +104,7 @@ from pettingzoo.utils.wrappers import BaseParallelWrapper
 
 from safetime_env._checks import as_real
 from safetime_env.host import TRACKING_SIGMAS, HostedEnv
+from safetime_env.planning import Planner, build_plans
 from safetime_env.safetime import SafeTimeReport
 
 from .fallbacks import FALLBACKS, FallbackRule, make_fallback
@@ -92,7 +112,7 @@ from .fallbacks import FALLBACKS, FallbackRule, make_fallback
 if TYPE_CHECKING:
     from .cbf import BarrierParams
 
-__all__ = ["SafeTimeShield", "FALLBACKS"]
+__all__ = ["SafeTimeShield", "FALLBACKS", "Planner"]
 
 FILTERS = (None, "cbf")
 
@@ -124,7 +144,8 @@ class SafeTimeShield(BaseParallelWrapper):
     """Host-side safety layer; see the module docstring."""
 
     def __init__(self, env: ParallelEnv, fallback: str | float | FallbackRule = "safe_time", filter: str | None = None,
-                 margin: float | None = None, filter_params: BarrierParams | Mapping[str, Any] | None = None) -> None:
+                 margin: float | None = None, filter_params: BarrierParams | Mapping[str, Any] | None = None,
+                 plan_horizon: float = 0.0, planner: Planner | None = None) -> None:
         _check_env(env)
         if isinstance(fallback, FallbackRule):
             pass  # a rule of the caller's own (safetime_env.wrappers.fallbacks)
@@ -153,14 +174,33 @@ class SafeTimeShield(BaseParallelWrapper):
         elif filter_params is not None:
             raise ValueError(f"filter_params is only used with filter='cbf' (filter is {filter!r}); "
                              "pass filter='cbf' or drop filter_params")
+        plan_horizon = as_real("plan_horizon", plan_horizon, low=0.0)
+        dt = float(env.unwrapped.scenario.dt)
+        if 0 < plan_horizon < dt:
+            raise ValueError(f"plan_horizon must be 0 (no plans) or at least the host period dt={dt:g} s (the "
+                             f"period's own command runs for dt), got {plan_horizon:g}")
+        if plan_horizon > 0:
+            if planner is None or not callable(planner):
+                raise ValueError(f"plan_horizon={plan_horizon:g} needs a planner: a callable (host, start, horizon) "
+                                 f"-> (N, K, 3) arcs, e.g. PatrolController().plan; got {planner!r}")
+            if rule.name == "thesis":
+                raise ValueError("fallback 'thesis' has no plans (the printed method certifies single commands); "
+                                 "use fallback='safe_time' with plan_horizon, or plan_horizon=0")
+        elif planner is not None:
+            raise ValueError("planner is only used with plan_horizon > 0 (seconds of plan per packet); "
+                             "pass plan_horizon or drop planner")
         super().__init__(env)
         base = env.unwrapped
+        self.plan_horizon = plan_horizon
+        self.planner = planner
         self.fallback = fallback
         self.rule = rule
         self.filter = filter
         self.filter_params = filter_params
         self._margin = margin
         self.last_report: SafeTimeReport | None = None
+        #: the plans of the last packets sent (None without plans)
+        self.last_plans: np.ndarray | None = None
         self._agent_index = {agent: i for i, agent in enumerate(base.possible_agents)}
         n = len(base.possible_agents)
         # the infos of robots the filter did not touch, and of fallbacks without a limiter
@@ -168,6 +208,8 @@ class SafeTimeShield(BaseParallelWrapper):
         self._all_zero = np.zeros(n)
         self._no_limiter = np.full(n, -1)
         base.render_title = f"shield: {self.fallback_name}" + (f" + {filter}" if filter else "")
+        if plan_horizon > 0:
+            base.render_title += f", plans of {plan_horizon:g} s"
         # the picture states what the fallback does, not the safe time it writes (0, inf)
         base.render_fallback = rule.picture
 
@@ -186,6 +228,7 @@ class SafeTimeShield(BaseParallelWrapper):
               ) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]]]:
         observations, infos = self.env.reset(seed=seed, options=options)
         self.last_report = None  # after the env's reset: a refused reset changes nothing
+        self.last_plans = None
         self._add_infos(infos, self._all_false, self._all_zero, self._all_false, self._all_false,
                         self._no_limiter)
         return observations, infos
@@ -222,11 +265,15 @@ class SafeTimeShield(BaseParallelWrapper):
             actions = new_actions
             commands, _ = base.actions_to_commands(actions)
 
-        sent = self.rule.packets(host, commands, self.margin)
+        plans = None
+        if self.planner is not None:
+            plans = build_plans(host, commands, self.plan_horizon, self.planner)
+        sent = self.rule.packets(host, commands if plans is None else plans, self.margin)
         if sent.report is not None:
             self.last_report = sent.report
+        self.last_plans = plans
         # valid by construction (kernel output or constants, fresh arrays every step)
-        base.set_safe_times(sent.times, sent.ellipses, sent.limit_walls, check=False)
+        base.set_safe_times(sent.times, sent.ellipses, sent.limit_walls, plans=plans, check=False)
 
         observations, rewards, terminations, truncations, infos = self.env.step(actions)
         self._add_infos(infos, active, correction, failed, recovering,
@@ -250,4 +297,5 @@ class SafeTimeShield(BaseParallelWrapper):
             info["safe_time_limiter"] = limiter[i]
 
     def __str__(self) -> str:
-        return f"SafeTimeShield<{self.fallback_name}, filter={self.filter}>({self.env})"
+        plan = f", plan_horizon={self.plan_horizon:g}" if self.plan_horizon > 0 else ""
+        return f"SafeTimeShield<{self.fallback_name}, filter={self.filter}{plan}>({self.env})"
