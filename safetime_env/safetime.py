@@ -190,6 +190,7 @@ from . import backend as kernel_backend
 from ._checks import as_real, as_real_array, as_walls, is_real
 from .backend import BACKENDS, default_backend
 from .neighbours import check_scene_size, scene_pairs
+from .plans import arc_start_poses, arc_start_times, as_plans
 from .reachability import T_STAR, reachable_ellipse, thesis_reachable_ellipse
 from .unicycle import chord
 
@@ -322,10 +323,13 @@ def _validate(poses: object, commands: object, v_max: object, w_max: object, rad
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, float, np.ndarray, float, str,
                          float, int]:
     poses = _array("poses", poses, (3,))
-    commands = _array("commands", commands, (2,))
     n = poses.shape[0]
-    if commands.shape[0] != n:
-        raise ValueError(f"commands must have one row per pose: {commands.shape[0]} != {n}")
+    if np.ndim(commands) == 3:  # plans (N, K, 3) [v, omega, duration]
+        commands = as_plans(commands, n)
+    else:
+        commands = _array("commands", commands, (2,))
+        if commands.shape[0] != n:
+            raise ValueError(f"commands must have one row per pose: {commands.shape[0]} != {n}")
     v_max = _per_robot("v_max", v_max, n, positive=True)
     w_max = _per_robot("w_max", w_max, n, positive=True)
     horizon = _nonneg("horizon", horizon)
@@ -557,17 +561,92 @@ def _march(S: np.ndarray, rows: tuple[int, int, int], evaluate: _Evaluator, tol:
 
 #: ``evaluate(S) -> (F, step)`` of :func:`_march`: certified gap and step of every pair.
 _Evaluator = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
+#: ``switch(S, cols)`` of :func:`_march_plan`: load the arc that runs at ``S[MU, cols]``.
+_Switch = Callable[[np.ndarray, np.ndarray], None]
+
+
+@dataclass(frozen=True)
+class _Arcs:
+    """Plans as the march uses them: every robot's last arc runs forever.
+
+    ``plans`` (N, K', 3): the plans, with the stand-still arc ``(0, 0, inf)`` appended
+    when some plan ends; arc k runs on ``[times[:, k], times[:, k + 1])`` (``times`` (N,
+    K' + 1), float cumulative durations, last column ``inf``) from the pose ``poses[:, k]``
+    (NaN if never reached); ``speed`` (N,): the largest ``|v|`` of the arcs that run for a
+    positive time before the horizon (the disc bound's and the neighbour search's speed)."""
+
+    plans: np.ndarray
+    times: np.ndarray
+    poses: np.ndarray
+    speed: np.ndarray
+
+
+def _plan_arcs(poses: np.ndarray, plans: np.ndarray, horizon: float) -> _Arcs:
+    if np.any(np.isfinite(plans[:, :, 2].sum(axis=1))):  # some plan ends: then stands still
+        stop = np.zeros((plans.shape[0], 1, 3))
+        stop[:, 0, 2] = np.inf
+        plans = np.concatenate((plans, stop), axis=1)
+    k = plans.shape[1]
+    times = arc_start_times(plans)
+    times[:, k] = np.inf  # (it is already: the last arc is inf, or after an inf one)
+    with np.errstate(invalid="ignore"):
+        starts = arc_start_poses(poses, plans)[:, :k]
+    runs = (plans[:, :, 2] > 0.0) & (times[:, :k] < horizon)
+    speed = np.max(np.where(runs, np.abs(plans[:, :, 0]), 0.0), axis=1)
+    return _Arcs(plans, times, starts, speed)
+
+
+def _arc_at(arcs: _Arcs, own: np.ndarray, mu: np.ndarray) -> np.ndarray:
+    """Index of the arc of robot ``own`` that runs at ``mu`` (the first whose end is
+    ``> mu``: zero-duration arcs are skipped)."""
+    return np.sum(arcs.times[own, 1:] <= mu[:, None], axis=1)
+
+
+def _march_plan(S: np.ndarray, rows: tuple[int, int, int, int, int], evaluate: _Evaluator, switch: _Switch,
+                tol: float, horizon: float, max_iter: int, val: np.ndarray, best: np.ndarray) -> int:
+    """:func:`_march` for piecewise paths: ``rows = (MU, OWN, PID, TE, SW)``, ``S[TE]`` the
+    end of the pair's current arc, ``S[SW]`` its arc switches so far. Every step is clipped
+    to the arc's end (the certificates hold along one arc); a pair that reaches it is moved
+    to its next arc by ``switch``, and that step does not count against its budget: a pair
+    stops after ``max_iter`` steps *plus* its switches. With one infinite arc the same
+    steps, values and iteration count as :func:`_march`, bit for bit."""
+    MU, OWN, PID, TE, SW = rows
+    it = 0
+    while S.shape[1]:
+        it += 1
+        F, step = evaluate(S)
+        new_mu = np.minimum(np.minimum(S[MU] + step, S[TE]), horizon)
+        own = S[OWN].astype(np.intp)
+        done = (F < tol) | (new_mu >= horizon)
+        if np.count_nonzero(done):
+            val[S[PID, done].astype(np.intp)] = new_mu[done]
+            np.minimum.at(best, own[done], new_mu[done])
+        S[MU] = new_mu
+        alive = ~done & (new_mu <= best[own])  # <=: ties finish (limiter rule)
+        if np.count_nonzero(alive) < alive.size:
+            S = S[:, alive]
+        ends = np.flatnonzero(S[MU] >= S[TE])
+        if ends.size:
+            S[SW, ends] += 1.0
+            switch(S, ends)
+        out = it - S[SW] >= max_iter
+        if np.count_nonzero(out):  # budget exhausted: the last certified mu is a lower bound
+            val[S[PID, out].astype(np.intp)] = S[MU, out]
+            np.minimum.at(best, S[OWN, out].astype(np.intp), S[MU, out])
+            S = S[:, ~out]
+    return it
 
 # state rows of the robot-pair loop (_VJ, _WJ, _TSJ: the neighbour j's limits, T_STAR / w_max[j])
 _UX, _UY, _CPSI, _SPSI, _V, _W, _RHO, _SP, _KAP, _ILD, _OWN, _PID, _MU, _VJ, _WJ, _TSJ = range(16)
+# and for plans: the current arc's start and end times, the pair's arc switches, j
+_TS, _TE, _SW, _JDX = range(16, 20)
 
 
-def _arc_frame(S: np.ndarray, CP: int, SP: int, V: int, W: int, MU: int,
+def _arc_frame(S: np.ndarray, CP: int, SP: int, V: int, W: int, mu: np.ndarray,
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Position offset ``v mu sinc(w mu / 2) (cos, sin)(psi + w mu / 2)`` (Eq 41, chord form)
     and heading ``(cos, sin)(psi + w mu)``, with two trig calls (angle addition from the
-    stored ``cos psi``, ``sin psi``)."""
-    mu = S[MU]
+    stored ``cos psi``, ``sin psi``); ``mu`` is the time since the arc's start."""
     half = 0.5 * S[W] * mu
     sh = np.sin(half)
     ch = np.cos(half)
@@ -580,15 +659,17 @@ def _arc_frame(S: np.ndarray, CP: int, SP: int, V: int, W: int, MU: int,
     return ln * (cp * ch - sp * sh), ln * (sp * ch + cp * sh), cp * c2 - sp * s2, sp * c2 + cp * s2
 
 
-def _robot_evaluator(horizon: float) -> _Evaluator:
+def _robot_evaluator(horizon: float, plan: bool = False) -> _Evaluator:
     """The certified gap and step of robot pairs; the neighbour j's limits are per pair
     (rows ``_VJ``, ``_WJ``; ``_TSJ = T_STAR / w_max[j]``, beyond which j's corrected
-    ellipse is its disc: E = D)."""
+    ellipse is its disc: E = D). ``plan``: the arc started at ``S[_TS]`` (its local time
+    ``mu - S[_TS]``; j's set at the absolute ``mu``) and ends at ``S[_TE]``, where the
+    ellipse's window is clipped too."""
 
     def evaluate(S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         mu = S[_MU]
         vj = S[_VJ]
-        dx, dy, ex, ey = _arc_frame(S, _CPSI, _SPSI, _V, _W, _MU)
+        dx, dy, ex, ey = _arc_frame(S, _CPSI, _SPSI, _V, _W, mu - S[_TS] if plan else mu)
         ux = S[_UX] + dx
         uy = S[_UY] + dy
         d = np.sqrt(ux * ux + uy * uy)
@@ -617,6 +698,8 @@ def _robot_evaluator(horizon: float) -> _Evaluator:
         # the sups of the axis rates over that window
         c0 = ve * np.sqrt(ap0 * ap0 * nx + bp0 * bp0 * ny)
         win = np.minimum(_taylor_root(fE, gp - c0, ke), horizon - me)
+        if plan:  # the quadratic bound of the path holds up to the arc's end
+            win = np.minimum(win, S[_TE, idx] - me)
         A1, B1 = _window_rate_sup(ap0, t0 + win * we)
         c1 = ve * np.sqrt(A1 * A1 * nx + B1 * B1 * ny)
         # j's ellipse boundary moves at most at sqrt(2) v_max[j] (its Lipschitz constant)
@@ -631,13 +714,14 @@ def _robot_evaluator(horizon: float) -> _Evaluator:
 
 def _certified_robots(poses: np.ndarray, commands: np.ndarray, radii: np.ndarray, v_max: np.ndarray,
                       w_max: np.ndarray, horizon: float, margin: float, tol: float, max_iter: int, best: np.ndarray,
-                      detailed: bool = True) -> tuple[np.ndarray, np.ndarray, int, int]:
+                      detailed: bool = True, arcs: _Arcs | None = None) -> tuple[np.ndarray, np.ndarray, int, int]:
     """Pairwise safe times for robots; updates ``best`` (N,) in place. Returns
     ``(robot_best, limiter, n_pairs, n_iter)``: per robot the least certified pair value
     (``inf`` if none) and the smallest neighbour index attaining it (only if ``detailed``),
-    the pairs examined and the most lock-step iterations of a chunk."""
+    the pairs examined and the most lock-step iterations of a chunk. ``arcs``: the robots
+    run these plans (``commands`` is then unused)."""
     n = poses.shape[0]
-    speed = np.abs(commands[:, 0])
+    speed = np.abs(commands[:, 0]) if arcs is None else arcs.speed
     # a pair closer than its disc bound's reach (|v_i| + v_max[j]) L + rho_ij is within this
     reach = (speed.max() + v_max.max()) * horizon + 2.0 * radii.max() + margin
     # per-robot columns gathered once for i and once for j (fewer numpy calls at small N)
@@ -647,7 +731,7 @@ def _certified_robots(poses: np.ndarray, commands: np.ndarray, radii: np.ndarray
     limiter = np.full(n, np.iinfo(np.intp).max, dtype=np.intp)
     n_pairs = it = 0
     for I, J in _pair_chunks(poses[:, :2], reach, _PAIR_CHUNK):
-        I, J, val, it_c = _march_robot_pairs(I, J, rob, commands, horizon, margin, tol, max_iter, best)
+        I, J, val, it_c = _march_robot_pairs(I, J, rob, commands, horizon, margin, tol, max_iter, best, arcs)
         n_pairs += I.size
         it = max(it, it_c)
         if detailed and I.size:
@@ -671,11 +755,12 @@ def _merge_minimum(best_val: np.ndarray, best_arg: np.ndarray, owner: np.ndarray
 
 
 def _march_robot_pairs(I: np.ndarray, J: np.ndarray, rob: np.ndarray, commands: np.ndarray, horizon: float,
-                       margin: float, tol: float, max_iter: int, best: np.ndarray,
+                       margin: float, tol: float, max_iter: int, best: np.ndarray, arcs: _Arcs | None = None,
                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
     """One chunk of ordered pairs: ``(I, J, val, n_iter)`` after the disc-bound filter,
     ``val`` = final certified value per pair (``inf`` where dropped). Robot i runs its
-    command; the set is j's, from j's limits ``rob[6:8, J]``."""
+    command (or its plan, ``arcs``: ``rob[4]`` is then the plan's speed); the set is j's,
+    from j's limits ``rob[6:8, J]``."""
     if I.size == 0:
         return I, J, np.zeros(0), 0
     ri = rob[:, I]
@@ -696,11 +781,16 @@ def _march_robot_pairs(I: np.ndarray, J: np.ndarray, rob: np.ndarray, commands: 
     scale = np.maximum(ri[5], rj[5])  # the pair's coordinate size, for the rounding slack
     cj = np.cos(rj[2])
     sj = np.sin(rj[2])
-    v = commands[I, 0]
-    w = commands[I, 1]
-    sp = ri[4]
+    if arcs is None:
+        v = commands[I, 0]
+        w = commands[I, 1]
+        sp = ri[4]
+    else:  # the plan's first arc (its pose is the stamp's: the same rows as a command's)
+        v = arcs.plans[I, 0, 0]
+        w = arcs.plans[I, 0, 1]
+        sp = np.abs(v)
     vj = rj[6]
-    S = np.empty((16, P))
+    S = np.empty((16 if arcs is None else 20, P))
     # j's frame: u(mu) = R(-phi_j) (z_i - z_j) + chord(phi_i - phi_j, v_i, omega_i, mu)
     S[_UX] = cj * dx + sj * dy
     S[_UY] = -sj * dx + cj * dy
@@ -722,26 +812,83 @@ def _march_robot_pairs(I: np.ndarray, J: np.ndarray, rob: np.ndarray, commands: 
     # arc stays on its circle (centre c, radius R = |v / omega|), |u(mu)| >= |c| - R, so j's
     # disc cannot reach it before (|c| - R - rho) / v_max[j] (skipped for huge R, where
     # |c| - R cancels and the bound is useless anyway).
-    t0 = (d0 - S[_RHO]) * S[_ILD]
+    # (for a plan: the disc bound with its largest speed, the circle bound while its first
+    # arc runs)
+    t0 = (d0 - S[_RHO]) * (S[_ILD] if arcs is None else 1.0 / (ri[4] + vj))
     R = v / w
     cx = S[_UX] - R * S[_SPSI]
     cy = S[_UY] + R * S[_CPSI]
     t_circ = np.where(np.abs(R) <= MAX_CIRCLE,
                       (np.sqrt(cx * cx + cy * cy) - np.abs(R) - S[_RHO]) / vj, 0.0)
-    S[_MU] = np.clip(np.maximum(t0, t_circ), 0.0, horizon)
-    it = _march(S, (_MU, _OWN, _PID), _robot_evaluator(horizon), tol, horizon, max_iter, val, best)
+    if arcs is None:
+        S[_MU] = np.clip(np.maximum(t0, t_circ), 0.0, horizon)
+        it = _march(S, (_MU, _OWN, _PID), _robot_evaluator(horizon), tol, horizon, max_iter, val, best)
+        return I, J, val, it
+    S[_TS] = 0.0
+    S[_TE] = arcs.times[I, 1]
+    S[_SW] = 0.0
+    S[_JDX] = J
+    S[_MU] = np.clip(np.maximum(t0, np.minimum(t_circ, S[_TE])), 0.0, horizon)
+    switch = _robot_switch(arcs, rob)
+    later = np.flatnonzero(S[_MU] >= S[_TE])  # starts past its first arc
+    if later.size:
+        switch(S, later)
+    it = _march_plan(S, (_MU, _OWN, _PID, _TE, _SW), _robot_evaluator(horizon, plan=True), switch, tol, horizon,
+                     max_iter, val, best)
     return I, J, val, it
+
+
+def _robot_switch(arcs: _Arcs, rob: np.ndarray) -> _Switch:
+    """Move robot pairs ``cols`` to the arc of robot i that runs at their ``mu``: its start
+    pose in j's frame, its command, its times (the rows of :func:`_march_robot_pairs`)."""
+
+    def switch(S: np.ndarray, cols: np.ndarray) -> None:
+        own = S[_OWN, cols].astype(np.intp)
+        j = S[_JDX, cols].astype(np.intp)
+        k = _arc_at(arcs, own, S[_MU, cols])
+        p = arcs.poses[own, k]
+        rj = rob[:3, j]
+        dx = p[:, 0] - rj[0]
+        dy = p[:, 1] - rj[1]
+        cj = np.cos(rj[2])
+        sj = np.sin(rj[2])
+        S[_UX, cols] = cj * dx + sj * dy
+        S[_UY, cols] = -sj * dx + cj * dy
+        psi = p[:, 2] - rj[2]
+        S[_CPSI, cols] = np.cos(psi)
+        S[_SPSI, cols] = np.sin(psi)
+        v = arcs.plans[own, k, 0]
+        w = arcs.plans[own, k, 1]
+        sp = np.abs(v)
+        S[_V, cols] = v
+        S[_W, cols] = w
+        S[_SP, cols] = sp
+        S[_KAP, cols] = np.abs(v * w)
+        S[_ILD, cols] = 1.0 / (sp + S[_VJ, cols])
+        S[_TS, cols] = arcs.times[own, k]
+        S[_TE, cols] = arcs.times[own, k + 1]
+
+    return switch
 
 
 # state rows of the robot-wall loop: per-robot rows, per-segment rows, per-pair rows
 (_CPHI, _SPHI, _WV, _WHW, _CL, _WSP, _WKAP, _WOWN, _DX, _DY, _L2, _RX, _RY, _WPID,
  _WMU) = range(15)
+# and for plans: the current arc's start and end times, the pair's arc switches, the wall
+_WTS, _WTE, _WSW, _WIX = range(15, 19)
 
 
 def _wall_evaluate(S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    return _wall_gap(S, S[_WMU])
+
+
+def _wall_evaluate_plan(S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    return _wall_gap(S, S[_WMU] - S[_WTS])  # the arc's own time
+
+
+def _wall_gap(S: np.ndarray, mu: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     # _arc_frame and _taylor_root inlined with fewer numpy calls (this loop dominates the
     # cost at small N): the heading at mu is the half-angle direction turned by w mu / 2 again
-    mu = S[_WMU]
     half = S[_WHW] * mu
     sh = np.sin(half)
     ch = np.cos(half)
@@ -774,9 +921,10 @@ def _wall_evaluate(S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _certified_walls(poses: np.ndarray, commands: np.ndarray, radii: np.ndarray, horizon: float, walls: np.ndarray,
-                     margin: float, tol: float, max_iter: int, best: np.ndarray,
+                     margin: float, tol: float, max_iter: int, best: np.ndarray, arcs: _Arcs | None = None,
                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
-    """Robot-wall safe times; updates ``best`` in place. Returns ``(I, W, val, n_iter)``."""
+    """Robot-wall safe times; updates ``best`` in place. Returns ``(I, W, val, n_iter)``.
+    ``arcs``: the robots run these plans (``commands`` is then unused)."""
     n, m = poses.shape[0], walls.shape[0]
     e = np.zeros(0, dtype=np.intp)
     if m == 0 or n == 0:
@@ -787,9 +935,14 @@ def _certified_walls(poses: np.ndarray, commands: np.ndarray, radii: np.ndarray,
     Dy = D[:, 1]
     len2 = Dx * Dx + Dy * Dy
     il2 = np.where(len2 > 0, 1.0 / np.where(len2 > 0, len2, 1.0), 0.0)  # 0: degenerate
-    v = commands[:, 0]
-    w = commands[:, 1]
-    speed = np.abs(v)
+    if arcs is None:
+        v = commands[:, 0]
+        w = commands[:, 1]
+        speed = np.abs(v)
+    else:  # the first arcs; the reach with the plans' speeds
+        v = arcs.plans[:, 0, 0]
+        w = arcs.plans[:, 0, 1]
+        speed = arcs.speed
     clear = radii + margin
     rmax = np.abs(poses[:, :2]).max(axis=1)   # coordinate sizes, for the rounding slacks
     wmax = np.abs(walls).reshape(m, 4).max(axis=1)
@@ -811,7 +964,9 @@ def _certified_walls(poses: np.ndarray, commands: np.ndarray, radii: np.ndarray,
     # the slack 1e-9 m + 1e-12 (|c| + R) is far above the rounding of c and of the bound).
     cphi = np.cos(poses[:, 2])
     sphi = np.sin(poses[:, 2])
-    circ = (np.abs(w) > 0.0) & (speed <= MAX_CIRCLE * np.abs(w))
+    circ = (np.abs(w) > 0.0) & (np.abs(v) <= MAX_CIRCLE * np.abs(w))
+    if arcs is not None:  # (a plan stays on its first circle only while its first arc runs)
+        circ &= arcs.times[:, 1] >= horizon
     if circ.any() and near.any():
         R = np.where(circ, v / np.where(circ, w, 1.0), 0.0)
         cxr = rx - (R * sphi)[:, None]   # circle centre relative to end A
@@ -832,7 +987,7 @@ def _certified_walls(poses: np.ndarray, commands: np.ndarray, radii: np.ndarray,
     val = np.full(P, np.inf)
     if P == 0:
         return I, W, val, 0
-    rob = np.stack((cphi, sphi, v, 0.5 * w, clear, speed, np.abs(v * w),
+    rob = np.stack((cphi, sphi, v, 0.5 * w, clear, np.abs(v), np.abs(v * w),
                     np.arange(n, dtype=float)))
     S = np.concatenate((rob[:, I], np.stack((Dx, Dy, il2))[:, W],
                         np.stack((rx[I, W], ry[I, W], np.arange(P, dtype=float),
@@ -840,10 +995,46 @@ def _certified_walls(poses: np.ndarray, commands: np.ndarray, radii: np.ndarray,
     S[_CL] += ABS_SLACK + REL_SLACK * np.maximum(rmax[I], wmax[W])
     # Certified start: the path moves at speed |v| and the distance to a segment is
     # 1-Lipschitz, so contact needs at least (d0 - clearance) / |v| seconds (the first
-    # Lipschitz step, taken here for free from the prefilter's distances).
-    S[_WMU] = np.minimum(np.maximum((S[_WMU] - S[_CL]) / S[_WSP], 0.0), horizon)
-    it = _march(S, (_WMU, _WOWN, _WPID), _wall_evaluate, tol, horizon, max_iter, val, best)
+    # Lipschitz step, taken here for free from the prefilter's distances; for a plan |v|
+    # is its largest speed).
+    if arcs is None:
+        S[_WMU] = np.minimum(np.maximum((S[_WMU] - S[_CL]) / S[_WSP], 0.0), horizon)
+        it = _march(S, (_WMU, _WOWN, _WPID), _wall_evaluate, tol, horizon, max_iter, val, best)
+        return I, W, val, it
+    S = np.concatenate((S, np.stack((np.zeros(P), arcs.times[I, 1], np.zeros(P), W.astype(float)))))
+    S[_WMU] = np.minimum(np.maximum((S[_WMU] - S[_CL]) / speed[I], 0.0), horizon)
+    switch = _wall_switch(arcs, A)
+    later = np.flatnonzero(S[_WMU] >= S[_WTE])  # starts past its first arc
+    if later.size:
+        switch(S, later)
+    it = _march_plan(S, (_WMU, _WOWN, _WPID, _WTE, _WSW), _wall_evaluate_plan, switch, tol, horizon, max_iter,
+                     val, best)
     return I, W, val, it
+
+
+def _wall_switch(arcs: _Arcs, A: np.ndarray) -> _Switch:
+    """Move robot-wall pairs ``cols`` to the arc of the robot that runs at their ``mu`` (the
+    rows of :func:`_certified_walls`; ``A`` (M, 2) the segments' first ends)."""
+
+    def switch(S: np.ndarray, cols: np.ndarray) -> None:
+        own = S[_WOWN, cols].astype(np.intp)
+        k = _arc_at(arcs, own, S[_WMU, cols])
+        p = arcs.poses[own, k]
+        a = A[S[_WIX, cols].astype(np.intp)]
+        S[_RX, cols] = p[:, 0] - a[:, 0]
+        S[_RY, cols] = p[:, 1] - a[:, 1]
+        S[_CPHI, cols] = np.cos(p[:, 2])
+        S[_SPHI, cols] = np.sin(p[:, 2])
+        v = arcs.plans[own, k, 0]
+        w = arcs.plans[own, k, 1]
+        S[_WV, cols] = v
+        S[_WHW, cols] = 0.5 * w
+        S[_WSP, cols] = np.abs(v)
+        S[_WKAP, cols] = np.abs(v * w)
+        S[_WTS, cols] = arcs.times[own, k]
+        S[_WTE, cols] = arcs.times[own, k + 1]
+
+    return switch
 
 
 def _argmin_index(n: int, owner: np.ndarray, other: np.ndarray, val: np.ndarray, target: np.ndarray,
@@ -870,10 +1061,11 @@ def _certified_impl(poses: np.ndarray, commands: np.ndarray, radii: np.ndarray, 
                     tol: float, max_iter: int, detailed: bool) -> SafeTimeReport | np.ndarray:
     n = poses.shape[0]
     best = np.full(n, horizon)   # Eq 48, updated as pairs finish
+    arcs = _plan_arcs(poses, commands, horizon) if commands.ndim == 3 else None
     robot_best, jr, n_robot_pairs, it_r = _certified_robots(
-        poses, commands, radii, v_max, w_max, horizon, margin, tol, max_iter, best, detailed)
+        poses, commands, radii, v_max, w_max, horizon, margin, tol, max_iter, best, detailed, arcs)
     IW, W, wval, it_w = _certified_walls(poses, commands, radii, horizon, walls, wall_margin, tol,
-                                         max_iter, best)
+                                         max_iter, best, arcs)
     if not detailed:
         return best
     wall_best = np.full(n, np.inf)
@@ -1066,6 +1258,9 @@ def _run(poses: Any, commands: Any, v_max: Any, w_max: Any, radius: Any, horizon
         scene_size = n if scene_size is None else scene_size
         backend = default_backend() if backend is None else backend
     n = poses.shape[0]
+    if method == "thesis" and np.ndim(commands) == 3:
+        raise ValueError("method='thesis' takes (N, 2) commands only (the printed method certifies one "
+                         "command per robot), got plans of shape (N, K, 3) in commands")
     if method == "thesis":  # one scalar limit pair (Def 17 has one set for all neighbours)
         v_max, w_max = _scalar_limit("v_max", v_max), _scalar_limit("w_max", w_max)
     if n == 0 or horizon == 0.0:

@@ -50,16 +50,17 @@ def _mixed_scene(rng, n, with_walls=True):
     return poses, commands, walls, vm, wm, radii
 
 
-def _first_entry(poses, commands, walls, margin, mu, vm=None, wm=None, radii=None):
+def _first_entry(poses, commands, walls, margin, mu, vm=None, wm=None, radii=None, path=None):
     """Brute force on the grid ``mu``: the first grid time at which robot i's open-loop
     centre is within rho_ij = r_i + r_j + margin of a neighbour j's (corrected ellipse ∩
     disc) set, built from j's own limits ``vm[j]``, ``wm[j]`` (default: V, W, R for all),
-    or within r_i + margin of a wall; ``inf`` if none on the grid."""
+    or within r_i + margin of a wall; ``inf`` if none on the grid. ``path`` (N, K, 2): the
+    robots' centres on the grid (default: the arcs of ``commands``)."""
     n = len(poses)
     vm = np.full(n, V) if vm is None else vm
     wm = np.full(n, W) if wm is None else wm
     radii = np.full(n, R) if radii is None else radii
-    path = arc_positions(poses, commands, mu)  # (N, K, 2)
+    path = arc_positions(poses, commands, mu) if path is None else path  # (N, K, 2)
     hit = np.zeros((n, len(mu)), dtype=bool)
     for j in range(n):
         others = np.arange(n) != j
