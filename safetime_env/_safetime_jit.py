@@ -102,12 +102,13 @@ def _ellipse_gap(ux, uy, a, b):
 
 
 @njit(**_JIT)
-def _advance(mu, step, F, tol, horizon, best):
-    """One certified step of a pair (safetime._march): ``(finished, value)``; the value is
-    ``mu + step`` (or the horizon) when the gap is below ``tol`` or the horizon is reached,
-    ``inf`` when the pair can no longer lower its robot's minimum (a tie still runs: the
-    limiter rule), else the new ``mu`` to continue from."""
-    new_mu = min(mu + step, horizon)
+def _advance(mu, step, t_end, F, tol, horizon, best):
+    """One certified step of a pair (safetime._march_plan): ``(finished, value)``; the value
+    is ``mu + step`` (clipped to the arc's end ``t_end`` and the horizon) when the gap is
+    below ``tol`` or the horizon is reached, ``inf`` when the pair can no longer lower its
+    robot's minimum (a tie still runs: the limiter rule), else the new ``mu`` to continue
+    from."""
+    new_mu = min(min(mu + step, t_end), horizon)
     if F < tol or new_mu >= horizon:
         return True, new_mu
     if new_mu > best:
@@ -116,21 +117,57 @@ def _advance(mu, step, F, tol, horizon, best):
 
 
 @njit(**_JIT)
+def _arc_index(times, i, mu, k):
+    """The arc of robot i that runs at ``mu`` (the first from ``k`` on whose end is ``> mu``;
+    the last arc's end is inf)."""
+    while times[i, k + 1] <= mu:
+        k += 1
+    return k
+
+
+@njit(**_JIT)
+def _robot_arc(i, k, xj, yj, cj, sj, phij, vj, plans, arc_poses):
+    """Robot i's arc k in j's frame (safetime._robot_switch): ``(ux0, uy0, cpsi, spsi, v,
+    w, sp, kap, ild)``."""
+    dx = arc_poses[i, k, 0] - xj
+    dy = arc_poses[i, k, 1] - yj
+    psi = arc_poses[i, k, 2] - phij
+    v = plans[i, k, 0]
+    w = plans[i, k, 1]
+    sp = abs(v)
+    return (cj * dx + sj * dy, -sj * dx + cj * dy, math.cos(psi), math.sin(psi), v, w, sp, abs(v * w),
+            1.0 / (sp + vj))
+
+
+@njit(**_JIT)
 def _robot_pair(ux0, uy0, cpsi, spsi, v, w, rho, sp, kap, ild, mu, best,
-                v_max, w_max, horizon, t_star, tol, max_iter):
+                v_max, w_max, horizon, t_star, tol, max_iter, i, xj, yj, cj, sj, phij, plans, times, arc_poses):
     """March one robot pair from its certified start ``mu`` (``v_max``, ``w_max``: the
-    neighbour's own limits). Returns ``(value, iters)``; value ``inf`` when dropped (its
-    certified mu reached ``best``)."""
+    neighbour's own limits; ``xj, yj, cj, sj, phij``: its pose). Robot i runs its plan
+    (``plans``, ``times``, ``arc_poses`` as safetime._Arcs; arc 0's rows are the
+    arguments): steps are clipped to the arc's end, where the pair moves to the next arc
+    (not counted in the budget). Returns ``(value, iters)``; value ``inf`` when dropped
+    (its certified mu reached ``best``)."""
     ts = t_star / w_max
     lip_e = _SQRT2 * v_max
     unit = v_max / w_max
+    k = 0
+    t_arc = 0.0
+    t_end = times[i, 1]
+    if mu >= t_end:  # starts past its first arc
+        k = _arc_index(times, i, mu, 0)
+        ux0, uy0, cpsi, spsi, v, w, sp, kap, ild = _robot_arc(i, k, xj, yj, cj, sj, phij, v_max, plans, arc_poses)
+        t_arc = times[i, k]
+        t_end = times[i, k + 1]
     it = 0
-    while it < max_iter:
+    sw = 0
+    while True:
         it += 1
-        half = 0.5 * w * mu
+        lm = mu - t_arc  # the arc's own time; j's set at mu
+        half = 0.5 * w * lm
         sh = math.sin(half)
         ch = math.cos(half)
-        ln = v * mu * (sh / half if half != 0.0 else 1.0)
+        ln = v * lm * (sh / half if half != 0.0 else 1.0)
         c2 = 1.0 - 2.0 * sh * sh
         s2 = 2.0 * sh * ch
         ux = ux0 + ln * (cpsi * ch - spsi * sh)
@@ -165,7 +202,7 @@ def _robot_pair(ux0, uy0, cpsi, spsi, v, w, rho, sp, kap, ild, mu, best,
             nx2 = nx * nx
             ny2 = ny * ny
             c0 = v_max * math.sqrt(ap0 * ap0 * nx2 + bp0 * bp0 * ny2)
-            win = min(_taylor_root(fE, gp - c0, kap), horizon - mu)
+            win = min(min(_taylor_root(fE, gp - c0, kap), horizon - mu), t_end - mu)
             t1 = t + win * w_max
             if t1 > t_star:   # safetime._window_rate_sup
                 A1 = max(ap0, 1.0)
@@ -177,23 +214,54 @@ def _robot_pair(ux0, uy0, cpsi, spsi, v, w, rho, sp, kap, ild, mu, best,
             sE = max(min(_taylor_root(fE, gp - c1, kap), win), max(fE, 0.0) / (sp + lip_e))
             F = max(F, fE)
             step = max(step, sE)
-        done, mu = _advance(mu, step, F, tol, horizon, best)
+        done, mu = _advance(mu, step, t_end, F, tol, horizon, best)
         if done:
             return mu, it
-    return mu, it  # budget exhausted: the last certified mu
+        if mu >= t_end:  # the arc's end: the next arc, a free step
+            sw += 1
+            k = _arc_index(times, i, mu, k)
+            ux0, uy0, cpsi, spsi, v, w, sp, kap, ild = _robot_arc(i, k, xj, yj, cj, sj, phij, v_max, plans,
+                                                                  arc_poses)
+            t_arc = times[i, k]
+            t_end = times[i, k + 1]
+        if it - sw >= max_iter:
+            return mu, it  # budget exhausted: the last certified mu
+
+
+@njit(**_JIT)
+def _wall_arc(i, k, Ax, Ay, plans, arc_poses):
+    """Robot i's arc k against a wall whose first end is ``(Ax, Ay)`` (safetime._wall_switch):
+    ``(rx, ry, cphi, sphi, v, hw, sp, kap)``."""
+    phi = arc_poses[i, k, 2]
+    v = plans[i, k, 0]
+    w = plans[i, k, 1]
+    return (arc_poses[i, k, 0] - Ax, arc_poses[i, k, 1] - Ay, math.cos(phi), math.sin(phi), v, 0.5 * w, abs(v),
+            abs(v * w))
 
 
 @njit(**_JIT)
 def _wall_pair(rx, ry, cphi, sphi, v, hw, clear, sp, kap, Dx, Dy, il2, mu, best, horizon,
-               tol, max_iter):
-    """March one robot-wall pair (safetime._wall_evaluate); returns ``(value, iters)``."""
+               tol, max_iter, i, Ax, Ay, plans, times, arc_poses):
+    """March one robot-wall pair (safetime._wall_evaluate) along robot i's plan (arc 0's
+    rows are the arguments; the wall's first end is ``(Ax, Ay)``), as :func:`_robot_pair`;
+    returns ``(value, iters)``."""
+    k = 0
+    t_arc = 0.0
+    t_end = times[i, 1]
+    if mu >= t_end:  # starts past its first arc
+        k = _arc_index(times, i, mu, 0)
+        rx, ry, cphi, sphi, v, hw, sp, kap = _wall_arc(i, k, Ax, Ay, plans, arc_poses)
+        t_arc = times[i, k]
+        t_end = times[i, k + 1]
     it = 0
-    while it < max_iter:
+    sw = 0
+    while True:
         it += 1
-        half = hw * mu
+        lm = mu - t_arc  # the arc's own time
+        half = hw * lm
         sh = math.sin(half)
         ch = math.cos(half)
-        ln = v * mu * (sh / half if half != 0.0 else 1.0)
+        ln = v * lm * (sh / half if half != 0.0 else 1.0)
         hx = cphi * ch - sphi * sh
         hy = sphi * ch + cphi * sh
         ex = hx * ch - hy * sh
@@ -209,16 +277,25 @@ def _wall_pair(rx, ry, cphi, sphi, v, hw, clear, sp, kap, Dx, Dy, il2, mu, best,
         if F > 0.0:
             g1 = v * (qx * ex + qy * ey) / d
             step = max(F / sp, _taylor_root(F, g1, kap))
-        done, mu = _advance(mu, step, F, tol, horizon, best)
+        done, mu = _advance(mu, step, t_end, F, tol, horizon, best)
         if done:
             return mu, it
-    return mu, it
+        if mu >= t_end:  # the arc's end: the next arc, a free step
+            sw += 1
+            k = _arc_index(times, i, mu, k)
+            rx, ry, cphi, sphi, v, hw, sp, kap = _wall_arc(i, k, Ax, Ay, plans, arc_poses)
+            t_arc = times[i, k]
+            t_end = times[i, k + 1]
+        if it - sw >= max_iter:
+            return mu, it  # budget exhausted: the last certified mu
 
 
 @njit(**_JIT)
-def _kernel(poses, commands, radii, v_max, w_max, horizon, walls, margin, wall_margin, tol,
+def _kernel(poses, plans, arc_times, arc_poses, speed, radii, v_max, w_max, horizon, walls, margin, wall_margin, tol,
             max_iter, t_star, pairs, group_lo, group_hi):
-    """All safe times; ``v_max``, ``w_max`` (N,): robot j's limits make j's set. ``pairs``
+    """All safe times; ``v_max``, ``w_max`` (N,): robot j's limits make j's set. Robot i runs
+    its plan: ``plans`` (N, K, 3), ``arc_times`` (N, K + 1), ``arc_poses`` (N, K, 3), ``speed``
+    (N,) as safetime._Arcs (every last arc infinite; a command is one infinite arc). ``pairs``
     (P, 2): the candidate neighbour pairs (unordered, e.g.
     from a cKDTree), or the single row ``(-1, -1)``: test all pairs of robots ``i`` and
     ``j`` with ``group_lo[i] <= j < group_hi[i]`` (independent scenes of a vector env are
@@ -274,10 +351,12 @@ def _kernel(poses, commands, radii, v_max, w_max, horizon, walls, margin, wall_m
         phi = poses[i, 2]
         cphi = cphis[i]
         sphi = sphis[i]
-        v = commands[i, 0]
-        w = commands[i, 1]
+        v = plans[i, 0, 0]  # the first arc; the disc bounds with the plan's speed
+        w = plans[i, 0, 1]
         sp = abs(v)
         kap = abs(v * w)
+        smax = speed[i]
+        t_first = arc_times[i, 1]
         size_i = sizes[i]
         Rj = v / w
         use_circle = abs(Rj) <= MAX_CIRCLE
@@ -297,10 +376,10 @@ def _kernel(poses, commands, radii, v_max, w_max, horizon, walls, margin, wall_m
             rho = radii[i] + radii[j] + margin
             d0 = math.sqrt(dx * dx + dy * dy)
             vj = v_max[j]
-            if not d0 - rho < (sp + vj) * horizon:
+            if not d0 - rho < (smax + vj) * horizon:
                 continue
             rho += ABS_SLACK + REL_SLACK * max(size_i, sizes[j])
-            t0 = (d0 - rho) / (sp + vj)
+            t0 = (d0 - rho) / (smax + vj)
             cj = cphis[j]
             sj = sphis[j]
             ux = cj * dx + sj * dy
@@ -315,7 +394,7 @@ def _kernel(poses, commands, radii, v_max, w_max, horizon, walls, margin, wall_m
             else:
                 tcirc = 0.0
             kind[c] = j
-            start[c] = min(max(max(t0, tcirc), 0.0), horizon)
+            start[c] = min(max(max(t0, min(tcirc, t_first)), 0.0), horizon)
             cand[c, 0] = ux
             cand[c, 1] = uy
             cand[c, 2] = cpsi
@@ -323,7 +402,7 @@ def _kernel(poses, commands, radii, v_max, w_max, horizon, walls, margin, wall_m
             cand[c, 4] = rho
             c += 1
         # wall candidates: within reach of the path, and of its circle (safetime._certified_walls)
-        circ = abs(w) > 0.0 and sp <= MAX_CIRCLE * abs(w)
+        circ = abs(w) > 0.0 and sp <= MAX_CIRCLE * abs(w) and t_first >= horizon
         R = v / w if circ else 0.0
         aR = abs(R)
         clear0 = radii[i] + wall_margin
@@ -336,7 +415,7 @@ def _kernel(poses, commands, radii, v_max, w_max, horizon, walls, margin, wall_m
             d0 = math.sqrt(qx * qx + qy * qy)
             clear = clear0 + (ABS_SLACK + REL_SLACK * max(size_i, wsize[k]))
             gap0 = d0 - clear  # the march's clearance, slack included (as in safetime.py)
-            if not (gap0 < sp * horizon or gap0 <= 0.0):
+            if not (gap0 < smax * horizon or gap0 <= 0.0):
                 continue
             if circ:
                 cxr = rx - R * sphi
@@ -352,7 +431,7 @@ def _kernel(poses, commands, radii, v_max, w_max, horizon, walls, margin, wall_m
                 if max(dmin - aR, aR - dmax) > clear0 + big:
                     continue
             kind[c] = -1 - k
-            start[c] = min(max((d0 - clear) / sp, 0.0), horizon)
+            start[c] = min(max((d0 - clear) / smax, 0.0), horizon)
             cand[c, 0] = rx
             cand[c, 1] = ry
             cand[c, 4] = clear
@@ -380,7 +459,8 @@ def _kernel(poses, commands, radii, v_max, w_max, horizon, walls, margin, wall_m
             if j >= 0:
                 val, it = _robot_pair(cand[q, 0], cand[q, 1], cand[q, 2], cand[q, 3], v, w,
                                       cand[q, 4], sp, kap, 1.0 / (sp + v_max[j]), mu0, best, v_max[j],
-                                      w_max[j], horizon, t_star, tol, max_iter)
+                                      w_max[j], horizon, t_star, tol, max_iter, i, poses[j, 0], poses[j, 1],
+                                      cphis[j], sphis[j], poses[j, 2], plans, arc_times, arc_poses)
                 if val < robot_best or (val == robot_best and j < lim):
                     robot_best = val
                     lim = j
@@ -388,7 +468,7 @@ def _kernel(poses, commands, radii, v_max, w_max, horizon, walls, margin, wall_m
                 k = -1 - j
                 val, it = _wall_pair(cand[q, 0], cand[q, 1], cphi, sphi, v, 0.5 * w, cand[q, 4],
                                      sp, kap, wDx[k], wDy[k], wil2[k], mu0, best, horizon, tol,
-                                     max_iter)
+                                     max_iter, i, wAx[k], wAy[k], plans, arc_times, arc_poses)
                 if val < wall_best or (val == wall_best and k < lim_wall):
                     wall_best = val
                     lim_wall = k

@@ -1198,13 +1198,23 @@ def _certified_jit(poses: np.ndarray, commands: np.ndarray, radii: np.ndarray, v
                    ) -> SafeTimeReport | np.ndarray:
     jit = kernel_backend.compiled_kernel()
     n = poses.shape[0]
+    if commands.ndim == 3:
+        arcs = _plan_arcs(poses, commands, horizon)
+    else:  # one infinite arc per robot
+        plans = np.empty((n, 1, 3))
+        plans[:, 0, :2] = commands
+        plans[:, 0, 2] = np.inf
+        times = np.zeros((n, 2))
+        times[:, 1] = np.inf
+        arcs = _Arcs(plans, times, poses[:, None, :], np.abs(commands[:, 0]))
     # Def 12's neighbour radius, grown by the radii (all pairs of small scenes instead)
-    reach = (np.abs(commands[:, 0]).max() + v_max.max()) * horizon + 2.0 * radii.max() + margin
+    reach = (arcs.speed.max() + v_max.max()) * horizon + 2.0 * radii.max() + margin
     pairs, lo, hi = scene_pairs(poses[:, :2], reach, n if scene_size is None else scene_size)
     # C-contiguous float64 and plain scalars: one compiled signature for every caller
     c = np.ascontiguousarray
     times, limiter, wall, axes, n_pairs, n_iter = jit._kernel(
-        c(poses, dtype=float), c(commands, dtype=float), c(radii, dtype=float), c(v_max, dtype=float),
+        c(poses, dtype=float), c(arcs.plans, dtype=float), c(arcs.times, dtype=float),
+        c(arcs.poses, dtype=float), c(arcs.speed, dtype=float), c(radii, dtype=float), c(v_max, dtype=float),
         c(w_max, dtype=float), float(horizon), c(walls, dtype=float).reshape(-1, 2, 2), float(margin),
         float(wall_margin), float(tol), int(max_iter), T_STAR, c(pairs, dtype=np.intp), lo, hi)
     if not detailed:
