@@ -14,13 +14,20 @@ robots/m^2, each robot's v_max uniform in 0.15-0.3 m/s, w_max in 3.5-7 rad/s, ra
 (the team's largest v_max and w_max, what a scalar kernel would have to assume) for
 comparison. Target (issue 14): under 2 ms per call (numba).
 
+Then one row with plans (issue 15): N = 1,000 at 2 robots/m^2 (GRITSBot limits), each
+robot's open-loop path a plan of K = 8 arcs (``--plan K`` for another K), each arc's
+command uniform in the limits and its duration uniform in 0-2L/K (so the plans end around
+the horizon, some before it); the same scenes with the first arcs run as (N, 2) commands
+for comparison. Target (issue 15): under 5 ms per call at K = 8 (numba).
+
 Usage::
 
     python benchmarks/bench_safetime.py            # full table
     python benchmarks/bench_safetime.py --quick    # small, test-sized run
     python benchmarks/bench_safetime.py --mixed    # the per-robot limits row only
+    python benchmarks/bench_safetime.py --plan 8   # the plans row only (K = 8 arcs)
 
-Version history: v0 (initial); v1: the per-robot limits row.
+Version history: v0 (initial); v1: the per-robot limits row; v2: the plans row, ``--plan K``.
 """
 
 from __future__ import annotations
@@ -95,6 +102,52 @@ def run_mixed(n: int = 1000, scenes: int = 3, reps: int = 21, seed: int = 0) -> 
     return row
 
 
+def random_plans(rng: np.random.Generator, n: int, k: int) -> np.ndarray:
+    """``(n, k, 3)`` plans: commands uniform in the GRITSBot limits, durations uniform in
+    ``0-2L/k``."""
+    return np.stack((rng.uniform(-V_MAX, V_MAX, (n, k)), rng.uniform(-2 * np.pi, 2 * np.pi, (n, k)),
+                     rng.uniform(0.0, 2.0 * HORIZON / k, (n, k))), axis=-1)
+
+
+def run_plan(n: int = 1000, k: int = 8, scenes: int = 3, reps: int = 21, seed: int = 0) -> dict[str, Any]:
+    """Median ms per call with plans of ``k`` arcs (and with their first arcs as (N, 2)
+    commands, on the same scenes) at ``n`` robots, 2 robots/m^2, for each available backend."""
+    rng = np.random.default_rng(seed)
+    side = float(np.sqrt(n / DENSITY))
+    backends = [b for b in BACKENDS if b == "numpy" or default_backend() == b]
+    times: dict[tuple[str, str], list[float]] = {(b, kind): [] for b in backends for kind in ("plan", "arc")}
+    limited = []
+    kw: dict[str, Any] = dict(v_max=V_MAX, w_max=2 * np.pi, radius=RADIUS, horizon=HORIZON)
+    for _ in range(scenes):
+        poses, _ = random_scene(rng, n, side)
+        plans = random_plans(rng, n, k)
+        for kind, commands in (("plan", plans), ("arc", plans[:, 0, :2])):
+            for b in backends:
+                times[b, kind].append(_median_time(functools.partial(safe_times, poses, commands, backend=b, **kw),
+                                                   reps))
+        limited.append(np.mean(safe_times(poses, plans, **kw) < HORIZON))
+    row = {"n": n, "k": k, "side": side, "label": "plans", "backend": default_backend(),
+           "limited": float(np.mean(limited))}
+    for b in backends:
+        suffix = "" if b == default_backend() else "_numpy"
+        row["cert" + suffix] = float(np.median(times[b, "plan"]))
+        row["arc" + suffix] = float(np.median(times[b, "arc"]))
+    return row
+
+
+def format_plan_row(row: dict[str, Any]) -> str:
+    backend = row["backend"]
+    lines = [f"| N | K | scene | plans ms ({backend}) | first arcs (N, 2) ms ({backend}) | plans ms (NumPy) "
+             "| first arcs ms (NumPy) | limited |", "|---|---|---|---|---|---|---|---|"]
+    numpy = row.get("cert_numpy", row["cert"]), row.get("arc_numpy", row["arc"])
+    lines.append(f"| {row['n']} | {row['k']} | {DENSITY:g}/m^2, {row['side']:.1f} m | {row['cert'] * 1e3:.3f} | "
+                 f"{row['arc'] * 1e3:.3f} | {numpy[0] * 1e3:.3f} | {numpy[1] * 1e3:.3f} | {row['limited']:.0%} |")
+    lines.append(f"plans: {row['k']} arcs per robot, commands uniform in the limits, durations uniform in "
+                 f"0-{2 * HORIZON / row['k']:.2g} s; first arcs = the same scenes with each plan's first arc as an "
+                 "(N, 2) command; target (issue 15): < 5 ms at K = 8 (numba)")
+    return "\n".join(lines)
+
+
 def format_mixed_row(row: dict[str, Any]) -> str:
     backend = row["backend"]
     lines = [f"| N | scene | per-robot limits ms ({backend}) | scalar (team max) ms ({backend}) | per-robot ms (NumPy) "
@@ -113,8 +166,19 @@ def main(argv: Sequence[str] | None = None) -> list[dict[str, Any]]:
     parser.add_argument("--quick", action="store_true", help="small, test-sized run")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--mixed", action="store_true", help="only the per-robot limits row (N = 1,000)")
+    parser.add_argument("--plan", type=int, metavar="K", default=None,
+                        help="only the plans row (N = 1,000, plans of K arcs)")
     args = parser.parse_args(argv)
+    if args.plan is not None and args.plan < 1:
+        parser.error("--plan K needs K >= 1")
     pin = _pin_one_cpu() if not args.quick else "not pinned (--quick)"
+    n_quick = dict(scenes=1 if args.quick else 3, reps=3 if args.quick else 21, seed=args.seed)
+    if args.plan is not None:
+        print(f"safe-time kernel with plans; {pin}; 1 BLAS/OpenMP thread; median wall time per call"
+              f"{' (quick)' if args.quick else ''}\n")
+        plan = run_plan(1000, args.plan, **n_quick)
+        print(format_plan_row(plan))
+        return [plan]
     if args.mixed:
         print(f"safe-time kernel with per-robot limits; {pin}; 1 BLAS/OpenMP thread; median wall time per call"
               f"{' (quick)' if args.quick else ''}\n")
@@ -128,7 +192,9 @@ def main(argv: Sequence[str] | None = None) -> list[dict[str, Any]]:
     print(format_scaling_table(rows))
     mixed = run_mixed(1000, scenes=1 if args.quick else 3, reps=3 if args.quick else 21, seed=args.seed)
     print("\nper-robot limits (issue 14):\n" + format_mixed_row(mixed))
-    return rows + [mixed]
+    plan = run_plan(1000, 8, **n_quick)
+    print("\nplans (issue 15):\n" + format_plan_row(plan))
+    return rows + [mixed, plan]
 
 
 if __name__ == "__main__":

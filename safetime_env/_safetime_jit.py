@@ -126,6 +126,50 @@ def _arc_index(times, i, mu, k):
 
 
 @njit(**_JIT)
+def _start_poses(poses, plans, arc_times):
+    """The pose at the start of every arc (plans.arc_start_poses: the chord form, headings
+    and positions summed arc after arc; NaN once the start time is not finite)."""
+    n, k = plans.shape[0], plans.shape[1]
+    out = np.empty((n, k, 3))
+    eps = np.finfo(np.float64).eps
+    for i in range(n):
+        x = poses[i, 0]
+        y = poses[i, 1]
+        phi = poses[i, 2]
+        for a in range(k):
+            if not math.isfinite(arc_times[i, a]):
+                x = y = phi = math.nan
+            out[i, a, 0] = x
+            out[i, a, 1] = y
+            out[i, a, 2] = phi
+            if a + 1 < k:
+                v = plans[i, a, 0]
+                w = plans[i, a, 1]
+                d = plans[i, a, 2]
+                half = 0.5 * w * d
+                z = math.pi * (half / math.pi)  # unicycle.sinc's steps
+                if z == 0.0:
+                    z = eps
+                ln = v * d * (math.sin(z) / z)
+                mid = phi + half
+                x = x + ln * math.cos(mid)
+                y = y + ln * math.sin(mid)
+                phi = phi + w * d
+    return out
+
+
+@njit(**_JIT)
+def _first_reach(arc_times, arc_length, plans, i, vj, gap):
+    """The first ``mu`` with ``length(mu) + vj mu >= gap`` along robot i's plan
+    (safetime._first_reach; one arc: ``gap / (|v| + vj)``)."""
+    k = 0
+    while math.isfinite(arc_times[i, k + 1]) and arc_length[i, k + 1] + vj * arc_times[i, k + 1] < gap:
+        k += 1
+    tk = arc_times[i, k]
+    return tk + (gap - arc_length[i, k] - vj * tk) / (abs(plans[i, k, 0]) + vj)
+
+
+@njit(**_JIT)
 def _robot_arc(i, k, xj, yj, cj, sj, phij, vj, plans, arc_poses):
     """Robot i's arc k in j's frame (safetime._robot_switch): ``(ux0, uy0, cpsi, spsi, v,
     w, sp, kap, ild)``."""
@@ -291,11 +335,12 @@ def _wall_pair(rx, ry, cphi, sphi, v, hw, clear, sp, kap, Dx, Dy, il2, mu, best,
 
 
 @njit(**_JIT)
-def _kernel(poses, plans, arc_times, arc_poses, speed, radii, v_max, w_max, horizon, walls, margin, wall_margin, tol,
+def _kernel(poses, plans, arc_times, arc_length, speed, radii, v_max, w_max, horizon, walls, margin, wall_margin, tol,
             max_iter, t_star, pairs, group_lo, group_hi):
     """All safe times; ``v_max``, ``w_max`` (N,): robot j's limits make j's set. Robot i runs
-    its plan: ``plans`` (N, K, 3), ``arc_times`` (N, K + 1), ``arc_poses`` (N, K, 3), ``speed``
-    (N,) as safetime._Arcs (every last arc infinite; a command is one infinite arc). ``pairs``
+    its plan: ``plans`` (N, K, 3), ``arc_times``, ``arc_length`` (N, K + 1), ``speed`` (N,) as
+    safetime._Arcs (every last arc infinite; a command is one infinite arc; the arcs' start
+    poses are computed here). ``pairs``
     (P, 2): the candidate neighbour pairs (unordered, e.g.
     from a cKDTree), or the single row ``(-1, -1)``: test all pairs of robots ``i`` and
     ``j`` with ``group_lo[i] <= j < group_hi[i]`` (independent scenes of a vector env are
@@ -311,6 +356,11 @@ def _kernel(poses, plans, arc_times, arc_poses, speed, radii, v_max, w_max, hori
     axes = np.full((n, 2), np.nan)
     n_pairs = 0
     n_iter = 0
+    if plans.shape[1] > 1:
+        arc_poses = _start_poses(poses, plans, arc_times)
+    else:
+        arc_poses = np.empty((n, 1, 3))
+        arc_poses[:, 0, :] = poses
     everyone = pairs.shape[0] == 1 and pairs[0, 0] < 0
     if everyone:
         pair_start = np.zeros(1, dtype=np.intp)
@@ -379,7 +429,7 @@ def _kernel(poses, plans, arc_times, arc_poses, speed, radii, v_max, w_max, hori
             if not d0 - rho < (smax + vj) * horizon:
                 continue
             rho += ABS_SLACK + REL_SLACK * max(size_i, sizes[j])
-            t0 = (d0 - rho) / (smax + vj)
+            t0 = _first_reach(arc_times, arc_length, plans, i, vj, d0 - rho)
             cj = cphis[j]
             sj = sphis[j]
             ux = cj * dx + sj * dy
@@ -431,7 +481,7 @@ def _kernel(poses, plans, arc_times, arc_poses, speed, radii, v_max, w_max, hori
                 if max(dmin - aR, aR - dmax) > clear0 + big:
                     continue
             kind[c] = -1 - k
-            start[c] = min(max((d0 - clear) / smax, 0.0), horizon)
+            start[c] = min(max(_first_reach(arc_times, arc_length, plans, i, 0.0, d0 - clear), 0.0), horizon)
             cand[c, 0] = rx
             cand[c, 1] = ry
             cand[c, 4] = clear

@@ -108,15 +108,18 @@ def arc_start_poses(poses: ArrayLike, plans: np.ndarray) -> np.ndarray:
     arc on (those poses are never reached)."""
     p = np.asarray(poses, dtype=float)
     n, k = plans.shape[:2]
+    v, w, d = plans[:, :, 0], plans[:, :, 1], plans[:, :, 2]
     out = np.empty((n, k + 1, 3))
     out[:, 0] = p
-    for a in range(k):  # K is small: one vectorized step per arc
-        v, w, d = plans[:, a, 0], plans[:, a, 1], plans[:, a, 2]
-        cur = out[:, a]
-        with np.errstate(invalid="ignore"):
-            dx, dy, dphi = chord(cur[:, 2], v, w, d)
-        nxt = np.stack((cur[:, 0] + dx, cur[:, 1] + dy, cur[:, 2] + dphi), axis=-1)
-        out[:, a + 1] = np.where(np.isfinite(d)[:, None], nxt, np.nan)
+    with np.errstate(invalid="ignore"):
+        # the headings first (phi_{k+1} = phi_k + omega_k d_k: a running sum from phi_0),
+        # then every chord at once from its start heading, summed up the same way
+        out[:, 1:, 2] = w * d
+        np.cumsum(out[:, :, 2], axis=1, out=out[:, :, 2])
+        out[:, 1:, 0], out[:, 1:, 1], _ = chord(out[:, :k, 2], v, w, d)
+        np.cumsum(out[:, :, 0], axis=1, out=out[:, :, 0])
+        np.cumsum(out[:, :, 1], axis=1, out=out[:, :, 1])
+    out[:, 1:][~np.isfinite(np.cumsum(d, axis=1))] = np.nan
     return out
 
 

@@ -572,16 +572,19 @@ class _Arcs:
     ``plans`` (N, K', 3): the plans, with the stand-still arc ``(0, 0, inf)`` appended
     when some plan ends; arc k runs on ``[times[:, k], times[:, k + 1])`` (``times`` (N,
     K' + 1), float cumulative durations, last column ``inf``) from the pose ``poses[:, k]``
-    (NaN if never reached); ``speed`` (N,): the largest ``|v|`` of the arcs that run for a
-    positive time before the horizon (the disc bound's and the neighbour search's speed)."""
+    (NaN if never reached; ``None`` for the compiled kernel, which computes them itself);
+    ``length`` (N, K' + 1): the path length run by ``times[:, k]`` (where finite);
+    ``speed`` (N,): the largest ``|v|`` of the arcs that run for a positive time before the
+    horizon (the neighbour search's speed)."""
 
     plans: np.ndarray
     times: np.ndarray
-    poses: np.ndarray
+    poses: np.ndarray | None
+    length: np.ndarray
     speed: np.ndarray
 
 
-def _plan_arcs(poses: np.ndarray, plans: np.ndarray, horizon: float) -> _Arcs:
+def _plan_arcs(poses: np.ndarray, plans: np.ndarray, horizon: float, with_poses: bool = True) -> _Arcs:
     if np.any(np.isfinite(plans[:, :, 2].sum(axis=1))):  # some plan ends: then stands still
         stop = np.zeros((plans.shape[0], 1, 3))
         stop[:, 0, 2] = np.inf
@@ -589,11 +592,37 @@ def _plan_arcs(poses: np.ndarray, plans: np.ndarray, horizon: float) -> _Arcs:
     k = plans.shape[1]
     times = arc_start_times(plans)
     times[:, k] = np.inf  # (it is already: the last arc is inf, or after an inf one)
-    with np.errstate(invalid="ignore"):
+    starts = None
+    if with_poses:
         starts = arc_start_poses(poses, plans)[:, :k]
+    speeds = np.abs(plans[:, :, 0])
+    length = np.zeros((plans.shape[0], k + 1))
+    with np.errstate(invalid="ignore"):  # 0 * inf: after an inf arc, never used
+        np.cumsum(speeds * plans[:, :, 2], axis=1, out=length[:, 1:])
     runs = (plans[:, :, 2] > 0.0) & (times[:, :k] < horizon)
-    speed = np.max(np.where(runs, np.abs(plans[:, :, 0]), 0.0), axis=1)
-    return _Arcs(plans, times, starts, speed)
+    speed = np.max(np.where(runs, speeds, 0.0), axis=1)
+    return _Arcs(plans, times, starts, length, speed)
+
+
+def _first_reach(arcs: _Arcs, own: np.ndarray, vj: np.ndarray | float, gap: np.ndarray, divide: bool,
+                 ) -> np.ndarray:
+    """Certified start of pairs on plans: the first ``mu`` with ``length(mu) + vj mu >=
+    gap`` (robot ``own``'s path has moved at most ``length(mu)``, the neighbour's disc
+    grew by ``vj mu``; walls: ``vj = 0``), which is piecewise linear in mu: found on the arc
+    where it crosses (``inf``-duration arcs: ``inf`` past their start). One arc from its
+    start (time 0, length 0): ``gap / (|v| + vj)`` bit for bit (``divide``; else as ``gap *
+    (1 / (|v| + vj))``, the robot pairs' form)."""
+    t = arcs.times[own]
+    c = arcs.length[own]
+    vj_col = vj[:, None] if isinstance(vj, np.ndarray) else vj
+    with np.errstate(invalid="ignore"):
+        ends = np.where(np.isfinite(t[:, 1:]), c[:, 1:] + vj_col * t[:, 1:], np.inf)
+    k = np.sum(ends < gap[:, None], axis=1)  # the first arc whose end reaches the gap
+    rows = np.arange(own.size)
+    tk = t[rows, k]
+    rem = gap - c[rows, k] - vj * tk
+    s = np.abs(arcs.plans[own, k, 0]) + vj
+    return tk + (rem / s if divide else rem * (1.0 / s))
 
 
 def _arc_at(arcs: _Arcs, own: np.ndarray, mu: np.ndarray) -> np.ndarray:
@@ -812,9 +841,9 @@ def _march_robot_pairs(I: np.ndarray, J: np.ndarray, rob: np.ndarray, commands: 
     # arc stays on its circle (centre c, radius R = |v / omega|), |u(mu)| >= |c| - R, so j's
     # disc cannot reach it before (|c| - R - rho) / v_max[j] (skipped for huge R, where
     # |c| - R cancels and the bound is useless anyway).
-    # (for a plan: the disc bound with its largest speed, the circle bound while its first
+    # (for a plan: the disc bound along its path length, the circle bound while its first
     # arc runs)
-    t0 = (d0 - S[_RHO]) * (S[_ILD] if arcs is None else 1.0 / (ri[4] + vj))
+    t0 = (d0 - S[_RHO]) * S[_ILD] if arcs is None else _first_reach(arcs, I, vj, d0 - S[_RHO], divide=False)
     R = v / w
     cx = S[_UX] - R * S[_SPSI]
     cy = S[_UY] + R * S[_CPSI]
@@ -846,7 +875,7 @@ def _robot_switch(arcs: _Arcs, rob: np.ndarray) -> _Switch:
         own = S[_OWN, cols].astype(np.intp)
         j = S[_JDX, cols].astype(np.intp)
         k = _arc_at(arcs, own, S[_MU, cols])
-        p = arcs.poses[own, k]
+        p = cast(np.ndarray, arcs.poses)[own, k]
         rj = rob[:3, j]
         dx = p[:, 0] - rj[0]
         dy = p[:, 1] - rj[1]
@@ -1002,7 +1031,7 @@ def _certified_walls(poses: np.ndarray, commands: np.ndarray, radii: np.ndarray,
         it = _march(S, (_WMU, _WOWN, _WPID), _wall_evaluate, tol, horizon, max_iter, val, best)
         return I, W, val, it
     S = np.concatenate((S, np.stack((np.zeros(P), arcs.times[I, 1], np.zeros(P), W.astype(float)))))
-    S[_WMU] = np.minimum(np.maximum((S[_WMU] - S[_CL]) / speed[I], 0.0), horizon)
+    S[_WMU] = np.minimum(np.maximum(_first_reach(arcs, I, 0.0, S[_WMU] - S[_CL], divide=True), 0.0), horizon)
     switch = _wall_switch(arcs, A)
     later = np.flatnonzero(S[_WMU] >= S[_WTE])  # starts past its first arc
     if later.size:
@@ -1019,7 +1048,7 @@ def _wall_switch(arcs: _Arcs, A: np.ndarray) -> _Switch:
     def switch(S: np.ndarray, cols: np.ndarray) -> None:
         own = S[_WOWN, cols].astype(np.intp)
         k = _arc_at(arcs, own, S[_WMU, cols])
-        p = arcs.poses[own, k]
+        p = cast(np.ndarray, arcs.poses)[own, k]
         a = A[S[_WIX, cols].astype(np.intp)]
         S[_RX, cols] = p[:, 0] - a[:, 0]
         S[_RY, cols] = p[:, 1] - a[:, 1]
@@ -1199,14 +1228,14 @@ def _certified_jit(poses: np.ndarray, commands: np.ndarray, radii: np.ndarray, v
     jit = kernel_backend.compiled_kernel()
     n = poses.shape[0]
     if commands.ndim == 3:
-        arcs = _plan_arcs(poses, commands, horizon)
+        arcs = _plan_arcs(poses, commands, horizon, with_poses=False)
     else:  # one infinite arc per robot
         plans = np.empty((n, 1, 3))
         plans[:, 0, :2] = commands
         plans[:, 0, 2] = np.inf
         times = np.zeros((n, 2))
         times[:, 1] = np.inf
-        arcs = _Arcs(plans, times, poses[:, None, :], np.abs(commands[:, 0]))
+        arcs = _Arcs(plans, times, None, times, np.abs(commands[:, 0]))  # (length unused)
     # Def 12's neighbour radius, grown by the radii (all pairs of small scenes instead)
     reach = (arcs.speed.max() + v_max.max()) * horizon + 2.0 * radii.max() + margin
     pairs, lo, hi = scene_pairs(poses[:, :2], reach, n if scene_size is None else scene_size)
@@ -1214,7 +1243,7 @@ def _certified_jit(poses: np.ndarray, commands: np.ndarray, radii: np.ndarray, v
     c = np.ascontiguousarray
     times, limiter, wall, axes, n_pairs, n_iter = jit._kernel(
         c(poses, dtype=float), c(arcs.plans, dtype=float), c(arcs.times, dtype=float),
-        c(arcs.poses, dtype=float), c(arcs.speed, dtype=float), c(radii, dtype=float), c(v_max, dtype=float),
+        c(arcs.length, dtype=float), c(arcs.speed, dtype=float), c(radii, dtype=float), c(v_max, dtype=float),
         c(w_max, dtype=float), float(horizon), c(walls, dtype=float).reshape(-1, 2, 2), float(margin),
         float(wall_margin), float(tol), int(max_iter), T_STAR, c(pairs, dtype=np.intp), lo, hi)
     if not detailed:
