@@ -268,3 +268,73 @@ def test_stacked_robots_in_chunks_equal_one_piece(monkeypatch):
     monkeypatch.setattr(kernel, "_PAIR_CHUNK", n * n)
     whole = safe_times_detailed(poses, cmds, radius=0.0, backend="numpy", **KW)
     _assert_same_report(whole, chunked)
+
+
+# ------------------------------------------------------------------------------- plans
+
+
+def _plans(rng, cmds, k):
+    """Plans of k arcs whose commands are scaled copies of ``cmds``' rows (stationary,
+    straight, beyond the limits), durations zero, short, long or infinite."""
+    n = len(cmds)
+    scale = rng.uniform(-1.0, 1.0, (n, k, 2))
+    d = rng.choice([0.0, 0.01, 0.3, 1.5], (n, k)) * rng.uniform(0.5, 1.0, (n, k))
+    d[rng.random((n, k)) < 0.1] = np.inf
+    return np.concatenate((cmds[:, None, :] * scale, d[..., None]), axis=-1)
+
+
+@pytest.mark.parametrize("n,side,n_walls", [(1, 1.0, 4), (2, 0.3, 2), (6, 1.0, 4), (40, 3.0, 6), (200, 10.0, 8)])
+def test_backends_compute_the_same_safe_times_on_plans(n, side, n_walls):
+    """Plans of 1-8 arcs, walls, mixed per-robot limits (and scalar ones): the same times
+    (1e-12 s), limiters and limiting sets."""
+    rng = np.random.default_rng(900 + n)
+    limited = 0
+    for rep in range(4):
+        poses, cmds, radii, walls = _scene(rng, n, side, n_walls)
+        plans = _plans(rng, cmds, int(rng.integers(1, 9)))
+        limits = None
+        if rep % 2:
+            vm, wm = rng.uniform(0.15, 0.3, n), rng.uniform(3.5, 7.0, n)
+            limits = dict(v_max=vm, w_max=wm)
+        for margin, max_iter in ((0.0, kernel.MAX_ITER), (0.02, 3)):
+            got = _compare(poses, plans, radii, walls, margin, max_iter=max_iter, limits=limits)
+            limited += int((got.limiter != -1).sum())
+    assert n < 2 or limited > 0
+
+
+@pytest.mark.parametrize("backend", ["numba", "numpy"])
+def test_one_infinite_arc_is_the_command_bit_for_bit(backend):
+    """(N, 1, 3) plans with duration inf give the (N, 2) result bit for bit, report and all
+    (the plan march with its arc clipping and switching runs for them; commands do not)."""
+    rng = np.random.default_rng(31)
+    for n, side, n_walls in ((2, 0.3, 2), (30, 2.0, 5), (120, 8.0, 6)):
+        for rep in range(3):
+            poses, cmds, radii, walls = _scene(rng, n, side, n_walls)
+            plans = np.concatenate((cmds[:, None, :], np.full((n, 1, 1), np.inf)), axis=-1)
+            kw = dict(radius=radii, walls=walls, margin=0.01 * rep, max_iter=(64, 4, 1)[rep], backend=backend, **KW)
+            if rep == 1:
+                kw.update(v_max=rng.uniform(0.15, 0.3, n), w_max=rng.uniform(3.5, 7.0, n))
+            a = safe_times_detailed(poses, cmds, **kw)
+            b = safe_times_detailed(poses, plans, **kw)
+            for f in ("times", "limiter", "wall", "limiter_axes", "limiter_disc"):
+                np.testing.assert_array_equal(getattr(b, f), getattr(a, f))
+            assert (a.n_pairs, a.n_iterations) == (b.n_pairs, b.n_iterations)
+            assert np.array_equal(safe_times(poses, plans, **kw), a.times)
+
+
+@pytest.mark.parametrize("backend", ["numba", "numpy"])
+def test_scenes_of_plans_equal_each_scene_alone(backend):
+    """scene_size (the vector env's batched scenes) with plans: each scene gets what it gets alone."""
+    rng = np.random.default_rng(77)
+    n, copies = 12, 3
+    poses, cmds, radii, walls = _scene(rng, n * copies, np.sqrt(n / 2), 3)
+    plans = _plans(rng, cmds, 5)
+    kw = dict(walls=walls, margin=0.01, backend=backend, **KW)
+    batch = safe_times_detailed(poses, plans, radius=radii, scene_size=n, **kw)
+    assert np.array_equal(safe_times(poses, plans, radius=radii, scene_size=n, **kw), batch.times)
+    for k in range(copies):
+        part = slice(k * n, (k + 1) * n)
+        alone = safe_times_detailed(poses[part], plans[part], radius=radii[part], **kw)
+        assert np.array_equal(batch.times[part], alone.times)
+        assert np.array_equal(batch.limiter[part], np.where(alone.limiter >= 0, alone.limiter + k * n, alone.limiter))
+    assert np.any(batch.limiter >= 0)

@@ -820,6 +820,15 @@ def test_budget_and_tolerance_only_make_it_earlier():
     (dict(commands=np.zeros((3, 3))), "commands"),
     (dict(commands=np.zeros((2, 2))), "commands"),
     (dict(commands=np.array([[np.nan, 0]] * 3)), "commands"),
+    (dict(commands=np.zeros((3, 2, 2))), "commands"),                 # plans are (N, K, 3)
+    (dict(commands=np.zeros((3, 0, 3))), "commands"),
+    (dict(commands=np.zeros((2, 1, 3))), "commands"),                 # one plan per robot
+    (dict(commands=np.array([[[0.1, 0.0, np.nan]]] * 3)), "commands"),
+    (dict(commands=np.array([[[0.1, 0.0, 1.0], [0.1, 0.0, -1.0]]] * 3)), "commands"),
+    (dict(commands=np.array([[[np.inf, 0.0, 1.0]]] * 3)), "commands"),
+    (dict(commands=np.array([[[0.1, np.nan, 1.0]]] * 3)), "commands"),
+    (dict(commands=np.full((3, 1, 3), True)), "commands"),
+    (dict(commands=np.zeros((3, 1, 3)), method="thesis"), "commands"),  # the printed method: (N, 2) only
     (dict(v_max=0.0), "v_max"),
     (dict(v_max=-1.0), "v_max"),
     (dict(v_max=np.inf), "v_max"),

@@ -236,3 +236,87 @@ def test_mixed_neighbours_on_their_own_controls_never_touch_before_the_safe_time
                     touched_unsafe += bool(np.any(gap[grid <= unsafe[i]] < 0.0))
     assert worst >= -1e-9, worst
     assert touched_unsafe >= 1, touched_unsafe  # (measured: 2-6 per seed)
+
+
+# ------------------------------------------------------------------------------- plans
+
+
+def _random_plans(rng, n, vm, wm, k_max=8, host=0.05):
+    """``(n, K, 3)`` plans, K in 1-8 per scene: commands within each robot's limits, durations
+    shorter than a host period, zero, up to the horizon or a fraction of it; about a third
+    of the plans end with an infinite arc, the others end (mostly) before the horizon."""
+    k = int(rng.integers(1, k_max + 1))
+    v = rng.uniform(-1, 1, (n, k)) * vm[:, None]
+    w = rng.choice([0.0, 1.0], (n, k), p=[0.2, 0.8]) * rng.uniform(-1, 1, (n, k)) * wm[:, None]
+    kind = rng.integers(0, 4, (n, k))
+    d = np.select([kind == 0, kind == 1, kind == 2], [rng.uniform(0, host, (n, k)), np.zeros((n, k)),
+                                                      rng.uniform(0, L, (n, k))], rng.uniform(0, 0.3 * L, (n, k)))
+    d[rng.random(n) < 0.3, -1] = np.inf
+    return np.stack((v, w, d), -1)
+
+
+def _plan_path(poses, plans, mu):
+    """Centres ``(N, K, 2)`` on the grid ``mu`` of robots running their plans (and standing
+    still after them), arc by arc with unicycle.arc_pose (not safetime_env.plans)."""
+    with np.errstate(invalid="ignore"):  # the pose after an inf arc: never used
+        return np.stack([_replay(poses[i], plans[i, :, :2], plans[i, :, 2], mu) for i in range(len(poses))])
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_plans_are_never_later_than_the_dense_first_entry_and_tight(seed):
+    """Mixed teams with walls, each robot on a plan of 1-8 arcs (random commands and
+    durations: shorter than a host period, zero, plans that end before the horizon): no
+    grid time before a safe time is a hit, and the mean safe time is >= 0.95 of the mean
+    brute-force first entry (as the tightness tests above measure it; measured 0.9997-
+    0.9998 per seed, the median per-robot ratio 0.9997, its 5th percentile 0.998). The
+    unsound variant that certifies
+    only each plan's first arc, as if it ran for the whole horizon, is late on the same
+    scenes: the test can fail."""
+    rng = np.random.default_rng(3000 + seed)
+    mu = np.linspace(0.0, L, 4001)
+    late = late_first_arc = 0
+    got, best = [], []
+    for _ in range(14):
+        n = int(rng.integers(2, 7))
+        poses, _, walls, vm, wm, radii = _mixed_scene(rng, n)
+        plans = _random_plans(rng, n, vm, wm)
+        margin = float(rng.choice([0.0, 0.005, 0.02]))
+        kw = dict(v_max=vm, w_max=wm, radius=radii, horizon=L, walls=walls, margin=margin)
+        s = safe_times(poses, plans, **kw)
+        first = _first_entry(poses, None, walls, margin, mu, vm, wm, radii, path=_plan_path(poses, plans, mu))
+        late += int(np.sum(s > first + 1e-9))
+        late_first_arc += int(np.sum(safe_times(poses, plans[:, 0, :2], **kw) > first + 1e-9))
+        got.append(s)
+        best.append(np.minimum(first, L))
+    got, best = np.concatenate(got), np.concatenate(best)
+    assert late == 0
+    assert late_first_arc >= 3, late_first_arc  # (measured: 10-23 per seed)
+    assert np.mean(best < L) > 0.5  # the scenes do limit the robots
+    assert got.mean() >= 0.95 * best.mean(), (got.mean(), best.mean())
+
+
+@pytest.mark.parametrize("seed", range(2))
+def test_neighbours_on_their_own_controls_never_touch_a_robot_on_its_plan_before_the_safe_time(seed):
+    """The open-loop robot runs its plan (1-8 arcs), every neighbour random admissible
+    controls within its own limits (the time-optimal families included): no touch before
+    the safe time."""
+    rng = np.random.default_rng(4000 + seed)
+    worst = np.inf
+    for _ in range(10):
+        n = int(rng.integers(2, 5))
+        poses, _, _, vm, wm, radii = _mixed_scene(rng, n, with_walls=False)
+        plans = _random_plans(rng, n, vm, wm)
+        s = safe_times(poses, plans, v_max=vm, w_max=wm, radius=radii, horizon=L)
+        for _rep in range(6):
+            _, ctrl, dur = sample_reachable(rng, wm * L, n, return_controls=True)
+            ctrl = ctrl * np.c_[vm, wm][:, None, :]
+            dur = dur / wm[:, None]
+            for i in range(n):
+                grid = np.linspace(0.0, s[i], 300)
+                pi = _plan_path(poses[i:i + 1], plans[i:i + 1], grid)[0]
+                for j in range(n):
+                    if j == i or np.hypot(*(poses[i, :2] - poses[j, :2])) <= radii[i] + radii[j]:
+                        continue  # already touching: s = 0, nothing to check
+                    gap = np.hypot(*(pi - _replay(poses[j], ctrl[j], dur[j], grid)).T) - radii[i] - radii[j]
+                    worst = min(worst, gap.min())
+    assert worst >= -1e-9, worst
