@@ -318,13 +318,21 @@ def _scalar_limit(name: str, a: np.ndarray) -> float:
     return float(a[0]) if a.size else 1.0
 
 
+def _is_plan(commands: object) -> bool:
+    """An array-like of three dimensions (plans); anything else is checked as (N, 2)."""
+    try:
+        return bool(np.ndim(cast(ArrayLike, commands)) == 3)
+    except (TypeError, ValueError):  # ragged: the (N, 2) check names it
+        return False
+
+
 def _validate(poses: object, commands: object, v_max: object, w_max: object, radius: object, horizon: object,
               walls: object, margin: object, method: object, tol: object, max_iter: object,
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, float, np.ndarray, float, str,
                          float, int]:
     poses = _array("poses", poses, (3,))
     n = poses.shape[0]
-    if np.ndim(commands) == 3:  # plans (N, K, 3) [v, omega, duration]
+    if _is_plan(commands):  # plans (N, K, 3) [v, omega, duration]
         commands = as_plans(commands, n)
     else:
         commands = _array("commands", commands, (2,))

@@ -11,40 +11,38 @@ from hypothesis import strategies as st
 from safetime_env.plans import arc_start_poses, arc_start_times, as_plans, poses_along, single_arc
 
 
+def _rk4_run(p, v, w, run, dt):
+    """RK4 of x' = v cos phi, y' = v sin phi, phi' = omega for ``run`` s, steps <= dt."""
+    steps = int(np.ceil(run / dt))
+    h = run / steps if steps else 0.0
+    f = lambda q: np.array([v * np.cos(q[2]), v * np.sin(q[2]), w])  # noqa: E731
+    for _ in range(steps):
+        k1 = f(p)
+        k2 = f(p + 0.5 * h * k1)
+        k3 = f(p + 0.5 * h * k2)
+        k4 = f(p + h * k3)
+        p = p + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return p
+
+
 def _rk4(pose, plan, times, dt=1e-3):
-    """Integrate x' = v cos phi, y' = v sin phi, phi' = omega with the plan's piecewise
-    constant controls (RK4 inside each arc, the arc boundaries and the times ``times``,
-    increasing, hit exactly), in one pass; the poses at ``times``."""
+    """Integrate the unicycle ODE with the plan's piecewise constant controls (the arc
+    boundaries and the times ``times``, increasing, hit exactly), in one pass; the poses at
+    ``times``."""
     p = np.array(pose, dtype=float)
     out = []
     t = 0.0
     pending = list(times)
     for v, w, d in list(plan) + [(0.0, 0.0, np.inf)]:
         end = t + d
-        f = lambda q: np.array([v * np.cos(q[2]), v * np.sin(q[2]), w])  # noqa: E731
         while pending and pending[0] <= end:
-            run = pending.pop(0) - t
-            steps = int(np.ceil(run / dt))
-            h = run / steps if steps else 0.0
-            for _ in range(steps):
-                k1 = f(p)
-                k2 = f(p + 0.5 * h * k1)
-                k3 = f(p + 0.5 * h * k2)
-                k4 = f(p + h * k3)
-                p = p + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
-            t += run
+            nxt = pending.pop(0)
+            p = _rk4_run(p, v, w, nxt - t, dt)
+            t = nxt
             out.append(p)
         if not pending:
             break
-        run = end - t  # to the arc's end
-        steps = int(np.ceil(run / dt))
-        h = run / steps if steps else 0.0
-        for _ in range(steps):
-            k1 = f(p)
-            k2 = f(p + 0.5 * h * k1)
-            k3 = f(p + 0.5 * h * k2)
-            k4 = f(p + h * k3)
-            p = p + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+        p = _rk4_run(p, v, w, end - t, dt)  # to the arc's end
         t = end
     return np.array(out)
 
