@@ -24,7 +24,15 @@ Per-robot limits: ``v_max``, ``w_max`` are ``(N,)`` arrays; a pair ``(i, j)`` ma
 robot i's command against j's set, built from ``v_max[j]``, ``w_max[j]`` (the caller
 repeats scalar limits, which gives the scalar results bit for bit).
 
-Version history: v0 (initial); v1: per-robot limits (``v_max``, ``w_max`` arrays).
+Plans: the kernel takes every robot's path as a plan (safetime._Arcs: ``plans``,
+``arc_times``, ``arc_length``; a command is one infinite arc, bit for bit the previous
+results) and the arcs' start poses (:func:`_start_poses`, the formula of
+plans.arc_start_poses, called by safetime apart from the kernel, which then compiles
+faster); a pair clips its steps to its arc's end and moves on to the next arc there, a
+free step (safetime's *Plans* section).
+
+Version history: v0 (initial); v1: per-robot limits (``v_max``, ``w_max`` arrays); v2:
+plans (piecewise-arc paths, issue 15).
 """
 
 from __future__ import annotations
@@ -39,6 +47,7 @@ from .neighbours_jit import adjacency
 from .safetime import ABS_SLACK, MAX_CIRCLE, NEWTON_STEPS, REL_SLACK
 
 _SQRT2 = math.sqrt(2.0)
+_EPS = float(np.finfo(np.float64).eps)
 _HALF_PI = 0.5 * math.pi
 
 _JIT: dict[str, Any] = dict(cache=True, nogil=True, error_model="numpy")
@@ -131,7 +140,7 @@ def _start_poses(poses, plans, arc_times):
     and positions summed arc after arc; NaN once the start time is not finite)."""
     n, k = plans.shape[0], plans.shape[1]
     out = np.empty((n, k, 3))
-    eps = np.finfo(np.float64).eps
+    eps = _EPS
     for i in range(n):
         x = poses[i, 0]
         y = poses[i, 1]
@@ -335,12 +344,13 @@ def _wall_pair(rx, ry, cphi, sphi, v, hw, clear, sp, kap, Dx, Dy, il2, mu, best,
 
 
 @njit(**_JIT)
-def _kernel(poses, plans, arc_times, arc_length, speed, radii, v_max, w_max, horizon, walls, margin, wall_margin, tol,
-            max_iter, t_star, pairs, group_lo, group_hi):
+def _kernel(poses, plans, arc_times, arc_length, arc_poses, speed, radii, v_max, w_max, horizon, walls, margin,
+            wall_margin, tol, max_iter, t_star, pairs, group_lo, group_hi):
     """All safe times; ``v_max``, ``w_max`` (N,): robot j's limits make j's set. Robot i runs
-    its plan: ``plans`` (N, K, 3), ``arc_times``, ``arc_length`` (N, K + 1), ``speed`` (N,) as
-    safetime._Arcs (every last arc infinite; a command is one infinite arc; the arcs' start
-    poses are computed here). ``pairs``
+    its plan: ``plans`` (N, K, 3), ``arc_times``, ``arc_length`` (N, K + 1), ``arc_poses`` (N,
+    K, 3), ``speed`` (N,) as safetime._Arcs (every last arc infinite; a command is one
+    infinite arc; the start poses from :func:`_start_poses`, a separate call: compiled
+    apart, the kernel compiles faster). ``pairs``
     (P, 2): the candidate neighbour pairs (unordered, e.g.
     from a cKDTree), or the single row ``(-1, -1)``: test all pairs of robots ``i`` and
     ``j`` with ``group_lo[i] <= j < group_hi[i]`` (independent scenes of a vector env are
@@ -356,11 +366,6 @@ def _kernel(poses, plans, arc_times, arc_length, speed, radii, v_max, w_max, hor
     axes = np.full((n, 2), np.nan)
     n_pairs = 0
     n_iter = 0
-    if plans.shape[1] > 1:
-        arc_poses = _start_poses(poses, plans, arc_times)
-    else:
-        arc_poses = np.empty((n, 1, 3))
-        arc_poses[:, 0, :] = poses
     everyone = pairs.shape[0] == 1 and pairs[0, 0] < 0
     if everyone:
         pair_start = np.zeros(1, dtype=np.intp)

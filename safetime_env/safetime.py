@@ -40,8 +40,10 @@ Arguments (keyword-only after ``commands``)
 argument        shape / type                meaning
 ==============  ==========================  ===================================================
 ``poses``       ``(N, 3)`` float            ``[x, y, phi]`` at the packet's time stamp, world frame
-``commands``    ``(N, 2)`` float            ``[v, omega]`` sent (need not respect the limits; the
-                                            open-loop path and its speed ``|v|`` use them as sent)
+``commands``    ``(N, 2)`` or ``(N, K, 3)``  ``[v, omega]`` sent (need not respect the limits; the
+                float                       open-loop path and its speed ``|v|`` use them as sent),
+                                            or plans: rows ``[v, omega, duration]`` run one after
+                                            another (see *Plans*)
 ``v_max``       float or ``(N,)`` > 0       speed bound of each robot (m/s); robot j's value
                                             makes j's reachable set (see *Per-robot limits*)
 ``w_max``       float or ``(N,)`` > 0       turn-rate bound of each robot (rad/s), likewise
@@ -63,6 +65,49 @@ argument        shape / type                meaning
 Bad input raises ``ValueError`` naming the argument (also an array of the wrong length);
 ``True``, ``"0.3"`` and complex values are not numbers here (``float()`` would take the
 first two).
+
+Plans (piecewise-arc paths)
+===========================
+
+``commands`` may be an ``(N, K, 3)`` array of plans (:mod:`safetime_env.plans`): robot i
+runs arc k, ``(v_k, omega_k)`` for ``duration_k`` seconds (``>= 0``, finite or ``inf``;
+an arc after an ``inf`` one is never reached), the arcs one after another from its pose
+(exact chord form), and stands still after the plan's total duration. The safe time is
+the first entry time of this piecewise path into a neighbour's reachable set or a wall's
+capsule: the same sets, radii, margins, walls and limits as for one command. An ``(N,
+2)`` command is the plan ``(N, 1, 3)`` with duration ``inf``, and that plan gives its
+result bit for bit, report included (tested on both backends). ``method="thesis"``
+refuses plans (ValueError: the printed method certifies one command). Bad plans (shape,
+NaN, negative durations, non-finite ``v`` / ``omega``) raise a ValueError naming
+``commands``. Why it stays never late, and the changes to the march:
+
+* Each pair holds the index of its current arc, its start ``T_k`` and end ``T_k+1``
+  (the float running sums of the durations); the arc is evaluated at its own time
+  ``mu - T_k`` from its start pose (precomputed exactly per robot with the chord form, and
+  put in the neighbour's frame for robot pairs), the neighbour's set at the absolute
+  ``mu``. Within one arc the path is an exact arc, so every certificate of the march
+  (the Lipschitz steps, the quadratic bounds with ``|v_k omega_k|``) holds there as for a
+  single command; every step is clipped to the arc's end, ``mu_k+1 = min(mu + step,
+  T_k+1, L)``, so ``f > 0`` on ``[mu, mu_k+1)`` still, and the first root is never stepped
+  over. The ellipse's rate window is clipped to the arc's end too. A pair that reaches
+  its arc's end moves to the next arc that runs (zero-duration arcs are skipped) and goes
+  on from the same certified ``mu``; after the plan the stand-still arc ``(0, 0, inf)``.
+* Iteration budget: the step that ends at an arc's end does not count, so a pair stops
+  after ``max_iter`` steps *plus* its arc switches (K-aware: a plan of K arcs does not
+  spend its budget on its boundaries; one infinite arc: the same steps as before).
+* Certified starts. The disc bound along the path length: the path has moved at most
+  ``length(mu)`` (the running integral of ``|v_k|``) from the pose, so robot j's disc
+  cannot reach it while ``length(mu) + v_max[j] mu < d0 - rho``; its first crossing, on
+  the arc where it happens, starts the pair (one arc: ``(d0 - rho) / (|v| + v_max[j])``,
+  bit for bit). The circle bound holds only while the first arc runs: ``max(T0,
+  min(t_circ, T_1))``. Walls likewise (``(d0 - c_i)`` against the path length), and a
+  wall is pruned by the first arc's circle only if that arc runs to the horizon.
+* The neighbour search and the disc-bound filter use the plan's largest ``|v|`` over the
+  arcs that run for a positive time before the horizon.
+
+Rounding: the boundary times are float sums (off by ``~1e-16 T``, a path offset below
+``1e-15 m`` at these speeds) and the start poses are computed once; both are absorbed by the
+rounding slack below.
 
 Per-robot limits (mixed teams)
 ==============================
@@ -164,7 +209,7 @@ quarter-turn point ``(1, alpha)`` (E1); ``J`` is not convex in mu, so an Armijo 
 jump over the first entry into a later region with lower J (E2); robots have no size (E3);
 walls are ignored (E4).
 
-Size (about 1,100 lines, one concept): the certified first-entry march against robots and
+Size (about 1,400 lines, one concept): the certified first-entry march against robots and
 walls, its validation, the per-scene dispatch and the printed method it is compared with
 share the pair chunking, the minimum merging and :class:`SafeTimeReport`; split apart they
 would need those private helpers across modules. The compiled twin is
@@ -173,7 +218,7 @@ would need those private helpers across modules. The compiled twin is
 Version history: v0 (initial); v1: the compiled backend (numba), ``backend=``;
 ``wall_radius=`` (thick walls); v2: strict number checks, pairs in bounded chunks; v3:
 per-robot limits (``v_max``, ``w_max`` scalar or ``(N,)``: each neighbour's set from its
-own limits).
+own limits); v4: plans, ``commands`` ``(N, K, 3)`` (piecewise-arc paths; issue 15).
 """
 
 from __future__ import annotations
@@ -580,7 +625,7 @@ class _Arcs:
     ``plans`` (N, K', 3): the plans, with the stand-still arc ``(0, 0, inf)`` appended
     when some plan ends; arc k runs on ``[times[:, k], times[:, k + 1])`` (``times`` (N,
     K' + 1), float cumulative durations, last column ``inf``) from the pose ``poses[:, k]``
-    (NaN if never reached; ``None`` for the compiled kernel, which computes them itself);
+    (NaN if never reached; ``None`` for the compiled kernel, which has its own);
     ``length`` (N, K' + 1): the path length run by ``times[:, k]`` (where finite);
     ``speed`` (N,): the largest ``|v|`` of the arcs that run for a positive time before the
     horizon (the neighbour search's speed)."""
@@ -1244,6 +1289,10 @@ def _certified_jit(poses: np.ndarray, commands: np.ndarray, radii: np.ndarray, v
         times = np.zeros((n, 2))
         times[:, 1] = np.inf
         arcs = _Arcs(plans, times, None, times, np.abs(commands[:, 0]))  # (length unused)
+    if arcs.plans.shape[1] > 1:  # (compiled apart from the kernel, which then compiles faster)
+        arc_poses = jit._start_poses(np.ascontiguousarray(poses, dtype=float), arcs.plans, arcs.times)
+    else:
+        arc_poses = poses[:, None, :]
     # Def 12's neighbour radius, grown by the radii (all pairs of small scenes instead)
     reach = (arcs.speed.max() + v_max.max()) * horizon + 2.0 * radii.max() + margin
     pairs, lo, hi = scene_pairs(poses[:, :2], reach, n if scene_size is None else scene_size)
@@ -1251,7 +1300,8 @@ def _certified_jit(poses: np.ndarray, commands: np.ndarray, radii: np.ndarray, v
     c = np.ascontiguousarray
     times, limiter, wall, axes, n_pairs, n_iter = jit._kernel(
         c(poses, dtype=float), c(arcs.plans, dtype=float), c(arcs.times, dtype=float),
-        c(arcs.length, dtype=float), c(arcs.speed, dtype=float), c(radii, dtype=float), c(v_max, dtype=float),
+        c(arcs.length, dtype=float), c(arc_poses, dtype=float), c(arcs.speed, dtype=float), c(radii, dtype=float),
+        c(v_max, dtype=float),
         c(w_max, dtype=float), float(horizon), c(walls, dtype=float).reshape(-1, 2, 2), float(margin),
         float(wall_margin), float(tol), int(max_iter), T_STAR, c(pairs, dtype=np.intp), lo, hi)
     if not detailed:
@@ -1357,7 +1407,8 @@ def safe_times(poses: ArrayLike, commands: ArrayLike, *, v_max: float | np.ndarr
     """Safe time of every robot (Eq 48), ``(N,)`` seconds in ``[0, horizon]``.
 
     ``method="certified"`` (default) returns a certified lower bound of the first time robot
-    i's open-loop arc comes within ``r_i + r_j + margin`` of the set that robot j can reach
+    i's open-loop arc (or plan: ``commands`` ``(N, K, 3)`` rows ``[v, omega, duration]``,
+    the module docstring's *Plans*) comes within ``r_i + r_j + margin`` of the set that robot j can reach
     (corrected ellipse ∩ disc, from j's own ``v_max[j]``, ``w_max[j]``), or within ``r_i +
     wall_radius + margin`` of a wall segment. ``v_max``, ``w_max``, ``radius``: scalars or
     ``(N,)`` arrays (per-robot limits, module docstring). ``method="thesis"`` is Def 17 as
