@@ -892,6 +892,9 @@ def test_benchmark_quick_mode_runs(capsys):
     assert "per-robot limits" in out and len(mixed) == 1 and mixed[0]["n"] == 1000
     assert mixed[0]["scalar"] > 0 and mixed[0]["limited"] > 0.5
     assert mod.main(["--quick", "--mixed"])[0]["cert"] > 0
+    plan = [r for r in rows if r["label"] == "plans"]
+    assert "plans (issue 15)" in out and len(plan) == 1 and plan[0]["k"] == 8 and plan[0]["cert"] > 0
+    assert mod.main(["--quick", "--plan", "2"])[0]["k"] == 2
 
 
 def test_wall_radius_thickens_the_walls_only():
