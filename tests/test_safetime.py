@@ -820,6 +820,15 @@ def test_budget_and_tolerance_only_make_it_earlier():
     (dict(commands=np.zeros((3, 3))), "commands"),
     (dict(commands=np.zeros((2, 2))), "commands"),
     (dict(commands=np.array([[np.nan, 0]] * 3)), "commands"),
+    (dict(commands=np.zeros((3, 2, 2))), "commands"),                 # plans are (N, K, 3)
+    (dict(commands=np.zeros((3, 0, 3))), "commands"),
+    (dict(commands=np.zeros((2, 1, 3))), "commands"),                 # one plan per robot
+    (dict(commands=np.array([[[0.1, 0.0, np.nan]]] * 3)), "commands"),
+    (dict(commands=np.array([[[0.1, 0.0, 1.0], [0.1, 0.0, -1.0]]] * 3)), "commands"),
+    (dict(commands=np.array([[[np.inf, 0.0, 1.0]]] * 3)), "commands"),
+    (dict(commands=np.array([[[0.1, np.nan, 1.0]]] * 3)), "commands"),
+    (dict(commands=np.full((3, 1, 3), True)), "commands"),
+    (dict(commands=np.zeros((3, 1, 3)), method="thesis"), "commands"),  # the printed method: (N, 2) only
     (dict(v_max=0.0), "v_max"),
     (dict(v_max=-1.0), "v_max"),
     (dict(v_max=np.inf), "v_max"),
@@ -883,6 +892,9 @@ def test_benchmark_quick_mode_runs(capsys):
     assert "per-robot limits" in out and len(mixed) == 1 and mixed[0]["n"] == 1000
     assert mixed[0]["scalar"] > 0 and mixed[0]["limited"] > 0.5
     assert mod.main(["--quick", "--mixed"])[0]["cert"] > 0
+    plan = [r for r in rows if r["label"] == "plans"]
+    assert "plans (issue 15)" in out and len(plan) == 1 and plan[0]["k"] == 8 and plan[0]["cert"] > 0
+    assert mod.main(["--quick", "--plan", "2"])[0]["k"] == 2
 
 
 def test_wall_radius_thickens_the_walls_only():
