@@ -68,8 +68,8 @@ from .patrol_v0 import PatrolEnv, parallel_env
 from .wrappers import SafeTimeShield
 from .wrappers.safety import FALLBACKS
 
-__all__ = ["EpisodeMetrics", "ChannelSpec", "Env", "POLICIES", "PLAN_FALLBACK", "PLAN_HORIZON", "SHIELD_SETTINGS", "channel_model", "make_env", "make_policy",
-           "patrol_env", "run_episode", "torch_threads"]
+__all__ = ["EpisodeMetrics", "ChannelSpec", "Env", "POLICIES", "PLAN_FALLBACK", "PLAN_HORIZON", "SHIELD_SETTINGS",
+           "channel_model", "make_env", "make_policy", "patrol_env", "run_episode", "torch_threads"]
 
 #: The policies :func:`make_policy` builds by name (``"model"`` loads one from a path).
 POLICIES = ("patrol", "random")

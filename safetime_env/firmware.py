@@ -127,7 +127,7 @@ class FirmwareState:
     #: ``command`` their first arcs (see *Plans* in the module docstring).
     plan: np.ndarray | None = None
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         command = _float_array("command", self.command, "(N, 2)", 2, 2)
         n = command.shape[0]
         safe_time = _float_array("safe_time", self.safe_time, f"({n},)", 1)

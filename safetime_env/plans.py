@@ -48,37 +48,37 @@ from numpy.typing import ArrayLike
 from ._checks import REAL_KINDS
 from .unicycle import chord
 
-__all__ = ["as_plans", "single_arc", "arc_start_times", "arc_start_poses", "poses_along"]
+__all__ = ["as_plans", "single_arc", "arc_start_times", "arc_start_poses", "poses_along", "poses_along_each"]
 
 
-def as_plans(commands: object, n: int | None = None) -> np.ndarray:
+def as_plans(commands: object, n: int | None = None, name: str = "commands") -> np.ndarray:
     """``(N, 2)`` commands or ``(N, K, 3)`` plans -> a float ``(N, K, 3)`` array (a copy for
     ``(N, 2)`` input: :func:`single_arc`). ``n``: the number of robots it must have.
 
-    ValueError naming ``commands``: not an array of real numbers (bool, complex, strings),
+    ValueError naming ``name`` (default ``commands``): not an array of real numbers (bool, complex, strings),
     another shape, ``K = 0``, ``v`` or ``omega`` not finite, a duration NaN or negative.
     """
     try:
         a = np.asarray(commands)
     except (TypeError, ValueError):
-        raise ValueError("commands must be an (N, 2) or (N, K, 3) array of numbers") from None
+        raise ValueError(f"{name} must be an (N, 2) or (N, K, 3) array of numbers") from None
     if a.dtype.kind not in REAL_KINDS:
-        raise ValueError(f"commands must be an array of real numbers, got dtype {a.dtype}")
+        raise ValueError(f"{name} must be an array of real numbers, got dtype {a.dtype}")
     a = a.astype(float)
     if a.ndim == 2 and (a.shape[1] == 2 or a.size == 0):
         a = single_arc(a.reshape(-1, 2))
     if a.ndim != 3 or a.shape[2] != 3 or a.shape[1] < 1:
-        raise ValueError(f"commands must have shape (N, 2) [v, omega] or (N, K, 3) [v, omega, duration] "
+        raise ValueError(f"{name} must have shape (N, 2) [v, omega] or (N, K, 3) [v, omega, duration] "
                          f"with K >= 1, got {a.shape}")
     if n is not None and a.shape[0] != n:
-        raise ValueError(f"commands must have one row per pose: {a.shape[0]} != {n}")
+        raise ValueError(f"{name} must have one row per pose: {a.shape[0]} != {n}")
     if not np.all(np.isfinite(a[..., :2])):
-        raise ValueError("commands: v and omega must be finite (no NaN or inf)")
+        raise ValueError(f"{name}: v and omega must be finite (no NaN or inf)")
     d = a[..., 2]
     if np.any(np.isnan(d)):
-        raise ValueError("commands: durations must not be NaN")
+        raise ValueError(f"{name}: durations must not be NaN")
     if np.any(d < 0.0):
-        raise ValueError("commands: durations must be >= 0 (finite or inf)")
+        raise ValueError(f"{name}: durations must be >= 0 (finite or inf)")
     return a
 
 
@@ -138,6 +138,26 @@ def poses_along(poses: ArrayLike, plans: np.ndarray, t: ArrayLike) -> np.ndarray
     rows = np.arange(n)
     s = starts[rows, idx]
     local = np.minimum(tb - s, plans[rows, idx, 2])
+    p0 = start_poses[rows, idx]
+    dx, dy, dphi = chord(p0[..., 2], plans[rows, idx, 0], plans[rows, idx, 1], local)
+    return np.stack((p0[..., 0] + dx, p0[..., 1] + dy, p0[..., 2] + dphi), axis=-1)
+
+
+def poses_along_each(poses: ArrayLike, plans: np.ndarray, t: ArrayLike) -> np.ndarray:
+    """Poses at per-robot times ``t`` (N, T) (seconds since the stamp, ``>= 0``): (N, T, 3);
+    robot i's row at its own times ``t[i]`` (the renderer's open-loop paths, each to its own
+    safe time). After the plan's total duration, its final pose."""
+    tt = np.asarray(t, dtype=float)
+    n, k = plans.shape[:2]
+    if tt.ndim != 2 or tt.shape[0] != n:
+        raise ValueError(f"t must have shape ({n}, T), got {tt.shape}")
+    if not np.all(tt >= 0.0):
+        raise ValueError("t must be >= 0 (seconds since the stamp)")
+    starts = arc_start_times(plans)
+    start_poses = arc_start_poses(poses, plans)
+    idx = np.maximum(np.sum(starts[:, None, :k] <= tt[..., None], axis=-1) - 1, 0)  # (N, T)
+    rows = np.arange(n)[:, None]
+    local = np.minimum(tt - starts[rows, idx], plans[rows, idx, 2])
     p0 = start_poses[rows, idx]
     dx, dy, dphi = chord(p0[..., 2], plans[rows, idx, 0], plans[rows, idx, 1], local)
     return np.stack((p0[..., 0] + dx, p0[..., 1] + dy, p0[..., 2] + dphi), axis=-1)

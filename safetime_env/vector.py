@@ -57,8 +57,8 @@ from .batch_world import BatchWorld
 from .host import HostView
 from .metrics import EpisodeCounters
 from .patrol_v0 import PatrolEnv, draw_episode
-from .sensing import Sensing, estimate_velocity, track
 from .planning import build_plans
+from .sensing import Sensing, estimate_velocity, track
 from .wrappers.safety import SafeTimeShield
 
 __all__ = ["PatrolVectorEnv", "vector_env", "AUTORESET_MODE"]
