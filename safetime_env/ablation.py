@@ -57,6 +57,7 @@ import numpy as np
 from . import figures
 from ._checks import as_int
 from .distributed import ray_map
+from .experiments import PLAN_FALLBACK
 from .grid import (
     DROPOUTS,
     FIGURE_BURST,
@@ -182,15 +183,25 @@ def check_claims(rows: Sequence[Record]) -> list[Record]:
                 short_st["stops_per_robot_minute"] < short_sp["stops_per_robot_minute"],
                 f"stops/robot-min {short_st['stops_per_robot_minute']:.2f} "
                 f"vs stop {short_sp['stops_per_robot_minute']:.2f}")
-    safe = [r for r in rows if r["fallback"] == "safe_time" and (r["policy"] == "patrol" or r["filter"] == "cbf")]
-    if safe:
-        total = sum(r["collisions"] + r["wall_collisions"] for r in safe)
-        add("(3) no collisions with safe_time (patrol, or any policy with the cbf filter)", total == 0,
-            f"{total} contacts in {sum(r['seeds'] for r in safe)} episodes")
-    open_loop = sum(r["collisions_open_loop"] for r in rows if r["fallback"] == "safe_time")
-    if any(r["fallback"] == "safe_time" for r in rows):
-        add("Theorem 3: no contact while a robot runs open-loop under safe_time", open_loop == 0,
-            f"{open_loop} open-loop contacts")
+        long_pl = _find(rows, fallback=PLAN_FALLBACK, filter=flt, dropout="ge_loss0.3_burst25", policy="patrol")
+        if long_pl and long_st:
+            add(f"(4) long outages: plans keep the patrol moving longer than single commands (filter={flt})",
+                long_pl["moving_outage_fraction"] > long_st["moving_outage_fraction"]
+                and long_pl["waypoints_per_robot_minute"] >= long_st["waypoints_per_robot_minute"],
+                f"outage time moving {long_pl['moving_outage_fraction']:.0%} "
+                f"vs {long_st['moving_outage_fraction']:.0%}, "
+                f"waypoints/robot-min {long_pl['waypoints_per_robot_minute']:.2f} "
+                f"vs {long_st['waypoints_per_robot_minute']:.2f}")
+    for fallback in ("safe_time", PLAN_FALLBACK):
+        safe = [r for r in rows if r["fallback"] == fallback and (r["policy"] == "patrol" or r["filter"] == "cbf")]
+        if safe:
+            total = sum(r["collisions"] + r["wall_collisions"] for r in safe)
+            add(f"(3) no collisions with {fallback} (patrol, or any policy with the cbf filter)", total == 0,
+                f"{total} contacts in {sum(r['seeds'] for r in safe)} episodes")
+        if any(r["fallback"] == fallback for r in rows):
+            open_loop = sum(r["collisions_open_loop"] for r in rows if r["fallback"] == fallback)
+            add(f"Theorem 3: no contact while a robot runs open-loop under {fallback}", open_loop == 0,
+                f"{open_loop} open-loop contacts")
     # The hazards are claims that something happens somewhere in the grid: every policy's
     # cells are evidence (the random policy's open-loop contacts as much as the patrol's).
     for fallback, claim in (("hold", "hazard: hold (no timeout) collides open-loop"),

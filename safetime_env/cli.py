@@ -61,6 +61,7 @@ from .ablation import (
     DROPOUTS,
     check_claims,
     check_tasks,
+    default_grid,
     figure_tasks,
     format_table,
     make_tasks,
@@ -490,7 +491,7 @@ def build_parser() -> argparse.ArgumentParser:
                 "Every (fallback x filter x dropout x policy x seed) episode, in parallel: ablation.csv, "
                 "ablation.json, ablation_<policy>.png in --out, a table and the thesis's claims. With --check "
                 "the exit code is 1 when a claim fails (or none applies), for scripts.")
-    _option(a, "--fallbacks", nargs="+", type=_fallback, default=["stop", "hold", 0.5, "thesis", "safe_time"],
+    _option(a, "--fallbacks", nargs="+", type=_fallback, default=default_grid()["fallback"],
             metavar="FALLBACK", help=f"fallbacks of the grid: {', '.join(FALLBACK_NAMES)} or timeouts in seconds")
     _option(a, "--filters", nargs="+", default=["none", "cbf"], choices=FILTER_NAMES, help="barrier filters")
     drop = a.add_mutually_exclusive_group()

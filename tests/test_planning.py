@@ -127,3 +127,26 @@ def test_the_path_run_is_the_plan_sent():
         assert np.allclose(got[:2], want[:2], atol=1e-6), (k, got, want)
     # 3.5 s: the plan (3 s) is over and the robot stands still
     assert np.allclose(base.host_view().velocities[0], 0.0, atol=1e-9)
+
+
+def test_the_picture_draws_the_rest_of_the_plan_to_where_the_safe_time_ends():
+    """An open-loop robot's path in the frame is its plan from where it is now (not the
+    straight continuation of its command), ending at its safe time's end."""
+    base = _env(n_robots=1, channel=Scripted(((0, 0.1, INF),)), max_cycles=40)
+    ctrl = PatrolController()
+    shield = SafeTimeShield(base, fallback=1.6, plan_horizon=3.0, planner=ctrl.plan)
+    obs, _ = shield.reset(seed=2)
+    start = base.host_view().poses.copy()
+    obs, *_ = shield.step(ctrl.act(obs, base.host_view()))
+    plan = shield.last_plans
+    for _ in range(3):  # 0.8 s into the plan, open-loop since 0.2 s
+        obs, *_ = shield.step(ctrl.act(obs, base.host_view()))
+    frame = base.render_frame()
+    path = frame.paths[0]
+    assert frame.path_ends[0] and np.all(np.isfinite(path))
+    want = poses_along(start, plan, np.array([0.8, 1.6]))[:, 0, :2]
+    assert np.allclose(path[0], want[0], atol=1e-6) and np.allclose(path[-1], want[1], atol=1e-6)
+    # the plan turns: the command's straight continuation ends elsewhere
+    cmd = plan[:, :1, :] * [1, 1, 0] + [0, 0, INF]
+    straight = poses_along(poses_along(start, plan, np.array([0.8]))[0], cmd, np.array([0.8]))[0, 0, :2]
+    assert np.hypot(*(straight - want[1])) > 1e-3

@@ -1,0 +1,103 @@
+"""Benchmark: what plans in packets buy (issue 15), and how far they are from the bound.
+
+    python benchmarks/bench_plans.py [--quick] [--seeds N] [--workers W]
+
+The ablation's corridor (4 robots, patrol controller, 30 s episodes, the same seeds and
+loss patterns for every row): single commands (``safe_time``) against plans
+(``safe_time+plan``: the route ahead, :meth:`PatrolController.plan`) at horizons L = 2,
+3, 4, 6 s, under long outages (30 % loss in bursts of 25 packets, 5 s) and heavy loss
+(50 %, bursts of 10), with ``stop`` and a perfect link for scale. Columns: waypoints per
+robot-minute, the share of outage time the robots moved, the mean safe time sent.
+
+The bound: a robot that starts an outage with safe time S moves for min(S, outage).
+With every safe time at its cap L (no neighbour ever limiting) the moving share would be
+E[min(L, B)] / E[B] for the channel's burst lengths B (geometric, in host periods), which
+the last column gives; the plans' share is measured against it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from typing import Any
+
+import numpy as np
+
+from safetime_env.ablation import run_ablation
+from safetime_env.grid import DROPOUTS, Dropout, Task
+from safetime_env.report import markdown_table
+
+SETTINGS = ("ge_loss0.3_burst25", "ge_loss0.5_burst10")
+HORIZONS = (2.0, 3.0, 4.0, 6.0)
+PERFECT = Dropout("perfect", {"kind": "perfect"}, 0.0, 0.0)
+
+
+def moving_bound(horizon: float, mean_burst: float, dt: float) -> float:
+    """E[min(L, B dt)] / E[B dt] for geometric bursts B >= 1 of mean ``mean_burst``
+    periods: the moving share if every outage started with safe time L."""
+    q = 1.0 - 1.0 / mean_burst  # P(B > k) = q^k
+    whole = int(math.floor(horizon / dt + 1e-9))
+    # E[min(L, B dt)] = dt sum_{k=0}^{whole-1} P(B > k) + (L - whole dt) P(B > whole)
+    expected = dt * (1.0 - q**whole) / (1.0 - q) + (horizon - whole * dt) * q**whole
+    return expected / (mean_burst * dt)
+
+
+def _tasks(seeds: int, steps: int) -> list[Task]:
+    tasks = []
+    for setting in SETTINGS:
+        dropout = DROPOUTS[setting]
+        for seed in range(seeds):
+            tasks.append(Task("stop", None, dropout, "patrol", seed, max_cycles=steps))
+            for horizon in HORIZONS:
+                for fallback in ("safe_time", "safe_time+plan"):
+                    tasks.append(Task(fallback, None, dropout, "patrol", seed, max_cycles=steps,
+                                      env_options={"horizon": horizon}))
+    tasks += [Task("stop", None, PERFECT, "patrol", seed, max_cycles=steps) for seed in range(seeds)]
+    return tasks
+
+
+def _mean(records: list[dict[str, Any]], key: str) -> float:
+    values = [float(r[key]) for r in records if not math.isnan(float(r[key]))]
+    return float(np.mean(values)) if values else math.nan
+
+
+def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, default=10)
+    ap.add_argument("--steps", type=int, default=150)
+    ap.add_argument("--workers", type=int, default=None)
+    ap.add_argument("--quick", action="store_true", help="2 seeds, 50 steps (a smoke run)")
+    args = ap.parse_args(argv)
+    seeds, steps = (2, 50) if args.quick else (args.seeds, args.steps)
+    tasks = _tasks(seeds, steps)
+    records = run_ablation(tasks, workers=args.workers, progress=False)
+    for task, record in zip(tasks, records):
+        record["horizon"] = task.env_options.get("horizon", 2.0)
+    rows = []
+    dt = 0.2  # the corridor's host period
+    for setting in (*SETTINGS, "perfect"):
+        for fallback, horizons in (("stop", (2.0,)), ("safe_time", HORIZONS), ("safe_time+plan", HORIZONS)):
+            for horizon in horizons:
+                sel = [r for r in records if r["dropout"] == setting and r["fallback"] == fallback
+                       and r["horizon"] == horizon]
+                if not sel:
+                    continue
+                burst = DROPOUTS[setting].burst if setting in DROPOUTS else math.nan
+                rows.append({
+                    "dropout": setting, "fallback": fallback, "L (s)": horizon,
+                    "waypoints / robot-min": round(_mean(sel, "waypoints_per_robot_minute"), 2),
+                    "outage time moving": round(_mean(sel, "moving_outage_fraction"), 3),
+                    "mean safe time (s)": round(_mean(sel, "mean_safe_time"), 2),
+                    "contacts": sum(int(r["collisions"]) + int(r["wall_collisions"]) for r in sel),
+                    "bound on moving (all safe times = L)": (
+                        round(moving_bound(horizon, burst, dt), 3) if fallback != "stop" and not math.isnan(burst)
+                        else ""),
+                })
+    print(f"corridor, 4 robots, patrol, {seeds} seeds x {steps} steps per row")
+    headers = list(rows[0])
+    print(markdown_table(headers, [[str(row[h]) for h in headers] for row in rows]))
+    return rows
+
+
+if __name__ == "__main__":
+    main()
