@@ -9,6 +9,9 @@ loss patterns for every row): single commands (``safe_time``) against plans
 (50 %, bursts of 10), with ``stop`` and a perfect link for scale. Columns: waypoints per
 robot-minute, the share of outage time the robots moved, the mean safe time sent.
 
+A second table says what limits the safe times sent under long outages (L, a wall, or a
+robot, and how far away that robot is).
+
 The bound: a robot that starts an outage with safe time S moves for min(S, outage).
 With every safe time at its cap L (no neighbour ever limiting) the moving share would be
 E[min(L, B)] / E[B] for the channel's burst lengths B (geometric, in host periods), which
@@ -24,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from safetime_env.ablation import run_ablation
+from safetime_env.experiments import make_env, make_policy
 from safetime_env.grid import DROPOUTS, Dropout, Task
 from safetime_env.report import markdown_table
 
@@ -61,6 +65,39 @@ def _mean(records: list[dict[str, Any]], key: str) -> float:
     return float(np.mean(values)) if values else math.nan
 
 
+def limiter_rows(seeds: int, steps: int, horizon: float = 4.0) -> list[dict[str, Any]]:
+    """What limits the safe times sent under long outages: the share of packets whose safe
+    time is the horizon L, a wall, or another robot's reachable set, and the median
+    distance to that robot."""
+    rows = []
+    for fallback in ("safe_time", "safe_time+plan"):
+        limiters, distances = [], []
+        for seed in range(seeds):
+            env = make_env("corridor", fallback=fallback, channel=DROPOUTS["ge_loss0.3_burst25"].spec,
+                           max_cycles=steps, horizon=horizon)
+            policy = make_policy("patrol")
+            observations, _ = env.reset(seed=seed)
+            while env.agents:
+                host = env.unwrapped.host_view()
+                observations, *_ = env.step(policy.act(observations, host))
+                report = env.last_report
+                limiters.append(report.limiter.copy())
+                robots = np.flatnonzero(report.limiter >= 0)
+                gap = host.poses[robots, :2] - host.poses[report.limiter[robots], :2]
+                distances.extend(np.hypot(gap[:, 0], gap[:, 1]).tolist())
+            env.close()
+        lim = np.concatenate(limiters)
+        rows.append({"fallback": fallback, "L (s)": horizon, "limited by L": round(float(np.mean(lim == -1)), 3),
+                     "by a wall": round(float(np.mean(lim == -2)), 3), "by a robot": round(float(np.mean(lim >= 0)), 3),
+                     "median distance to that robot (m)": round(float(np.median(distances)), 2) if distances else ""})
+    return rows
+
+
+def _print(rows: list[dict[str, Any]]) -> None:
+    headers = list(rows[0])
+    print(markdown_table(headers, [[str(row[h]) for h in headers] for row in rows]))
+
+
 def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=10)
@@ -94,9 +131,11 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
                         else ""),
                 })
     print(f"corridor, 4 robots, patrol, {seeds} seeds x {steps} steps per row")
-    headers = list(rows[0])
-    print(markdown_table(headers, [[str(row[h]) for h in headers] for row in rows]))
-    return rows
+    _print(rows)
+    limits = limiter_rows(min(seeds, 3), steps)
+    print(f"\nwhat limits the safe times sent (long outages, {min(seeds, 3)} seeds, every packet)")
+    _print(limits)
+    return rows + limits
 
 
 if __name__ == "__main__":

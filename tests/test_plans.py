@@ -117,5 +117,8 @@ def test_poses_along_follows_the_unicycle_ode_and_is_continuous(plan, x, y, phi)
         np.testing.assert_allclose(around[1], sp[k], rtol=0, atol=1e-12)
     if np.isfinite(total):  # after the plan: its final pose, standing still
         late = poses_along(pose, plans, np.array([total, total + 1.0, total + 100.0]))[:, 0]
-        assert np.all(late == late[0])
+        # exactly still after the end; at the end itself within rounding (total - start of
+        # the last arc need not give its duration back exactly)
+        assert np.array_equal(late[1], late[2])
+        np.testing.assert_allclose(late[0], late[1], rtol=0, atol=1e-12)
         np.testing.assert_allclose(late[0], sp[-1], atol=1e-12)
