@@ -409,8 +409,9 @@ class PatrolEnv(ParallelEnv):
         that packet's overlay. Without a call the host sends 0 (stop on loss).
         ``plans``: ``None`` (each packet carries its command) or (N, K, 3) arcs ``[v,
         omega, duration]`` (:mod:`safetime_env.plans`) whose first arcs must be the
-        commands of the next step's actions (checked in :meth:`step`); the firmware runs
-        them from the packet's stamp, then stands still.
+        commands of the next step's actions (checked in :meth:`step`) and whose arcs keep
+        each robot's limits; the firmware runs them from the packet's stamp, then stands
+        still.
         ``check=False`` skips the checks, for a caller whose arrays are valid by
         construction and fresh every step (the shield: the kernel's output); it calls this
         every step, where the checks would cost ~10 us.
@@ -422,7 +423,14 @@ class PatrolEnv(ParallelEnv):
             self._pending_plans = plans
             return
         n = self.scenario.n_robots
-        self._pending_plans = None if plans is None else as_plans(plans, n, name="plans").copy()
+        if plans is not None:
+            plans = as_plans(plans, n, name="plans").copy()
+            # every robot's safe time assumes its neighbours keep their limits
+            limits = np.broadcast_to(self._limits, (n, 2))[:, None, :]
+            if not np.all(np.abs(plans[:, :, :2]) <= limits):
+                raise ValueError("plans must keep each robot's limits (|v| <= v_max, |omega| <= w_max): the "
+                                 "other robots' safe times assume them")
+        self._pending_plans = plans
         s = np.asarray(safe_times, dtype=float)
         if s.shape != (n,):
             raise ValueError(f"safe_times must have shape ({n},), got {s.shape}")

@@ -6,7 +6,9 @@ from where that command leads. :func:`build_plans` assembles it for the shield
 (:class:`~safetime_env.wrappers.safety.SafeTimeShield` with ``plan_horizon > 0``):
 
 1. ``start`` = the poses after running the commands for ``dt`` from the host's poses;
-2. ``planner(host, start, plan_horizon - dt)`` -> (N, K, 3) arcs from ``start``;
+2. ``planner(host, start, plan_horizon - dt)`` -> (N, K, 3) arcs from ``start``, their
+   ``v`` and ``omega`` clipped to each robot's limits (as the env clips actions: the other
+   robots' safe times assume every robot keeps its limits);
 3. the arcs' boundaries are moved to the firmware's sub-step grid (``h = dt /
    host.substeps``): each cumulative end is rounded to the nearest multiple of ``h``
    (the firmware switches arcs only at sub-step starts, so this is the plan it runs);
@@ -91,6 +93,12 @@ def build_plans(host: HostView, commands: np.ndarray, plan_horizon: float, plann
         rest = as_plans(planner(host, start, total - dt), n)
     except ValueError as err:
         raise ValueError(f"the planner {planner!r} returned a bad plan: {err}") from None
+    # within each robot's limits, as the env clips actions: every other robot's safe time
+    # assumes this one keeps them (its reachable set), and the margin a path <= v_max L
+    v_max = np.broadcast_to(np.asarray(host.v_max, dtype=float), (n,))[:, None]
+    w_max = np.broadcast_to(np.asarray(host.w_max, dtype=float), (n,))[:, None]
+    rest[:, :, 0] = np.clip(rest[:, :, 0], -v_max, v_max)
+    rest[:, :, 1] = np.clip(rest[:, :, 1], -w_max, w_max)
     plans = np.concatenate((first, rest), axis=1)
     return _cut(on_grid(plans, h), total)
 
