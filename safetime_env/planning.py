@@ -89,8 +89,9 @@ def build_plans(host: HostView, commands: np.ndarray, plan_horizon: float, plann
     if total <= dt:
         return first
     start = arc_pose(host.poses, commands, dt)
+    planned = planner(host, start, total - dt)  # a planner's own errors propagate as they are
     try:
-        rest = as_plans(planner(host, start, total - dt), n)
+        rest = as_plans(planned, n)
     except ValueError as err:
         raise ValueError(f"the planner {planner!r} returned a bad plan: {err}") from None
     # within each robot's limits, as the env clips actions: every other robot's safe time
