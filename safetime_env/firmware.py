@@ -53,7 +53,8 @@ sub-step's start ``tau = t + s h - t_k`` (time since the stamp of the packet it 
 i.e. arc ``k`` with ``start_k <= tau < end_k`` (the same rounding slack), and ``[0, 0]``
 after the plan's end. A boundary inside a sub-step takes effect at the next sub-step's
 start, so hosts send boundaries on the sub-step grid (the shield does): then the path run
-is the path certified. A single command is the plan ``[[v, omega, inf]]``; without plans
+is the path certified. A lost robot whose plan has ended is ``STOPPED`` (it stands still
+before its deadline). A single command is the plan ``[[v, omega, inf]]``; without plans
 (``plans=None`` and a state that holds none) :func:`step` is the v0 code, bit for bit.
 
 Version history: v0 (initial); v1: plans in packets (``plans=``, ``FirmwareState.plan``).
@@ -329,6 +330,8 @@ def _step_plans(state: FirmwareState, packets: np.ndarray, delivered: np.ndarray
     arc_commands = new_plan[rows, np.minimum(arc, width - 1), :2]       # (substeps, N, 2)
     moving = (delivered | open_loop) & running
     sub_commands = np.where(moving[..., None], arc_commands, 0.0)
+    # a lost robot whose plan has ended stands still: STOPPED, as after its deadline
+    modes = np.where(open_loop & ~running, np.int8(STOPPED), modes).astype(np.int8)
 
     new_state = FirmwareState._trusted(
         np.ascontiguousarray(new_plan[:, 0, :2]),

@@ -340,7 +340,9 @@ def test_a_plan_runs_arc_by_arc_from_its_stamp_then_stands_still():
     for k in range(1, 6):  # lost from here on
         state, subs, modes = fw.step(state, np.array([[0.0, 0.0, 0.0]]), np.array([False]), k * dt, dt, substeps)
         got.append(subs[:, 0])
-        assert np.all(modes == OPEN_LOOP)  # safe time 10 s: still open-loop
+        # safe time 10 s: open-loop while the plan (0.4 s) runs, then stopped
+        ends = k * dt + np.arange(substeps) * 0.02
+        assert modes[:, 0].tolist() == [OPEN_LOOP if e < 0.4 - 1e-9 else STOPPED for e in ends]
     got = np.concatenate(got)  # (30, 2), one row per sub-step of 0.02 s
     ends = np.cumsum(plan[0, :, 2])
     for s, row in enumerate(got):
