@@ -81,6 +81,7 @@ def limiter_rows(seeds: int, steps: int, horizon: float = 4.0) -> list[dict[str,
                 host = env.unwrapped.host_view()
                 observations, *_ = env.step(policy.act(observations, host))
                 report = env.last_report
+                assert report is not None  # safe_time fallbacks report every step
                 limiters.append(report.limiter.copy())
                 robots = np.flatnonzero(report.limiter >= 0)
                 gap = host.poses[robots, :2] - host.poses[report.limiter[robots], :2]
