@@ -422,6 +422,7 @@ class PatrolEnv(ParallelEnv):
             self._pending_limit_walls = limit_walls
             self._pending_plans = plans
             return
+        # Every argument is checked before any is kept: a refused call changes nothing.
         n = self.scenario.n_robots
         if plans is not None:
             plans = as_plans(plans, n, name="plans").copy()
@@ -430,27 +431,29 @@ class PatrolEnv(ParallelEnv):
             if not np.all(np.abs(plans[:, :, :2]) <= limits):
                 raise ValueError("plans must keep each robot's limits (|v| <= v_max, |omega| <= w_max): the "
                                  "other robots' safe times assume them")
-        self._pending_plans = plans
         s = np.asarray(safe_times, dtype=float)
         if s.shape != (n,):
             raise ValueError(f"safe_times must have shape ({n},), got {s.shape}")
         if not (s >= 0).all():  # NaN fails the comparison too
             raise ValueError("safe_times must be >= 0 and not NaN (inf allowed)")
-        self._pending_safe_times = s.copy()
+        e = None
         if ellipses is not None:
-            e = np.asarray(ellipses, dtype=float)
+            e = np.array(ellipses, dtype=float)
             if e.shape != (n, 5):
                 raise ValueError(f"ellipses must have shape ({n}, 5), got {e.shape}")
-            self._pending_ellipses = e.copy()
+        w = None
         if limit_walls is not None:
-            w = np.asarray(limit_walls)
+            w = np.array(limit_walls)
             m = len(self._walls)
             if w.shape != (n,) or w.dtype.kind not in "iu":
                 raise ValueError(f"limit_walls must be ({n},) integers, got shape {w.shape} dtype {w.dtype}")
             # (min / max: the shield calls this every step, and they are the cheap check)
             if n and (w.min() < -1 or w.max() >= m):
                 raise ValueError(f"limit_walls must be -1 (none) or a wall index in [0, {m}), got {w.tolist()}")
-            self._pending_limit_walls = w.copy()
+        self._pending_safe_times = s.copy()
+        self._pending_ellipses = e
+        self._pending_limit_walls = w
+        self._pending_plans = plans
 
     def host_view(self) -> HostView:
         """What the host knows before sending the next packets (E7); see :class:`HostView`."""

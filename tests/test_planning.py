@@ -150,3 +150,18 @@ def test_the_picture_draws_the_rest_of_the_plan_to_where_the_safe_time_ends():
     cmd = plan[:, :1, :] * [1, 1, 0] + [0, 0, INF]
     straight = poses_along(poses_along(start, plan, np.array([0.8]))[0], cmd, np.array([0.8]))[0, 0, :2]
     assert np.hypot(*(straight - want[1])) > 1e-3
+
+
+def test_a_refused_set_safe_times_changes_nothing():
+    """Every argument is checked before any is kept: plans that pass, with safe times that
+    do not, leave the next packets as they were (no plan, the earlier safe times)."""
+    env = _env()
+    env.reset(seed=0)
+    env.set_safe_times(np.full(4, 0.7))
+    plans = np.array([[[0.0, 0.0, 1.0]]] * 4)
+    with pytest.raises(ValueError, match="safe_times"):
+        env.set_safe_times(np.full(4, np.nan), plans=plans)
+    with pytest.raises(ValueError, match="ellipses"):
+        env.set_safe_times(np.zeros(4), np.zeros((4, 4)), plans=plans)
+    env.step({a: np.zeros(2, dtype=np.float32) for a in env.agents})  # no plan pending: no refusal
+    assert env.host_view().last_safe_times.tolist() == [0.7] * 4
