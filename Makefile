@@ -62,7 +62,13 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/mypy
 
-test: lint
+# The tests need the numba kernels compiled; mypy runs on one core, so the kernels are
+# compiled into their on-disk caches on the other meanwhile (tests/compile_kernels.py) and
+# the two test workers load them instead of both compiling them.
+test: $(STAMP)
+	$(VENV)/bin/ruff check .
+	$(PY) tests/compile_kernels.py & compiling=$$!; $(VENV)/bin/mypy; status=$$?; \
+		wait $$compiling || status=1; exit $$status
 	$(PY) -m pytest -q -n 2 --durations=15
 
 demo: $(STAMP)
