@@ -50,9 +50,9 @@ def episode(scenario, dt, policy, channel, seed, fallback="safe_time", n=None, s
 @pytest.mark.slow
 @pytest.mark.parametrize("scenario,dt", list(itertools.product(SCENARIOS, DTS)))
 def test_safe_time_never_touches_anything(scenario, dt):
-    for policy, channel, seed in itertools.product(POLICIES, CHANNELS, SEEDS[:2]):
-        # two seeds per cell, the team size turning with the host period: every size of
-        # every scenario still runs (the budget of make test; wide sweeps run offline)
+    for policy, channel, seed in itertools.product(POLICIES, CHANNELS, SEEDS):
+        # the team size turns with the seed and the host period: every size of every
+        # scenario runs with every seed
         n = SCENARIOS[scenario][(seed + DTS.index(dt)) % 3]
         m = episode(scenario, dt, policy, channel, seed, n=n)
         assert m.loss_rate > 0.1

@@ -80,7 +80,7 @@ def _own_limits_for_everyone(poses, commands, vm, wm, radii, **kw):
                                 radius=radii, **kw)[i] for i in range(n)])
 
 
-@pytest.mark.parametrize("seed", range(4))
+@pytest.mark.parametrize("seed", range(6))
 def test_never_later_than_the_dense_first_entry(seed):
     rng = np.random.default_rng(seed)
     mu = np.linspace(0.0, L, 4001)  # 0.5 ms grid
