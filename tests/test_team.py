@@ -47,12 +47,25 @@ class TeamUnawareFallback(CertifiedFallback):
         return super().packets(slow, commands, margin, scene_size)
 
 
-def episode(scenario, policy, seed, fallback="safe_time", seconds=20.0):
+def episode(scenario, policy, seed, fallback="safe_time", seconds=20.0, plan_horizon=0.0):
     filt, make = POLICIES[policy]
     n = SIZES[scenario]
+    extra = {"horizon": plan_horizon} if plan_horizon else {}
     env = patrol_v0.parallel_env(scenario=scenario, n_robots=n, team=team_of(n, seed), channel=BURSTS_AND_OUTAGES,
-                                 max_cycles=int(seconds / 0.2))
-    return run_episode(SafeTimeShield(env, fallback=fallback, filter=filt), make(seed + 7), seed=seed)
+                                 max_cycles=int(seconds / 0.2), **extra)
+    plans = {"plan_horizon": plan_horizon, "planner": PatrolController().plan} if plan_horizon else {}
+    return run_episode(SafeTimeShield(env, fallback=fallback, filter=filt, **plans), make(seed + 7), seed=seed)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scenario", list(SIZES))
+def test_mixed_teams_with_plans_never_touch_anything(scenario):
+    """Plans in packets (issue 15) for a mixed team: each robot's plan within its own
+    limits, certified against each neighbour's own set, L = 4 s."""
+    for policy, seed in zip(POLICIES, (3, 4)):
+        m = episode(scenario, policy, seed, plan_horizon=4.0)
+        assert m.loss_rate > 0.2
+        assert (m.collisions, m.wall_collisions) == (0, 0), (policy, seed, m)
 
 
 @pytest.mark.slow
