@@ -71,7 +71,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ._checks import is_real
-from .plans import as_plans
+from .plans import as_plans, single_arc
 
 __all__ = [
     "CLOSED_LOOP",
@@ -255,6 +255,25 @@ def step(state: FirmwareState, packets: ArrayLike, delivered: ArrayLike, t: floa
     return _step_trusted(state, packets, delivered, t, dt, substeps, plans)
 
 
+def _open_loop_modes(state: FirmwareState, delivered: np.ndarray, t: float | np.ndarray, h: float,
+                     substeps: int) -> tuple[np.ndarray, np.ndarray, float | np.ndarray]:
+    """The timing both step paths share: ``(open_loop (substeps, N), modes (substeps, N)
+    int8, slack)``, the sub-steps each lost robot still runs before its deadline, the modes,
+    and the rounding slack of the comparison (s)."""
+    # Sub-step s runs open-loop iff s < floor(x) with x = (t_k + safe_time - t + slack) / h
+    # (the _deadline_substeps count), i.e. iff s + 1 <= x: the same comparison without the
+    # floor, and a robot that never received a packet (t_k = -inf: x = -inf, or nan if its
+    # safe time is inf) fails it as it should.
+    t_size = cast("float | np.ndarray", abs(t))  # (abs of the union is not inferred)
+    slack = TIME_RTOL * (t_size + h)
+    x = (state.stamp + state.safe_time - t + slack) / h
+    open_loop = ~delivered & (_sub_step_ends(substeps) <= x)  # (substeps, N)
+    # CLOSED_LOOP if delivered, else STOPPED, minus 1 (STOPPED -> OPEN_LOOP) while open-loop
+    # (open_loop is False where delivered), in int8.
+    modes = np.subtract(_MODE_IF_DELIVERED.take(delivered.view(np.int8)), open_loop.view(np.int8))
+    return open_loop, modes, slack
+
+
 def _step_trusted(state: FirmwareState, packets: np.ndarray, delivered: np.ndarray, t: float | np.ndarray,
                   dt: float, substeps: int, plans: np.ndarray | None = None,
                   ) -> tuple[FirmwareState, np.ndarray, np.ndarray]:
@@ -264,17 +283,7 @@ def _step_trusted(state: FirmwareState, packets: np.ndarray, delivered: np.ndarr
     stamp = state.stamp
     packet_safe = packets[:, 2]
     h = dt / substeps
-    # Sub-step s runs open-loop iff s < floor(x) with x = (t_k + safe_time - t + slack) / h
-    # (the _deadline_substeps count), i.e. iff s + 1 <= x: the same comparison without the
-    # floor, and a robot that never received a packet (t_k = -inf: x = -inf, or nan if its
-    # safe time is inf) fails it as it should.
-    t_size = cast("float | np.ndarray", abs(t))  # (abs of the union is not inferred)
-    x = (stamp + state.safe_time - t + TIME_RTOL * (t_size + h)) / h
-    open_loop = ~delivered & (_sub_step_ends(substeps) <= x)  # (substeps, N)
-
-    # CLOSED_LOOP if delivered, else STOPPED, minus 1 (STOPPED -> OPEN_LOOP) while open-loop
-    # (open_loop is False where delivered), in int8.
-    modes = np.subtract(_MODE_IF_DELIVERED.take(delivered.view(np.int8)), open_loop.view(np.int8))
+    open_loop, modes, _ = _open_loop_modes(state, delivered, t, h, substeps)
 
     # A delivered robot runs its new packet, an open-loop one its old command: either way
     # the command it holds after this period.
@@ -293,13 +302,9 @@ def _step_trusted(state: FirmwareState, packets: np.ndarray, delivered: np.ndarr
 def _as_plan_rows(commands: np.ndarray, plan: np.ndarray | None, width: int) -> np.ndarray:
     """(N, width, 3): ``plan`` padded with arcs of duration 0 (never active), or the single
     commands as ``[[v, omega, inf]]`` when there is no plan."""
-    n = commands.shape[0]
-    out = np.zeros((n, width, 3))
-    if plan is None:
-        out[:, 0, :2] = commands
-        out[:, 0, 2] = np.inf
-    else:
-        out[:, :plan.shape[1]] = plan
+    rows = single_arc(commands) if plan is None else plan
+    out = np.zeros((commands.shape[0], width, 3))
+    out[:, :rows.shape[1]] = rows
     return out
 
 
@@ -311,11 +316,7 @@ def _step_plans(state: FirmwareState, packets: np.ndarray, delivered: np.ndarray
     stamp = state.stamp
     packet_safe = packets[:, 2]
     h = dt / substeps
-    t_size = cast("float | np.ndarray", abs(t))
-    slack = TIME_RTOL * (t_size + h)
-    x = (stamp + state.safe_time - t + slack) / h
-    open_loop = ~delivered & (_sub_step_ends(substeps) <= x)  # (substeps, N)
-    modes = np.subtract(_MODE_IF_DELIVERED.take(delivered.view(np.int8)), open_loop.view(np.int8))
+    open_loop, modes, slack = _open_loop_modes(state, delivered, t, h, substeps)
 
     width = max(1 if p is None else p.shape[1] for p in (plans, state.plan))
     new_plan = np.where(delivered[:, None, None], _as_plan_rows(packets[:, :2], plans, width),
