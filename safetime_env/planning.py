@@ -50,28 +50,29 @@ __all__ = ["Planner", "build_plans", "on_grid", "remaining_plan"]
 Planner = Callable[[HostView, np.ndarray, float], np.ndarray]
 
 
-def on_grid(plans: np.ndarray, h: float) -> np.ndarray:
-    """``plans`` (N, K, 3) with every cumulative arc end rounded to the nearest multiple of
-    ``h`` (durations stay >= 0: the ends are monotone; an arc may shrink to 0 and is then
-    never run). Infinite durations stay infinite."""
+def _with_ends(plans: np.ndarray, ends: np.ndarray) -> np.ndarray:
+    """A copy of ``plans`` (N, K, 3) whose arcs end at the cumulative times ``ends`` (N, K)
+    (monotone; an arc after an infinite end gets duration 0: it is never reached)."""
     out = np.array(plans, dtype=float)
-    ends = np.cumsum(out[:, :, 2], axis=1)
-    finite = np.isfinite(ends)
-    grid_ends = np.where(finite, np.round(np.where(finite, ends, 0.0) / h) * h, np.inf)
-    starts = np.concatenate((np.zeros((out.shape[0], 1)), grid_ends[:, :-1]), axis=1)
-    with np.errstate(invalid="ignore"):  # inf - inf after an infinite arc: never reached
-        durations = grid_ends - starts
+    starts = np.concatenate((np.zeros((out.shape[0], 1)), ends[:, :-1]), axis=1)
+    with np.errstate(invalid="ignore"):  # inf - inf after an infinite arc
+        durations = ends - starts
     out[:, :, 2] = np.where(np.isnan(durations), 0.0, durations)
     return out
 
 
+def on_grid(plans: np.ndarray, h: float) -> np.ndarray:
+    """``plans`` (N, K, 3) with every cumulative arc end rounded to the nearest multiple of
+    ``h`` (durations stay >= 0: the ends are monotone; an arc may shrink to 0 and is then
+    never run). Infinite durations stay infinite."""
+    ends = np.cumsum(np.asarray(plans, dtype=float)[:, :, 2], axis=1)
+    finite = np.isfinite(ends)
+    return _with_ends(plans, np.where(finite, np.round(np.where(finite, ends, 0.0) / h) * h, np.inf))
+
+
 def _cut(plans: np.ndarray, total: float) -> np.ndarray:
     """``plans`` ending at ``total`` seconds at the latest (later arcs get duration 0)."""
-    out = plans.copy()
-    ends = np.minimum(np.cumsum(out[:, :, 2], axis=1), total)
-    starts = np.concatenate((np.zeros((out.shape[0], 1)), ends[:, :-1]), axis=1)
-    out[:, :, 2] = ends - starts
-    return out
+    return _with_ends(plans, np.minimum(np.cumsum(plans[:, :, 2], axis=1), total))
 
 
 def build_plans(host: HostView, commands: np.ndarray, plan_horizon: float, planner: Planner) -> np.ndarray:
@@ -96,10 +97,8 @@ def build_plans(host: HostView, commands: np.ndarray, plan_horizon: float, plann
         raise ValueError(f"the planner {planner!r} returned a bad plan: {err}") from None
     # within each robot's limits, as the env clips actions: every other robot's safe time
     # assumes this one keeps them (its reachable set), and the margin a path <= v_max L
-    v_max = np.broadcast_to(np.asarray(host.v_max, dtype=float), (n,))[:, None]
-    w_max = np.broadcast_to(np.asarray(host.w_max, dtype=float), (n,))[:, None]
-    rest[:, :, 0] = np.clip(rest[:, :, 0], -v_max, v_max)
-    rest[:, :, 1] = np.clip(rest[:, :, 1], -w_max, w_max)
+    limits = np.broadcast_to(host.limits, (n, 2))[:, None, :]
+    rest[:, :, :2] = np.clip(rest[:, :, :2], -limits, limits)
     plans = np.concatenate((first, rest), axis=1)
     return _cut(on_grid(plans, h), total)
 
@@ -107,11 +106,5 @@ def build_plans(host: HostView, commands: np.ndarray, plan_horizon: float, plann
 def remaining_plan(plans: np.ndarray, elapsed: np.ndarray) -> np.ndarray:
     """What is left of each plan (N, K, 3) ``elapsed`` (N,) seconds after its start: the
     arcs shortened from the front (finished ones get duration 0)."""
-    out = np.array(plans, dtype=float)
-    ends = np.cumsum(out[:, :, 2], axis=1) - np.asarray(elapsed, dtype=float)[:, None]
-    ends = np.maximum(ends, 0.0)
-    starts = np.concatenate((np.zeros((out.shape[0], 1)), ends[:, :-1]), axis=1)
-    with np.errstate(invalid="ignore"):
-        durations = ends - starts
-    out[:, :, 2] = np.where(np.isnan(durations), 0.0, durations)
-    return out
+    ends = np.cumsum(np.asarray(plans, dtype=float)[:, :, 2], axis=1) - np.asarray(elapsed, dtype=float)[:, None]
+    return _with_ends(plans, np.maximum(ends, 0.0))
