@@ -45,26 +45,20 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ._checks import REAL_KINDS
+from ._checks import as_real_array
 from .unicycle import chord
 
 __all__ = ["as_plans", "single_arc", "arc_start_times", "arc_start_poses", "poses_along", "poses_along_each"]
 
 
 def as_plans(commands: object, n: int | None = None, name: str = "commands") -> np.ndarray:
-    """``(N, 2)`` commands or ``(N, K, 3)`` plans -> a float ``(N, K, 3)`` array (a copy for
-    ``(N, 2)`` input: :func:`single_arc`). ``n``: the number of robots it must have.
+    """``(N, 2)`` commands or ``(N, K, 3)`` plans -> a float ``(N, K, 3)`` array (a copy;
+    ``(N, 2)`` input as :func:`single_arc`). ``n``: the number of robots it must have.
 
     ValueError naming ``name`` (default ``commands``): not an array of real numbers (bool, complex, strings),
     another shape, ``K = 0``, ``v`` or ``omega`` not finite, a duration NaN or negative.
     """
-    try:
-        a = np.asarray(commands)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be an (N, 2) or (N, K, 3) array of numbers") from None
-    if a.dtype.kind not in REAL_KINDS:
-        raise ValueError(f"{name} must be an array of real numbers, got dtype {a.dtype}")
-    a = a.astype(float)
+    a = np.array(as_real_array(name, commands))  # (a copy: callers may write into it)
     if a.ndim == 2 and (a.shape[1] == 2 or a.size == 0):
         a = single_arc(a.reshape(-1, 2))
     if a.ndim != 3 or a.shape[2] != 3 or a.shape[1] < 1:

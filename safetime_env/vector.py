@@ -57,7 +57,6 @@ from .batch_world import BatchWorld
 from .host import HostView
 from .metrics import EpisodeCounters
 from .patrol_v0 import PatrolEnv, draw_episode
-from .planning import build_plans
 from .sensing import Sensing, estimate_velocity, track
 from .wrappers.safety import SafeTimeShield
 
@@ -330,9 +329,7 @@ class PatrolVectorEnv:
             commands = np.minimum(np.maximum(raw, -1.0), 1.0) * self._limits
             infos.update(filter_active=report.active, filter_correction=report.correction,
                          filter_failed=report.failed, filter_recovering=report.recovering)
-        plans = None
-        if shield.planner is not None:
-            plans = build_plans(host, commands, shield.plan_horizon, shield.planner)
+        plans = shield.packet_plans(host, commands)
         sent = shield.rule.packets(host, commands if plans is None else plans, shield.margin, scene_size=n)
         if sent.report is not None:
             # the kernel names limiters by global row; each copy's infos name its own robots

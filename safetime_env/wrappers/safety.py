@@ -103,7 +103,7 @@ from pettingzoo import AECEnv, ParallelEnv
 from pettingzoo.utils.wrappers import BaseParallelWrapper
 
 from safetime_env._checks import as_real
-from safetime_env.host import TRACKING_SIGMAS, HostedEnv
+from safetime_env.host import TRACKING_SIGMAS, HostedEnv, HostView
 from safetime_env.planning import Planner, build_plans
 from safetime_env.safetime import SafeTimeReport
 
@@ -265,9 +265,7 @@ class SafeTimeShield(BaseParallelWrapper):
             actions = new_actions
             commands, _ = base.actions_to_commands(actions)
 
-        plans = None
-        if self.planner is not None:
-            plans = build_plans(host, commands, self.plan_horizon, self.planner)
+        plans = self.packet_plans(host, commands)
         sent = self.rule.packets(host, commands if plans is None else plans, self.margin)
         if sent.report is not None:
             self.last_report = sent.report
@@ -279,6 +277,13 @@ class SafeTimeShield(BaseParallelWrapper):
         self._add_infos(infos, active, correction, failed, recovering,
                         self._no_limiter if sent.report is None else sent.limiter)
         return observations, rewards, terminations, truncations, infos
+
+    def packet_plans(self, host: HostView, commands: np.ndarray) -> np.ndarray | None:
+        """The plans of the packets about to be sent with ``commands`` (N, 2) (None without
+        plans: each packet carries its command); the vector env asks it too."""
+        if self.planner is None:
+            return None
+        return build_plans(host, commands, self.plan_horizon, self.planner)
 
     def _add_infos(self, infos: dict[str, dict[str, Any]], active: np.ndarray, correction: np.ndarray,
                    failed: np.ndarray, recovering: np.ndarray, limiter: np.ndarray) -> None:
