@@ -425,7 +425,7 @@ class PatrolEnv(ParallelEnv):
         # Every argument is checked before any is kept: a refused call changes nothing.
         n = self.scenario.n_robots
         if plans is not None:
-            plans = as_plans(plans, n, name="plans").copy()
+            plans = as_plans(plans, n, name="plans")  # (a copy)
             # every robot's safe time assumes its neighbours keep their limits
             limits = np.broadcast_to(self._limits, (n, 2))[:, None, :]
             if not np.all(np.abs(plans[:, :, :2]) <= limits):
@@ -701,13 +701,12 @@ class PatrolEnv(ParallelEnv):
         frac = np.linspace(0.0, 1.0, _PATH_POINTS)
         mu = remaining[:, None] * frac[None, :]  # (N, K)
         paths = np.full((sc.n_robots, _PATH_POINTS, 2), np.nan)
-        if np.any(moving) and self._fw.plan is not None:
-            idx = np.flatnonzero(moving)
+        idx = np.flatnonzero(moving)
+        if idx.size and self._fw.plan is not None:
             # The rest of the plan it runs, from the current pose, to where its safe time ends.
             rest = remaining_plan(self._fw.plan[idx], self._time - self._fw.stamp[idx])
             paths[idx] = poses_along_each(pose[idx], rest, mu[idx])[..., :2]
-        elif np.any(moving):
-            idx = np.flatnonzero(moving)
+        elif idx.size:
             cmd = self._fw.command[idx]
             # The remaining open-loop path from the current pose under the command it runs.
             dx, dy, _ = chord(pose[idx, 2:3], cmd[:, 0:1], cmd[:, 1:2], mu[idx])
