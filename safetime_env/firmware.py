@@ -57,7 +57,32 @@ is the path certified. A lost robot whose plan has ended is ``STOPPED`` (it stan
 before its deadline). A single command is the plan ``[[v, omega, inf]]``; without plans
 (``plans=None`` and a state that holds none) :func:`step` is the v0 code, bit for bit.
 
-Version history: v0 (initial); v1: plans in packets (``plans=``, ``FirmwareState.plan``).
+Delay (E11, issue 14)
+=====================
+
+With ``max_delay = D > 0`` (the scenario's bound, known to host and robot) a packet stamped
+``t_k`` arrives ``d`` seconds later (``delay=``, the channel's truth, ``inf`` if lost); one
+that would arrive after ``t_k + D`` is lost (the firmware drops it). A packet takes effect
+at the first sub-step start at or after its arrival, if its stamp is newer than that of
+the packet in use, else it is discarded (jitter above the host period reorders packets:
+the newest stamp wins). Packets still in flight at the end of a period wait in
+:class:`InFlight`. The packet in use, stamped ``t_k`` with safe time ``S``, is run during
+sub-step ``s`` iff the sub-step ends by ``t_k + max(S, dt + D)`` (the same rounding slack):
+
+* ``CLOSED_LOOP`` while the sub-step ends by ``t_k + dt + D``: the latest time at which the
+  next packet can take effect, so a robot whose packets all arrive never stutters;
+* ``OPEN_LOOP`` after that, up to ``t_k + S``: the safe time still counts from the stamp;
+* ``STOPPED`` after that, after its plan's end (plans: arcs by time since the stamp, as
+  above), and before any packet has taken effect.
+
+With ``D = 0`` and every delay 0 this is the rule above (a delivered packet runs its whole
+period closed-loop; a lost one's predecessor runs until ``t_k + S``); ``step`` keeps the v1
+code for ``delay=None``, bit for bit. What the host must certify so that this is safe (the
+path runs the old packet for up to ``D``, then the new one from a pose it does not know
+exactly) is :mod:`safetime_env.delay`.
+
+Version history: v0 (initial); v1: plans in packets (``plans=``, ``FirmwareState.plan``);
+v2: delay (``delay=``, ``max_delay=``, :class:`InFlight`, ``FirmwareState.in_flight``).
 """
 
 from __future__ import annotations
@@ -80,6 +105,7 @@ __all__ = [
     "MODE_NAMES",
     "TIME_RTOL",
     "FirmwareState",
+    "InFlight",
     "initial_state",
     "step",
     "mode_at_end",
@@ -116,6 +142,23 @@ def _check_safe_time(name: str, s: np.ndarray) -> None:
 
 
 @dataclass(frozen=True, eq=False)
+class InFlight:
+    """Packets sent but not yet in effect (delay), ``P`` slots per robot: ``arrival (N, P)``
+    seconds (``inf``: an empty slot), ``stamp (N, P)`` (``-inf`` empty), ``safe_time (N, P)``,
+    ``plan (N, P, K, 3)`` (a single command as ``[[v, omega, inf]]``). Made by :func:`step`."""
+
+    arrival: np.ndarray
+    stamp: np.ndarray
+    safe_time: np.ndarray
+    plan: np.ndarray
+
+    @property
+    def count(self) -> np.ndarray:
+        """(N,) packets in flight per robot."""
+        return np.isfinite(self.arrival).sum(axis=1)
+
+
+@dataclass(frozen=True, eq=False)
 class FirmwareState:
     """Per robot, the last *received* packet: ``command (N, 2)`` [v, omega] (finite),
     ``safe_time (N,)`` seconds (>= 0, may be inf), ``stamp (N,)`` its time ``t_k``
@@ -127,6 +170,8 @@ class FirmwareState:
     #: ``None``: each robot runs ``command`` (v0); else (N, K, 3) the received plans,
     #: ``command`` their first arcs (see *Plans* in the module docstring).
     plan: np.ndarray | None = None
+    #: packets in flight (delay); ``None``: none (always, without delay)
+    in_flight: InFlight | None = None
 
     def __post_init__(self) -> None:
         command = _float_array("command", self.command, "(N, 2)", 2, 2)
@@ -151,10 +196,18 @@ class FirmwareState:
         for name, arr in fields:
             arr.setflags(write=False)
             object.__setattr__(self, name, arr)
+        if self.in_flight is not None:
+            f = self.in_flight
+            if not isinstance(f, InFlight):
+                raise ValueError(f"in_flight must be an InFlight or None, got {type(f).__name__}")
+            p = f.arrival.shape[1] if f.arrival.ndim == 2 else -1
+            if (f.arrival.shape != (n, p) or f.stamp.shape != (n, p) or f.safe_time.shape != (n, p)
+                    or f.plan.ndim != 4 or f.plan.shape[:2] != (n, p) or f.plan.shape[3] != 3):
+                raise ValueError(f"in_flight arrays must have shapes ({n}, P) and ({n}, P, K, 3)")
 
     @classmethod
     def _trusted(cls, command: np.ndarray, safe_time: np.ndarray, stamp: np.ndarray,
-                 plan: np.ndarray | None = None) -> FirmwareState:
+                 plan: np.ndarray | None = None, in_flight: InFlight | None = None) -> FirmwareState:
         """A state from arrays already known valid (fresh float arrays from :func:`step`):
         the public constructor's checks, skipped in the per-step hot path."""
         self = object.__new__(cls)
@@ -162,6 +215,7 @@ class FirmwareState:
             if arr is not None:
                 arr.setflags(write=False)
             object.__setattr__(self, name, arr)
+        object.__setattr__(self, "in_flight", in_flight)
         return self
 
     @property
@@ -201,13 +255,16 @@ def _sub_step_ends(substeps: int) -> np.ndarray:
 
 
 def step(state: FirmwareState, packets: ArrayLike, delivered: ArrayLike, t: float | np.ndarray, dt: float,
-         substeps: int, *, plans: ArrayLike | None = None,
-         check: bool = True) -> tuple[FirmwareState, np.ndarray, np.ndarray]:
+         substeps: int, *, plans: ArrayLike | None = None, delay: ArrayLike | None = None,
+         max_delay: float = 0.0, check: bool = True) -> tuple[FirmwareState, np.ndarray, np.ndarray]:
     """Run one host period ``[t, t + dt)`` on every robot (see the module docstring).
 
     ``plans``: ``None`` (each packet's command ``packets[:, :2]``) or (N, K, 3), this
     period's plans, whose first arcs must be the packets' commands (*Plans* in the module
-    docstring).
+    docstring). ``delay``: ``None`` (packets arrive at their stamp: the v1 rule) or (N,)
+    seconds after its stamp at which this period's packet arrives (``>= 0``, ``inf`` or any
+    value where not ``delivered``); ``max_delay``: the bound D of *Delay* in the module
+    docstring (``>= 0``; with ``delay=None`` it must be 0).
     Returns ``(new_state, sub_commands (substeps, N, 2), sub_modes (substeps, N) int8)``.
     ``check=False`` skips the argument checks, for callers whose arguments are valid by
     construction (the env: float (N, 3) packets with finite commands and safe times >= 0,
@@ -216,6 +273,9 @@ def step(state: FirmwareState, packets: ArrayLike, delivered: ArrayLike, t: floa
     restart at 0 on their own).
     """
     if not check:  # valid by construction: arrays already
+        if delay is not None or state.in_flight is not None:
+            return _step_delayed(state, cast(np.ndarray, packets), cast(np.ndarray, delivered), t, dt, substeps,
+                                 cast("np.ndarray | None", plans), cast("np.ndarray | None", delay), max_delay)
         return _step_trusted(state, cast(np.ndarray, packets), cast(np.ndarray, delivered), t, dt, substeps,
                              cast("np.ndarray | None", plans))
     if not isinstance(state, FirmwareState):
@@ -252,7 +312,24 @@ def step(state: FirmwareState, packets: ArrayLike, delivered: ArrayLike, t: floa
         if not np.array_equal(plans[:, 0, :2], packets[:, :2]):
             raise ValueError("plans[:, 0, :2] (each plan's first arc) must be the packets' commands "
                              "packets[:, :2]")
-    return _step_trusted(state, packets, delivered, t, dt, substeps, plans)
+    if not is_real(max_delay) or not math.isfinite(max_delay) or max_delay < 0:
+        raise ValueError(f"max_delay must be a finite number of seconds >= 0, got {max_delay!r}")
+    max_delay = float(max_delay)
+    if delay is None:
+        if max_delay > 0:
+            raise ValueError(f"max_delay={max_delay:g} needs delay= (the (N,) arrival delays of this period's "
+                             "packets, e.g. zeros)")
+        if state.in_flight is not None:
+            raise ValueError("state holds packets in flight: pass delay= (zeros if none are late)")
+        return _step_trusted(state, packets, delivered, t, dt, substeps, plans)
+    delay_arr = _float_array("delay", delay, f"({n},)", 1)
+    if delay_arr.shape != (n,):
+        raise ValueError(f"delay must have shape ({n},), got {delay_arr.shape}")
+    sent = delay_arr[delivered]
+    if np.isnan(sent).any() or (sent < 0).any():
+        raise ValueError("delay of a delivered packet must be >= 0 seconds (inf: it never arrives), got "
+                         f"min {np.nanmin(sent) if sent.size else 0.0!r} or NaN")
+    return _step_delayed(state, packets, delivered, t, dt, substeps, plans, delay_arr, max_delay)
 
 
 def _open_loop_modes(state: FirmwareState, delivered: np.ndarray, t: float | np.ndarray, h: float,
@@ -339,6 +416,110 @@ def _step_plans(state: FirmwareState, packets: np.ndarray, delivered: np.ndarray
         np.where(delivered, packet_safe, state.safe_time),
         new_stamp,
         new_plan,
+    )
+    return new_state, sub_commands, modes
+
+
+def _pad_plans(plans: np.ndarray, width: int) -> np.ndarray:
+    """``(..., K, 3)`` plans padded to ``width`` arcs with zero-duration arcs (never active)."""
+    if plans.shape[-2] == width:
+        return plans
+    out = np.zeros((*plans.shape[:-2], width, 3))
+    out[..., :plans.shape[-2], :] = plans
+    return out
+
+
+def _step_delayed(state: FirmwareState, packets: np.ndarray, delivered: np.ndarray, t: float | np.ndarray,
+                  dt: float, substeps: int, plans: np.ndarray | None, delay: np.ndarray | None,
+                  max_delay: float) -> tuple[FirmwareState, np.ndarray, np.ndarray]:
+    """:func:`step` with delay (*Delay* in the module docstring), vectorized over robots and
+    sub-steps: the candidates of each robot are the packet in use, those in flight and this
+    period's; at each sub-step the newest stamp among those that have taken effect runs."""
+    n = packets.shape[0]
+    h = dt / substeps
+    t_size = cast("float | np.ndarray", abs(t))
+    slack = TIME_RTOL * (t_size + h)
+    t_col = np.broadcast_to(np.asarray(t, dtype=float), (n,))
+    if delay is None:
+        delay = np.zeros(n)
+    accepted = delivered & (delay <= max_delay + slack)
+    fl = state.in_flight
+    held_plan = single_arc(state.command) if state.plan is None else state.plan
+    new_plan = single_arc(packets[:, :2]) if plans is None else plans
+    width = max(held_plan.shape[1], new_plan.shape[1], 1 if fl is None else fl.plan.shape[2])
+    # candidates (N, C): 0 the packet in use, then those in flight, then this period's
+    parts_plan = [_pad_plans(held_plan, width)[:, None]]
+    parts_stamp = [state.stamp[:, None]]
+    parts_arrival = [np.full((n, 1), -np.inf)]
+    parts_safe = [state.safe_time[:, None]]
+    if fl is not None:
+        parts_plan.append(_pad_plans(fl.plan, width))
+        parts_stamp.append(fl.stamp)
+        parts_arrival.append(fl.arrival)
+        parts_safe.append(fl.safe_time)
+    parts_plan.append(_pad_plans(new_plan, width)[:, None])
+    parts_stamp.append(np.where(accepted, t_col, -np.inf)[:, None])
+    parts_arrival.append(np.where(accepted, t_col + delay, np.inf)[:, None])
+    parts_safe.append(packets[:, 2:3])
+    c_plan = np.concatenate(parts_plan, axis=1)                  # (N, C, K, 3)
+    c_stamp = np.concatenate(parts_stamp, axis=1)                # (N, C)
+    c_arrival = np.concatenate(parts_arrival, axis=1)
+    c_safe = np.concatenate(parts_safe, axis=1)
+    # first sub-step whose start is at or after the arrival (-inf: in use already)
+    slack_n = np.broadcast_to(np.asarray(slack, dtype=float), (n,))
+    first = np.maximum(np.ceil((c_arrival - t_col[:, None] - slack_n[:, None]) / h), 0.0)
+    s_idx = _sub_step_ends(substeps) - 1.0                       # (S, 1): s
+    in_effect = first[None, :, :] <= s_idx[:, :, None]           # (S, N, C)
+    chosen = np.argmax(np.where(in_effect, c_stamp[None], -np.inf), axis=2)  # (S, N): newest stamp
+    rows = np.arange(n)[None, :]
+    stamp = c_stamp[rows, chosen]                                # (S, N)
+    safe = c_safe[rows, chosen]
+    plan = c_plan[rows, chosen]                                  # (S, N, K, 3)
+    start = t_col[None, :] + s_idx * h                           # sub-step starts (S, N)
+    end = t_col[None, :] + (s_idx + 1.0) * h
+    slack_col = slack_n[None, :]
+    received = np.isfinite(stamp)
+    closed = received & (end <= stamp + (dt + max_delay) + slack_col)
+    in_window = received & (end <= stamp + np.maximum(safe, dt + max_delay) + slack_col)
+    tau = start - stamp
+    ends = np.cumsum(plan[..., 2], axis=2)                       # (S, N, K)
+    arc = np.count_nonzero(ends <= (tau + slack_col)[..., None], axis=2)
+    running = arc < width
+    arc_commands = np.take_along_axis(plan[..., :2], np.minimum(arc, width - 1)[..., None, None],
+                                      axis=2)[:, :, 0, :]        # (S, N, 2)
+    moving = in_window & running
+    sub_commands = np.where(moving[..., None], arc_commands, 0.0)
+    modes = np.where(closed, np.int8(CLOSED_LOOP),
+                     np.where(moving, np.int8(OPEN_LOOP), np.int8(STOPPED))).astype(np.int8)
+
+    # after the period: the packet in use at its last sub-step; still in flight: what has
+    # not taken effect yet and is newer than it (older ones will be discarded anyway)
+    last = chosen[-1]
+    r = np.arange(n)
+    held_stamp = c_stamp[r, last]
+    waiting = (first >= substeps) & np.isfinite(c_arrival) & (c_stamp > held_stamp[:, None])
+    in_flight = None
+    n_wait = waiting.sum(axis=1)
+    if n_wait.any():
+        p = int(n_wait.max())
+        order = np.argsort(~waiting, axis=1, kind="stable")[:, :p]   # waiting ones first
+        keep = np.take_along_axis(waiting, order, axis=1)
+        in_flight = InFlight(
+            np.where(keep, np.take_along_axis(c_arrival, order, axis=1), np.inf),
+            np.where(keep, np.take_along_axis(c_stamp, order, axis=1), -np.inf),
+            np.where(keep, np.take_along_axis(c_safe, order, axis=1), 0.0),
+            np.where(keep[..., None, None], c_plan[r[:, None], order], 0.0),
+        )
+        for arr in (in_flight.arrival, in_flight.stamp, in_flight.safe_time, in_flight.plan):
+            arr.setflags(write=False)
+    held = c_plan[r, last]                                       # (N, K, 3)
+    keep_plans = plans is not None or state.plan is not None or (fl is not None and fl.plan.shape[2] > 1)
+    new_state = FirmwareState._trusted(
+        np.ascontiguousarray(held[:, 0, :2]),
+        c_safe[r, last].copy(),
+        held_stamp.copy(),
+        held if keep_plans else None,
+        in_flight,
     )
     return new_state, sub_commands, modes
 
