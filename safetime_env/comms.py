@@ -6,6 +6,7 @@ pure, vectorized interface (no per-robot Python loops, no global RNG)::
 
     state = model.reset(n_robots, rng)                  # initial conditions drawn from rng
     state, delivered = model.sample(state, k, t, dt, rng)   # delivered: (N,) bool
+    state, delivered, delay = model.sample_delays(state, k, t, dt, rng)  # when model.has_delay
 
 ``rng`` is a ``np.random.Generator`` (the env's ``np_random``); ``state`` is a small frozen
 dataclass that is never mutated (``sample`` returns a new one). Time-driven models need
@@ -40,10 +41,27 @@ model (``make_channel`` kind)                      loss process and formulas
                                                    are lost (``t`` read with a ``1e-9 (|t| +
                                                    dt)`` slack so ``3 * 0.3`` counts as 0.9).
                                                    Deterministic (tests, demos)
+``Delay(mean, jitter=0)`` (``"delay"``)            netem ``delay``: loses nothing; each packet
+                                                   arrives ``max(0, mean + jitter U(-1, 1))`` s
+                                                   after its stamp (uniform jitter, so packets
+                                                   overtake each other when ``2 jitter > dt``);
+                                                   ``max_delay = mean + jitter``
 ``Compose(*models)`` (``"compose"``)               delivered iff every component delivers it
                                                    (independent draws); stationary loss
-                                                   ``1 - prod_i (1 - loss_i)``
+                                                   ``1 - prod_i (1 - loss_i)``; delay the sum
+                                                   of the components' delays (netem stacking)
 =================================================  ===========================================
+
+Delay. ``sample_delays`` returns ``(state, delivered, delay)``: ``delay`` (N,) float, the
+seconds from the packet's stamp ``t`` to its arrival, ``inf`` where the packet is lost (it
+never arrives). The env calls it only when ``model.has_delay`` (``Delay``, or a ``Compose``
+holding one); on any other model it draws exactly what ``sample`` draws and gives delay 0
+where delivered. ``Delay.sample`` is a perfect link that draws nothing: the delay exists only
+through ``sample_delays``, which draws ``rng.random(N)`` once per period when ``jitter > 0``
+(nothing for a constant delay); a ``Compose`` samples its components in order from the same
+``rng``. Reference: Linux ``tc-netem(8)``, ``delay TIME [JITTER]`` (netem's jitter is uniform,
+as here, unless given a distribution table; its correlation, rate and reorder options are
+not modelled).
 
 Gilbert-Elliott ordering. Each period first draws the state transition, then the loss in the
 new state, so with ``p = 1`` the first packet after a good period is already lost, and
@@ -68,15 +86,17 @@ packets and then cost nothing, as on a real link.
 asked for), ``"default"`` (:data:`DEFAULT_CHANNEL`, the env's default dropout; resolved here
 and nowhere else), a model, or a dict such as
 ``{"kind": "gilbert_elliott", "mean_loss": 0.3, "mean_burst": 10}`` or
+``{"kind": "delay", "mean": 0.05, "jitter": 0.02}`` or
 ``{"kind": "compose", "models": [...]}``; ``model.to_dict()`` gives such a dict back, so
 ``make_channel(m.to_dict()) == m``. :data:`ChannelSpec` is the type of such an argument.
 
-Size (about 650 lines): seven small models behind one base class, their states and the
+Size (about 800 lines): eight small models behind one base class, their states and the
 spec factory; each model is 30-80 lines and the factory must know them all, so they live
 together (a package of one file per model would hold more imports than code).
 
 Version history: v0 (initial); v1: ``make_channel("default")``, :data:`DEFAULT_CHANNEL`,
-:data:`ChannelSpec`.
+:data:`ChannelSpec`; v2: delay (``Delay``, ``has_delay``, ``sample_delays``,
+``sample_delays_copies``).
 """
 
 from __future__ import annotations
@@ -99,6 +119,7 @@ __all__ = [
     "RandomOutages",
     "HostOutages",
     "Scripted",
+    "Delay",
     "Compose",
     "MemorylessState",
     "GilbertElliottState",
@@ -201,11 +222,29 @@ class ChannelModel:
         _check_rng(rng)
         return self._reset(n, rng)
 
+    @property
+    def has_delay(self) -> bool:
+        """Whether the channel delays packets (then the env samples it with ``sample_delays``)."""
+        return False
+
     def sample(self, state: Any, k: int, t: float, dt: float, rng: np.random.Generator) -> tuple[Any, np.ndarray]:
         """Delivery of the packets of period ``k`` (sent at ``t = k * dt``).
 
         Returns ``(new_state, delivered)`` with ``delivered`` a (N,) bool array.
         """
+        k, t, dt = self._check_sample_args(state, k, t, dt, rng)
+        return self._sample(state, k, t, dt, rng)
+
+    def sample_delays(self, state: Any, k: int, t: float, dt: float,
+                      rng: np.random.Generator) -> tuple[Any, np.ndarray, np.ndarray]:
+        """``sample`` with each packet's delay: ``(new_state, delivered (N,) bool, delay (N,)
+        float)``, ``delay`` in seconds after ``t``, ``inf`` where the packet is lost. A model
+        without delay draws exactly what ``sample`` draws and returns delay 0 where delivered."""
+        k, t, dt = self._check_sample_args(state, k, t, dt, rng)
+        return self._sample_delays(state, k, t, dt, rng)
+
+    def _check_sample_args(self, state: Any, k: int, t: float, dt: float,
+                           rng: np.random.Generator) -> tuple[int, float, float]:
         if not isinstance(state, self._state_type):
             raise ValueError(
                 f"state must be a {self._state_type.__name__} from {type(self).__name__}.reset, "
@@ -218,7 +257,7 @@ class ChannelModel:
             t = _real("t", t)
             dt = _real("dt", dt, lo=0.0, lo_open=True)
         _check_rng(rng)
-        return self._sample(state, int(k), t, dt, rng)
+        return int(k), t, dt
 
     def sample_copies(self, states: Sequence, k: np.ndarray, t: np.ndarray, dt: float,
                       rngs: Sequence[np.random.Generator]) -> tuple[list, np.ndarray]:
@@ -235,15 +274,35 @@ class ChannelModel:
             delivered.append(d)
         return new, np.stack(delivered)
 
+    def sample_delays_copies(self, states: Sequence, k: np.ndarray, t: np.ndarray, dt: float,
+                             rngs: Sequence[np.random.Generator]) -> tuple[list, np.ndarray, np.ndarray]:
+        """``sample_delays`` for independent copies, as ``sample_copies`` is ``sample``'s:
+        ``(new_states, delivered (C, N), delay (C, N))``, each copy's bits those of
+        ``sample_delays``."""
+        if not self.has_delay:  # sample_copies' batched draws, and delay 0 / inf
+            states, delivered = self.sample_copies(states, k, t, dt, rngs)
+            return states, delivered, np.where(delivered, 0.0, np.inf)
+        new, got, delay = [], [], []
+        for c, (state, rng) in enumerate(zip(states, rngs)):
+            state, d, dl = self.sample_delays(state, int(k[c]), float(t[c]), dt, rng)
+            new.append(state)
+            got.append(d)
+            delay.append(dl)
+        return new, np.stack(got), np.stack(delay)
+
     def to_dict(self) -> dict:
         raise NotImplementedError
 
-    # subclasses implement these two
+    # subclasses implement these two (and _sample_delays if they delay packets)
     def _reset(self, n: int, rng: np.random.Generator) -> Any:
         return MemorylessState(n)
 
     def _sample(self, state, k, t, dt, rng):
         raise NotImplementedError
+
+    def _sample_delays(self, state, k, t, dt, rng):
+        state, delivered = self._sample(state, k, t, dt, rng)
+        return state, delivered, np.where(delivered, 0.0, np.inf)
 
 
 # ----------------------------------------------------------------------------- models
@@ -557,9 +616,76 @@ class Scripted(ChannelModel):
         return {"kind": self.kind, "schedule": [list(e) for e in self.schedule]}
 
 
+@dataclass(frozen=True)
+class Delay(ChannelModel):
+    """netem-style delay: every packet is delivered, ``mean + jitter * U(-1, 1)`` seconds
+    after its stamp (clipped at 0). The delay exists only through ``sample_delays``;
+    ``sample`` sees a perfect link and draws nothing."""
+
+    mean: float
+    jitter: float = 0.0
+    kind: ClassVar[str] = "delay"
+
+    def __post_init__(self):
+        for name in ("mean", "jitter"):
+            object.__setattr__(self, name, _real(name, getattr(self, name), lo=0.0))
+
+    @property
+    def has_delay(self) -> bool:
+        return True
+
+    @property
+    def stationary_loss(self) -> float:
+        return 0.0
+
+    @property
+    def max_delay(self) -> float:
+        """The largest delay it can produce, ``mean + jitter`` seconds."""
+        return self.mean + self.jitter
+
+    @property
+    def mean_delay(self) -> float:
+        """Expected delay: ``mean``, or ``(mean + jitter)^2 / (4 jitter)`` when the clipping at
+        0 cuts (``jitter > mean``)."""
+        if self.jitter <= self.mean:
+            return self.mean
+        return (self.mean + self.jitter) ** 2 / (4.0 * self.jitter)
+
+    def _delay(self, u: np.ndarray) -> np.ndarray:
+        # u in [0, 1) from rng.random: one expression for both sampling paths, so that they
+        # agree bit for bit (rng.uniform computes the same thing inside NumPy's C code).
+        return np.maximum(self.mean + self.jitter * (2.0 * u - 1.0), 0.0)
+
+    def _sample(self, state, k, t, dt, rng):
+        return state, np.ones(state.n_robots, dtype=bool)
+
+    def _sample_delays(self, state, k, t, dt, rng):
+        n = state.n_robots
+        if self.jitter == 0.0:  # a constant delay draws nothing: the other models' streams stay
+            return state, np.ones(n, dtype=bool), np.full(n, self.mean)
+        return state, np.ones(n, dtype=bool), self._delay(rng.random(n))
+
+    def sample_copies(self, states, k, t, dt, rngs):
+        return list(states), np.ones((len(states), states[0].n_robots), dtype=bool)
+
+    def sample_delays_copies(self, states, k, t, dt, rngs):
+        n = states[0].n_robots
+        delivered = np.ones((len(states), n), dtype=bool)
+        if self.jitter == 0.0:
+            return list(states), delivered, np.full((len(states), n), self.mean)
+        u = np.empty((len(states), n))
+        for c, rng in enumerate(rngs):
+            rng.random(n, out=u[c])  # each copy's draws, as _sample_delays'
+        return list(states), delivered, self._delay(u)
+
+    def to_dict(self) -> dict:
+        return {"kind": self.kind, "mean": self.mean, "jitter": self.jitter}
+
+
 @dataclass(frozen=True, init=False)
 class Compose(ChannelModel):
-    """A packet is delivered iff every component model delivers it (independent draws)."""
+    """A packet is delivered iff every component model delivers it (independent draws); its
+    delay is the sum of the components' delays (netem stacking)."""
 
     models: tuple = field(default=())
     kind: ClassVar[str] = "compose"
@@ -575,6 +701,10 @@ class Compose(ChannelModel):
         for j, m in enumerate(self.models):
             if not isinstance(m, ChannelModel):
                 raise ValueError(f"models[{j}] must be a channel model, got {type(m).__name__}")
+
+    @property
+    def has_delay(self) -> bool:
+        return any(m.has_delay for m in self.models)
 
     @property
     def stationary_loss(self) -> float:
@@ -609,6 +739,35 @@ class Compose(ChannelModel):
             delivered &= d
         return [ComposeState(n, tuple(p[c] for p in parts)) for c in range(len(states))], delivered
 
+    def _sample_delays(self, state, k, t, dt, rng):
+        if len(state.states) != len(self.models):
+            raise ValueError("state does not match this Compose's models")
+        delivered = np.ones(state.n_robots, dtype=bool)
+        delay = np.zeros(state.n_robots)
+        new = []
+        for m, s in zip(self.models, state.states):  # the components in order, as _sample
+            s, d, dl = m.sample_delays(s, k, t, dt, rng)
+            new.append(s)
+            delivered &= d
+            delay += dl
+        # inf where lost, whatever a component wrote there
+        return ComposeState(state.n_robots, tuple(new)), delivered, np.where(delivered, delay, np.inf)
+
+    def sample_delays_copies(self, states, k, t, dt, rngs):
+        if not self.has_delay:
+            return super().sample_delays_copies(states, k, t, dt, rngs)
+        n = states[0].n_robots
+        delivered = np.ones((len(states), n), dtype=bool)
+        delay = np.zeros((len(states), n))
+        parts = []
+        for i, m in enumerate(self.models):
+            new, d, dl = m.sample_delays_copies([s.states[i] for s in states], k, t, dt, rngs)
+            parts.append(new)
+            delivered &= d
+            delay += dl
+        return ([ComposeState(n, tuple(p[c] for p in parts)) for c in range(len(states))], delivered,
+                np.where(delivered, delay, np.inf))
+
     def to_dict(self) -> dict:
         return {"kind": self.kind, "models": [m.to_dict() for m in self.models]}
 
@@ -616,7 +775,7 @@ class Compose(ChannelModel):
 # ----------------------------------------------------------------------------- factory
 CHANNEL_KINDS = {
     cls.kind: cls
-    for cls in (Perfect, Bernoulli, GilbertElliott, RandomOutages, HostOutages, Scripted, Compose)
+    for cls in (Perfect, Bernoulli, GilbertElliott, RandomOutages, HostOutages, Scripted, Delay, Compose)
 }
 
 _KEYS = {
@@ -625,6 +784,7 @@ _KEYS = {
     "random_outages": ({"mean_gap", "mean_duration"}, {"initial"}),
     "host_outages": ({"mean_gap", "mean_duration"}, {"initial"}),
     "scripted": ({"schedule"}, set()),
+    "delay": ({"mean"}, {"jitter"}),
     "compose": ({"models"}, set()),
 }
 
