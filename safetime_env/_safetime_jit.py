@@ -31,8 +31,17 @@ plans.arc_start_poses, called by safetime apart from the kernel, which then comp
 faster); a pair clips its steps to its arc's end and moves on to the next arc there, a
 free step (safetime's *Plans* section).
 
+Own margin: ``own_margin`` (N,) grows robot i's contact distances, ``rho_ij = r_i + r_j +
+margin + own_margin[i]`` and the wall clearance ``r_i + wall_radius + margin +
+own_margin[i]``, for robot i's pairs only (the pair (j, i) uses ``own_margin[j]``); every
+bound of robot i's pairs (disc-bound filter, starts, circle bounds, wall pruning, the march)
+uses the grown values, and the caller's neighbour radius grows by ``max(own_margin)``. The
+caller passes zeros by default: ``x + 0.0`` is ``x``, so the results are as before bit for
+bit.
+
 Version history: v0 (initial); v1: per-robot limits (``v_max``, ``w_max`` arrays); v2:
-plans (piecewise-arc paths, issue 15).
+plans (piecewise-arc paths, issue 15); v3: ``own_margin`` (one more (N,) float array in
+``_kernel``'s signature).
 """
 
 from __future__ import annotations
@@ -344,9 +353,11 @@ def _wall_pair(rx, ry, cphi, sphi, v, hw, clear, sp, kap, Dx, Dy, il2, mu, best,
 
 
 @njit(**_JIT)
-def _kernel(poses, plans, arc_times, arc_length, arc_poses, speed, radii, v_max, w_max, horizon, walls, margin,
-            wall_margin, tol, max_iter, t_star, pairs, group_lo, group_hi):
-    """All safe times; ``v_max``, ``w_max`` (N,): robot j's limits make j's set. Robot i runs
+def _kernel(poses, plans, arc_times, arc_length, arc_poses, speed, radii, own_margin, v_max, w_max, horizon, walls,
+            margin, wall_margin, tol, max_iter, t_star, pairs, group_lo, group_hi):
+    """All safe times; ``v_max``, ``w_max`` (N,): robot j's limits make j's set;
+    ``own_margin`` (N,): robot i's contact distances (to every neighbour's set and to the
+    walls) grow by ``own_margin[i]``, for robot i's safe time only. Robot i runs
     its plan: ``plans`` (N, K, 3), ``arc_times``, ``arc_length`` (N, K + 1), ``arc_poses`` (N,
     K, 3), ``speed`` (N,) as safetime._Arcs (every last arc infinite; a command is one
     infinite arc; the start poses from :func:`_start_poses`, a separate call: compiled
@@ -413,6 +424,7 @@ def _kernel(poses, plans, arc_times, arc_length, arc_poses, speed, radii, v_max,
         smax = speed[i]
         t_first = arc_times[i, 1]
         size_i = sizes[i]
+        om = own_margin[i]  # robot i's own margin: its rho_ij and wall clearance (0: bit for bit as before)
         Rj = v / w
         use_circle = abs(Rj) <= MAX_CIRCLE
         c = 0
@@ -428,7 +440,7 @@ def _kernel(poses, plans, arc_times, arc_length, arc_poses, speed, radii, v_max,
                 continue
             dx = xi - poses[j, 0]
             dy = yi - poses[j, 1]
-            rho = radii[i] + radii[j] + margin
+            rho = radii[i] + radii[j] + margin + om
             d0 = math.sqrt(dx * dx + dy * dy)
             vj = v_max[j]
             if not d0 - rho < (smax + vj) * horizon:
@@ -460,7 +472,7 @@ def _kernel(poses, plans, arc_times, arc_length, arc_poses, speed, radii, v_max,
         circ = abs(w) > 0.0 and sp <= MAX_CIRCLE * abs(w) and t_first >= horizon
         R = v / w if circ else 0.0
         aR = abs(R)
-        clear0 = radii[i] + wall_margin
+        clear0 = radii[i] + wall_margin + om
         for k in range(m):
             rx = xi - wAx[k]
             ry = yi - wAy[k]

@@ -51,6 +51,10 @@ argument        shape / type                meaning
 ``horizon``     finite float >= 0           the bound L on the safe time (s)
 ``walls``       ``None`` or ``(M, 2, 2)``   static segments ``[[x0, y0], [x1, y1]]``
 ``margin``      float >= 0                  extra clearance, e.g. tracking error (m)
+``own_margin``  float or ``(N,)`` >= 0      extra clearance around robot i's *own* path, for
+                                            robot i's safe time only (m), default 0: the
+                                            uncertainty of where that path runs (see *Own
+                                            margin*)
 ``wall_radius`` float >= 0                  half thickness of the walls (m): a wall is the
                                             capsule of this radius around its segment
 ``method``      ``"certified"``/``"thesis"``  this module's kernel, or Def 17 as printed (baseline)
@@ -109,6 +113,30 @@ Rounding: the boundary times are float sums (off by ``~1e-16 T``, a path offset 
 ``1e-15 m`` at these speeds) and the start poses are computed once; both are absorbed by the
 rounding slack below.
 
+Own margin (uncertainty of the robot's own path)
+================================================
+
+``own_margin`` (a scalar or an ``(N,)`` array, finite, ``>= 0``, default 0) is extra
+clearance around robot i's *own* open-loop path, used for robot i's safe time only: for
+robot i the pair contact distance is ``rho_ij = r_i + r_j + margin + own_margin[i]`` and
+the wall clearance ``r_i + wall_radius + margin + own_margin[i]``. It is for the
+uncertainty of where robot i's path runs, e.g. packet delay: a robot that starts its new
+command up to ``max_delay`` late, from a pose the host does not know exactly, runs within
+some distance of the path computed here, and its safe time must hold for every such path.
+It is per robot because that uncertainty is (each robot's link has its own delay), and
+one-sided because it is a property of the robot whose path is certified, not of the pair:
+the neighbour j is anywhere in its reachable set already, so the pair ``(j, i)`` (robot
+j's safe time, i the neighbour) uses ``own_margin[j]``, not ``own_margin[i]``. Growing r_i
+by ``own_margin[i]`` would give robot i's row the same (up to the rounding of the sum,
+tested) but would also shrink every neighbour's safe time against robot i. Every bound
+that uses rho or the wall clearance uses the grown values (the disc-bound filter and
+start, the circle bound, the pruning of walls, the march), and the neighbour search
+radius grows by ``max(own_margin)``, so the kernel stays never late.
+With ``own_margin = 0`` (scalar or all-zero array) every output, report included, is the
+one without it bit for bit, on both backends (tested): the margin is added last, and
+``x + 0.0`` is ``x``. ``method="thesis"`` refuses a nonzero ``own_margin`` (ValueError:
+the printed method has point robots).
+
 Per-robot limits (mixed teams)
 ==============================
 
@@ -121,9 +149,10 @@ per pair: the disc bound ``(d0 - rho_ij) / (|v_i| + v_max[j])``, the circle boun
 v_max[j]``, the Lipschitz constants ``|v_i| + v_max[j]`` and ``|v_i| + sqrt(2) v_max[j]``,
 the axis rates scaled by ``v_max[j]`` over windows in ``t = w_max[j] mu``. Only the
 neighbour search uses a bound over the team: the radius ``(max |v| + max v_max) L + max
-rho``. Scalars are repeated to arrays, so a scalar and an array filled with it give the
-same results bit for bit (tested). The pair ``(i, j)`` and the pair ``(j, i)`` are
-different problems: a slow robot next to a fast one gets the shorter safe time.
+rho`` (``max rho = 2 max r + margin + max own_margin``). Scalars are repeated to arrays,
+so a scalar and an array filled with it give the same results bit for bit (tested). The
+pair ``(i, j)`` and the pair ``(j, i)`` are different problems: a slow robot next to a
+fast one gets the shorter safe time.
 
 How the certified kernel works (and why it is never late, E2 in docs/errata.md)
 ====================================================================
@@ -134,10 +163,11 @@ How the certified kernel works (and why it is never late, E2 in docs/errata.md)
 which is cheaper than building the tree and gives the same pairs). Cost is linear in N at
 fixed density; walls are checked against every robot (O(N M), vectorized): a segment is
 kept only if its distance ``d0`` to the robot is below ``|v_i| L + c_i`` (clearance
-``c_i = r_i + wall_radius + margin``), and if the robot's whole circle (centre c, radius R)
-comes within ``c_i`` of it (every point of the circle is ``>= max(dmin - R, R - dmax)``
-from the segment, ``dmin``/``dmax`` the nearest/farthest distance of c to it); a kept pair
-starts at ``(d0 - c_i) / |v_i|`` (the path is ``|v_i|``-Lipschitz).
+``c_i = r_i + wall_radius + margin + own_margin[i]``), and if the robot's whole circle
+(centre c, radius R) comes within ``c_i`` of it (every point of the circle is ``>=
+max(dmin - R, R - dmax)`` from the segment, ``dmin``/``dmax`` the nearest/farthest
+distance of c to it); a kept pair starts at ``(d0 - c_i) / |v_i|`` (the path is
+``|v_i|``-Lipschitz).
 
 *One-sided Lipschitz bounds* (``v_max``, ``w_max`` here are the neighbour j's). The path
 moves at speed ``|v_i|``; the disc radius grows at ``v_max``; in normalized units the
@@ -218,7 +248,8 @@ would need those private helpers across modules. The compiled twin is
 Version history: v0 (initial); v1: the compiled backend (numba), ``backend=``;
 ``wall_radius=`` (thick walls); v2: strict number checks, pairs in bounded chunks; v3:
 per-robot limits (``v_max``, ``w_max`` scalar or ``(N,)``: each neighbour's set from its
-own limits); v4: plans, ``commands`` ``(N, K, 3)`` (piecewise-arc paths; issue 15).
+own limits); v4: plans, ``commands`` ``(N, K, 3)`` (piecewise-arc paths; issue 15); v5:
+``own_margin=`` (per-robot, one-sided clearance around a robot's own path, e.g. packet delay).
 """
 
 from __future__ import annotations
@@ -234,7 +265,7 @@ from scipy.spatial import cKDTree
 from . import backend as kernel_backend
 from ._checks import as_real, as_real_array, as_walls, is_real
 from .backend import BACKENDS, default_backend
-from .neighbours import check_scene_size, scene_pairs
+from .neighbours import BRUTE_FORCE_N, check_scene_size, scene_pairs
 from .plans import arc_start_poses, arc_start_times, as_plans
 from .reachability import T_STAR, reachable_ellipse, thesis_reachable_ellipse
 from .unicycle import chord
@@ -795,20 +826,22 @@ def _robot_evaluator(horizon: float, plan: bool = False) -> _Evaluator:
 
 
 def _certified_robots(poses: np.ndarray, commands: np.ndarray, radii: np.ndarray, v_max: np.ndarray,
-                      w_max: np.ndarray, horizon: float, margin: float, tol: float, max_iter: int, best: np.ndarray,
-                      detailed: bool = True, arcs: _Arcs | None = None) -> tuple[np.ndarray, np.ndarray, int, int]:
+                      w_max: np.ndarray, own_margin: np.ndarray, horizon: float, margin: float, tol: float,
+                      max_iter: int, best: np.ndarray, detailed: bool = True, arcs: _Arcs | None = None,
+                      ) -> tuple[np.ndarray, np.ndarray, int, int]:
     """Pairwise safe times for robots; updates ``best`` (N,) in place. Returns
     ``(robot_best, limiter, n_pairs, n_iter)``: per robot the least certified pair value
     (``inf`` if none) and the smallest neighbour index attaining it (only if ``detailed``),
     the pairs examined and the most lock-step iterations of a chunk. ``arcs``: the robots
-    run these plans (``commands`` is then unused)."""
+    run these plans (``commands`` is then unused). ``own_margin`` (N,): robot i's pairs use
+    ``rho_ij = r_i + r_j + margin + own_margin[i]``."""
     n = poses.shape[0]
     speed = np.abs(commands[:, 0]) if arcs is None else arcs.speed
     # a pair closer than its disc bound's reach (|v_i| + v_max[j]) L + rho_ij is within this
-    reach = (speed.max() + v_max.max()) * horizon + 2.0 * radii.max() + margin
+    reach = (speed.max() + v_max.max()) * horizon + 2.0 * radii.max() + margin + own_margin.max()
     # per-robot columns gathered once for i and once for j (fewer numpy calls at small N)
     rob = np.stack((poses[:, 0], poses[:, 1], poses[:, 2], radii, speed,
-                    np.abs(poses[:, :2]).max(axis=1), v_max, w_max))
+                    np.abs(poses[:, :2]).max(axis=1), v_max, w_max, own_margin))
     robot_best = np.full(n, np.inf)
     limiter = np.full(n, np.iinfo(np.intp).max, dtype=np.intp)
     n_pairs = it = 0
@@ -842,14 +875,15 @@ def _march_robot_pairs(I: np.ndarray, J: np.ndarray, rob: np.ndarray, commands: 
     """One chunk of ordered pairs: ``(I, J, val, n_iter)`` after the disc-bound filter,
     ``val`` = final certified value per pair (``inf`` where dropped). Robot i runs its
     command (or its plan, ``arcs``: ``rob[4]`` is then the plan's speed); the set is j's,
-    from j's limits ``rob[6:8, J]``."""
+    from j's limits ``rob[6:8, J]``; the contact distance grows by i's own margin ``rob[8, I]``
+    (one-sided: the pair (j, i) uses j's)."""
     if I.size == 0:
         return I, J, np.zeros(0), 0
     ri = rob[:, I]
     rj = rob[:, J]
     dx = ri[0] - rj[0]
     dy = ri[1] - rj[1]
-    rho = ri[3] + rj[3] + margin
+    rho = ri[3] + rj[3] + margin + ri[8]  # + own_margin[i] (0 adds nothing, bit for bit)
     d0 = np.sqrt(dx * dx + dy * dy)
     keep = d0 - rho < (ri[4] + rj[6]) * horizon  # disc bound T0 < horizon
     if np.count_nonzero(keep) < keep.size:
@@ -1002,11 +1036,12 @@ def _wall_gap(S: np.ndarray, mu: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return F, step
 
 
-def _certified_walls(poses: np.ndarray, commands: np.ndarray, radii: np.ndarray, horizon: float, walls: np.ndarray,
-                     margin: float, tol: float, max_iter: int, best: np.ndarray, arcs: _Arcs | None = None,
-                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+def _certified_walls(poses: np.ndarray, commands: np.ndarray, radii: np.ndarray, own_margin: np.ndarray,
+                     horizon: float, walls: np.ndarray, margin: float, tol: float, max_iter: int, best: np.ndarray,
+                     arcs: _Arcs | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
     """Robot-wall safe times; updates ``best`` in place. Returns ``(I, W, val, n_iter)``.
-    ``arcs``: the robots run these plans (``commands`` is then unused)."""
+    ``arcs``: the robots run these plans (``commands`` is then unused). Robot i's clearance
+    is ``r_i + margin + own_margin[i]`` (``margin``: the walls' margin, wall_radius included)."""
     n, m = poses.shape[0], walls.shape[0]
     e = np.zeros(0, dtype=np.intp)
     if m == 0 or n == 0:
@@ -1025,7 +1060,7 @@ def _certified_walls(poses: np.ndarray, commands: np.ndarray, radii: np.ndarray,
         v = arcs.plans[:, 0, 0]
         w = arcs.plans[:, 0, 1]
         speed = arcs.speed
-    clear = radii + margin
+    clear = radii + margin + own_margin  # (every bound below uses it: prefilter, circle, start, march)
     rmax = np.abs(poses[:, :2]).max(axis=1)   # coordinate sizes, for the rounding slacks
     wmax = np.abs(walls).reshape(m, 4).max(axis=1)
     # static distance of every robot to every wall (O(N M)) to keep the reachable walls only
@@ -1130,23 +1165,23 @@ def _argmin_index(n: int, owner: np.ndarray, other: np.ndarray, val: np.ndarray,
 
 
 def _certified(poses: np.ndarray, commands: np.ndarray, radii: np.ndarray, v_max: np.ndarray, w_max: np.ndarray,
-               horizon: float, walls: np.ndarray, margin: float, wall_margin: float, tol: float, max_iter: int,
-               detailed: bool = True) -> SafeTimeReport | np.ndarray:
+               own_margin: np.ndarray, horizon: float, walls: np.ndarray, margin: float, wall_margin: float,
+               tol: float, max_iter: int, detailed: bool = True) -> SafeTimeReport | np.ndarray:
     # inf / nan from 0-divisions are handled explicitly (np.where / comparisons)
     with np.errstate(all="ignore"):
-        return _certified_impl(poses, commands, radii, v_max, w_max, horizon, walls, margin,
+        return _certified_impl(poses, commands, radii, v_max, w_max, own_margin, horizon, walls, margin,
                                wall_margin, tol, max_iter, detailed)
 
 
 def _certified_impl(poses: np.ndarray, commands: np.ndarray, radii: np.ndarray, v_max: np.ndarray,
-                    w_max: np.ndarray, horizon: float, walls: np.ndarray, margin: float, wall_margin: float,
-                    tol: float, max_iter: int, detailed: bool) -> SafeTimeReport | np.ndarray:
+                    w_max: np.ndarray, own_margin: np.ndarray, horizon: float, walls: np.ndarray, margin: float,
+                    wall_margin: float, tol: float, max_iter: int, detailed: bool) -> SafeTimeReport | np.ndarray:
     n = poses.shape[0]
     best = np.full(n, horizon)   # Eq 48, updated as pairs finish
     arcs = _plan_arcs(poses, commands, horizon) if commands.ndim == 3 else None
     robot_best, jr, n_robot_pairs, it_r = _certified_robots(
-        poses, commands, radii, v_max, w_max, horizon, margin, tol, max_iter, best, detailed, arcs)
-    IW, W, wval, it_w = _certified_walls(poses, commands, radii, horizon, walls, wall_margin, tol,
+        poses, commands, radii, v_max, w_max, own_margin, horizon, margin, tol, max_iter, best, detailed, arcs)
+    IW, W, wval, it_w = _certified_walls(poses, commands, radii, own_margin, horizon, walls, wall_margin, tol,
                                          max_iter, best, arcs)
     if not detailed:
         return best
@@ -1275,9 +1310,9 @@ def _thesis_pairs(I: np.ndarray, J: np.ndarray, poses: np.ndarray, commands: np.
 
 
 def _certified_jit(poses: np.ndarray, commands: np.ndarray, radii: np.ndarray, v_max: np.ndarray,
-                   w_max: np.ndarray, horizon: float, walls: np.ndarray, margin: float, wall_margin: float,
-                   tol: float, max_iter: int, detailed: bool = True, scene_size: int | None = None,
-                   ) -> SafeTimeReport | np.ndarray:
+                   w_max: np.ndarray, own_margin: np.ndarray, horizon: float, walls: np.ndarray, margin: float,
+                   wall_margin: float, tol: float, max_iter: int, detailed: bool = True,
+                   scene_size: int | None = None) -> SafeTimeReport | np.ndarray:
     jit = kernel_backend.compiled_kernel()
     n = poses.shape[0]
     if commands.ndim == 3:
@@ -1293,15 +1328,19 @@ def _certified_jit(poses: np.ndarray, commands: np.ndarray, radii: np.ndarray, v
         arc_poses = jit._start_poses(np.ascontiguousarray(poses, dtype=float), arcs.plans, arcs.times)
     else:
         arc_poses = poses[:, None, :]
-    # Def 12's neighbour radius, grown by the radii (all pairs of small scenes instead)
-    reach = (arcs.speed.max() + v_max.max()) * horizon + 2.0 * radii.max() + margin
-    pairs, lo, hi = scene_pairs(poses[:, :2], reach, n if scene_size is None else scene_size)
+    # Def 12's neighbour radius, grown by the radii and the own margins; scenes of at most
+    # BRUTE_FORCE_N robots test all their pairs and do not use it (not computed: 4 reductions)
+    size = n if scene_size is None else scene_size
+    reach = 0.0
+    if size > BRUTE_FORCE_N:
+        reach = (arcs.speed.max() + v_max.max()) * horizon + 2.0 * radii.max() + margin + own_margin.max()
+    pairs, lo, hi = scene_pairs(poses[:, :2], reach, size)
     # C-contiguous float64 and plain scalars: one compiled signature for every caller
     c = np.ascontiguousarray
     times, limiter, wall, axes, n_pairs, n_iter = jit._kernel(
         c(poses, dtype=float), c(arcs.plans, dtype=float), c(arcs.times, dtype=float),
         c(arcs.length, dtype=float), c(arc_poses, dtype=float), c(arcs.speed, dtype=float), c(radii, dtype=float),
-        c(v_max, dtype=float),
+        c(own_margin, dtype=float), c(v_max, dtype=float),
         c(w_max, dtype=float), float(horizon), c(walls, dtype=float).reshape(-1, 2, 2), float(margin),
         float(wall_margin), float(tol), int(max_iter), T_STAR, c(pairs, dtype=np.intp), lo, hi)
     if not detailed:
@@ -1330,13 +1369,14 @@ def _by_scene(kernel: Callable[..., Any], per_robot: tuple[np.ndarray, ...], *ar
 
 def _run(poses: Any, commands: Any, v_max: Any, w_max: Any, radius: Any, horizon: Any, walls: Any, margin: Any,
          wall_radius: Any, method: Any, tol: Any, max_iter: Any, backend: str | None, detailed: bool,
-         scene_size: int | None = None, check: bool = True) -> SafeTimeReport | np.ndarray:
+         scene_size: int | None = None, check: bool = True, own_margin: Any = 0.0) -> SafeTimeReport | np.ndarray:
     # Any: checked here (check=True) or valid by the caller's construction (check=False)
     if check:
         (poses, commands, v_max, w_max, radii, horizon, walls, margin, method, tol,
          max_iter) = _validate(poses, commands, v_max, w_max, radius, horizon, walls, margin,
                                method, tol, max_iter)
         wall_margin = margin + _nonneg("wall_radius", wall_radius)  # walls are capsules (E4)
+        own = _per_robot("own_margin", own_margin, poses.shape[0], positive=False)
         scene_size = check_scene_size(scene_size, poses.shape[0])
         if backend is None:
             backend = default_backend()
@@ -1352,6 +1392,7 @@ def _run(poses: Any, commands: Any, v_max: Any, w_max: Any, radius: Any, horizon
         n = poses.shape[0]
         radii, wall_margin = radius, margin + wall_radius
         v_max, w_max = _unchecked_per_robot(v_max, n), _unchecked_per_robot(w_max, n)
+        own = _unchecked_per_robot(own_margin, n)
         scene_size = n if scene_size is None else scene_size
         backend = default_backend() if backend is None else backend
     n = poses.shape[0]
@@ -1360,6 +1401,9 @@ def _run(poses: Any, commands: Any, v_max: Any, w_max: Any, radius: Any, horizon
                          "command per robot), got plans of shape (N, K, 3) in commands")
     if method == "thesis":  # one scalar limit pair (Def 17 has one set for all neighbours)
         v_max, w_max = _scalar_limit("v_max", v_max), _scalar_limit("w_max", w_max)
+        if np.any(own != 0.0):
+            raise ValueError("method='thesis' takes no own_margin (the printed method has point robots: no "
+                             "radii, no margins); got a nonzero own_margin")
     if n == 0 or horizon == 0.0:
         return SafeTimeReport(np.full(n, horizon), np.full(n, -1, dtype=np.intp),
                               np.full(n, -1, dtype=np.intp), np.full((n, 2), np.nan),
@@ -1370,13 +1414,13 @@ def _run(poses: Any, commands: Any, v_max: Any, w_max: Any, radius: Any, horizon
                 return _by_scene(_thesis, (poses, commands), v_max, w_max, horizon, scene_size=scene_size)
             return _thesis(poses, commands, v_max, w_max, horizon)
     if backend == "numba":
-        return _certified_jit(poses, commands, radii, v_max, w_max, horizon, walls, margin, wall_margin,
+        return _certified_jit(poses, commands, radii, v_max, w_max, own, horizon, walls, margin, wall_margin,
                               tol, max_iter, detailed, scene_size)
     if scene_size < n:
-        report = _by_scene(_certified, (poses, commands, radii, v_max, w_max), horizon, walls, margin,
+        report = _by_scene(_certified, (poses, commands, radii, v_max, w_max, own), horizon, walls, margin,
                            wall_margin, tol, max_iter, True, scene_size=scene_size)
         return report if detailed else report.times
-    return _certified(poses, commands, radii, v_max, w_max, horizon, walls, margin, wall_margin, tol,
+    return _certified(poses, commands, radii, v_max, w_max, own, horizon, walls, margin, wall_margin, tol,
                       max_iter, detailed)
 
 
@@ -1385,7 +1429,7 @@ def safe_times_detailed(poses: ArrayLike, commands: ArrayLike, *, v_max: float |
                         walls: ArrayLike | None = None, margin: float = 0.0, wall_radius: float = 0.0,
                         method: str = "certified", tol: float = TOL, max_iter: int = MAX_ITER,
                         backend: str | None = None, scene_size: int | None = None,
-                        check: bool = True) -> SafeTimeReport:
+                        check: bool = True, own_margin: float | np.ndarray = 0.0) -> SafeTimeReport:
     """Safe times and what limits them, as a :class:`SafeTimeReport`.
 
     Same arguments as :func:`safe_times` (see the module docstring). ``times`` equals
@@ -1393,17 +1437,19 @@ def safe_times_detailed(poses: ArrayLike, commands: ArrayLike, *, v_max: float |
     arrays are valid by construction (the shield: the env's host view and its own validated
     commands: float (N, 3) poses, (N, 2) commands, (N,) radii, (M, 2, 2) walls, finite
     scalars; ``v_max`` / ``w_max`` finite positive scalars or float (N,) arrays); anything
-    else is then undefined behaviour.
+    else is then undefined behaviour (``own_margin`` must then be a finite float >= 0 or a
+    float (N,) array of them).
     """
     report = _run(poses, commands, v_max, w_max, radius, horizon, walls, margin, wall_radius, method,
-                  tol, max_iter, backend, True, scene_size, check)
+                  tol, max_iter, backend, True, scene_size, check, own_margin)
     return cast(SafeTimeReport, report)  # detailed=True: always the report
 
 
 def safe_times(poses: ArrayLike, commands: ArrayLike, *, v_max: float | np.ndarray, w_max: float | np.ndarray,
                radius: float | np.ndarray, horizon: float, walls: ArrayLike | None = None, margin: float = 0.0,
                wall_radius: float = 0.0, method: str = "certified", tol: float = TOL, max_iter: int = MAX_ITER,
-               backend: str | None = None, scene_size: int | None = None) -> np.ndarray:
+               backend: str | None = None, scene_size: int | None = None,
+               own_margin: float | np.ndarray = 0.0) -> np.ndarray:
     """Safe time of every robot (Eq 48), ``(N,)`` seconds in ``[0, horizon]``.
 
     ``method="certified"`` (default) returns a certified lower bound of the first time robot
@@ -1415,8 +1461,11 @@ def safe_times(poses: ArrayLike, commands: ArrayLike, *, v_max: float | np.ndarr
     printed (unsound baseline; scalar limits only, ValueError for mixed ones). ``backend`` picks the
     certified kernel's implementation (``None``: :func:`default_backend`). ``scene_size``:
     robots ``k S ... (k + 1) S - 1`` form independent scenes sharing the walls (the copies
-    of a vector env): each gets exactly what it would get alone. See the module docstring.
+    of a vector env): each gets exactly what it would get alone. ``own_margin`` (scalar or
+    ``(N,)``, default 0): extra clearance around robot i's own path for robot i's safe time
+    only (its contact distances above grow by ``own_margin[i]``; module docstring, *Own
+    margin*). See the module docstring.
     """
     out = _run(poses, commands, v_max, w_max, radius, horizon, walls, margin, wall_radius, method,
-               tol, max_iter, backend, False, scene_size)
+               tol, max_iter, backend, False, scene_size, True, own_margin)
     return out.times if isinstance(out, SafeTimeReport) else out

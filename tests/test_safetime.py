@@ -857,6 +857,21 @@ def test_budget_and_tolerance_only_make_it_earlier():
     (dict(wall_radius=-0.01), "wall_radius"),
     (dict(wall_radius=np.nan), "wall_radius"),
     (dict(wall_radius="thick"), "wall_radius"),
+    (dict(own_margin=np.nan), "own_margin"),
+    (dict(own_margin=np.inf), "own_margin"),
+    (dict(own_margin=-0.01), "own_margin"),
+    (dict(own_margin=True), "own_margin"),
+    (dict(own_margin="0.01"), "own_margin"),
+    (dict(own_margin=1j), "own_margin"),
+    (dict(own_margin=np.array([0.01, 0.01])), "own_margin"),          # one per robot: 3 here
+    (dict(own_margin=np.zeros((3, 1))), "own_margin"),
+    (dict(own_margin=np.array([0.0, np.nan, 0.0])), "own_margin"),
+    (dict(own_margin=[0.0, np.inf, 0.0]), "own_margin"),
+    (dict(own_margin=[0.0, -1e-3, 0.0]), "own_margin"),
+    (dict(own_margin=np.array([True, False, True])), "own_margin"),
+    (dict(own_margin=["0", "0", "0"]), "own_margin"),
+    (dict(own_margin=0.01, method="thesis", radius=0.0), "own_margin"),  # the printed method: no radii
+    (dict(own_margin=[0.0, 0.0, 0.01], method="thesis", radius=0.0), "own_margin"),
     (dict(method="gradient"), "method"),
     (dict(tol=0.0), "tol"),
     (dict(max_iter=0), "max_iter"),
@@ -929,3 +944,86 @@ def test_robot_exactly_on_a_wall_end_with_zero_clearance_is_at_contact():
     seg = np.array([[[0.0, 0.08300952712455906], [0.0, 0.0]]])
     rep = safe_times_detailed(pose, np.zeros((1, 2)), radius=0.0, walls=seg, **KW)
     assert rep.times[0] == 0.0 and rep.limiter[0] == -2 and rep.wall[0] == 0
+
+
+# ------------------------------------------------------------------------- own margin
+
+
+def _own_margin_scenes(rng):
+    """Scenes for the own-margin tests: (poses, commands or plans, kwargs) with walls,
+    margins, thick walls, mixed limits, plans of 1-6 arcs, the all-pairs and the tree paths
+    of both backends (n up to 120) and batched scenes."""
+    for n, side, walls in ((1, 1.0, 3), (2, 0.3, 2), (5, 0.9, 3), (9, 1.2, 4), (70, 4.0, 4), (120, 6.0, 6)):
+        for rep in range(3):
+            poses, cmds, radii, segs = random_scene(rng, n, side=side, walls=walls)
+            kw = dict(radius=radii, walls=segs, margin=(0.0, 0.004, 0.02)[rep], wall_radius=(0.0, 0.01, 0.0)[rep],
+                      **KW)
+            if rep == 1:
+                vm, wm, _ = _mixed_limits(rng, n)
+                kw.update(v_max=vm, w_max=wm)
+            yield poses, cmds, kw
+            k = int(rng.integers(1, 7))
+            d = rng.choice([0.0, 0.02, 0.4, 1.5], (n, k)) * rng.uniform(0.5, 1.0, (n, k))
+            d[rng.random((n, k)) < 0.15] = np.inf
+            plans = np.concatenate((cmds[:, None, :] * rng.uniform(-1, 1, (n, k, 2)), d[..., None]), axis=-1)
+            yield poses, plans, kw
+            if n % 2 == 0 and n >= 70:  # two scenes of n / 2 (a vector env's batch)
+                yield poses, cmds, {**kw, "scene_size": n // 2}
+
+
+def _assert_same_report_bits(a, b):
+    for f in ("times", "limiter", "wall", "limiter_axes", "limiter_disc"):
+        np.testing.assert_array_equal(getattr(b, f), getattr(a, f), err_msg=f)
+    assert (a.method, a.n_pairs, a.n_iterations) == (b.method, b.n_pairs, b.n_iterations)
+
+
+def test_zero_own_margin_gives_the_default_results_bit_for_bit():
+    """own_margin=0 (float, int, all-zero array, the unchecked path): every output of the
+    default call, exactly, report included, with walls, plans, mixed limits, scenes (on
+    each backend: the fixture)."""
+    rng = np.random.default_rng(51)
+    limited = 0
+    for poses, commands, kw in _own_margin_scenes(rng):
+        n = len(poses)
+        default = safe_times_detailed(poses, commands, **kw)
+        limited += int(np.sum(default.limiter != -1))
+        for zero in (0.0, 0, np.zeros(n), [0.0] * n):
+            _assert_same_report_bits(default, safe_times_detailed(poses, commands, own_margin=zero, **kw))
+            assert np.array_equal(safe_times(poses, commands, own_margin=zero, **kw), default.times)
+        if commands.ndim == 2:  # the shield's unchecked path takes (N, 2) commands
+            _assert_same_report_bits(default, safe_times_detailed(poses, commands, own_margin=np.zeros(n),
+                                                                  check=False, **kw))
+    assert limited > 100  # the scenes do bind (robots and walls)
+
+
+def test_own_margin_is_one_sided_and_only_makes_a_robot_earlier():
+    """own_margin grows robot i's contact distances for robot i's safe time only: the others'
+    safe times (and limiters) are exactly the default ones; robot i's is not later, and
+    earlier where something limits it."""
+    rng = np.random.default_rng(52)
+    earlier = 0
+    for poses, commands, kw in _own_margin_scenes(rng):
+        n = len(poses)
+        default = safe_times_detailed(poses, commands, **kw)
+        i = int(rng.integers(n))
+        own = np.zeros(n)
+        own[i] = rng.uniform(0.005, 0.05)
+        got = safe_times_detailed(poses, commands, own_margin=own, **kw)
+        others = np.arange(n) != i
+        assert np.array_equal(got.times[others], default.times[others])
+        assert np.array_equal(got.limiter[others], default.limiter[others])
+        assert got.times[i] <= default.times[i]
+        earlier += bool(got.times[i] < default.times[i])
+        # a scalar is every robot's own margin: no later than the default anywhere
+        grown = safe_times(poses, commands, own_margin=float(own[i]), **kw)
+        assert np.all(grown <= default.times) and grown[i] == got.times[i]
+    assert earlier > 20
+
+
+def test_thesis_method_takes_a_zero_own_margin():
+    rng = np.random.default_rng(53)
+    poses, cmds, _, _ = random_scene(rng, 6)
+    kw = dict(radius=0.0, horizon=H, method="thesis", v_max=VM, w_max=WM)
+    base = safe_times_detailed(poses, cmds, **kw)
+    for zero in (0.0, np.zeros(6)):
+        _assert_same_report_bits(base, safe_times_detailed(poses, cmds, own_margin=zero, **kw))

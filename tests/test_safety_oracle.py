@@ -50,24 +50,26 @@ def _mixed_scene(rng, n, with_walls=True):
     return poses, commands, walls, vm, wm, radii
 
 
-def _first_entry(poses, commands, walls, margin, mu, vm=None, wm=None, radii=None, path=None):
+def _first_entry(poses, commands, walls, margin, mu, vm=None, wm=None, radii=None, path=None, own_margin=None):
     """Brute force on the grid ``mu``: the first grid time at which robot i's open-loop
-    centre is within rho_ij = r_i + r_j + margin of a neighbour j's (corrected ellipse ∩
-    disc) set, built from j's own limits ``vm[j]``, ``wm[j]`` (default: V, W, R for all),
-    or within r_i + margin of a wall; ``inf`` if none on the grid. ``path`` (N, K, 2): the
-    robots' centres on the grid (default: the arcs of ``commands``)."""
+    centre is within rho_ij = r_i + r_j + margin (+ own_margin[i]) of a neighbour j's
+    (corrected ellipse ∩ disc) set, built from j's own limits ``vm[j]``, ``wm[j]`` (default:
+    V, W, R for all, no own margin), or within r_i + margin (+ own_margin[i]) of a wall;
+    ``inf`` if none on the grid. ``path`` (N, K, 2): the robots' centres on the grid
+    (default: the arcs of ``commands``)."""
     n = len(poses)
     vm = np.full(n, V) if vm is None else vm
     wm = np.full(n, W) if wm is None else wm
     radii = np.full(n, R) if radii is None else radii
+    own = np.zeros(n) if own_margin is None else np.broadcast_to(own_margin, (n,))
     path = arc_positions(poses, commands, mu) if path is None else path  # (N, K, 2)
     hit = np.zeros((n, len(mu)), dtype=bool)
     for j in range(n):
         others = np.arange(n) != j
         hit[others] |= in_reachable_set(path[others], mu[None, :], vm[j], wm[j], pose=poses[j][None, None, :],
-                                        inflate=(radii[others] + radii[j] + margin)[:, None])
+                                        inflate=(radii[others] + own[others] + radii[j] + margin)[:, None])
     if walls is not None:
-        hit |= segment_distance(path, walls).min(-1) <= (radii + margin)[:, None]
+        hit |= segment_distance(path, walls).min(-1) <= (radii + own + margin)[:, None]
     first = np.where(hit.any(1), mu[np.argmax(hit, axis=1)], np.inf)
     return first
 
@@ -320,3 +322,83 @@ def test_neighbours_on_their_own_controls_never_touch_a_robot_on_its_plan_before
                     gap = np.hypot(*(pi - _replay(poses[j], ctrl[j], dur[j], grid)).T) - radii[i] - radii[j]
                     worst = min(worst, gap.min())
     assert worst >= -1e-9, worst
+
+
+# -------------------------------------------------------------------------- own margin
+
+
+@pytest.mark.parametrize("plans", [False, True])
+def test_own_margin_of_a_pair_is_robot_0s_radius_grown_for_its_row_only(plans):
+    """One pair of a mixed team (with walls), ``own_margin = [e, 0]``: robot 0's safe time is
+    the one it gets with its radius grown by e (kernel, to the march's tolerance), never
+    later than the brute-force first entry at the grown clearances (r_0 + e + r_1 + margin
+    to robot 1's set, r_0 + e + margin to the walls) and tight (mean >= 0.95 of it); robot
+    1's safe time is exactly the one without the margin (one-sided), though growing robot
+    0's radius would have shortened it. Commands, or plans of 1-8 arcs (measured on both
+    backends: the mean ratio 0.9998-0.9999, robot 0 limited in 68-80 % of the scenes,
+    robot 1 shortened by the grown radius in 17-24 of 40)."""
+    rng = np.random.default_rng(5000 + plans)
+    mu = np.linspace(0.0, L, 4001)
+    got, best = [], []
+    late = one_sided = 0
+    for _ in range(40):
+        poses, commands, walls, vm, wm, radii = _mixed_scene(rng, 2)
+        path = None
+        if plans:
+            commands = _random_plans(rng, 2, vm, wm)
+            path = _plan_path(poses, commands, mu)
+        e = float(rng.uniform(0.005, 0.06))
+        margin = float(rng.choice([0.0, 0.005, 0.02]))
+        kw = dict(v_max=vm, w_max=wm, horizon=L, walls=walls, margin=margin)
+        s = safe_times(poses, commands, radius=radii, own_margin=[e, 0.0], **kw)
+        grown_r = radii + [e, 0.0]
+        grown = safe_times(poses, commands, radius=grown_r, **kw)
+        # the same march up to the rounding of rho's sum (measured: <= 4.4e-16 s)
+        assert s[0] == pytest.approx(grown[0], rel=0, abs=1e-12)
+        default = safe_times(poses, commands, radius=radii, **kw)
+        assert s[1] == default[1]
+        one_sided += bool(grown[1] < default[1])
+        first = _first_entry(poses, commands, walls, margin, mu, vm, wm, grown_r, path=path)[0]
+        late += int(s[0] > first + 1e-9)
+        got.append(s[0])
+        best.append(min(first, L))
+    got, best = np.array(got), np.array(best)
+    assert late == 0
+    assert one_sided >= 5, one_sided  # the test can tell a one-sided margin from a grown radius
+    assert np.mean(best < L) > 0.5  # the scenes do limit robot 0
+    assert got.mean() >= 0.95 * best.mean(), (got.mean(), best.mean())
+
+
+@pytest.mark.parametrize("seed", range(2))
+def test_own_margins_are_never_later_than_the_dense_first_entry_and_tight(seed):
+    """Mixed teams of 2-6 with walls, commands or plans, random per-robot own margins (some
+    zero): no grid time before a safe time is a hit at robot i's grown clearances
+    (own_margin[i] on robot i's rows only), and the mean safe time is >= 0.95 of the mean
+    brute-force first entry (measured 0.9997-0.9998). The safe times without the own
+    margins are late on the same scenes (measured: 33-39 robots per seed): the test can
+    fail."""
+    rng = np.random.default_rng(6000 + seed)
+    mu = np.linspace(0.0, L, 4001)
+    late = late_without = 0
+    got, best = [], []
+    for rep in range(16):
+        n = int(rng.integers(2, 7))
+        poses, commands, walls, vm, wm, radii = _mixed_scene(rng, n)
+        path = None
+        if rep % 2:
+            commands = _random_plans(rng, n, vm, wm)
+            path = _plan_path(poses, commands, mu)
+        own = rng.uniform(0.0, 0.06, n) * (rng.random(n) < 0.75)
+        margin = float(rng.choice([0.0, 0.005, 0.02]))
+        kw = dict(v_max=vm, w_max=wm, radius=radii, horizon=L, walls=walls, margin=margin)
+        s = safe_times(poses, commands, own_margin=own, **kw)
+        first = _first_entry(poses, commands, walls, margin, mu, vm, wm, radii, path=path, own_margin=own)
+        late += int(np.sum(s > first + 1e-9))
+        late_without += int(np.sum(safe_times(poses, commands, **kw) > first + 1e-9))
+        got.append(s)
+        best.append(np.minimum(first, L))
+    got, best = np.concatenate(got), np.concatenate(best)
+    assert late == 0
+    assert late_without >= 10, late_without
+    assert np.mean(best < L) > 0.5
+    assert got.mean() >= 0.95 * best.mean(), (got.mean(), best.mean())
