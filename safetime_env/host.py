@@ -30,11 +30,13 @@ field                  shape       meaning
                                    arcs at sub-step starts (``dt / substeps`` grid)
 ``waypoint_radius``    scalar      a robot reaches its waypoint within this distance (m)
                                    (the env's rule; planners advance along the route by it)
+``max_delay``          scalar      D, the packet delay bound (s, :mod:`safetime_env.delay`):
+                                   a packet takes effect up to D after its stamp, or never
 =====================  ==========  ======================================================
 
 Version history: v0 (initial); v1: :meth:`HostView.actions_to_commands` checks each action;
 v2: per-robot limits (mixed teams), :attr:`HostView.limits`; v3: ``substeps``,
-``waypoint_radius`` (for plans in packets).
+``waypoint_radius`` (for plans in packets); v4: ``max_delay``.
 """
 
 from __future__ import annotations
@@ -73,6 +75,7 @@ class HostView:
     wall_radius: float = 0.0
     substeps: int = 1
     waypoint_radius: float = 0.15
+    max_delay: float = 0.0
 
     @property
     def n_robots(self) -> int:

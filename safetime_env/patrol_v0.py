@@ -56,7 +56,9 @@ right course) and ``reached`` is 1 when the robot enters ``waypoint_radius`` of 
 ``info[agent]["cost"]`` is the number of new contacts (robot-robot and robot-wall) this
 step, as a safety-gymnasium cost.
 
-**Infos**, per agent: ``link`` (packet received this step: channel truth, for metrics),
+**Infos**, per agent: ``link`` (packet received this step: channel truth, for metrics;
+with delay: it arrives within the scenario's ``max_delay``), ``delay`` (seconds after its
+stamp at which this step's packet arrives, ``inf`` if lost; 0 without a delaying channel),
 ``mode`` (``closed_loop`` / ``open_loop`` / ``stopped`` at the end of the step),
 ``safe_time`` (seconds sent this step), ``collisions``, ``wall_collisions``,
 ``collisions_open_loop`` (contacts while this robot ran open-loop: Theorem 3 promises 0),
@@ -269,6 +271,12 @@ class PatrolEnv(ParallelEnv):
             raise ValueError(f"render_fps must be a positive integer or None, got {render_fps!r}")
 
         self.channel = comms.make_channel(channel)  # "default": comms.DEFAULT_CHANNEL
+        if self.channel.has_delay and sc.max_delay == 0:
+            raise ValueError(f"channel {self.channel.to_dict()} delays packets, but the scenario's max_delay is 0, "
+                             "so the firmware would drop every delayed packet: pass max_delay=D (seconds, the "
+                             "delay bound host and robots assume, e.g. the channel's mean + jitter)")
+        # the delay path (E11) only where delay exists: otherwise the v1 firmware, bit for bit
+        self._delayed = sc.max_delay > 0 or self.channel.has_delay
         self.render_mode = render_mode
 
         n = sc.n_robots
@@ -373,6 +381,7 @@ class PatrolEnv(ParallelEnv):
         self._sent_commands = np.zeros((n, 2))
         self._sent_safe_times = np.zeros(n)
         self._link = np.ones(n, dtype=bool)
+        self._delay: np.ndarray | None = None
         self._modes = np.full(n, firmware.STOPPED, dtype=np.int8)
         # Overlay attached to the last received packet of each robot (pictures only)
         self._ellipses_packet = np.full((n, 5), np.nan)
@@ -480,6 +489,7 @@ class PatrolEnv(ParallelEnv):
             wall_radius=sc.wall_radius,
             substeps=sc.substeps,
             waypoint_radius=self.waypoint_radius,
+            max_delay=sc.max_delay,
         )
 
     def check_action(self, agent: str, action: Any) -> np.ndarray:
@@ -549,14 +559,28 @@ class PatrolEnv(ParallelEnv):
                              "this step's actions (plans[:, 0, :2] == the actions as [v, omega])")
 
         # channel -> firmware -> physics
-        self._channel_state, delivered = self.channel.sample(self._channel_state, self._cycle, self._time, sc.dt,
-                                                             self._rng_channel)
+        delay = None
+        if self._delayed:
+            self._channel_state, delivered, delay = self.channel.sample_delays(
+                self._channel_state, self._cycle, self._time, sc.dt, self._rng_channel)
+            delay = np.asarray(delay, dtype=float)
+        else:
+            self._channel_state, delivered = self.channel.sample(self._channel_state, self._cycle, self._time,
+                                                                 sc.dt, self._rng_channel)
         delivered = np.asarray(delivered, dtype=bool)
         if delivered.shape != (n,):  # a custom channel model could get this wrong
             raise ValueError(f"the channel's delivered must have shape ({n},), got {delivered.shape}")
+        if delay is not None:
+            if delay.shape != (n,) or np.isnan(delay).any() or (delay < 0).any():
+                raise ValueError(f"the channel's delay must be (N,) seconds >= 0 (inf: lost), got {delay!r}")
+            # a packet later than max_delay is lost (the firmware drops it): metrics count it so
+            delay = np.where(delivered, delay, np.inf)
+            delivered = delay <= sc.max_delay + firmware.TIME_RTOL * (abs(self._time) + sc.substep_dt)
         # The packets, delivery and times are valid by construction: skip step()'s checks.
         self._fw, sub_commands, sub_modes = firmware.step(self._fw, packets, delivered, self._time, sc.dt,
-                                                          sc.substeps, plans=plans, check=False)
+                                                          sc.substeps, plans=plans, delay=delay,
+                                                          max_delay=sc.max_delay, check=False)
+        self._delay = delay
         contacts = self._world.run(sub_commands, sc.dt / sc.substeps, check=False)
 
         # bookkeeping of what the host sent (its memory, E7)
@@ -648,6 +672,8 @@ class PatrolEnv(ParallelEnv):
             return (values if idx is None else values[idx]).tolist()
 
         link, safe, cost, clip = col(self._link), col(self._sent_safe_times), col(new_contacts), col(clipped)
+        # channel truth: this period's packet's delay (inf: lost, also when later than max_delay)
+        delay = col(np.where(self._link, 0.0, np.inf) if self._delay is None else self._delay)
         mode = [names[m] for m in col(self._modes)]
         coll, wall, coll_ol = col(c["collisions"]), col(c["wall_collisions"]), col(c["collisions_open_loop"])
         wps, stops = col(c["waypoints"]), col(c["stops"])
@@ -655,6 +681,7 @@ class PatrolEnv(ParallelEnv):
         return {
             agent: {
                 "link": link[i],
+                "delay": delay[i],
                 "mode": mode[i],
                 "safe_time": safe[i],
                 "collisions": coll[i],

@@ -61,6 +61,11 @@ Field                 Default     Meaning
 ``lookahead``         0.05        look-ahead distance (m) of the barrier filter whose
                                   safe set the starts are placed in (the default of
                                   ``BarrierParams``); 0: bodies only
+``max_delay``         0.0         D, the bound on packet delay (s) that host and robots
+                                  know (E11): a packet arriving later than its stamp +
+                                  D is lost; 0 = packets arrive at once or never (the
+                                  thesis's model). With a delaying channel (``{"kind":
+                                  "delay", ...}``) it must be > 0
 ====================  ==========  =====================================================
 
 Derived (properties): ``bounds``, ``walls`` (M, 2, 2), ``waypoints`` (W, 2) (ring) and
@@ -182,6 +187,7 @@ class Scenario:
     clearance: float = 0.02
     wall_radius: float = 0.0
     lookahead: float = 0.05
+    max_delay: float = 0.0
 
     # ------------------------------------------------------------------ validation
     def __post_init__(self) -> None:
@@ -202,7 +208,7 @@ class Scenario:
             if not is_real(v) or not math.isfinite(v) or v <= 0:
                 raise ValueError(f"{k} must be a finite number > 0, got {v!r}")
             setf(k, float(v))
-        for k in ("tracking_noise", "heading_noise", "clearance", "wall_radius", "lookahead"):
+        for k in ("tracking_noise", "heading_noise", "clearance", "wall_radius", "lookahead", "max_delay"):
             v = getattr(self, k)
             if not is_real(v) or not math.isfinite(v) or v < 0:
                 raise ValueError(f"{k} must be a finite number >= 0, got {v!r}")

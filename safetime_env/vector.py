@@ -64,7 +64,8 @@ __all__ = ["PatrolVectorEnv", "vector_env", "AUTORESET_MODE"]
 
 AUTORESET_MODE = "same_step"
 
-_SHIELD_INFOS = ("filter_active", "filter_correction", "filter_failed", "filter_recovering", "safe_time_limiter")
+_SHIELD_INFOS = ("filter_active", "filter_correction", "filter_failed", "filter_recovering", "safe_time_limiter",
+                 "delay_guard")
 
 
 class PatrolVectorEnv:
@@ -81,6 +82,10 @@ class PatrolVectorEnv:
         # derived values (a vector env accepts exactly what parallel_env accepts).
         self.single = PatrolEnv(scenario=scenario, n_robots=n_robots, channel=channel, max_cycles=max_cycles,
                                 **env_kwargs)
+        if self.single.scenario.max_delay > 0 or self.single.channel.has_delay:
+            raise ValueError("vector_env does not model packet delay (a scenario with max_delay > 0 or a delaying "
+                             "channel): step copies of patrol_v0.parallel_env(...) instead, e.g. through "
+                             "SB3's or Gymnasium's vector wrappers")
         if fallback is None:
             if (filter is not None or margin is not None or filter_params is not None or plan_horizon
                     or planner is not None):
@@ -343,7 +348,7 @@ class PatrolVectorEnv:
         m = self.num_envs * self.n_robots
         return {"filter_active": np.zeros(m, dtype=bool), "filter_correction": np.zeros(m),
                 "filter_failed": np.zeros(m, dtype=bool), "filter_recovering": np.zeros(m, dtype=bool),
-                "safe_time_limiter": np.full(m, -1, dtype=np.intp)}
+                "safe_time_limiter": np.full(m, -1, dtype=np.intp), "delay_guard": np.zeros(m, dtype=bool)}
 
     # ------------------------------------------------------------------ outputs
     def _observations(self) -> np.ndarray:
@@ -354,7 +359,8 @@ class PatrolVectorEnv:
     def _infos(self, new_contacts: np.ndarray, clipped: np.ndarray, shield: dict) -> dict:
         b, n = self.num_envs, self.n_robots
         c, t = self._metrics.counts, self._metrics.times
-        out = {"link": self._link, "mode": self._modes, "safe_time": self._sent_safe_times,
+        out = {"link": self._link, "delay": np.where(self._link, 0.0, np.inf),  # (no delay here)
+               "mode": self._modes, "safe_time": self._sent_safe_times,
                "collisions": c["collisions"], "wall_collisions": c["wall_collisions"],
                "collisions_open_loop": c["collisions_open_loop"], "cost": new_contacts, "clipped": clipped,
                "waypoints": c["waypoints"], "stops": c["stops"], "outage_time": t["outage_time"],

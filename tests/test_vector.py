@@ -4,6 +4,7 @@ memory flat."""
 
 from __future__ import annotations
 
+import gc
 import tracemalloc
 
 import numpy as np
@@ -188,9 +189,13 @@ def test_memory_stays_flat():
         venv.step(actions[i % 8])
     tracemalloc.start()
     try:
+        # collect first: garbage waiting for the cyclic collector is not growth (it plateaus
+        # near 600 KB uncollected, 180 KB live: measured), a leak would survive the collection
+        gc.collect()
         before = tracemalloc.take_snapshot()
         for i in range(400):
             venv.step(actions[i % 8])
+        gc.collect()
         after = tracemalloc.take_snapshot()
     finally:
         tracemalloc.stop()

@@ -17,17 +17,25 @@ rule                        ``make_fallback(...)``  safe time in the packet
 :class:`TimeoutFallback`    a number of seconds     that fixed timeout (ROS 2's diff_drive: 0.5 s)
 ==========================  ======================  ===============================================
 
-Version history: v0 (initial: the shield's if/elif chain as strategies).
+Under packet delay (a host view with ``max_delay > 0``) the shield hands the kernel rules
+the robots' :class:`~safetime_env.delay.Tube`: the certified rule then certifies the tube
+round each path (:mod:`safetime_env.delay`), the others ignore it (delay-unaware baselines,
+as ``CertifiedFallback(delay_aware=False)``, which sends the safe times of the packets as if
+they took effect at their stamp).
+
+Version history: v0 (initial: the shield's if/elif chain as strategies); v1: ``tube=``
+(delay), ``certifies_delay``, ``CertifiedFallback(delay_aware=...)``.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from safetime_env._checks import as_real
+from safetime_env.delay import Tube, tube_levels
 from safetime_env.host import HostView
 from safetime_env.render import Fallback as PictureFallback
 from safetime_env.safetime import SafeTimeReport, safe_times_detailed
@@ -66,12 +74,18 @@ class FallbackRule:
             return PictureFallback(self.name)
         return PictureFallback("custom", rule=self.name)
 
+    #: the rule's safe times hold under delay when given the tube (the shield then guards
+    #: the closed-loop window, :mod:`safetime_env.delay`)
+    certifies_delay: bool = False
+
     def packets(self, host: HostView, commands: np.ndarray, margin: float,
-                scene_size: int | None = None) -> PacketTimes:
+                scene_size: int | None = None, tube: Tube | None = None) -> PacketTimes:
         """The safe times of the packets about to be sent with ``commands`` (N, 2), or
         with plans (N, K, 3) (:mod:`safetime_env.plans`);
         ``scene_size``: the host view holds independent copies of a scene of that many
-        robots (the vector env), each to get what it would get alone."""
+        robots (the vector env), each to get what it would get alone; ``tube``: under
+        delay, how far each robot's path may run from the one sent (rules that do not
+        certify delay ignore it)."""
         raise NotImplementedError
 
     def __repr__(self) -> str:
@@ -83,13 +97,50 @@ class _KernelFallback(FallbackRule):
 
     method = "certified"
 
-    def packets(self, host: HostView, commands: np.ndarray, margin: float,
-                scene_size: int | None = None) -> PacketTimes:
+    def _report(self, host: HostView, commands: np.ndarray, margin: float, scene_size: int | None,
+                own_margin: float | np.ndarray = 0.0) -> SafeTimeReport:
         # the host view and the shield's validated commands are valid by construction
-        report = safe_times_detailed(
+        return safe_times_detailed(
             host.poses, commands, v_max=host.v_max, w_max=host.w_max, radius=host.radii,
             horizon=host.horizon, walls=host.walls, margin=margin, wall_radius=host.wall_radius,
-            method=self.method, check=self.method == "thesis", scene_size=scene_size)
+            method=self.method, check=self.method == "thesis", scene_size=scene_size, own_margin=own_margin)
+
+    def _tube_report(self, host: HostView, commands: np.ndarray, margin: float, scene_size: int | None,
+                     tube: Tube) -> SafeTimeReport:
+        """The safe times of the tube (:mod:`safetime_env.delay`, point 1): per robot the
+        best level ``max_l min(S_l, T_l)``, with that level's limiter (-1 if the level's
+        own bound ``T_l`` is what limits)."""
+        levels = tube_levels(host.dt + host.max_delay, host.horizon)
+        if not tube.growth.any():
+            levels = levels[-1:]
+        best: SafeTimeReport | None = None
+        for level in levels:
+            report = self._report(host, commands, margin, scene_size, tube.offset + tube.growth * level)
+            capped = report.times > level
+            times = np.minimum(report.times, level)
+            report = replace(report, times=times, limiter=np.where(capped, -1, report.limiter),
+                             wall=np.where(capped, -1, report.wall),
+                             limiter_axes=np.where(capped[:, None], np.nan, report.limiter_axes),
+                             limiter_disc=np.where(capped, np.nan, report.limiter_disc))
+            if best is None:
+                best = report
+                continue
+            better = report.times > best.times
+            best = SafeTimeReport(
+                np.where(better, report.times, best.times), np.where(better, report.limiter, best.limiter),
+                np.where(better, report.wall, best.wall),
+                np.where(better[:, None], report.limiter_axes, best.limiter_axes),
+                np.where(better, report.limiter_disc, best.limiter_disc), best.method,
+                best.n_pairs + report.n_pairs, max(best.n_iterations, report.n_iterations))
+        assert best is not None  # (there is always the horizon's level)
+        return best
+
+    def packets(self, host: HostView, commands: np.ndarray, margin: float,
+                scene_size: int | None = None, tube: Tube | None = None) -> PacketTimes:
+        if tube is not None and self.certifies_delay and (tube.offset.any() or tube.growth.any()):
+            report = self._tube_report(host, commands, margin, scene_size, tube)
+        else:
+            report = self._report(host, commands, margin, scene_size)
         limiter = report.limiter
         # the limiting neighbour's set [cx, cy, a, b, angle], centred on it, along its heading
         j = np.maximum(limiter, 0)
@@ -102,8 +153,30 @@ class _KernelFallback(FallbackRule):
 
 
 class CertifiedFallback(_KernelFallback):
-    name = "safe_time"
+    """The certified kernel; ``delay_aware=False`` ignores delay (a control for ablations
+    and tests: unsound when packets are late)."""
+
     method = "certified"
+
+    def __init__(self, delay_aware: bool = True) -> None:
+        if not isinstance(delay_aware, bool):
+            raise ValueError(f"delay_aware must be True or False, got {delay_aware!r}")
+        self.delay_aware = delay_aware
+
+    @property
+    def name(self) -> str:  # type: ignore[override]
+        return "safe_time" if self.delay_aware else "safe_time_delay_unaware"
+
+    @property
+    def certifies_delay(self) -> bool:  # type: ignore[override]
+        return self.delay_aware
+
+    @property
+    def picture(self) -> PictureFallback:
+        return PictureFallback("safe_time")
+
+    def __repr__(self) -> str:
+        return "CertifiedFallback()" if self.delay_aware else "CertifiedFallback(delay_aware=False)"
 
 
 class ThesisFallback(_KernelFallback):
@@ -118,7 +191,7 @@ class _ConstantFallback(FallbackRule):
     value = 0.0
 
     def packets(self, host: HostView, commands: np.ndarray, margin: float,
-                scene_size: int | None = None) -> PacketTimes:
+                scene_size: int | None = None, tube: Tube | None = None) -> PacketTimes:
         n = host.n_robots
         return PacketTimes(np.full(n, self.value), np.full(n, -1, dtype=np.intp))
 

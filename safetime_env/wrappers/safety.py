@@ -96,6 +96,7 @@ from __future__ import annotations
 
 import numbers
 from collections.abc import Mapping
+from dataclasses import replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -103,11 +104,13 @@ from pettingzoo import AECEnv, ParallelEnv
 from pettingzoo.utils.wrappers import BaseParallelWrapper
 
 from safetime_env._checks import as_real
+from safetime_env.delay import SentPackets, Tube
 from safetime_env.host import TRACKING_SIGMAS, HostedEnv, HostView
 from safetime_env.planning import Planner, build_plans
+from safetime_env.plans import single_arc
 from safetime_env.safetime import SafeTimeReport
 
-from .fallbacks import FALLBACKS, FallbackRule, make_fallback
+from .fallbacks import FALLBACKS, FallbackRule, PacketTimes, make_fallback
 
 if TYPE_CHECKING:
     from .cbf import BarrierParams
@@ -207,6 +210,10 @@ class SafeTimeShield(BaseParallelWrapper):
         self._all_false = np.zeros(n, dtype=bool)
         self._all_zero = np.zeros(n)
         self._no_limiter = np.full(n, -1)
+        #: under delay (a scenario with max_delay > 0): what the host sent, for the tube
+        self._sent: SentPackets | None = None
+        #: the robots the closed-loop guard stopped in the last step (delay only)
+        self.last_guarded = self._all_false
         base.render_title = f"shield: {self.fallback_name}" + (f" + {filter}" if filter else "")
         if plan_horizon > 0:
             base.render_title += f", plans of {plan_horizon:g} s"
@@ -229,8 +236,12 @@ class SafeTimeShield(BaseParallelWrapper):
         observations, infos = self.env.reset(seed=seed, options=options)
         self.last_report = None  # after the env's reset: a refused reset changes nothing
         self.last_plans = None
+        self.last_guarded = self._all_false
+        host = self.env.unwrapped.host_view()
+        self._sent = (SentPackets(host.n_robots, host.dt, host.max_delay, host.horizon)
+                      if host.max_delay > 0 and self.rule.certifies_delay else None)
         self._add_infos(infos, self._all_false, self._all_zero, self._all_false, self._all_false,
-                        self._no_limiter)
+                        self._no_limiter, self._all_false)
         return observations, infos
 
     def step(self, actions: Mapping[str, np.ndarray]) -> tuple[
@@ -266,17 +277,50 @@ class SafeTimeShield(BaseParallelWrapper):
             commands, _ = base.actions_to_commands(actions)
 
         plans = self.packet_plans(host, commands)
-        sent = self.rule.packets(host, commands if plans is None else plans, self.margin)
+        tube = None
+        if self._sent is not None:  # delay (safetime_env.delay): certify the tube round each path
+            tube = Tube.of(commands if plans is None else plans, self._sent.box_at(host.time), host.max_delay)
+        paths = commands if plans is None else plans
+        # (tube only for rules that certify delay: a rule of one's own keeps its v0 signature)
+        sent = (self.rule.packets(host, paths, self.margin) if tube is None
+                else self.rule.packets(host, paths, self.margin, tube=tube))
+        guarded = self._all_false
+        if self._sent is not None:
+            actions, commands, plans, sent, guarded = self._guard(host, actions, commands, plans, sent)
+            self._sent.record(host.time, single_arc(commands) if plans is None else plans, sent.times)
         if sent.report is not None:
             self.last_report = sent.report
         self.last_plans = plans
+        self.last_guarded = guarded
         # valid by construction (kernel output or constants, fresh arrays every step)
         base.set_safe_times(sent.times, sent.ellipses, sent.limit_walls, plans=plans, check=False)
 
         observations, rewards, terminations, truncations, infos = self.env.step(actions)
         self._add_infos(infos, active, correction, failed, recovering,
-                        self._no_limiter if sent.report is None else sent.limiter)
+                        self._no_limiter if sent.report is None else sent.limiter, guarded)
         return observations, rewards, terminations, truncations, infos
+
+    def _guard(self, host: HostView, actions: Mapping[str, np.ndarray], commands: np.ndarray,
+               plans: np.ndarray | None, sent: PacketTimes,
+               ) -> tuple[Mapping[str, np.ndarray], np.ndarray, np.ndarray | None, PacketTimes, np.ndarray]:
+        """The closed-loop guard (:mod:`safetime_env.delay`, point 2): a robot whose safe
+        time is shorter than the firmware's closed-loop window ``dt + max_delay`` is sent
+        ``v = omega = 0`` (and safe time 0) instead of its command."""
+        moving = (commands != 0.0).any(axis=1) if plans is None else (plans[..., :2] != 0.0).any(axis=(1, 2))
+        guarded = moving & (sent.times < host.dt + host.max_delay)
+        if not guarded.any():
+            return actions, commands, plans, sent, guarded
+        actions = dict(actions)
+        for i in np.flatnonzero(guarded):
+            agent = host.agents[i]
+            if agent in actions:
+                actions[agent] = np.zeros(2, dtype=np.float32)
+        commands = np.where(guarded[:, None], 0.0, commands)
+        if plans is not None:
+            plans = plans.copy()
+            plans[guarded, :, :2] = 0.0
+        sent = replace(sent, times=np.where(guarded, 0.0, sent.times))
+        return actions, commands, plans, sent, guarded
 
     def packet_plans(self, host: HostView, commands: np.ndarray) -> np.ndarray | None:
         """The plans of the packets about to be sent with ``commands`` (N, 2) (None without
@@ -286,12 +330,12 @@ class SafeTimeShield(BaseParallelWrapper):
         return build_plans(host, commands, self.plan_horizon, self.planner)
 
     def _add_infos(self, infos: dict[str, dict[str, Any]], active: np.ndarray, correction: np.ndarray,
-                   failed: np.ndarray, recovering: np.ndarray, limiter: np.ndarray) -> None:
+                   failed: np.ndarray, recovering: np.ndarray, limiter: np.ndarray, guarded: np.ndarray) -> None:
         index = self._agent_index
         name = self.fallback_name
-        active, correction, failed, recovering, limiter = (
+        active, correction, failed, recovering, limiter, guarded = (
             active.tolist(), correction.tolist(), failed.tolist(), recovering.tolist(),
-            limiter.tolist())  # Python scalars, one call each
+            limiter.tolist(), guarded.tolist())  # Python scalars, one call each
         for agent, info in infos.items():
             i = index[agent]
             info["shield_fallback"] = name
@@ -300,6 +344,7 @@ class SafeTimeShield(BaseParallelWrapper):
             info["filter_failed"] = failed[i]
             info["filter_recovering"] = recovering[i]
             info["safe_time_limiter"] = limiter[i]
+            info["delay_guard"] = guarded[i]
 
     def __str__(self) -> str:
         plan = f", plan_horizon={self.plan_horizon:g}" if self.plan_horizon > 0 else ""
