@@ -40,7 +40,8 @@ caller passes zeros by default: ``x + 0.0`` is ``x``, so the results are as befo
 bit.
 
 Version history: v0 (initial); v1: per-robot limits (``v_max``, ``w_max`` arrays); v2:
-plans (piecewise-arc paths, issue 15); v3: ``own_margin`` (one more (N,) float array in
+plans (piecewise-arc paths, issue 15); v4: ``own_wall_margin`` (one more (N,) array after
+``own_margin``: the walls' own margin); v3: ``own_margin`` (one more (N,) float array in
 ``_kernel``'s signature).
 """
 
@@ -353,11 +354,13 @@ def _wall_pair(rx, ry, cphi, sphi, v, hw, clear, sp, kap, Dx, Dy, il2, mu, best,
 
 
 @njit(**_JIT)
-def _kernel(poses, plans, arc_times, arc_length, arc_poses, speed, radii, own_margin, v_max, w_max, horizon, walls,
+def _kernel(poses, plans, arc_times, arc_length, arc_poses, speed, radii, own_margin, own_wall_margin, v_max, w_max,
+            horizon, walls,
             margin, wall_margin, tol, max_iter, t_star, pairs, group_lo, group_hi):
     """All safe times; ``v_max``, ``w_max`` (N,): robot j's limits make j's set;
-    ``own_margin`` (N,): robot i's contact distances (to every neighbour's set and to the
-    walls) grow by ``own_margin[i]``, for robot i's safe time only. Robot i runs
+    ``own_margin`` (N,): robot i's contact distances to every neighbour's set grow by
+    ``own_margin[i]``, its wall clearance by ``own_wall_margin[i]``, for robot i's safe time
+    only. Robot i runs
     its plan: ``plans`` (N, K, 3), ``arc_times``, ``arc_length`` (N, K + 1), ``arc_poses`` (N,
     K, 3), ``speed`` (N,) as safetime._Arcs (every last arc infinite; a command is one
     infinite arc; the start poses from :func:`_start_poses`, a separate call: compiled
@@ -424,7 +427,7 @@ def _kernel(poses, plans, arc_times, arc_length, arc_poses, speed, radii, own_ma
         smax = speed[i]
         t_first = arc_times[i, 1]
         size_i = sizes[i]
-        om = own_margin[i]  # robot i's own margin: its rho_ij and wall clearance (0: bit for bit as before)
+        om = own_margin[i]  # robot i's own margin: its rho_ij (0: bit for bit as before)
         Rj = v / w
         use_circle = abs(Rj) <= MAX_CIRCLE
         c = 0
@@ -472,7 +475,7 @@ def _kernel(poses, plans, arc_times, arc_length, arc_poses, speed, radii, own_ma
         circ = abs(w) > 0.0 and sp <= MAX_CIRCLE * abs(w) and t_first >= horizon
         R = v / w if circ else 0.0
         aR = abs(R)
-        clear0 = radii[i] + wall_margin + om
+        clear0 = radii[i] + wall_margin + own_wall_margin[i]
         for k in range(m):
             rx = xi - wAx[k]
             ry = yi - wAy[k]

@@ -34,13 +34,36 @@ held: an earlier packet's arcs, or nothing. Two things make every motion safe:
 2. **The closed-loop guard** (the shield). The firmware runs a packet for at least ``dt + D``
    (its closed-loop window: the next packet may take that long), whatever its safe time;
    the thesis leaves that window to the controller (Definition 15), and a filter certifies
-   its command for ``dt`` from a pose it knows, neither of which holds under delay. So the
-   shield sends ``v = omega = 0`` to every robot whose certified safe time is below ``dt +
-   D``; standing still is always safe (each neighbour's safe time covers this robot's
-   whole reachable set). Then every motion of every robot lies inside a certificate that
-   was computed against every neighbour's reachable set, and no two bodies touch (Theorem
-   3 without the controller's half). With ``max_delay = 0`` nothing here runs: the shield
-   is today's, bit for bit.
+   its command for ``dt`` from a pose it knows, neither of which holds under delay or
+   inertia. So a robot whose certified safe time is below ``dt + D`` gets its command
+   slowed (the same curve at half, a quarter, a tenth of the speed:
+   ``wrappers.safety.GUARD_SCALES``) until one is certified for the window, else ``v =
+   omega = 0``; standing still (or braking, below) is always safe: each neighbour's safe
+   time covers this robot's whole reachable set, and the packet it ran before certified
+   braking from any point up to its own safe time. Then every motion of every robot lies
+   inside a certificate computed against every neighbour's reachable set, and no two
+   bodies touch (Theorem 3 without the controller's half). With ``max_delay = 0`` and no
+   inertia nothing here runs: the shield is today's, bit for bit.
+
+3. **Inertia** (E12; the scenario's ``a_max``, ``alpha_max``). The firmware moves the
+   velocity towards its target by at most ``a h`` per sub-step (:mod:`safetime_env.firmware`,
+   *Inertia*). Every velocity a robot runs lies in the hull of the commands it may hold
+   (the box, which includes 0) and the nominal's arcs, so:
+
+   * *lag*: after the switch and at each arc boundary the velocity trails the nominal's;
+     the integral of the gap is at most ``J^2 / (2 a)`` with ``J`` the sum of the jumps
+     (from the box to the first arc, then between arcs): added to the offset (``v``) and to
+     the heading bound ``b`` (``omega``, with ``alpha_max``);
+   * *braking*: "stop" (the deadline, a plan's end, a zero packet) brakes from a speed ``v
+     <= V'`` (the box's and the plan's largest): the robot stays within ``V'^2 / (2 a)`` of
+     where braking began and stops within ``t_b = V' / a + h``. So the safe time means *the
+     time by which braking must start*: robot i's own margin grows by ``V'^2 / (2 a) +
+     v_max t_b`` against robots (what the fastest neighbour does meanwhile: its set at
+     ``mu + t_b`` lies within ``v_max t_b`` of its set at ``mu``) and by ``V'^2 / (2 a)``
+     against walls (``own_wall_margin``); a certificate at ``mu`` then covers braking from
+     any earlier point of the path. The host remembers a packet's velocities for ``t_b``
+     past its window (:class:`SentPackets`). Neighbours' reachable sets stay the kinematic
+     ones (a sound superset: inertia only removes motions).
 
 Version history: v0 (initial, issue 14).
 """
@@ -76,16 +99,33 @@ def command_box(plans: np.ndarray, t0: float | np.ndarray = 0.0, t1: float | np.
 class SentPackets:
     """The host's memory of what it sent (E7: it does not know what arrived): per robot,
     the command box and the end of the motion window ``t_j + max(S_j, dt + D)`` of each of
-    the last packets, enough to know every command a robot may still be running."""
+    the last packets (plus, with inertia, the time it takes to brake from the box's
+    fastest command), enough to know every velocity a robot may still be running."""
 
-    def __init__(self, n_robots: int, dt: float, max_delay: float, horizon: float) -> None:
-        # a packet's window ends by t_j + max(S_j, dt + D), S_j <= L: older ones are over
-        self.depth = int(math.ceil((max(horizon, dt + max_delay) + dt) / dt)) + 1
+    def __init__(self, n_robots: int, dt: float, max_delay: float, horizon: float,
+                 accel: tuple[float | None, float | None] | None = None, h: float = 0.0,
+                 limits: tuple[float, float] = (0.0, 0.0)) -> None:
+        self.accel = accel
+        self.h = float(h)
+        linger = self._linger(np.array([[-limits[0], limits[0], -limits[1], limits[1]]]))[0]
+        # a packet's window ends by t_j + max(S_j, dt + D) + linger, S_j <= L: older ones are over
+        self.depth = int(math.ceil((max(horizon, dt + max_delay) + linger + dt) / dt)) + 1
         self.n_robots = n_robots
         self.dt, self.max_delay = float(dt), float(max_delay)
         self.window_end = np.full((self.depth, n_robots), -np.inf)
         self.box = np.zeros((self.depth, n_robots, 4))
         self._next = 0
+
+    def _linger(self, box: np.ndarray) -> np.ndarray:
+        """(N,) s: how long after its window a robot may still move with a box's velocities
+        (braking: |v| / a_max, |omega| / alpha_max, plus a sub-step; 0 in the instant model)."""
+        if self.accel is None:
+            return np.zeros(box.shape[0])
+        out = np.zeros(box.shape[0])
+        for rate, lo, hi in ((self.accel[0], 0, 1), (self.accel[1], 2, 3)):
+            if rate is not None:
+                out = np.maximum(out, np.maximum(-box[:, lo], box[:, hi]) / rate)
+        return np.where(out > 0, out + self.h, 0.0)
 
     def reset(self) -> None:
         self.window_end[:] = -np.inf
@@ -96,12 +136,13 @@ class SentPackets:
         """Remember the packets sent at ``stamp``: plans (N, K, 3) (single commands as
         :func:`~safetime_env.plans.single_arc`), their safe times (N,)."""
         row = self._next % self.depth
-        self.window_end[row] = stamp + np.maximum(safe_times, self.dt + self.max_delay)
-        self.box[row] = command_box(plans)
+        box = command_box(plans)
+        self.window_end[row] = stamp + np.maximum(safe_times, self.dt + self.max_delay) + self._linger(box)
+        self.box[row] = box
         self._next += 1
 
     def box_at(self, t: float) -> np.ndarray:
-        """(N, 4) ``[v_lo, v_hi, w_lo, w_hi]``: every command a robot may run at or after
+        """(N, 4) ``[v_lo, v_hi, w_lo, w_hi]``: every velocity a robot may run at or after
         ``t`` before its next packet takes effect (0 included: it may stand still)."""
         live = self.window_end > t                                  # (depth, N)
         box = np.where(live[..., None], self.box, 0.0)
@@ -112,26 +153,30 @@ class SentPackets:
 @dataclass(frozen=True)
 class Tube:
     """Robot i's path is within ``offset[i] + growth[i] * mu`` (m) of its nominal path at
-    ``mu`` seconds after the stamp (module docstring, point 1)."""
+    ``mu`` seconds after the stamp (module docstring, point 1), and from any point of it the
+    robot stops within ``brake_distance[i]`` (m) and ``brake_time[i]`` (s) (point 3; 0 in
+    the instant model)."""
 
     offset: np.ndarray
     growth: np.ndarray
+    brake_distance: np.ndarray
+    brake_time: np.ndarray
 
     @classmethod
-    def of(cls, plans: np.ndarray, held: np.ndarray, max_delay: float) -> Tube:
+    def of(cls, plans: np.ndarray, held: np.ndarray, max_delay: float | np.ndarray,
+           a_max: float | None = None, alpha_max: float | None = None, h: float = 0.0) -> Tube:
         """The tube of the nominal ``plans`` (N, K, 3) (or (N, 2) commands) taken up to
         ``max_delay`` (s, or (N,)) late by robots that run commands in ``held`` (N, 4) boxes
-        before (:meth:`SentPackets.box_at`)."""
+        before (:meth:`SentPackets.box_at`), with the acceleration bounds ``a_max``,
+        ``alpha_max`` (None: instant) and the firmware's sub-step ``h`` (s)."""
         plans = as_plans(plans)
         n = plans.shape[0]
         d = np.broadcast_to(np.asarray(max_delay, dtype=float), (n,))  # (per robot: a test's many scenes)
-        if not d.any():
-            return cls(np.zeros(n), np.zeros(n))
         start = arc_start_times(plans)
         runs = start[:, 1:] > start[:, :-1]                # arcs of positive duration
-        early = runs & (start[:, :-1] < d[:, None])        # ... that run within [0, D)
+        early = runs & (start[:, :-1] <= d[:, None])       # ... running at some time in [0, D]
         v, w = plans[..., 0], plans[..., 1]
-        # the nominal's own range within [0, D) (a plan of zero duration stands still: 0)
+        # the nominal's own range within [0, D] (a plan of zero duration stands still: 0)
         nv_lo = np.where(early, v, np.inf).min(axis=1)
         nv_hi = np.where(early, v, -np.inf).max(axis=1)
         nw_lo = np.where(early, w, np.inf).min(axis=1)
@@ -143,8 +188,30 @@ class Tube:
         v_window = np.maximum(np.abs(nv_lo), np.abs(nv_hi))
         v_top = np.where(runs, np.abs(v), 0.0).max(axis=1)
         offset = d * dv + v_window * dw * d * d / 2.0
-        growth = 2.0 * np.sin(np.minimum(d * dw, math.pi) / 2.0) * v_top
-        return cls(offset, growth)
+        heading = d * dw
+        zero = np.zeros(n)
+        brake_distance, brake_time = zero, zero
+        if a_max is not None or alpha_max is not None:
+            # the velocity lags the nominal's after the switch and at every arc boundary: the
+            # lag's integral is at most (sum of the jumps)^2 / (2 a) (point 3)
+            # (boundaries inside the plan, zero-length arcs included: a sound total variation)
+            inside = start[:, 1:-1] < start[:, -1:]
+            jumps_v = dv + np.where(inside, np.abs(np.diff(v, axis=1)), 0.0).sum(axis=1)
+            jumps_w = dw + np.where(inside, np.abs(np.diff(w, axis=1)), 0.0).sum(axis=1)
+            if a_max is not None:
+                offset = offset + jumps_v ** 2 / (2.0 * a_max)
+                speed = np.maximum(v_top, np.maximum(np.abs(held[:, 0]), np.abs(held[:, 1])))
+                brake_distance = speed ** 2 / (2.0 * a_max)
+                brake_time = np.where(speed > 0, speed / a_max + h, 0.0)
+            if alpha_max is not None:
+                heading = heading + jumps_w ** 2 / (2.0 * alpha_max)
+        growth = 2.0 * np.sin(np.minimum(heading, math.pi) / 2.0) * v_top
+        return cls(offset, growth, brake_distance, brake_time)
+
+    @property
+    def any(self) -> bool:
+        """Some robot's path is uncertain or it brakes (else the kernel's plain times hold)."""
+        return bool(self.offset.any() or self.growth.any() or self.brake_distance.any())
 
 
 def tube_levels(first: float, horizon: float) -> np.ndarray:

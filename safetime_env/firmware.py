@@ -81,8 +81,21 @@ code for ``delay=None``, bit for bit. What the host must certify so that this is
 path runs the old packet for up to ``D``, then the new one from a pose it does not know
 exactly) is :mod:`safetime_env.delay`.
 
+Inertia (E12, issue 14)
+=======================
+
+With ``accel=(a_max, alpha_max)`` (m/s^2, rad/s^2; ``None`` for no bound on that axis) the
+robot cannot follow the commands above at once: they become its *targets*, and at each
+sub-step start its velocity moves towards the target by at most ``a_max h`` and
+``alpha_max h`` and is held for the sub-step (``FirmwareState.velocity``, zero at start).
+So "stop" (after the deadline, after a plan, a zero packet) is a braking manoeuvre:
+``sub_commands`` are the velocities run, ``sub_modes`` still say what the firmware asks
+for (``STOPPED`` while it brakes). The host certifies the braking path
+(:mod:`safetime_env.delay`). ``accel=None`` is the instant model, bit for bit.
+
 Version history: v0 (initial); v1: plans in packets (``plans=``, ``FirmwareState.plan``);
-v2: delay (``delay=``, ``max_delay=``, :class:`InFlight`, ``FirmwareState.in_flight``).
+v2: delay (``delay=``, ``max_delay=``, :class:`InFlight`, ``FirmwareState.in_flight``);
+v3: inertia (``accel=``, ``FirmwareState.velocity``).
 """
 
 from __future__ import annotations
@@ -172,6 +185,9 @@ class FirmwareState:
     plan: np.ndarray | None = None
     #: packets in flight (delay); ``None``: none (always, without delay)
     in_flight: InFlight | None = None
+    #: (N, 2) the velocity ``[v, omega]`` run in the last sub-step (inertia); ``None``:
+    #: the instant model (the command is the velocity)
+    velocity: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         command = _float_array("command", self.command, "(N, 2)", 2, 2)
@@ -204,10 +220,17 @@ class FirmwareState:
             if (f.arrival.shape != (n, p) or f.stamp.shape != (n, p) or f.safe_time.shape != (n, p)
                     or f.plan.ndim != 4 or f.plan.shape[:2] != (n, p) or f.plan.shape[3] != 3):
                 raise ValueError(f"in_flight arrays must have shapes ({n}, P) and ({n}, P, K, 3)")
+        if self.velocity is not None:
+            velocity = _float_array("velocity", self.velocity, f"({n}, 2)", 2, 2)
+            if velocity.shape != (n, 2) or not np.isfinite(velocity).all():
+                raise ValueError(f"velocity must be a finite ({n}, 2) array, got shape {velocity.shape}")
+            velocity.setflags(write=False)
+            object.__setattr__(self, "velocity", velocity)
 
     @classmethod
     def _trusted(cls, command: np.ndarray, safe_time: np.ndarray, stamp: np.ndarray,
-                 plan: np.ndarray | None = None, in_flight: InFlight | None = None) -> FirmwareState:
+                 plan: np.ndarray | None = None, in_flight: InFlight | None = None,
+                 velocity: np.ndarray | None = None) -> FirmwareState:
         """A state from arrays already known valid (fresh float arrays from :func:`step`):
         the public constructor's checks, skipped in the per-step hot path."""
         self = object.__new__(cls)
@@ -216,6 +239,9 @@ class FirmwareState:
                 arr.setflags(write=False)
             object.__setattr__(self, name, arr)
         object.__setattr__(self, "in_flight", in_flight)
+        if velocity is not None:
+            velocity.setflags(write=False)
+        object.__setattr__(self, "velocity", velocity)
         return self
 
     @property
@@ -256,7 +282,8 @@ def _sub_step_ends(substeps: int) -> np.ndarray:
 
 def step(state: FirmwareState, packets: ArrayLike, delivered: ArrayLike, t: float | np.ndarray, dt: float,
          substeps: int, *, plans: ArrayLike | None = None, delay: ArrayLike | None = None,
-         max_delay: float = 0.0, check: bool = True) -> tuple[FirmwareState, np.ndarray, np.ndarray]:
+         max_delay: float = 0.0, accel: tuple[float | None, float | None] | None = None,
+         check: bool = True) -> tuple[FirmwareState, np.ndarray, np.ndarray]:
     """Run one host period ``[t, t + dt)`` on every robot (see the module docstring).
 
     ``plans``: ``None`` (each packet's command ``packets[:, :2]``) or (N, K, 3), this
@@ -273,6 +300,10 @@ def step(state: FirmwareState, packets: ArrayLike, delivered: ArrayLike, t: floa
     restart at 0 on their own).
     """
     if not check:  # valid by construction: arrays already
+        if accel is not None:
+            return _with_inertia(state, accel, dt / substeps, step(
+                _without_velocity(state), packets, delivered, t, dt, substeps, plans=plans, delay=delay,
+                max_delay=max_delay, check=False))
         if delay is not None or state.in_flight is not None:
             return _step_delayed(state, cast(np.ndarray, packets), cast(np.ndarray, delivered), t, dt, substeps,
                                  cast("np.ndarray | None", plans), cast("np.ndarray | None", delay), max_delay)
@@ -315,6 +346,15 @@ def step(state: FirmwareState, packets: ArrayLike, delivered: ArrayLike, t: floa
     if not is_real(max_delay) or not math.isfinite(max_delay) or max_delay < 0:
         raise ValueError(f"max_delay must be a finite number of seconds >= 0, got {max_delay!r}")
     max_delay = float(max_delay)
+    if accel is not None:
+        if not isinstance(accel, tuple) or len(accel) != 2:
+            raise ValueError(f"accel must be None or a pair (a_max, alpha_max), got {accel!r}")
+        for name, value in zip(("a_max", "alpha_max"), accel):
+            if value is not None and (not is_real(value) or not math.isfinite(value) or value <= 0):
+                raise ValueError(f"accel: {name} must be None or a finite number > 0, got {value!r}")
+        return _with_inertia(state, accel, dt / substeps, step(
+            _without_velocity(state), packets, delivered, t, dt, substeps, plans=plans, delay=delay,
+            max_delay=max_delay, check=True))
     if delay is None:
         if max_delay > 0:
             raise ValueError(f"max_delay={max_delay:g} needs delay= (the (N,) arrival delays of this period's "
@@ -522,6 +562,30 @@ def _step_delayed(state: FirmwareState, packets: np.ndarray, delivered: np.ndarr
         in_flight,
     )
     return new_state, sub_commands, modes
+
+
+def _without_velocity(state: FirmwareState) -> FirmwareState:
+    """The state the instant model steps (its velocity is :func:`_with_inertia`'s)."""
+    if state.velocity is None:
+        return state
+    return FirmwareState._trusted(state.command, state.safe_time, state.stamp, state.plan, state.in_flight)
+
+
+def _with_inertia(state: FirmwareState, accel: tuple[float | None, float | None], h: float,
+                  stepped: tuple[FirmwareState, np.ndarray, np.ndarray],
+                  ) -> tuple[FirmwareState, np.ndarray, np.ndarray]:
+    """The instant model's sub-commands as targets, run with bounded acceleration
+    (*Inertia* in the module docstring): one pass over the sub-steps, vectorized over robots."""
+    new_state, targets, modes = stepped
+    limit = np.array([math.inf if a is None else float(a) * h for a in accel])
+    velocity = np.zeros((targets.shape[1], 2)) if state.velocity is None else state.velocity
+    run = np.empty_like(targets)
+    for s in range(targets.shape[0]):  # (a recurrence over the few sub-steps of one period)
+        velocity = velocity + np.clip(targets[s] - velocity, -limit, limit)
+        run[s] = velocity
+    new_state = FirmwareState._trusted(new_state.command, new_state.safe_time, new_state.stamp, new_state.plan,
+                                       new_state.in_flight, run[-1].copy())
+    return new_state, run, modes
 
 
 def mode_at_end(sub_modes: ArrayLike) -> np.ndarray:

@@ -32,11 +32,13 @@ field                  shape       meaning
                                    (the env's rule; planners advance along the route by it)
 ``max_delay``          scalar      D, the packet delay bound (s, :mod:`safetime_env.delay`):
                                    a packet takes effect up to D after its stamp, or never
+``a_max, alpha_max``   scalars     the robots' acceleration bounds (m/s^2, rad/s^2; None:
+                                   no bound, the instant model): stopping is braking
 =====================  ==========  ======================================================
 
 Version history: v0 (initial); v1: :meth:`HostView.actions_to_commands` checks each action;
 v2: per-robot limits (mixed teams), :attr:`HostView.limits`; v3: ``substeps``,
-``waypoint_radius`` (for plans in packets); v4: ``max_delay``.
+``waypoint_radius`` (for plans in packets); v4: ``max_delay``, ``a_max``, ``alpha_max``.
 """
 
 from __future__ import annotations
@@ -76,10 +78,18 @@ class HostView:
     substeps: int = 1
     waypoint_radius: float = 0.15
     max_delay: float = 0.0
+    a_max: float | None = None
+    alpha_max: float | None = None
 
     @property
     def n_robots(self) -> int:
         return len(self.agents)
+
+    @property
+    def certifies_timing(self) -> bool:
+        """Delay or inertia: the shield certifies the tube and guards the closed-loop
+        window (:mod:`safetime_env.delay`)."""
+        return self.max_delay > 0 or self.a_max is not None or self.alpha_max is not None
 
     @property
     def targets(self) -> np.ndarray:

@@ -490,6 +490,8 @@ class PatrolEnv(ParallelEnv):
             substeps=sc.substeps,
             waypoint_radius=self.waypoint_radius,
             max_delay=sc.max_delay,
+            a_max=sc.a_max,
+            alpha_max=sc.alpha_max,
         )
 
     def check_action(self, agent: str, action: Any) -> np.ndarray:
@@ -579,7 +581,7 @@ class PatrolEnv(ParallelEnv):
         # The packets, delivery and times are valid by construction: skip step()'s checks.
         self._fw, sub_commands, sub_modes = firmware.step(self._fw, packets, delivered, self._time, sc.dt,
                                                           sc.substeps, plans=plans, delay=delay,
-                                                          max_delay=sc.max_delay, check=False)
+                                                          max_delay=sc.max_delay, accel=sc.accel, check=False)
         self._delay = delay
         contacts = self._world.run(sub_commands, sc.dt / sc.substeps, check=False)
 

@@ -132,6 +132,9 @@ tested) but would also shrink every neighbour's safe time against robot i. Every
 that uses rho or the wall clearance uses the grown values (the disc-bound filter and
 start, the circle bound, the pruning of walls, the march), and the neighbour search
 radius grows by ``max(own_margin)``, so the kernel stays never late.
+``own_wall_margin`` (default ``None``: the same as ``own_margin``) replaces it for the walls
+only: a margin for what the neighbours can do meanwhile (e.g. while the robot brakes,
+:mod:`safetime_env.delay`) has no part against a wall, which does not move.
 With ``own_margin = 0`` (scalar or all-zero array) every output, report included, is the
 one without it bit for bit, on both backends (tested): the margin is added last, and
 ``x + 0.0`` is ``x``. ``method="thesis"`` refuses a nonzero ``own_margin`` (ValueError:
@@ -1165,23 +1168,25 @@ def _argmin_index(n: int, owner: np.ndarray, other: np.ndarray, val: np.ndarray,
 
 
 def _certified(poses: np.ndarray, commands: np.ndarray, radii: np.ndarray, v_max: np.ndarray, w_max: np.ndarray,
-               own_margin: np.ndarray, horizon: float, walls: np.ndarray, margin: float, wall_margin: float,
-               tol: float, max_iter: int, detailed: bool = True) -> SafeTimeReport | np.ndarray:
+               own_margin: np.ndarray, own_wall_margin: np.ndarray, horizon: float, walls: np.ndarray,
+               margin: float, wall_margin: float, tol: float, max_iter: int,
+               detailed: bool = True) -> SafeTimeReport | np.ndarray:
     # inf / nan from 0-divisions are handled explicitly (np.where / comparisons)
     with np.errstate(all="ignore"):
-        return _certified_impl(poses, commands, radii, v_max, w_max, own_margin, horizon, walls, margin,
-                               wall_margin, tol, max_iter, detailed)
+        return _certified_impl(poses, commands, radii, v_max, w_max, own_margin, own_wall_margin, horizon, walls,
+                               margin, wall_margin, tol, max_iter, detailed)
 
 
 def _certified_impl(poses: np.ndarray, commands: np.ndarray, radii: np.ndarray, v_max: np.ndarray,
-                    w_max: np.ndarray, own_margin: np.ndarray, horizon: float, walls: np.ndarray, margin: float,
-                    wall_margin: float, tol: float, max_iter: int, detailed: bool) -> SafeTimeReport | np.ndarray:
+                    w_max: np.ndarray, own_margin: np.ndarray, own_wall_margin: np.ndarray, horizon: float,
+                    walls: np.ndarray, margin: float, wall_margin: float, tol: float, max_iter: int,
+                    detailed: bool) -> SafeTimeReport | np.ndarray:
     n = poses.shape[0]
     best = np.full(n, horizon)   # Eq 48, updated as pairs finish
     arcs = _plan_arcs(poses, commands, horizon) if commands.ndim == 3 else None
     robot_best, jr, n_robot_pairs, it_r = _certified_robots(
         poses, commands, radii, v_max, w_max, own_margin, horizon, margin, tol, max_iter, best, detailed, arcs)
-    IW, W, wval, it_w = _certified_walls(poses, commands, radii, own_margin, horizon, walls, wall_margin, tol,
+    IW, W, wval, it_w = _certified_walls(poses, commands, radii, own_wall_margin, horizon, walls, wall_margin, tol,
                                          max_iter, best, arcs)
     if not detailed:
         return best
@@ -1310,9 +1315,9 @@ def _thesis_pairs(I: np.ndarray, J: np.ndarray, poses: np.ndarray, commands: np.
 
 
 def _certified_jit(poses: np.ndarray, commands: np.ndarray, radii: np.ndarray, v_max: np.ndarray,
-                   w_max: np.ndarray, own_margin: np.ndarray, horizon: float, walls: np.ndarray, margin: float,
-                   wall_margin: float, tol: float, max_iter: int, detailed: bool = True,
-                   scene_size: int | None = None) -> SafeTimeReport | np.ndarray:
+                   w_max: np.ndarray, own_margin: np.ndarray, own_wall_margin: np.ndarray, horizon: float,
+                   walls: np.ndarray, margin: float, wall_margin: float, tol: float, max_iter: int,
+                   detailed: bool = True, scene_size: int | None = None) -> SafeTimeReport | np.ndarray:
     jit = kernel_backend.compiled_kernel()
     n = poses.shape[0]
     if commands.ndim == 3:
@@ -1340,7 +1345,7 @@ def _certified_jit(poses: np.ndarray, commands: np.ndarray, radii: np.ndarray, v
     times, limiter, wall, axes, n_pairs, n_iter = jit._kernel(
         c(poses, dtype=float), c(arcs.plans, dtype=float), c(arcs.times, dtype=float),
         c(arcs.length, dtype=float), c(arc_poses, dtype=float), c(arcs.speed, dtype=float), c(radii, dtype=float),
-        c(own_margin, dtype=float), c(v_max, dtype=float),
+        c(own_margin, dtype=float), c(own_wall_margin, dtype=float), c(v_max, dtype=float),
         c(w_max, dtype=float), float(horizon), c(walls, dtype=float).reshape(-1, 2, 2), float(margin),
         float(wall_margin), float(tol), int(max_iter), T_STAR, c(pairs, dtype=np.intp), lo, hi)
     if not detailed:
@@ -1369,7 +1374,8 @@ def _by_scene(kernel: Callable[..., Any], per_robot: tuple[np.ndarray, ...], *ar
 
 def _run(poses: Any, commands: Any, v_max: Any, w_max: Any, radius: Any, horizon: Any, walls: Any, margin: Any,
          wall_radius: Any, method: Any, tol: Any, max_iter: Any, backend: str | None, detailed: bool,
-         scene_size: int | None = None, check: bool = True, own_margin: Any = 0.0) -> SafeTimeReport | np.ndarray:
+         scene_size: int | None = None, check: bool = True, own_margin: Any = 0.0,
+         own_wall_margin: Any = None) -> SafeTimeReport | np.ndarray:
     # Any: checked here (check=True) or valid by the caller's construction (check=False)
     if check:
         (poses, commands, v_max, w_max, radii, horizon, walls, margin, method, tol,
@@ -1377,6 +1383,8 @@ def _run(poses: Any, commands: Any, v_max: Any, w_max: Any, radius: Any, horizon
                                method, tol, max_iter)
         wall_margin = margin + _nonneg("wall_radius", wall_radius)  # walls are capsules (E4)
         own = _per_robot("own_margin", own_margin, poses.shape[0], positive=False)
+        own_wall = (own if own_wall_margin is None
+                    else _per_robot("own_wall_margin", own_wall_margin, poses.shape[0], positive=False))
         scene_size = check_scene_size(scene_size, poses.shape[0])
         if backend is None:
             backend = default_backend()
@@ -1393,6 +1401,7 @@ def _run(poses: Any, commands: Any, v_max: Any, w_max: Any, radius: Any, horizon
         radii, wall_margin = radius, margin + wall_radius
         v_max, w_max = _unchecked_per_robot(v_max, n), _unchecked_per_robot(w_max, n)
         own = _unchecked_per_robot(own_margin, n)
+        own_wall = own if own_wall_margin is None else _unchecked_per_robot(own_wall_margin, n)
         scene_size = n if scene_size is None else scene_size
         backend = default_backend() if backend is None else backend
     n = poses.shape[0]
@@ -1401,9 +1410,9 @@ def _run(poses: Any, commands: Any, v_max: Any, w_max: Any, radius: Any, horizon
                          "command per robot), got plans of shape (N, K, 3) in commands")
     if method == "thesis":  # one scalar limit pair (Def 17 has one set for all neighbours)
         v_max, w_max = _scalar_limit("v_max", v_max), _scalar_limit("w_max", w_max)
-        if np.any(own != 0.0):
-            raise ValueError("method='thesis' takes no own_margin (the printed method has point robots: no "
-                             "radii, no margins); got a nonzero own_margin")
+        if np.any(own != 0.0) or np.any(own_wall != 0.0):
+            raise ValueError("method='thesis' takes no own_margin or own_wall_margin (the printed method has "
+                             "point robots: no radii, no margins); got a nonzero one")
     if n == 0 or horizon == 0.0:
         return SafeTimeReport(np.full(n, horizon), np.full(n, -1, dtype=np.intp),
                               np.full(n, -1, dtype=np.intp), np.full((n, 2), np.nan),
@@ -1414,14 +1423,14 @@ def _run(poses: Any, commands: Any, v_max: Any, w_max: Any, radius: Any, horizon
                 return _by_scene(_thesis, (poses, commands), v_max, w_max, horizon, scene_size=scene_size)
             return _thesis(poses, commands, v_max, w_max, horizon)
     if backend == "numba":
-        return _certified_jit(poses, commands, radii, v_max, w_max, own, horizon, walls, margin, wall_margin,
-                              tol, max_iter, detailed, scene_size)
+        return _certified_jit(poses, commands, radii, v_max, w_max, own, own_wall, horizon, walls, margin,
+                              wall_margin, tol, max_iter, detailed, scene_size)
     if scene_size < n:
-        report = _by_scene(_certified, (poses, commands, radii, v_max, w_max, own), horizon, walls, margin,
+        report = _by_scene(_certified, (poses, commands, radii, v_max, w_max, own, own_wall), horizon, walls, margin,
                            wall_margin, tol, max_iter, True, scene_size=scene_size)
         return report if detailed else report.times
-    return _certified(poses, commands, radii, v_max, w_max, own, horizon, walls, margin, wall_margin, tol,
-                      max_iter, detailed)
+    return _certified(poses, commands, radii, v_max, w_max, own, own_wall, horizon, walls, margin, wall_margin,
+                      tol, max_iter, detailed)
 
 
 def safe_times_detailed(poses: ArrayLike, commands: ArrayLike, *, v_max: float | np.ndarray,
@@ -1429,7 +1438,8 @@ def safe_times_detailed(poses: ArrayLike, commands: ArrayLike, *, v_max: float |
                         walls: ArrayLike | None = None, margin: float = 0.0, wall_radius: float = 0.0,
                         method: str = "certified", tol: float = TOL, max_iter: int = MAX_ITER,
                         backend: str | None = None, scene_size: int | None = None,
-                        check: bool = True, own_margin: float | np.ndarray = 0.0) -> SafeTimeReport:
+                        check: bool = True, own_margin: float | np.ndarray = 0.0,
+                        own_wall_margin: float | np.ndarray | None = None) -> SafeTimeReport:
     """Safe times and what limits them, as a :class:`SafeTimeReport`.
 
     Same arguments as :func:`safe_times` (see the module docstring). ``times`` equals
@@ -1438,10 +1448,10 @@ def safe_times_detailed(poses: ArrayLike, commands: ArrayLike, *, v_max: float |
     commands: float (N, 3) poses, (N, 2) commands, (N,) radii, (M, 2, 2) walls, finite
     scalars; ``v_max`` / ``w_max`` finite positive scalars or float (N,) arrays); anything
     else is then undefined behaviour (``own_margin`` must then be a finite float >= 0 or a
-    float (N,) array of them).
+    float (N,) array of them; ``own_wall_margin`` likewise, or None).
     """
     report = _run(poses, commands, v_max, w_max, radius, horizon, walls, margin, wall_radius, method,
-                  tol, max_iter, backend, True, scene_size, check, own_margin)
+                  tol, max_iter, backend, True, scene_size, check, own_margin, own_wall_margin)
     return cast(SafeTimeReport, report)  # detailed=True: always the report
 
 
@@ -1449,7 +1459,8 @@ def safe_times(poses: ArrayLike, commands: ArrayLike, *, v_max: float | np.ndarr
                radius: float | np.ndarray, horizon: float, walls: ArrayLike | None = None, margin: float = 0.0,
                wall_radius: float = 0.0, method: str = "certified", tol: float = TOL, max_iter: int = MAX_ITER,
                backend: str | None = None, scene_size: int | None = None,
-               own_margin: float | np.ndarray = 0.0) -> np.ndarray:
+               own_margin: float | np.ndarray = 0.0,
+               own_wall_margin: float | np.ndarray | None = None) -> np.ndarray:
     """Safe time of every robot (Eq 48), ``(N,)`` seconds in ``[0, horizon]``.
 
     ``method="certified"`` (default) returns a certified lower bound of the first time robot
@@ -1464,8 +1475,9 @@ def safe_times(poses: ArrayLike, commands: ArrayLike, *, v_max: float | np.ndarr
     of a vector env): each gets exactly what it would get alone. ``own_margin`` (scalar or
     ``(N,)``, default 0): extra clearance around robot i's own path for robot i's safe time
     only (its contact distances above grow by ``own_margin[i]``; module docstring, *Own
-    margin*). See the module docstring.
+    margin*); ``own_wall_margin`` (None: the same) the clearance it adds to the walls' instead.
+    See the module docstring.
     """
     out = _run(poses, commands, v_max, w_max, radius, horizon, walls, margin, wall_radius, method,
-               tol, max_iter, backend, False, scene_size, True, own_margin)
+               tol, max_iter, backend, False, scene_size, True, own_margin, own_wall_margin)
     return out.times if isinstance(out, SafeTimeReport) else out

@@ -66,9 +66,15 @@ Field                 Default     Meaning
                                   D is lost; 0 = packets arrive at once or never (the
                                   thesis's model). With a delaying channel (``{"kind":
                                   "delay", ...}``) it must be > 0
+``a_max``             None        bound on the robots' linear acceleration, m/s^2 (E12):
+                                  the firmware moves v towards its command by at most
+                                  this rate, so stopping is braking; None = the
+                                  instant model (the thesis's)
+``alpha_max``         None        the same for omega, rad/s^2
 ====================  ==========  =====================================================
 
-Derived (properties): ``bounds``, ``walls`` (M, 2, 2), ``waypoints`` (W, 2) (ring) and
+Derived (properties): ``accel`` (``(a_max, alpha_max)`` or None), ``bounds``, ``walls``
+(M, 2, 2), ``waypoints`` (W, 2) (ring) and
 ``routes`` (N, W, 2) (ring: the same loop for every robot; box: None, see
 ``initial_conditions``), ``loop_length``, ``corridor_width``, ``max_robots``,
 ``substep_dt`` (h = dt / substeps), ``wall_margin`` (r + wall_radius + clearance),
@@ -188,6 +194,8 @@ class Scenario:
     wall_radius: float = 0.0
     lookahead: float = 0.05
     max_delay: float = 0.0
+    a_max: float | None = None
+    alpha_max: float | None = None
 
     # ------------------------------------------------------------------ validation
     def __post_init__(self) -> None:
@@ -213,6 +221,12 @@ class Scenario:
             if not is_real(v) or not math.isfinite(v) or v < 0:
                 raise ValueError(f"{k} must be a finite number >= 0, got {v!r}")
             setf(k, float(v))
+        for k in ("a_max", "alpha_max"):
+            v = getattr(self, k)
+            if v is not None:
+                if not is_real(v) or not math.isfinite(v) or v <= 0:
+                    raise ValueError(f"{k} must be None (no bound) or a finite number > 0, got {v!r}")
+                setf(k, float(v))
         if self.layout == "ring":
             self._validate_ring(setf)
         else:
@@ -256,6 +270,13 @@ class Scenario:
                 f"would cover {frac:.0%} of the usable box (at most {_MAX_PACKING:.0%})")
 
     # ------------------------------------------------------------------ derived
+    @property
+    def accel(self) -> tuple[float | None, float | None] | None:
+        """``(a_max, alpha_max)`` for the firmware's inertia, None for the instant model."""
+        if self.a_max is None and self.alpha_max is None:
+            return None
+        return (self.a_max, self.alpha_max)
+
     @property
     def substep_dt(self) -> float:
         """Physics sub-step h = dt / substeps, s."""

@@ -82,10 +82,11 @@ class PatrolVectorEnv:
         # derived values (a vector env accepts exactly what parallel_env accepts).
         self.single = PatrolEnv(scenario=scenario, n_robots=n_robots, channel=channel, max_cycles=max_cycles,
                                 **env_kwargs)
-        if self.single.scenario.max_delay > 0 or self.single.channel.has_delay:
-            raise ValueError("vector_env does not model packet delay (a scenario with max_delay > 0 or a delaying "
-                             "channel): step copies of patrol_v0.parallel_env(...) instead, e.g. through "
-                             "SB3's or Gymnasium's vector wrappers")
+        if (self.single.scenario.max_delay > 0 or self.single.channel.has_delay
+                or self.single.scenario.accel is not None):
+            raise ValueError("vector_env does not model packet delay or inertia (a scenario with max_delay > 0, a "
+                             "delaying channel, a_max or alpha_max): step copies of patrol_v0.parallel_env(...) "
+                             "instead, e.g. through SB3's or Gymnasium's vector wrappers")
         if fallback is None:
             if (filter is not None or margin is not None or filter_params is not None or plan_horizon
                     or planner is not None):

@@ -1027,3 +1027,32 @@ def test_thesis_method_takes_a_zero_own_margin():
     base = safe_times_detailed(poses, cmds, **kw)
     for zero in (0.0, np.zeros(6)):
         _assert_same_report_bits(base, safe_times_detailed(poses, cmds, own_margin=zero, **kw))
+
+
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
+def test_own_wall_margin_replaces_own_margin_for_the_walls_only(backend):
+    rng = np.random.default_rng(5)
+    walls = np.array([[[0.0, 0.0], [2.0, 0.0]], [[0.0, 2.0], [2.0, 2.0]], [[0.0, 0.0], [0.0, 2.0]]])
+    for _ in range(20):
+        n = int(rng.integers(1, 7))
+        poses = np.c_[rng.uniform(0.2, 1.8, (n, 2)), rng.uniform(-np.pi, np.pi, n)]
+        commands = rng.uniform(-0.25, 0.25, (n, 2)) * [1.0, 20.0]
+        own, own_wall = rng.uniform(0, 0.1, n), rng.uniform(0, 0.1, n)
+        kw = dict(v_max=0.25, w_max=6.0, radius=0.05, horizon=2.0, backend=backend)
+        both = safe_times(poses, commands, walls=walls, own_margin=own, own_wall_margin=own_wall, **kw)
+        # without walls only own_margin counts; a lone robot meets only walls: own_wall_margin
+        assert np.array_equal(safe_times(poses, commands, own_margin=own, own_wall_margin=own_wall, **kw),
+                              safe_times(poses, commands, own_margin=own, **kw))
+        assert np.array_equal(
+            safe_times(poses[:1], commands[:1], walls=walls, own_margin=own[:1], own_wall_margin=own_wall[:1], **kw),
+            safe_times(poses[:1], commands[:1], walls=walls, own_margin=own_wall[:1], **kw))
+        # the minimum of the two problems, each with its own margin
+        robots = safe_times(poses, commands, own_margin=own, **kw)
+        alone = np.array([safe_times(poses[i:i + 1], commands[i:i + 1], walls=walls, own_margin=own_wall[i], **kw)[0]
+                          for i in range(n)])
+        assert np.allclose(both, np.minimum(robots, alone), rtol=0, atol=1e-12)
+        # None: the walls take own_margin
+        assert np.array_equal(safe_times(poses, commands, walls=walls, own_margin=own, own_wall_margin=None, **kw),
+                              safe_times(poses, commands, walls=walls, own_margin=own, own_wall_margin=own, **kw))
+    with pytest.raises(ValueError, match="own_wall_margin"):
+        safe_times(poses, commands, walls=walls, own_wall_margin=-1.0, **kw)

@@ -118,6 +118,8 @@ if TYPE_CHECKING:
 __all__ = ["SafeTimeShield", "FALLBACKS", "Planner"]
 
 FILTERS = (None, "cbf")
+#: the closed-loop guard's slower commands (shares of the command), tried in turn before 0
+GUARD_SCALES = (0.5, 0.25, 0.1)
 
 
 def _check_env(env: object) -> None:
@@ -238,8 +240,10 @@ class SafeTimeShield(BaseParallelWrapper):
         self.last_plans = None
         self.last_guarded = self._all_false
         host = self.env.unwrapped.host_view()
-        self._sent = (SentPackets(host.n_robots, host.dt, host.max_delay, host.horizon)
-                      if host.max_delay > 0 and self.rule.certifies_delay else None)
+        accel = None if host.a_max is None and host.alpha_max is None else (host.a_max, host.alpha_max)
+        self._sent = (SentPackets(host.n_robots, host.dt, host.max_delay, host.horizon, accel,
+                                  host.dt / host.substeps, (float(np.max(host.v_max)), float(np.max(host.w_max))))
+                      if host.certifies_timing and self.rule.certifies_delay else None)
         self._add_infos(infos, self._all_false, self._all_zero, self._all_false, self._all_false,
                         self._no_limiter, self._all_false)
         return observations, infos
@@ -277,13 +281,7 @@ class SafeTimeShield(BaseParallelWrapper):
             commands, _ = base.actions_to_commands(actions)
 
         plans = self.packet_plans(host, commands)
-        tube = None
-        if self._sent is not None:  # delay (safetime_env.delay): certify the tube round each path
-            tube = Tube.of(commands if plans is None else plans, self._sent.box_at(host.time), host.max_delay)
-        paths = commands if plans is None else plans
-        # (tube only for rules that certify delay: a rule of one's own keeps its v0 signature)
-        sent = (self.rule.packets(host, paths, self.margin) if tube is None
-                else self.rule.packets(host, paths, self.margin, tube=tube))
+        sent = self._certify(host, commands, plans)
         guarded = self._all_false
         if self._sent is not None:
             actions, commands, plans, sent, guarded = self._guard(host, actions, commands, plans, sent)
@@ -300,27 +298,60 @@ class SafeTimeShield(BaseParallelWrapper):
                         self._no_limiter if sent.report is None else sent.limiter, guarded)
         return observations, rewards, terminations, truncations, infos
 
+    def _certify(self, host: HostView, commands: np.ndarray, plans: np.ndarray | None) -> PacketTimes:
+        """The rule's safe times for these packets; under delay or inertia with the tube
+        round each path (:mod:`safetime_env.delay`)."""
+        paths = commands if plans is None else plans
+        if self._sent is None:  # (a rule of one's own keeps its v0 signature: no tube)
+            return self.rule.packets(host, paths, self.margin)
+        tube = Tube.of(paths, self._sent.box_at(host.time), host.max_delay, host.a_max, host.alpha_max,
+                       host.dt / host.substeps)
+        return self.rule.packets(host, paths, self.margin, tube=tube)
+
     def _guard(self, host: HostView, actions: Mapping[str, np.ndarray], commands: np.ndarray,
                plans: np.ndarray | None, sent: PacketTimes,
                ) -> tuple[Mapping[str, np.ndarray], np.ndarray, np.ndarray | None, PacketTimes, np.ndarray]:
         """The closed-loop guard (:mod:`safetime_env.delay`, point 2): a robot whose safe
-        time is shorter than the firmware's closed-loop window ``dt + max_delay`` is sent
-        ``v = omega = 0`` (and safe time 0) instead of its command."""
+        time is shorter than the firmware's closed-loop window ``dt + max_delay`` gets its
+        command slowed down, to :data:`GUARD_SCALES` of it in turn (the same curve, a shorter
+        lag and braking path), until one is certified for the window; else ``v = omega = 0``
+        (and safe time 0). Returns the actions, commands, plans and times to send and the
+        robots whose command was changed."""
+        window = host.dt + host.max_delay
         moving = (commands != 0.0).any(axis=1) if plans is None else (plans[..., :2] != 0.0).any(axis=(1, 2))
-        guarded = moving & (sent.times < host.dt + host.max_delay)
-        if not guarded.any():
-            return actions, commands, plans, sent, guarded
-        actions = dict(actions)
-        for i in np.flatnonzero(guarded):
-            agent = host.agents[i]
-            if agent in actions:
-                actions[agent] = np.zeros(2, dtype=np.float32)
-        commands = np.where(guarded[:, None], 0.0, commands)
-        if plans is not None:
-            plans = plans.copy()
-            plans[guarded, :, :2] = 0.0
-        sent = replace(sent, times=np.where(guarded, 0.0, sent.times))
-        return actions, commands, plans, sent, guarded
+        short = moving & (sent.times < window)
+        changed = short.copy()
+        if not short.any():
+            return actions, commands, plans, sent, changed
+        base = self.env.unwrapped
+        full = {agent: np.asarray(actions[agent], dtype=np.float32) for agent in host.agents}
+        scale = np.ones(host.n_robots)
+        times, limiter = sent.times.copy(), sent.limiter.copy()
+        ellipses = None if sent.ellipses is None else sent.ellipses.copy()
+        walls = None if sent.limit_walls is None else sent.limit_walls.copy()
+        for factor in (*GUARD_SCALES, 0.0):
+            scale[short] = factor
+            actions = {agent: (full[agent] * np.float32(scale[i])).astype(np.float32) if scale[i] != 1.0
+                       else full[agent] for i, agent in enumerate(host.agents)}
+            commands, _ = base.actions_to_commands(actions)
+            if plans is not None:  # every arc slowed alike; the first is the command exactly
+                plans = plans.copy()
+                plans[short, :, :2] *= factor
+                plans[:, 0, :2] = commands
+            if factor == 0.0:
+                times[short] = 0.0
+                break
+            tried = self._certify(host, commands, plans)
+            times[short], limiter[short] = tried.times[short], tried.limiter[short]
+            if ellipses is not None and tried.ellipses is not None:
+                ellipses[short] = tried.ellipses[short]
+            if walls is not None and tried.limit_walls is not None:
+                walls[short] = tried.limit_walls[short]
+            short = short & (times < window)
+            if not short.any():
+                break
+        report = None if sent.report is None else replace(sent.report, times=times, limiter=limiter)
+        return actions, commands, plans, PacketTimes(times, limiter, ellipses, walls, report), changed
 
     def packet_plans(self, host: HostView, commands: np.ndarray) -> np.ndarray | None:
         """The plans of the packets about to be sent with ``commands`` (N, 2) (None without
