@@ -3,7 +3,9 @@ may take effect up to ``max_delay`` after its stamp, from a pose it does not kno
 
 The firmware (:mod:`safetime_env.firmware`, *Delay*) takes packet ``k`` (stamp ``t_k``, plan
 ``P_k``, safe time ``S_k``) into use at ``t_k + d``, ``d`` in ``[0, D]`` unknown to the host
-(E7), and runs it until ``t_k + max(S_k, dt + D)``. Until then the robot runs whatever it
+(E7), and runs it until ``t_k + max(S_k, dt + D)``. (``D`` here is the scenario's
+``max_delay`` rounded up to the sub-step grid, ``HostView.effect_delay``: a packet takes
+effect at the first sub-step start after its arrival.) Until then the robot runs whatever it
 held: an earlier packet's arcs, or nothing. Two things make every motion safe:
 
 1. **The tube** (this module). Let ``N(tau)`` be the nominal path, ``P_k`` from the tracked

@@ -67,10 +67,11 @@ at the first sub-step start at or after its arrival, if its stamp is newer than 
 the packet in use, else it is discarded (jitter above the host period reorders packets:
 the newest stamp wins). Packets still in flight at the end of a period wait in
 :class:`InFlight`. The packet in use, stamped ``t_k`` with safe time ``S``, is run during
-sub-step ``s`` iff the sub-step ends by ``t_k + max(S, dt + D)`` (the same rounding slack):
+sub-step ``s`` iff the sub-step ends by ``t_k + max(S, dt + D')`` (the same rounding slack):
 
-* ``CLOSED_LOOP`` while the sub-step ends by ``t_k + dt + D``: the latest time at which the
-  next packet can take effect, so a robot whose packets all arrive never stutters;
+* ``CLOSED_LOOP`` while the sub-step ends by ``t_k + dt + D'``, ``D'`` = D rounded up to
+  the sub-step grid (:func:`effective_delay`): the latest time at which the next packet
+  can take effect, so a robot whose packets all arrive never stutters;
 * ``OPEN_LOOP`` after that, up to ``t_k + S``: the safe time still counts from the stamp;
 * ``STOPPED`` after that, after its plan's end (plans: arcs by time since the stamp, as
   above), and before any packet has taken effect.
@@ -123,6 +124,7 @@ __all__ = [
     "step",
     "mode_at_end",
     "open_loop_remaining",
+    "effective_delay",
 ]
 
 CLOSED_LOOP = 0
@@ -460,6 +462,15 @@ def _step_plans(state: FirmwareState, packets: np.ndarray, delivered: np.ndarray
     return new_state, sub_commands, modes
 
 
+def effective_delay(max_delay: float, h: float) -> float:
+    """The latest a packet can take effect after its stamp: ``max_delay`` rounded up to the
+    sub-step grid ``h`` (a packet takes effect at the first sub-step start after its arrival),
+    with the firmware's rounding slack. 0 for ``max_delay = 0``."""
+    if max_delay <= 0:
+        return 0.0
+    return math.ceil(max_delay / h - TIME_RTOL * (1.0 + max_delay / h)) * h
+
+
 def _pad_plans(plans: np.ndarray, width: int) -> np.ndarray:
     """``(..., K, 3)`` plans padded to ``width`` arcs with zero-duration arcs (never active)."""
     if plans.shape[-2] == width:
@@ -519,8 +530,9 @@ def _step_delayed(state: FirmwareState, packets: np.ndarray, delivered: np.ndarr
     end = t_col[None, :] + (s_idx + 1.0) * h
     slack_col = slack_n[None, :]
     received = np.isfinite(stamp)
-    closed = received & (end <= stamp + (dt + max_delay) + slack_col)
-    in_window = received & (end <= stamp + np.maximum(safe, dt + max_delay) + slack_col)
+    window = dt + effective_delay(max_delay, h)  # (the next packet takes effect by then)
+    closed = received & (end <= stamp + window + slack_col)
+    in_window = received & (end <= stamp + np.maximum(safe, window) + slack_col)
     tau = start - stamp
     ends = np.cumsum(plan[..., 2], axis=2)                       # (S, N, K)
     arc = np.count_nonzero(ends <= (tau + slack_col)[..., None], axis=2)

@@ -86,6 +86,14 @@ class HostView:
         return len(self.agents)
 
     @property
+    def effect_delay(self) -> float:
+        """The latest a packet takes effect after its stamp (s): ``max_delay`` rounded up to
+        the firmware's sub-step grid (:func:`safetime_env.firmware.effective_delay`)."""
+        from .firmware import effective_delay
+
+        return effective_delay(self.max_delay, self.dt / self.substeps)
+
+    @property
     def certifies_timing(self) -> bool:
         """Delay or inertia: the shield certifies the tube and guards the closed-loop
         window (:mod:`safetime_env.delay`)."""

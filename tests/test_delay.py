@@ -107,3 +107,93 @@ def test_command_box_and_levels() -> None:
     assert tube_levels(0.25, 2.0).tolist() == [0.25, 0.5, 1.0, 2.0]
     assert tube_levels(0.3, 2.0).tolist() == [0.3, 0.6, 1.2, 2.0]
     assert tube_levels(3.0, 2.0).tolist() == [2.0]
+
+
+def _firmware_paths(seed: int, max_delay: float, accel: tuple | None, plans: bool) -> tuple:
+    """N robots through the real firmware: m earlier packets (random commands, safe times,
+    deliveries and delays), then packet k (the nominal, safe time L) and nothing after.
+    Returns the gaps |X - N| at every sub-step end after t_k, the tube, mu, and the braking
+    check's worst ratio."""
+    from safetime_env import firmware as fw
+    from safetime_env.unicycle import chord
+
+    rng = np.random.default_rng(seed)
+    n, dt, substeps, horizon, m = 300, 0.1, 5, 2.0, 12
+    h = dt / substeps
+    effect = fw.effective_delay(max_delay, h)  # (what the host certifies: the delay on the grid)
+    sent = SentPackets(n, dt, effect, horizon, accel, h, (0.3, W))
+    state = fw.initial_state(n)
+    pose = np.c_[np.zeros((n, 2)), rng.uniform(-np.pi, np.pi, n)]
+    lim = np.array([0.3, W])
+
+    def advance(state, pose, packets, delivered, delay, t, plan=None):
+        state, sub, _ = fw.step(state, packets, delivered, t, dt, substeps, plans=plan, delay=delay,
+                                max_delay=max_delay, accel=accel)
+        track = []
+        for s in range(substeps):
+            dx, dy, dth = chord(pose[:, 2], sub[s, :, 0], sub[s, :, 1], h)
+            pose = pose + np.c_[dx, dy, dth]
+            track.append(pose.copy())
+        return state, pose, track, sub
+
+    for j in range(m):
+        cmd = rng.uniform(-1, 1, (n, 2)) * lim * rng.choice([0.0, 1.0], (n, 1), p=[0.2, 0.8])
+        safe = rng.choice([0.0, 0.3, 1.0, horizon], n)
+        delay = rng.uniform(0, 1.3 * max_delay, n) if max_delay > 0 else np.zeros(n)
+        delivered = rng.random(n) < 0.6
+        state, pose, _, _ = advance(state, pose, np.c_[cmd, safe], delivered, delay, j * dt)
+        sent.record(j * dt, single_arc(cmd), safe)
+    t_k = m * dt
+    start = pose.copy()
+    cmd = rng.uniform(-1, 1, (n, 2)) * lim
+    plan = None
+    nominal_plan = single_arc(cmd)
+    if plans:
+        plan = np.zeros((n, 3, 3))
+        plan[:, :, :2] = rng.uniform(-1, 1, (n, 3, 2)) * lim
+        plan[:, 0, :2] = cmd
+        plan[:, :, 2] = [dt, rng.choice([0.2, 0.6]), np.inf]
+        nominal_plan = plan
+    tube = Tube.of(nominal_plan, sent.box_at(t_k), effect, *(accel or (None, None)), h)
+    delay = rng.choice([0.0, 0.5, 1.0], n) * max_delay
+    track, subs = [], []
+    state, pose, tr, sub = advance(state, pose, np.c_[cmd, np.full(n, horizon)], np.ones(n, bool), delay, t_k, plan)
+    track += tr
+    subs.append(sub)
+    steps = int(round((horizon + 3.0) / dt))
+    for q in range(1, steps):
+        state, pose, tr, sub = advance(state, pose, np.zeros((n, 3)), np.zeros(n, bool), np.full(n, np.inf),
+                                       t_k + q * dt)
+        track += tr
+        subs.append(sub)
+    track = np.array(track)                                   # (T, n, 3) at sub-step ends
+    mu = (np.arange(len(track)) + 1) * h
+    run = mu <= horizon + 1e-9
+    nominal = poses_along(start, nominal_plan, mu[run])
+    gap = np.hypot(*(track[run, :, :2] - nominal[..., :2]).transpose(2, 0, 1))
+    # braking from the deadline t_k + L: within brake_distance of where it began, stopped by brake_time
+    at_deadline = track[run][-1]
+    after = ~run
+    reach = np.hypot(*(track[after, :, :2] - at_deadline[None, :, :2]).transpose(2, 0, 1)).max(axis=0)
+    velocity = np.concatenate(subs)[:, :, 0]
+    moving_after = (np.abs(velocity) > 0) & (mu[:, None] > horizon + tube.brake_time[None, :] + 1e-9)
+    return gap, tube, mu[run], reach, moving_after
+
+
+@pytest.mark.parametrize("max_delay,accel,plans", [
+    (0.05, None, False), (0.15, None, True), (0.0, (0.3, None), False), (0.0, (1.0, 10.0), True),
+    (0.1, (0.5, 5.0), False), (0.15, (0.3, 3.0), True)])
+def test_the_firmware_s_paths_stay_in_the_tube_and_brake_within_its_bounds(max_delay, accel, plans) -> None:
+    gap, tube, mu, reach, moving_after = _firmware_paths(7, max_delay, accel, plans)
+    width = tube.offset[None, :] + tube.growth[None, :] * mu[:, None]
+    assert (gap <= width + 1e-9).all(), float((gap - width).max())
+    if accel is not None and accel[0] is not None:
+        assert (reach <= tube.brake_distance + 1e-9).all()
+        assert not moving_after.any()
+        # the tube is not loose by much: some path uses a good part of it (measured 0.41-0.96)
+        assert (gap / np.maximum(width, 1e-12)).max() > 0.3
+
+
+def test_a_tube_without_the_inertia_terms_misses_the_lagging_paths() -> None:
+    gap, tube, mu, _, _ = _firmware_paths(7, 0.0, (0.3, 3.0), False)
+    assert (gap > 1e-6).any()  # without the lag terms the tube of zero delay is empty

@@ -148,3 +148,40 @@ def test_argument_errors_name_the_argument() -> None:
     late, _, _ = fw.step(state, packets, ok, 0.0, 0.1, 2, delay=[0.15, 0.15], max_delay=0.2)
     with pytest.raises(ValueError, match="packets in flight"):
         fw.step(late, packets, ok, 0.1, 0.1, 2)
+
+
+# ----------------------------------------------------------------------------- inertia (E12)
+def test_inertia_moves_the_velocity_at_most_a_h_per_sub_step_and_stop_is_braking() -> None:
+    dt, substeps, a, alpha = 0.1, 5, 0.5, 4.0
+    h = dt / substeps
+    state = fw.initial_state(1)
+    runs = []
+    for k in range(30):  # 1 s with the command, then lost packets with safe time 1 s
+        packet = [[0.25, 1.5, 1.0]]
+        state, c, m = fw.step(state, packet, np.array([k < 10]), k * dt, dt, substeps, accel=(a, alpha))
+        runs.append(c[:, 0])
+    run = np.concatenate(runs)
+    steps = np.diff(np.vstack([[0.0, 0.0], run]), axis=0)
+    assert (np.abs(steps[:, 0]) <= a * h + 1e-12).all() and (np.abs(steps[:, 1]) <= alpha * h + 1e-12).all()
+    assert run[:, 0].max() == pytest.approx(0.25)  # it reaches its command
+    # the deadline is 0.9 + 1.0 = 1.9 s: braking starts there and ends within v / a + h
+    t_end = (np.arange(len(run)) + 1) * h
+    braking = t_end > 1.9 + 1e-9
+    assert (run[~braking & (t_end > 0.6)] == [0.25, 1.5]).all()
+    stopped = t_end > 1.9 + 0.25 / a + h
+    assert (run[stopped, 0] == 0).all() and (run[braking & ~stopped, 0] > 0).any()
+    assert (run[braking, 0] * h).sum() <= 0.25 ** 2 / (2 * a) + 1e-12  # the braking distance bound
+
+
+def test_no_inertia_is_bit_for_bit_and_bad_accel_is_refused() -> None:
+    rng = np.random.default_rng(3)
+    state = fw.initial_state(3)
+    packets = np.c_[rng.uniform(-0.3, 0.3, (3, 2)), [0.5, 0.0, np.inf]]
+    a = fw.step(state, packets, np.array([True, False, True]), 0.0, 0.1, 4)
+    b = fw.step(state, packets, np.array([True, False, True]), 0.0, 0.1, 4, accel=None)
+    assert np.array_equal(a[1], b[1]) and np.array_equal(a[2], b[2])
+    big = fw.step(state, packets, np.array([True, False, True]), 0.0, 0.1, 4, accel=(1e9, 1e9))
+    assert np.allclose(big[1], a[1], rtol=0, atol=1e-15)  # a huge bound is the instant model
+    for accel in [(0.0, None), (-1.0, 1.0), (None, np.nan), (np.inf, None), (1.0,), "fast"]:
+        with pytest.raises(ValueError, match="accel"):
+            fw.step(state, packets, np.array([True, True, True]), 0.0, 0.1, 4, accel=accel)  # type: ignore[arg-type]

@@ -111,7 +111,7 @@ class _KernelFallback(FallbackRule):
         """The safe times of the tube (:mod:`safetime_env.delay`, point 1): per robot the
         best level ``max_l min(S_l, T_l)``, with that level's limiter (-1 if the level's
         own bound ``T_l`` is what limits)."""
-        levels = tube_levels(host.dt + host.max_delay, host.horizon)
+        levels = tube_levels(host.dt + host.effect_delay, host.horizon)
         if not tube.growth.any():
             levels = levels[-1:]
         # braking (point 3 of safetime_env.delay): the stop's disc, and against a robot what

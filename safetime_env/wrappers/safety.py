@@ -241,7 +241,7 @@ class SafeTimeShield(BaseParallelWrapper):
         self.last_guarded = self._all_false
         host = self.env.unwrapped.host_view()
         accel = None if host.a_max is None and host.alpha_max is None else (host.a_max, host.alpha_max)
-        self._sent = (SentPackets(host.n_robots, host.dt, host.max_delay, host.horizon, accel,
+        self._sent = (SentPackets(host.n_robots, host.dt, host.effect_delay, host.horizon, accel,
                                   host.dt / host.substeps, (float(np.max(host.v_max)), float(np.max(host.w_max))))
                       if host.certifies_timing and self.rule.certifies_delay else None)
         self._add_infos(infos, self._all_false, self._all_zero, self._all_false, self._all_false,
@@ -304,7 +304,7 @@ class SafeTimeShield(BaseParallelWrapper):
         paths = commands if plans is None else plans
         if self._sent is None:  # (a rule of one's own keeps its v0 signature: no tube)
             return self.rule.packets(host, paths, self.margin)
-        tube = Tube.of(paths, self._sent.box_at(host.time), host.max_delay, host.a_max, host.alpha_max,
+        tube = Tube.of(paths, self._sent.box_at(host.time), host.effect_delay, host.a_max, host.alpha_max,
                        host.dt / host.substeps)
         return self.rule.packets(host, paths, self.margin, tube=tube)
 
@@ -312,12 +312,13 @@ class SafeTimeShield(BaseParallelWrapper):
                plans: np.ndarray | None, sent: PacketTimes,
                ) -> tuple[Mapping[str, np.ndarray], np.ndarray, np.ndarray | None, PacketTimes, np.ndarray]:
         """The closed-loop guard (:mod:`safetime_env.delay`, point 2): a robot whose safe
-        time is shorter than the firmware's closed-loop window ``dt + max_delay`` gets its
+        time is shorter than the firmware's closed-loop window ``dt + D'`` (the delay bound on
+        the sub-step grid, ``HostView.effect_delay``) gets its
         command slowed down, to :data:`GUARD_SCALES` of it in turn (the same curve, a shorter
         lag and braking path), until one is certified for the window; else ``v = omega = 0``
         (and safe time 0). Returns the actions, commands, plans and times to send and the
         robots whose command was changed."""
-        window = host.dt + host.max_delay
+        window = host.dt + host.effect_delay
         moving = (commands != 0.0).any(axis=1) if plans is None else (plans[..., :2] != 0.0).any(axis=(1, 2))
         short = moving & (sent.times < window)
         changed = short.copy()
