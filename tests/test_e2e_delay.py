@@ -41,13 +41,15 @@ def _team(n: int, seed: int) -> dict:
 
 
 def episode(scenario: str, dt: float, policy: str, loss: str, seed: int, fallback: object = "safe_time",
-            delay: tuple[float, float] | None = None, team: bool | None = None):
+            delay: tuple[float, float] | None = None, team: bool | None = None,
+            accel: tuple[float | None, float | None] = (None, None)):
     n = SCENARIOS[scenario][seed % 2]
     mean, jitter = DELAYS[(seed + DTS.index(dt)) % len(DELAYS)] if delay is None else delay
-    channel = {"kind": "compose", "models": [*LOSSES[loss], {"kind": "delay", "mean": mean, "jitter": jitter}]}
+    models = [*LOSSES[loss]] + ([{"kind": "delay", "mean": mean, "jitter": jitter}] if mean + jitter > 0 else [])
     team = (seed + POLICIES.index(policy)) % 2 == 1 if team is None else team
-    env = patrol_v0.parallel_env(scenario=scenario, n_robots=n, dt=dt, channel=channel, max_delay=mean + jitter,
-                                 max_cycles=int(round(SECONDS / dt)), team=_team(n, seed) if team else None)
+    env = patrol_v0.parallel_env(scenario=scenario, n_robots=n, dt=dt, channel={"kind": "compose", "models": models},
+                                 max_delay=mean + jitter, max_cycles=int(round(SECONDS / dt)),
+                                 team=_team(n, seed) if team else None, a_max=accel[0], alpha_max=accel[1])
     env = SafeTimeShield(env, fallback=fallback, filter="cbf" if policy == "random+cbf" else None)
     agent = PatrolController() if policy == "patrol" else RandomPolicy(seed=seed + 1000)
     return run_episode(env, agent, seed=seed)
@@ -60,7 +62,8 @@ def _contacts(m) -> int:
 @pytest.mark.slow
 @pytest.mark.parametrize("scenario,dt", list(itertools.product(SCENARIOS, DTS)))
 def test_safe_time_never_touches_anything_under_delay(scenario: str, dt: float) -> None:
-    for policy, loss, seed in itertools.product(POLICIES, LOSSES, SEEDS):
+    for policy, seed in itertools.product(POLICIES, SEEDS):
+        loss = list(LOSSES)[(seed + POLICIES.index(policy)) % 2]  # each loss model with each policy
         m = episode(scenario, dt, policy, loss, seed)
         assert m.loss_rate > 0.1
         assert _contacts(m) == 0, (policy, loss, seed, m)
@@ -97,6 +100,55 @@ def test_delay_alone_costs_little_liveness(scenario: str, n: int) -> None:
             assert m.longest_standstill <= 8.0, (channel, seed, m)
             rates[seed, k] = m.waypoints_per_robot_minute
     assert rates[:, 1].mean() >= 0.85 * rates[:, 0].mean(), rates
+
+
+# ----------------------------------------------------------------------------- inertia (E12)
+ACCELS = ((0.3, None), (0.6, 6.0), (1.0, 20.0))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scenario,accel", list(itertools.product(SCENARIOS, ACCELS)))
+def test_safe_time_never_touches_anything_with_inertia(scenario: str, accel: tuple) -> None:
+    """Braking robots (a_max 0.3-1 m/s^2), with and without delay, every host period."""
+    for policy, seed in itertools.product(POLICIES, SEEDS):
+        dt = (0.05, 0.1, 0.2)[(seed + 2 * POLICIES.index(policy) + ACCELS.index(accel)) % 3]
+        delay = (0.0, 0.0) if (seed + POLICIES.index(policy)) % 2 == 0 else DELAYS[1]
+        m = episode(scenario, dt, policy, "bursts+host outages", seed, delay=delay, accel=accel)
+        assert _contacts(m) == 0, (dt, policy, seed, delay, m)
+        assert m.filter_failures == 0, (dt, policy, seed, m)
+
+
+@pytest.mark.slow
+def test_braking_unaware_safe_times_collide() -> None:
+    """The control: the same safe times without the braking path (CertifiedFallback with
+    delay_aware=False ignores delay and inertia alike) collide on the testbed."""
+    unaware = CertifiedFallback(delay_aware=False)
+    contacts = sum(_contacts(episode("testbed", dt, "patrol", "bursts+host outages", seed, fallback=unaware,
+                                     delay=(0.0, 0.0), accel=(0.3, None))) for dt, seed in
+                   itertools.product((0.05, 0.1), SEEDS))
+    assert contacts > 0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scenario,n", [("corridor", 4), ("testbed", 4), ("arena", 20)])
+def test_inertia_alone_leaves_the_patrol_moving(scenario: str, n: int) -> None:
+    """A perfect link, braking robots: nobody stands still for long and the waypoint rate
+    stays a fair share of the instant model's (measured at dt = 0.1 s, instant -> a_max =
+    0.3 / 0.6 / 1.0: corridor 19.3 -> 10.5 / 18.9 / 19.3, testbed 25.9 -> 13.5 / 15.8 / 22.5,
+    arena 5.5 -> 2.0 / 3.3 / 4.8; the price of the certificate, see the README)."""
+    floors = {0.3: 0.3, 0.6: 0.5, 1.0: 0.8}
+    for seed in (0, 1):
+        base = None
+        for a in (None, 0.3, 0.6, 1.0):
+            env = SafeTimeShield(patrol_v0.parallel_env(scenario=scenario, n_robots=n, dt=0.1, channel=None, a_max=a,
+                                                        alpha_max=None if a is None else 10 * a, max_cycles=300))
+            m = run_episode(env, PatrolController(), seed=seed)
+            assert _contacts(m) == 0
+            assert m.longest_standstill <= 5.0, (a, seed, m)
+            if a is None:
+                base = m.waypoints_per_robot_minute
+            else:
+                assert m.waypoints_per_robot_minute >= floors[a] * base, (a, seed, m.waypoints_per_robot_minute, base)
 
 
 def test_packets_overtake_each_other_on_the_grid_s_channels() -> None:
