@@ -16,7 +16,10 @@ grid axis           values (defaults of :func:`default_grid`)
 ``filter``          ``none``, ``cbf``
 ``dropout``         Gilbert-Elliott mean loss 0.1 / 0.3 / 0.5 at bursts of 10 packets;
                     bursts of 1 (short: 0.2 s) and 25 packets (long: 5 s) at 30 % loss;
-                    host-wide outages (every robot at once)
+                    host-wide outages (every robot at once); by name only (not in the
+                    default grid), the 30 % settings with delay:
+                    ``ge_loss0.3_burst10_delay0.15``, ``ge_loss0.3_burst25_delay0.15``
+                    (:data:`DELAY_DROPOUTS`, issue 14)
 ``policy``          ``patrol`` (:class:`PatrolController`), ``random``, a trained ``model``
 ``seed``            ``0 .. seeds-1``; the channel's draws depend on the seed only, so
                     every fallback of a cell sees the same loss pattern
@@ -59,6 +62,8 @@ from ._checks import as_int
 from .distributed import ray_map
 from .experiments import PLAN_FALLBACK
 from .grid import (
+    ALL_DROPOUTS,
+    DELAY_DROPOUTS,
     DROPOUTS,
     FIGURE_BURST,
     FIGURE_LOSSES,
@@ -75,7 +80,8 @@ from .progress import progress_bar
 from .report import json_default, markdown_table, write_csv
 
 __all__ = [
-    "Dropout", "Task", "DROPOUTS", "default_grid", "make_tasks", "check_tasks", "run_task", "run_ablation",
+    "Dropout", "Task", "DROPOUTS", "DELAY_DROPOUTS", "ALL_DROPOUTS",
+    "default_grid", "make_tasks", "check_tasks", "run_task", "run_ablation",
     "summarize", "check_claims", "write_outputs", "format_table", "METRICS", "FIGURE_LOSSES", "FIGURE_BURST",
     "figure_tasks",
 ]

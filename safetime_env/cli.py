@@ -58,6 +58,8 @@ from pathlib import Path
 from typing import Any
 
 from .ablation import (
+    ALL_DROPOUTS,
+    DELAY_DROPOUTS,
     DROPOUTS,
     check_claims,
     check_tasks,
@@ -495,8 +497,9 @@ def build_parser() -> argparse.ArgumentParser:
             metavar="FALLBACK", help=f"fallbacks of the grid: {', '.join(FALLBACK_NAMES)} or timeouts in seconds")
     _option(a, "--filters", nargs="+", default=["none", "cbf"], choices=FILTER_NAMES, help="barrier filters")
     drop = a.add_mutually_exclusive_group()
-    _option(drop, "--dropouts", nargs="+", default=None, choices=sorted(DROPOUTS), metavar="DROPOUT",
-                      help=f"channel settings, of {', '.join(sorted(DROPOUTS))} (default: all six)")
+    _option(drop, "--dropouts", nargs="+", default=None, choices=sorted(ALL_DROPOUTS), metavar="DROPOUT",
+                      help=f"channel settings, of {', '.join(sorted(DROPOUTS))} (default: all six) and, "
+                           f"with delay, {', '.join(sorted(DELAY_DROPOUTS))}")
     _option(drop, "--quick", action="store_true",
                       help="only the short and long outage dropouts (ge_loss0.3_burst1, ge_loss0.3_burst25)")
     _option(a, "--policies", nargs="+", default=list(POLICY_NAMES), choices=POLICY_NAMES,

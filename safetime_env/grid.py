@@ -26,7 +26,8 @@ import numpy as np
 from ._checks import as_int, as_real
 from .experiments import POLICIES, SHIELD_SETTINGS, Env, make_env, make_policy, run_episode
 
-__all__ = ["DROPOUTS", "FIGURE_BURST", "FIGURE_LOSSES", "Dropout", "Task", "check_tasks", "default_grid",
+__all__ = ["DROPOUTS", "DELAY_DROPOUTS", "ALL_DROPOUTS", "delayed",
+           "FIGURE_BURST", "FIGURE_LOSSES", "Dropout", "Task", "check_tasks", "default_grid",
            "figure_tasks", "ge_dropout", "make_tasks", "run_task"]
 
 
@@ -39,6 +40,8 @@ class Dropout:
     spec: dict[str, Any]
     loss: float
     burst: float
+    #: the delay bound the scenario gets (s, 0: no delay; E11)
+    max_delay: float = 0.0
 
 
 def ge_dropout(loss: float, burst: float) -> Dropout:
@@ -54,6 +57,24 @@ DROPOUTS: dict[str, Dropout] = {d.name: d for d in (
     ge_dropout(0.3, 25.0),
     Dropout("host_outages", {"kind": "host_outages", "mean_gap": 12.0, "mean_duration": 3.0}, 0.2, 15.0),
 )}
+
+
+def delayed(base: Dropout, mean: float, jitter: float) -> Dropout:
+    """``base`` with every packet that it does not lose delayed by ``mean`` +- ``jitter`` s
+    (:class:`safetime_env.comms.Delay`), the scenario's ``max_delay`` their sum."""
+    spec = {"kind": "compose", "models": [base.spec, {"kind": "delay", "mean": mean, "jitter": jitter}]}
+    return Dropout(f"{base.name}_delay{mean + jitter:g}", spec, base.loss, base.burst, mean + jitter)
+
+
+#: Dropout with delay (issue 14), selectable by name, not in the default grid: the grid's
+#: 30 % settings with packets late by 0.08 +- 0.07 s (up to 0.15 s, packets of the 5 Hz
+#: corridor overtake each other when one is late by more than 0.2 s plus the next's delay:
+#: rarely; see tests/test_e2e_delay.py for jitter above the period)
+DELAY_DROPOUTS: dict[str, Dropout] = {d.name: d for d in (
+    delayed(DROPOUTS["ge_loss0.3_burst10"], 0.08, 0.07), delayed(DROPOUTS["ge_loss0.3_burst25"], 0.08, 0.07),
+)}
+#: Every dropout a task can name.
+ALL_DROPOUTS: dict[str, Dropout] = {**DROPOUTS, **DELAY_DROPOUTS}
 
 
 #: The figures' x axis: mean loss rates (Gilbert-Elliott) at bursts of FIGURE_BURST packets.
@@ -81,6 +102,8 @@ class Task:
         kwargs = dict(self.env_options)
         if self.n_robots is not None:
             kwargs["n_robots"] = self.n_robots
+        if self.dropout.max_delay > 0:
+            kwargs["max_delay"] = self.dropout.max_delay
         return make_env(self.scenario, fallback=self.fallback, filter=self.filter, channel=self.dropout.spec,
                         max_cycles=self.max_cycles, **kwargs)
 
@@ -110,10 +133,10 @@ def make_tasks(grid: Mapping[str, Sequence[Any]] | None = None, seeds: int | Ite
     for d in full["dropout"]:
         if isinstance(d, Dropout):
             dropouts.append(d)
-        elif d in DROPOUTS:
-            dropouts.append(DROPOUTS[d])
+        elif d in ALL_DROPOUTS:
+            dropouts.append(ALL_DROPOUTS[d])
         else:
-            raise ValueError(f"unknown dropout {d!r}; known: {sorted(DROPOUTS)}")
+            raise ValueError(f"unknown dropout {d!r}; known: {sorted(ALL_DROPOUTS)}")
     policies = list(full["policy"])
     if model_path is not None and "model" not in policies:
         policies.append("model")
