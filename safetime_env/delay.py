@@ -3,14 +3,15 @@ may take effect up to ``max_delay`` after its stamp, from a pose it does not kno
 
 The firmware (:mod:`safetime_env.firmware`, *Delay*) takes packet ``k`` (stamp ``t_k``, plan
 ``P_k``, safe time ``S_k``) into use at ``t_k + d``, ``d`` in ``[0, D]`` unknown to the host
-(E7), and runs it until ``t_k + max(S_k, dt + D)``. (``D`` here is the scenario's
+(E7), and runs it until exactly ``t_k + S_k`` (strict deadlines: the env runs the firmware
+with ``closed_loop=False`` under delay or inertia). (``D`` here is the scenario's
 ``max_delay`` rounded up to the sub-step grid, ``HostView.effect_delay``: a packet takes
 effect at the first sub-step start after its arrival.) Until then the robot runs whatever it
 held: an earlier packet's arcs, or nothing. Two things make every motion safe:
 
 1. **The tube** (this module). Let ``N(tau)`` be the nominal path, ``P_k`` from the tracked
    pose at ``t_k``, and ``X(tau)`` the path run. Every command the robot may run before the
-   switch (the arcs of the packets whose motion window ``t_j + max(S_j, dt + D)`` reaches
+   switch (the arcs of the packets whose deadline ``t_j + S_j`` reaches
    past ``t_k``, and standing still) lies in a box the host knows from what it sent
    (:class:`SentPackets`); with ``dv``, ``dw`` the largest gaps between such a command and
    the nominal's arcs during ``[0, D]`` (``|v_c - v_n| <= dv``, ``|omega_c - omega_n| <= dw``),
@@ -33,19 +34,22 @@ held: an earlier packet's arcs, or nothing. Two things make every motion safe:
    min(S_l, T_l)`` is clear at the tube's true width, and ``S = max_l min(S_l, T_l)`` is never
    late (:func:`tube_levels`: ``dt + D`` doubled up to ``L``; one level when ``g = 0``).
 
-2. **The closed-loop guard** (the shield). The firmware runs a packet for at least ``dt + D``
-   (its closed-loop window: the next packet may take that long), whatever its safe time;
-   the thesis leaves that window to the controller (Definition 15), and a filter certifies
-   its command for ``dt`` from a pose it knows, neither of which holds under delay or
-   inertia. So a robot whose certified safe time is below ``dt + D`` gets its command
-   slowed (the same curve at half, a quarter, a tenth of the speed:
-   ``wrappers.safety.GUARD_SCALES``) until one is certified for the window, else ``v =
-   omega = 0``; standing still (or braking, below) is always safe: each neighbour's safe
-   time covers this robot's whole reachable set, and the packet it ran before certified
-   braking from any point up to its own safe time. Then every motion of every robot lies
-   inside a certificate computed against every neighbour's reachable set, and no two
-   bodies touch (Theorem 3 without the controller's half). With ``max_delay = 0`` and no
-   inertia nothing here runs: the shield is today's, bit for bit.
+2. **Strict deadlines, and the guard** (the firmware and the shield). The thesis's
+   firmware runs a delivered packet for its whole period whatever its safe time, and leaves
+   that closed-loop motion to the controller (Definition 15); a barrier filter certifies a
+   command for ``dt`` from a pose it knows, neither of which holds under delay or inertia.
+   So here the firmware stops a robot at its packet's safe time, however soon
+   (:mod:`safetime_env.firmware`, *Strict deadlines*), and every motion of every robot lies
+   inside a certificate computed against every neighbour's whole reachable set: no two
+   bodies touch, whatever the controller does (Theorem 3 without the controller's half;
+   standing still, or braking from a certified path, is always safe: each neighbour's safe
+   time covers this robot's whole reachable set). A safe time below ``dt + D`` then stops
+   the robot before its next packet can arrive; the shield's guard tries the same curve at
+   half, a quarter, a tenth of the speed (``wrappers.safety.GUARD_SCALES``: a shorter lag
+   and braking path, often a longer safe time) and sends whichever covers the most ground
+   before the next packet. Rules that do not certify delay (``stop``, ``hold``, timeouts)
+   send at least ``dt + D``, which is what they mean. With ``max_delay = 0`` and no inertia
+   nothing here runs: the firmware and the shield are today's, bit for bit.
 
 3. **Inertia** (E12; the scenario's ``a_max``, ``alpha_max``). The firmware moves the
    velocity towards its target by at most ``a h`` per sub-step (:mod:`safetime_env.firmware`,
@@ -100,9 +104,9 @@ def command_box(plans: np.ndarray, t0: float | np.ndarray = 0.0, t1: float | np.
 
 class SentPackets:
     """The host's memory of what it sent (E7: it does not know what arrived): per robot,
-    the command box and the end of the motion window ``t_j + max(S_j, dt + D)`` of each of
-    the last packets (plus, with inertia, the time it takes to brake from the box's
-    fastest command), enough to know every velocity a robot may still be running."""
+    the command box and the deadline ``t_j + S_j`` of each of the last packets (plus, with
+    inertia, the time it takes to brake from the box's fastest command), enough to know
+    every velocity a robot may still be running."""
 
     def __init__(self, n_robots: int, dt: float, max_delay: float, horizon: float,
                  accel: tuple[float | None, float | None] | None = None, h: float = 0.0,
@@ -110,7 +114,7 @@ class SentPackets:
         self.accel = accel
         self.h = float(h)
         linger = self._linger(np.array([[-limits[0], limits[0], -limits[1], limits[1]]]))[0]
-        # a packet's window ends by t_j + max(S_j, dt + D) + linger, S_j <= L: older ones are over
+        # a packet runs until t_j + S_j, then brakes for linger; S_j <= L: older ones are over
         self.depth = int(math.ceil((max(horizon, dt + max_delay) + linger + dt) / dt)) + 1
         self.n_robots = n_robots
         self.dt, self.max_delay = float(dt), float(max_delay)
@@ -139,7 +143,8 @@ class SentPackets:
         :func:`~safetime_env.plans.single_arc`), their safe times (N,)."""
         row = self._next % self.depth
         box = command_box(plans)
-        self.window_end[row] = stamp + np.maximum(safe_times, self.dt + self.max_delay) + self._linger(box)
+        # (strict deadlines: a packet runs until its stamp + safe time; then it brakes)
+        self.window_end[row] = stamp + safe_times + self._linger(box)
         self.box[row] = box
         self._next += 1
 

@@ -82,6 +82,16 @@ code for ``delay=None``, bit for bit. What the host must certify so that this is
 path runs the old packet for up to ``D``, then the new one from a pose it does not know
 exactly) is :mod:`safetime_env.delay`.
 
+Strict deadlines
+================
+
+``closed_loop=False`` drops the closed-loop window: the packet in use runs exactly until
+``t_k + S`` (still by sub-steps, never after), however soon that is, and the modes are as
+above (``CLOSED_LOOP`` up to ``t_k + dt + D'``). The env uses it whenever it models delay or
+inertia: the host then certifies every motion (:mod:`safetime_env.delay`), and a host that
+wants a robot to keep its command until the next packet (the ``stop`` fallback) sends at
+least ``dt + D'``.
+
 Inertia (E12, issue 14)
 =======================
 
@@ -285,7 +295,7 @@ def _sub_step_ends(substeps: int) -> np.ndarray:
 def step(state: FirmwareState, packets: ArrayLike, delivered: ArrayLike, t: float | np.ndarray, dt: float,
          substeps: int, *, plans: ArrayLike | None = None, delay: ArrayLike | None = None,
          max_delay: float = 0.0, accel: tuple[float | None, float | None] | None = None,
-         check: bool = True) -> tuple[FirmwareState, np.ndarray, np.ndarray]:
+         closed_loop: bool = True, check: bool = True) -> tuple[FirmwareState, np.ndarray, np.ndarray]:
     """Run one host period ``[t, t + dt)`` on every robot (see the module docstring).
 
     ``plans``: ``None`` (each packet's command ``packets[:, :2]``) or (N, K, 3), this
@@ -293,7 +303,10 @@ def step(state: FirmwareState, packets: ArrayLike, delivered: ArrayLike, t: floa
     docstring). ``delay``: ``None`` (packets arrive at their stamp: the v1 rule) or (N,)
     seconds after its stamp at which this period's packet arrives (``>= 0``, ``inf`` or any
     value where not ``delivered``); ``max_delay``: the bound D of *Delay* in the module
-    docstring (``>= 0``; with ``delay=None`` it must be 0).
+    docstring (``>= 0``; with ``delay=None`` it must be 0). ``accel``: ``None`` (instant)
+    or ``(a_max, alpha_max)``, each ``> 0`` or ``None`` (*Inertia*). ``closed_loop=False``:
+    a packet runs exactly until its stamp + safe time, with no closed-loop window (*Strict
+    deadlines*; the delay path, delay 0 if ``delay=None``).
     Returns ``(new_state, sub_commands (substeps, N, 2), sub_modes (substeps, N) int8)``.
     ``check=False`` skips the argument checks, for callers whose arguments are valid by
     construction (the env: float (N, 3) packets with finite commands and safe times >= 0,
@@ -305,10 +318,11 @@ def step(state: FirmwareState, packets: ArrayLike, delivered: ArrayLike, t: floa
         if accel is not None:
             return _with_inertia(state, accel, dt / substeps, step(
                 _without_velocity(state), packets, delivered, t, dt, substeps, plans=plans, delay=delay,
-                max_delay=max_delay, check=False))
-        if delay is not None or state.in_flight is not None:
+                max_delay=max_delay, closed_loop=closed_loop, check=False))
+        if delay is not None or state.in_flight is not None or not closed_loop:
             return _step_delayed(state, cast(np.ndarray, packets), cast(np.ndarray, delivered), t, dt, substeps,
-                                 cast("np.ndarray | None", plans), cast("np.ndarray | None", delay), max_delay)
+                                 cast("np.ndarray | None", plans), cast("np.ndarray | None", delay), max_delay,
+                                 closed_loop)
         return _step_trusted(state, cast(np.ndarray, packets), cast(np.ndarray, delivered), t, dt, substeps,
                              cast("np.ndarray | None", plans))
     if not isinstance(state, FirmwareState):
@@ -356,14 +370,16 @@ def step(state: FirmwareState, packets: ArrayLike, delivered: ArrayLike, t: floa
                 raise ValueError(f"accel: {name} must be None or a finite number > 0, got {value!r}")
         return _with_inertia(state, accel, dt / substeps, step(
             _without_velocity(state), packets, delivered, t, dt, substeps, plans=plans, delay=delay,
-            max_delay=max_delay, check=True))
+            max_delay=max_delay, closed_loop=closed_loop, check=True))
     if delay is None:
         if max_delay > 0:
             raise ValueError(f"max_delay={max_delay:g} needs delay= (the (N,) arrival delays of this period's "
                              "packets, e.g. zeros)")
         if state.in_flight is not None:
             raise ValueError("state holds packets in flight: pass delay= (zeros if none are late)")
-        return _step_trusted(state, packets, delivered, t, dt, substeps, plans)
+        if closed_loop:
+            return _step_trusted(state, packets, delivered, t, dt, substeps, plans)
+        return _step_delayed(state, packets, delivered, t, dt, substeps, plans, None, max_delay, False)
     delay_arr = _float_array("delay", delay, f"({n},)", 1)
     if delay_arr.shape != (n,):
         raise ValueError(f"delay must have shape ({n},), got {delay_arr.shape}")
@@ -371,7 +387,7 @@ def step(state: FirmwareState, packets: ArrayLike, delivered: ArrayLike, t: floa
     if np.isnan(sent).any() or (sent < 0).any():
         raise ValueError("delay of a delivered packet must be >= 0 seconds (inf: it never arrives), got "
                          f"min {np.nanmin(sent) if sent.size else 0.0!r} or NaN")
-    return _step_delayed(state, packets, delivered, t, dt, substeps, plans, delay_arr, max_delay)
+    return _step_delayed(state, packets, delivered, t, dt, substeps, plans, delay_arr, max_delay, closed_loop)
 
 
 def _open_loop_modes(state: FirmwareState, delivered: np.ndarray, t: float | np.ndarray, h: float,
@@ -482,7 +498,7 @@ def _pad_plans(plans: np.ndarray, width: int) -> np.ndarray:
 
 def _step_delayed(state: FirmwareState, packets: np.ndarray, delivered: np.ndarray, t: float | np.ndarray,
                   dt: float, substeps: int, plans: np.ndarray | None, delay: np.ndarray | None,
-                  max_delay: float) -> tuple[FirmwareState, np.ndarray, np.ndarray]:
+                  max_delay: float, closed_loop: bool = True) -> tuple[FirmwareState, np.ndarray, np.ndarray]:
     """:func:`step` with delay (*Delay* in the module docstring), vectorized over robots and
     sub-steps: the candidates of each robot are the packet in use, those in flight and this
     period's; at each sub-step the newest stamp among those that have taken effect runs."""
@@ -531,8 +547,11 @@ def _step_delayed(state: FirmwareState, packets: np.ndarray, delivered: np.ndarr
     slack_col = slack_n[None, :]
     received = np.isfinite(stamp)
     window = dt + effective_delay(max_delay, h)  # (the next packet takes effect by then)
+    # strict deadlines (closed_loop=False): exactly the safe time, the host certified every motion
+    in_window = received & (end <= stamp + (np.maximum(safe, window) if closed_loop else safe) + slack_col)
     closed = received & (end <= stamp + window + slack_col)
-    in_window = received & (end <= stamp + np.maximum(safe, window) + slack_col)
+    if not closed_loop:
+        closed &= in_window  # (stopped before its window: STOPPED)
     tau = start - stamp
     ends = np.cumsum(plan[..., 2], axis=2)                       # (S, N, K)
     arc = np.count_nonzero(ends <= (tau + slack_col)[..., None], axis=2)

@@ -275,8 +275,13 @@ class PatrolEnv(ParallelEnv):
             raise ValueError(f"channel {self.channel.to_dict()} delays packets, but the scenario's max_delay is 0, "
                              "so the firmware would drop every delayed packet: pass max_delay=D (seconds, the "
                              "delay bound host and robots assume, e.g. the channel's mean + jitter)")
-        # the delay path (E11) only where delay exists: otherwise the v1 firmware, bit for bit
-        self._delayed = sc.max_delay > 0 or self.channel.has_delay
+        # delay or inertia (E11, E12): the firmware's delay path with strict deadlines (the host
+        # certifies every motion, safetime_env.delay); otherwise the v1 firmware, bit for bit
+        self._delayed = sc.max_delay > 0 or self.channel.has_delay or sc.accel is not None
+        h = sc.dt / sc.substeps
+        #: a packet's safe time when none is set (the bare env: stop when the next packet is
+        #: late): 0, or under delay or inertia the closed-loop window dt + D'
+        self._default_safe_time = sc.dt + firmware.effective_delay(sc.max_delay, h) if self._delayed else 0.0
         self.render_mode = render_mode
 
         n = sc.n_robots
@@ -553,7 +558,8 @@ class PatrolEnv(ParallelEnv):
         sc = self.scenario
         n = sc.n_robots
         commands, clipped = self.actions_to_commands(actions)
-        safe = self._pending_safe_times if self._pending_safe_times is not None else np.zeros(n)
+        safe = (self._pending_safe_times if self._pending_safe_times is not None
+                else np.full(n, self._default_safe_time))
         packets = np.concatenate((commands, safe[:, None]), axis=1)
         plans = self._pending_plans
         if plans is not None and not np.array_equal(plans[:, 0, :2], commands):
@@ -562,7 +568,7 @@ class PatrolEnv(ParallelEnv):
 
         # channel -> firmware -> physics
         delay = None
-        if self._delayed:
+        if self._delayed and self.channel.has_delay:
             self._channel_state, delivered, delay = self.channel.sample_delays(
                 self._channel_state, self._cycle, self._time, sc.dt, self._rng_channel)
             delay = np.asarray(delay, dtype=float)
@@ -572,6 +578,8 @@ class PatrolEnv(ParallelEnv):
         delivered = np.asarray(delivered, dtype=bool)
         if delivered.shape != (n,):  # a custom channel model could get this wrong
             raise ValueError(f"the channel's delivered must have shape ({n},), got {delivered.shape}")
+        if self._delayed and delay is None:  # inertia, or a bound without a delaying channel
+            delay = np.where(delivered, 0.0, np.inf)
         if delay is not None:
             if delay.shape != (n,) or np.isnan(delay).any() or (delay < 0).any():
                 raise ValueError(f"the channel's delay must be (N,) seconds >= 0 (inf: lost), got {delay!r}")
@@ -581,7 +589,8 @@ class PatrolEnv(ParallelEnv):
         # The packets, delivery and times are valid by construction: skip step()'s checks.
         self._fw, sub_commands, sub_modes = firmware.step(self._fw, packets, delivered, self._time, sc.dt,
                                                           sc.substeps, plans=plans, delay=delay,
-                                                          max_delay=sc.max_delay, accel=sc.accel, check=False)
+                                                          max_delay=sc.max_delay, accel=sc.accel,
+                                                          closed_loop=not self._delayed, check=False)
         self._delay = delay
         contacts = self._world.run(sub_commands, sc.dt / sc.substeps, check=False)
 

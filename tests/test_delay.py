@@ -85,18 +85,21 @@ def test_no_delay_no_tube_and_the_held_box_of_stopped_robots() -> None:
     assert tube.growth[0] == 0.0 and tube.growth[1] == pytest.approx(2 * np.sin(0.05) * 0.2)
 
 
-def test_sent_packets_remember_the_windows() -> None:
+def test_sent_packets_remember_the_deadlines_and_the_braking() -> None:
     sent = SentPackets(2, dt=0.1, max_delay=0.1, horizon=1.0)
-    sent.record(0.0, single_arc(np.array([[0.2, 1.0], [-0.1, 0.0]])), np.array([0.5, 0.0]))
-    box = sent.box_at(0.15)     # robot 1's window ended at 0 + dt + D = 0.2 > 0.15: live
-    assert box.tolist() == [[0.0, 0.2, 0.0, 1.0], [-0.1, 0.0, 0.0, 0.0]]
-    box = sent.box_at(0.3)      # robot 0's window runs to 0.5, robot 1's is over
+    sent.record(0.0, single_arc(np.array([[0.2, 1.0], [-0.1, 0.0]])), np.array([0.5, 0.05]))
+    assert sent.box_at(0.03).tolist() == [[0.0, 0.2, 0.0, 1.0], [-0.1, 0.0, 0.0, 0.0]]
+    box = sent.box_at(0.3)      # robot 0 runs until 0.5; robot 1 stopped at 0.05 (strict deadlines)
     assert box.tolist() == [[0.0, 0.2, 0.0, 1.0], [0.0, 0.0, 0.0, 0.0]]
     assert sent.box_at(0.6).tolist() == [[0.0] * 4] * 2
-    # the ring forgets nothing it may still need: depth covers the horizon
-    for k in range(1, sent.depth):
-        sent.record(0.1 * k, single_arc(np.zeros((2, 2))), np.zeros(2))
-    assert sent.box_at(0.3)[0].tolist() == [0.0, 0.0, 0.0, 0.0] or sent.depth * 0.1 > 0.5
+    # with inertia a robot still moves while it brakes: v / a_max + h (here 0.2 / 0.5 + 0.02)
+    braking = SentPackets(1, dt=0.1, max_delay=0.0, horizon=1.0, accel=(0.5, None), h=0.02, limits=(0.3, W))
+    braking.record(0.0, single_arc(np.array([[0.2, 1.0]])), np.array([0.5]))
+    assert braking.box_at(0.9)[0].tolist() == [0.0, 0.2, 0.0, 1.0]
+    assert braking.box_at(0.93)[0].tolist() == [0.0] * 4
+    # the ring is deep enough for the longest deadline and braking from top speed
+    assert braking.depth * 0.1 >= 1.0 + 0.3 / 0.5 + 0.02
+    assert sent.depth * 0.1 >= 1.0 + 0.1
 
 
 def test_command_box_and_levels() -> None:
@@ -128,7 +131,7 @@ def _firmware_paths(seed: int, max_delay: float, accel: tuple | None, plans: boo
 
     def advance(state, pose, packets, delivered, delay, t, plan=None):
         state, sub, _ = fw.step(state, packets, delivered, t, dt, substeps, plans=plan, delay=delay,
-                                max_delay=max_delay, accel=accel)
+                                max_delay=max_delay, accel=accel, closed_loop=False)
         track = []
         for s in range(substeps):
             dx, dy, dth = chord(pose[:, 2], sub[s, :, 0], sub[s, :, 1], h)

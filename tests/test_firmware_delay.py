@@ -185,3 +185,32 @@ def test_no_inertia_is_bit_for_bit_and_bad_accel_is_refused() -> None:
     for accel in [(0.0, None), (-1.0, 1.0), (None, np.nan), (np.inf, None), (1.0,), "fast"]:
         with pytest.raises(ValueError, match="accel"):
             fw.step(state, packets, np.array([True, True, True]), 0.0, 0.1, 4, accel=accel)  # type: ignore[arg-type]
+
+
+def test_strict_deadlines_stop_at_the_safe_time_even_in_closed_loop() -> None:
+    # every packet arrives (delay 0.05 s) with safe time 0.06 s: the robot runs each one from
+    # its arrival to its stamp + 0.06 s, then stands still until the next takes effect
+    dt, substeps = 0.1, 10
+    state = fw.initial_state(1)
+    runs, modes = [], []
+    for k in range(5):
+        state, c, m = fw.step(state, [A + [0.06]], np.array([True]), k * dt, dt, substeps, delay=[0.05],
+                              max_delay=0.05, closed_loop=False)
+        runs.append(c[:, 0])
+        modes.append(m[:, 0])
+    run, mode = np.concatenate(runs), np.concatenate(modes)
+    h = dt / substeps
+    local = np.round((np.arange(len(run)) * h) % dt, 9)   # sub-step start within its period
+    moving = (local >= 0.05 - 1e-9) & (local + h <= 0.06 + 1e-9)
+    moving[:5] = False  # (nothing had arrived yet in the first period's first half)
+    moving[5] = True
+    assert np.array_equal((run == A).all(axis=1), moving)
+    assert (mode[~moving] == fw.STOPPED).all() and (mode[moving] == fw.CLOSED_LOOP).all()
+    # the same packets with the closed-loop window run without a pause once started
+    state, runs = fw.initial_state(1), []
+    for k in range(5):
+        state, c, _ = fw.step(state, [A + [0.06]], np.array([True]), k * dt, dt, substeps, delay=[0.05],
+                              max_delay=0.05)
+        runs.append(c[:, 0])
+    run = np.concatenate(runs)
+    assert (run[5:] == A).all() and (run[:5] == 0).all()

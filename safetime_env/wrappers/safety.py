@@ -286,6 +286,10 @@ class SafeTimeShield(BaseParallelWrapper):
         if self._sent is not None:
             actions, commands, plans, sent, guarded = self._guard(host, actions, commands, plans, sent)
             self._sent.record(host.time, single_arc(commands) if plans is None else plans, sent.times)
+        elif host.certifies_timing:
+            # a rule that does not certify delay or inertia keeps the thesis's meaning: run on
+            # at least until the next packet can arrive (the firmware's deadlines are strict)
+            sent = replace(sent, times=np.maximum(sent.times, host.dt + host.effect_delay))
         if sent.report is not None:
             self.last_report = sent.report
         self.last_plans = plans
@@ -311,46 +315,63 @@ class SafeTimeShield(BaseParallelWrapper):
     def _guard(self, host: HostView, actions: Mapping[str, np.ndarray], commands: np.ndarray,
                plans: np.ndarray | None, sent: PacketTimes,
                ) -> tuple[Mapping[str, np.ndarray], np.ndarray, np.ndarray | None, PacketTimes, np.ndarray]:
-        """The closed-loop guard (:mod:`safetime_env.delay`, point 2): a robot whose safe
-        time is shorter than the firmware's closed-loop window ``dt + D'`` (the delay bound on
-        the sub-step grid, ``HostView.effect_delay``) gets its
-        command slowed down, to :data:`GUARD_SCALES` of it in turn (the same curve, a shorter
-        lag and braking path), until one is certified for the window; else ``v = omega = 0``
-        (and safe time 0). Returns the actions, commands, plans and times to send and the
-        robots whose command was changed."""
+        """The guard (:mod:`safetime_env.delay`, point 2): the firmware stops a robot at its
+        safe time, so one shorter than a host period plus the delay bound (``dt + D'``,
+        ``HostView.effect_delay``) stops it before its next packet can arrive. Such a robot
+        gets its command slowed, to :data:`GUARD_SCALES` of it in turn (the same curve, a
+        shorter lag and braking path), and is sent the option that covers the most ground
+        before the next packet (``scale * min(S, dt + D')``; its own command on a tie).
+        Returns the actions, commands, plans and times to send and the robots whose
+        command was slowed."""
         window = host.dt + host.effect_delay
         moving = (commands != 0.0).any(axis=1) if plans is None else (plans[..., :2] != 0.0).any(axis=(1, 2))
         short = moving & (sent.times < window)
-        changed = short.copy()
         if not short.any():
-            return actions, commands, plans, sent, changed
+            return actions, commands, plans, sent, short
         base = self.env.unwrapped
         full = {agent: np.asarray(actions[agent], dtype=np.float32) for agent in host.agents}
-        scale = np.ones(host.n_robots)
-        times, limiter = sent.times.copy(), sent.limiter.copy()
+        best_scale = np.ones(host.n_robots)
+        best_ground = np.minimum(sent.times, window)
+        options = []
+        for factor in GUARD_SCALES:
+            scaled = {agent: (full[agent] * np.float32(factor)).astype(np.float32) if short[i] else full[agent]
+                      for i, agent in enumerate(host.agents)}
+            trial_commands, _ = base.actions_to_commands(scaled)
+            trial_plans = None
+            if plans is not None:  # every arc slowed alike; the first is the command exactly
+                trial_plans = plans.copy()
+                trial_plans[short, :, :2] *= factor
+                trial_plans[:, 0, :2] = trial_commands
+            tried = self._certify(host, trial_commands, trial_plans)
+            ground = factor * np.minimum(tried.times, window)
+            better = short & (ground > best_ground)
+            best_scale = np.where(better, factor, best_scale)
+            best_ground = np.where(better, ground, best_ground)
+            options.append((factor, trial_commands, trial_plans, tried))
+        changed = best_scale != 1.0
+        if not changed.any():
+            return actions, commands, plans, sent, changed
+        commands, plans, times = commands.copy(), None if plans is None else plans.copy(), sent.times.copy()
+        limiter = sent.limiter.copy()
         ellipses = None if sent.ellipses is None else sent.ellipses.copy()
         walls = None if sent.limit_walls is None else sent.limit_walls.copy()
-        for factor in (*GUARD_SCALES, 0.0):
-            scale[short] = factor
-            actions = {agent: (full[agent] * np.float32(scale[i])).astype(np.float32) if scale[i] != 1.0
-                       else full[agent] for i, agent in enumerate(host.agents)}
-            commands, _ = base.actions_to_commands(actions)
-            if plans is not None:  # every arc slowed alike; the first is the command exactly
-                plans = plans.copy()
-                plans[short, :, :2] *= factor
-                plans[:, 0, :2] = commands
-            if factor == 0.0:
-                times[short] = 0.0
-                break
-            tried = self._certify(host, commands, plans)
-            times[short], limiter[short] = tried.times[short], tried.limiter[short]
+        actions = dict(actions)
+        for factor, trial_commands, trial_plans, tried in options:
+            pick = best_scale == factor
+            if not pick.any():
+                continue
+            for i in np.flatnonzero(pick):
+                agent = host.agents[i]
+                if agent in actions:
+                    actions[agent] = (full[agent] * np.float32(factor)).astype(np.float32)
+            commands[pick] = trial_commands[pick]
+            if plans is not None and trial_plans is not None:
+                plans[pick] = trial_plans[pick]
+            times[pick], limiter[pick] = tried.times[pick], tried.limiter[pick]
             if ellipses is not None and tried.ellipses is not None:
-                ellipses[short] = tried.ellipses[short]
+                ellipses[pick] = tried.ellipses[pick]
             if walls is not None and tried.limit_walls is not None:
-                walls[short] = tried.limit_walls[short]
-            short = short & (times < window)
-            if not short.any():
-                break
+                walls[pick] = tried.limit_walls[pick]
         report = None if sent.report is None else replace(sent.report, times=times, limiter=limiter)
         return actions, commands, plans, PacketTimes(times, limiter, ellipses, walls, report), changed
 
