@@ -39,10 +39,21 @@ uses the grown values, and the caller's neighbour radius grows by ``max(own_marg
 caller passes zeros by default: ``x + 0.0`` is ``x``, so the results are as before bit for
 bit.
 
+Own time shift: ``own_time_shift`` (N,) takes the neighbour j's set, for robot i's pairs,
+at ``tau = mu + own_time_shift[i]`` (the path stays at mu): the disc radius ``v_max[j] tau``,
+the axes and their rates at ``w_max[j] tau`` and the t* test in the march; the disc-bound
+filter, the disc-bound start and the circle bound with the gap lowered by ``v_max[j]
+own_time_shift[i]`` (a start below 0 is clipped to 0, where a violated start stops at 0);
+the caller's neighbour radius grows by ``v_max.max() * max(own_time_shift)``; the walls and
+the pair (j, i) are unaffected; the report's axes at ``times[i] + own_time_shift[i]``
+(safetime's *Own time shift* section). Zeros (the default) are the previous results bit for
+bit: ``x + 0.0`` is ``x``, ``x - 0.0`` is ``x``.
+
 Version history: v0 (initial); v1: per-robot limits (``v_max``, ``w_max`` arrays); v2:
-plans (piecewise-arc paths, issue 15); v4: ``own_wall_margin`` (one more (N,) array after
-``own_margin``: the walls' own margin); v3: ``own_margin`` (one more (N,) float array in
-``_kernel``'s signature).
+plans (piecewise-arc paths, issue 15); v3: ``own_margin`` (one more (N,) float array in
+``_kernel``'s signature); v4: ``own_wall_margin`` (one more (N,) array after
+``own_margin``: the walls' own margin); v5: ``own_time_shift`` (one more (N,) float array
+after ``own_wall_margin``; ``_robot_pair`` takes the pair's shift last).
 """
 
 from __future__ import annotations
@@ -204,13 +215,16 @@ def _robot_arc(i, k, xj, yj, cj, sj, phij, vj, plans, arc_poses):
 
 @njit(**_JIT)
 def _robot_pair(ux0, uy0, cpsi, spsi, v, w, rho, sp, kap, ild, mu, best,
-                v_max, w_max, horizon, t_star, tol, max_iter, i, xj, yj, cj, sj, phij, plans, times, arc_poses):
+                v_max, w_max, horizon, t_star, tol, max_iter, i, xj, yj, cj, sj, phij, plans, times, arc_poses,
+                tsh):
     """March one robot pair from its certified start ``mu`` (``v_max``, ``w_max``: the
     neighbour's own limits; ``xj, yj, cj, sj, phij``: its pose). Robot i runs its plan
     (``plans``, ``times``, ``arc_poses`` as safetime._Arcs; arc 0's rows are the
     arguments): steps are clipped to the arc's end, where the pair moves to the next arc
-    (not counted in the budget). Returns ``(value, iters)``; value ``inf`` when dropped
-    (its certified mu reached ``best``)."""
+    (not counted in the budget). ``tsh``: robot i's own time shift, j's set is taken at
+    ``tau = mu + tsh`` (safetime._robot_evaluator: the disc radius, the axes and their
+    rates and the t* test at tau; the path, the arc ends and the horizon at mu). Returns
+    ``(value, iters)``; value ``inf`` when dropped (its certified mu reached ``best``)."""
     ts = t_star / w_max
     lip_e = _SQRT2 * v_max
     unit = v_max / w_max
@@ -238,14 +252,15 @@ def _robot_pair(ux0, uy0, cpsi, spsi, v, w, rho, sp, kap, ild, mu, best,
         ex = cpsi * c2 - spsi * s2
         ey = spsi * c2 + cpsi * s2
         d = math.sqrt(ux * ux + uy * uy)
-        F = d - v_max * mu - rho
+        tau = mu + tsh  # j's time (own time shift; + 0.0 is mu)
+        F = d - v_max * tau - rho
         step = 0.0
         if F > 0.0:
             g1 = v * (ux * ex + uy * ey) / d - v_max
             step = max(F * ild, _taylor_root(F, g1, kap))
-        if mu < ts:
-            # the corrected axes and their rates at t = w_max mu (safetime._ellipse_axes_and_rates)
-            t = mu * w_max
+        if tau < ts:
+            # the corrected axes and their rates at t = w_max tau (safetime._ellipse_axes_and_rates)
+            t = tau * w_max
             if t <= _HALF_PI:
                 sq = math.sin(0.5 * t)
                 al = 2.0 * sq * sq
@@ -354,13 +369,14 @@ def _wall_pair(rx, ry, cphi, sphi, v, hw, clear, sp, kap, Dx, Dy, il2, mu, best,
 
 
 @njit(**_JIT)
-def _kernel(poses, plans, arc_times, arc_length, arc_poses, speed, radii, own_margin, own_wall_margin, v_max, w_max,
-            horizon, walls,
+def _kernel(poses, plans, arc_times, arc_length, arc_poses, speed, radii, own_margin, own_wall_margin,
+            own_time_shift, v_max, w_max, horizon, walls,
             margin, wall_margin, tol, max_iter, t_star, pairs, group_lo, group_hi):
     """All safe times; ``v_max``, ``w_max`` (N,): robot j's limits make j's set;
     ``own_margin`` (N,): robot i's contact distances to every neighbour's set grow by
     ``own_margin[i]``, its wall clearance by ``own_wall_margin[i]``, for robot i's safe time
-    only. Robot i runs
+    only; ``own_time_shift`` (N,): robot i's pairs take j's set at ``mu + own_time_shift[i]``
+    (not its walls). Robot i runs
     its plan: ``plans`` (N, K, 3), ``arc_times``, ``arc_length`` (N, K + 1), ``arc_poses`` (N,
     K, 3), ``speed`` (N,) as safetime._Arcs (every last arc infinite; a command is one
     infinite arc; the start poses from :func:`_start_poses`, a separate call: compiled
@@ -428,6 +444,7 @@ def _kernel(poses, plans, arc_times, arc_length, arc_poses, speed, radii, own_ma
         t_first = arc_times[i, 1]
         size_i = sizes[i]
         om = own_margin[i]  # robot i's own margin: its rho_ij (0: bit for bit as before)
+        tsh = own_time_shift[i]  # robot i's own time shift: j's set at mu + tsh (0: as before)
         Rj = v / w
         use_circle = abs(Rj) <= MAX_CIRCLE
         c = 0
@@ -446,10 +463,14 @@ def _kernel(poses, plans, arc_times, arc_length, arc_poses, speed, radii, own_ma
             rho = radii[i] + radii[j] + margin + om
             d0 = math.sqrt(dx * dx + dy * dy)
             vj = v_max[j]
-            if not d0 - rho < (smax + vj) * horizon:
+            # own time shift: j's disc at mu has radius vj (mu + tsh), so the disc-bound
+            # filter and start (and the circle bound) see the gap lowered by vj tsh
+            # (safetime._march_robot_pairs); a negative start is clipped to 0 below
+            lag = vj * tsh
+            if not d0 - rho - lag < (smax + vj) * horizon:
                 continue
             rho += ABS_SLACK + REL_SLACK * max(size_i, sizes[j])
-            t0 = _first_reach(arc_times, arc_length, plans, i, vj, d0 - rho)
+            t0 = _first_reach(arc_times, arc_length, plans, i, vj, d0 - rho - lag)
             cj = cphis[j]
             sj = sphis[j]
             ux = cj * dx + sj * dy
@@ -460,7 +481,7 @@ def _kernel(poses, plans, arc_times, arc_length, arc_poses, speed, radii, own_ma
             if use_circle:
                 cx = ux - Rj * spsi
                 cy = uy + Rj * cpsi
-                tcirc = (math.sqrt(cx * cx + cy * cy) - abs(Rj) - rho) / vj
+                tcirc = (math.sqrt(cx * cx + cy * cy) - abs(Rj) - rho - lag) / vj
             else:
                 tcirc = 0.0
             kind[c] = j
@@ -530,7 +551,7 @@ def _kernel(poses, plans, arc_times, arc_length, arc_poses, speed, radii, own_ma
                 val, it = _robot_pair(cand[q, 0], cand[q, 1], cand[q, 2], cand[q, 3], v, w,
                                       cand[q, 4], sp, kap, 1.0 / (sp + v_max[j]), mu0, best, v_max[j],
                                       w_max[j], horizon, t_star, tol, max_iter, i, poses[j, 0], poses[j, 1],
-                                      cphis[j], sphis[j], poses[j, 2], plans, arc_times, arc_poses)
+                                      cphis[j], sphis[j], poses[j, 2], plans, arc_times, arc_poses, tsh)
                 if val < robot_best or (val == robot_best and j < lim):
                     robot_best = val
                     lim = j
@@ -547,8 +568,8 @@ def _kernel(poses, plans, arc_times, arc_length, arc_poses, speed, radii, own_ma
         times[i] = best
         if robot_best <= wall_best and robot_best < horizon:
             limiter[i] = lim
-            unit = v_max[lim] / w_max[lim]   # the limiting neighbour's own set
-            t = best * w_max[lim]   # reachability._axes, in metres
+            unit = v_max[lim] / w_max[lim]   # the limiting neighbour's own set, at its time
+            t = (best + tsh) * w_max[lim]   # reachability._axes, in metres
             al = 1.0 - math.cos(t) if t <= _HALF_PI else t - _HALF_PI + 1.0
             if t <= t_star:
                 axes[i, 0] = math.sqrt(max(2.0 * (t * t - al * al), 0.0)) * unit

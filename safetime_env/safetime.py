@@ -55,6 +55,9 @@ argument        shape / type                meaning
                                             robot i's safe time only (m), default 0: the
                                             uncertainty of where that path runs (see *Own
                                             margin*)
+``own_time_shift`` float or ``(N,)`` >= 0  for robot i's safe time, every neighbour's set is
+                                            taken at ``mu + own_time_shift[i]`` (s), default 0
+                                            (see *Own time shift*; walls unaffected)
 ``wall_radius`` float >= 0                  half thickness of the walls (m): a wall is the
                                             capsule of this radius around its segment
 ``method``      ``"certified"``/``"thesis"``  this module's kernel, or Def 17 as printed (baseline)
@@ -140,6 +143,52 @@ one without it bit for bit, on both backends (tested): the margin is added last,
 ``x + 0.0`` is ``x``. ``method="thesis"`` refuses a nonzero ``own_margin`` (ValueError:
 the printed method has point robots).
 
+Own time shift (the neighbours' sets taken later)
+=================================================
+
+``own_time_shift`` (a scalar or an ``(N,)`` array of seconds, finite, ``>= 0``, default 0)
+takes, for robot i's safe time only, every neighbour j's set at ``mu + T_i`` (``T_i =
+own_time_shift[i]``) instead of ``mu``: ``s_ij`` is the first ``mu`` with
+``dist(p_i(mu), S_j(mu + T_i)) <= rho_ij``. The walls do not move and are unaffected; the
+pair ``(j, i)`` uses ``T_j`` (one-sided, like ``own_margin``). It is for braking: a robot
+with bounded deceleration that starts braking at ``mu`` stays within its braking distance
+``d_b`` of ``p_i(mu)`` (pass ``d_b`` as ``own_margin``) and stops within ``t_b``; meanwhile
+its neighbour is in ``S_j(mu + tau) ⊆ S_j(mu + t_b)`` for ``tau <= t_b`` (the sets are
+nested, they grow with time), so checking ``p_i(mu)`` against ``S_j(mu + t_b)`` inflated by
+``rho_ij + d_b`` certifies braking from every ``mu`` before the safe time. (Growing
+``S_j(mu)`` by ``v_max[j] t_b`` instead contains it but is loose while ``S_j`` is a thin
+ellipse.) What changes, and why it stays never late (with ``tau = mu + T_i``; the path, its
+arcs' times, the steps' clipping and the horizon stay in ``mu``):
+
+* The march: the disc gap is ``|u(mu)| - v_max[j] tau - rho``, the ellipse's axes and
+  their rates are taken at ``t = w_max[j] tau`` and the test "the ellipse can bind" is
+  ``tau < T_STAR / w_max[j]``; the rate windows ``[t, t + w_max[j] win]`` are in j's time
+  too. Every certificate is a statement about ``d/dmu``, and ``d tau / d mu = 1``: the
+  Lipschitz constants ``|v_i| + v_max[j]``, ``|v_i| + sqrt(2) v_max[j]``, the disc's
+  derivative and the sups of the axis rates over the (shifted) window hold as they are.
+* The starts: j's disc at ``mu`` has radius ``v_max[j] (mu + T_i)``, so contact needs
+  ``length(mu) + v_max[j] mu >= d0 - rho - v_max[j] T_i``: the disc-bound start is
+  ``(d0 - rho - v_max[j] T_i) / (|v_i| + v_max[j])`` (plans: :func:`_first_reach` with that
+  gap), the circle bound ``(|c| - R - rho - v_max[j] T_i) / v_max[j]``, both clipped at 0.
+* The filter: a pair is dropped when its shifted disc bound is ``>= L``,
+  ``d0 - rho - v_max[j] T_i >= (|v_i| + v_max[j]) L``; so a kept pair has ``d0 < (max |v| +
+  max v_max) L + max rho + max v_max max T``, and the neighbour search radius grows by
+  ``v_max.max() * max(own_time_shift)``. The per-robot pruning (a pair whose certified mu
+  passes robot i's best value) compares path times and is unchanged.
+* The start is not special any more: ``S_j(T_i)`` is not the point ``z_j`` when ``T_i >
+  0``, and robot i may already be within ``rho_ij`` of it at ``mu = 0``. Nothing assumes
+  ``f(0) > 0``: then both starts are ``<= 0`` (``dist(p_i(0), D_j(T_i)) <= rho``) and the
+  march starts at 0, where the gap is ``<= 0``, takes no step and stops: that robot's safe
+  time is 0 (tested).
+* The report: ``limiter_axes`` and ``limiter_disc`` are the limiting set's at j's time
+  ``times[i] + T_i``.
+
+With ``own_time_shift = 0`` (scalar or all-zero array) every output, report included, is
+the one without it bit for bit, on both backends (tested): the NumPy march then runs
+without the shift (the default's code), the compiled one adds ``0.0`` (``x + 0.0`` is
+``x``). ``method="thesis"`` refuses a nonzero ``own_time_shift`` (ValueError: the printed
+method has the sets at ``mu``).
+
 Per-robot limits (mixed teams)
 ==============================
 
@@ -152,10 +201,10 @@ per pair: the disc bound ``(d0 - rho_ij) / (|v_i| + v_max[j])``, the circle boun
 v_max[j]``, the Lipschitz constants ``|v_i| + v_max[j]`` and ``|v_i| + sqrt(2) v_max[j]``,
 the axis rates scaled by ``v_max[j]`` over windows in ``t = w_max[j] mu``. Only the
 neighbour search uses a bound over the team: the radius ``(max |v| + max v_max) L + max
-rho`` (``max rho = 2 max r + margin + max own_margin``). Scalars are repeated to arrays,
-so a scalar and an array filled with it give the same results bit for bit (tested). The
-pair ``(i, j)`` and the pair ``(j, i)`` are different problems: a slow robot next to a
-fast one gets the shorter safe time.
+rho`` (``max rho = 2 max r + margin + max own_margin``), plus ``max v_max max
+own_time_shift``. Scalars are repeated to arrays, so a scalar and an array filled with it
+give the same results bit for bit (tested). The pair ``(i, j)`` and the pair ``(j, i)``
+are different problems: a slow robot next to a fast one gets the shorter safe time.
 
 How the certified kernel works (and why it is never late, E2 in docs/errata.md)
 ====================================================================
@@ -252,7 +301,8 @@ Version history: v0 (initial); v1: the compiled backend (numba), ``backend=``;
 ``wall_radius=`` (thick walls); v2: strict number checks, pairs in bounded chunks; v3:
 per-robot limits (``v_max``, ``w_max`` scalar or ``(N,)``: each neighbour's set from its
 own limits); v4: plans, ``commands`` ``(N, K, 3)`` (piecewise-arc paths; issue 15); v5:
-``own_margin=`` (per-robot, one-sided clearance around a robot's own path, e.g. packet delay).
+``own_margin=`` (per-robot, one-sided clearance around a robot's own path, e.g. packet delay);
+v6: ``own_time_shift=`` (per-robot, one-sided: the neighbours' sets at ``mu + T_i``, e.g. braking).
 """
 
 from __future__ import annotations
@@ -775,24 +825,30 @@ def _arc_frame(S: np.ndarray, CP: int, SP: int, V: int, W: int, mu: np.ndarray,
     return ln * (cp * ch - sp * sh), ln * (sp * ch + cp * sh), cp * c2 - sp * s2, sp * c2 + cp * s2
 
 
-def _robot_evaluator(horizon: float, plan: bool = False) -> _Evaluator:
+def _robot_evaluator(horizon: float, plan: bool = False, shift_row: int | None = None) -> _Evaluator:
     """The certified gap and step of robot pairs; the neighbour j's limits are per pair
     (rows ``_VJ``, ``_WJ``; ``_TSJ = T_STAR / w_max[j]``, beyond which j's corrected
     ellipse is its disc: E = D). ``plan``: the arc started at ``S[_TS]`` (its local time
     ``mu - S[_TS]``; j's set at the absolute ``mu``) and ends at ``S[_TE]``, where the
-    ellipse's window is clipped too."""
+    ellipse's window is clipped too. ``shift_row``: the row of robot i's own time shift
+    ``T`` (j's set is taken at ``tau = mu + T``; ``None``: no shift, ``tau = mu``)."""
 
     def evaluate(S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         mu = S[_MU]
         vj = S[_VJ]
+        # Own time shift: the path at mu, j's set at tau = mu + T. Only the set's size and
+        # its rates move to tau (the disc radius vj tau, the axes and rates at w_max[j] tau,
+        # the t* test); every rate is a d/dmu and T is a constant, so the Lipschitz constants
+        # and the quadratic terms stay; the path, its arc times and the horizon stay in mu.
+        tau = mu if shift_row is None else mu + S[shift_row]
         dx, dy, ex, ey = _arc_frame(S, _CPSI, _SPSI, _V, _W, mu - S[_TS] if plan else mu)
         ux = S[_UX] + dx
         uy = S[_UY] + dy
         d = np.sqrt(ux * ux + uy * uy)
-        F = d - vj * mu - S[_RHO]
+        F = d - vj * tau - S[_RHO]                        # j's disc at tau: radius vj (mu + T)
         g1 = S[_V] * (ux * ex + uy * ey) / d - vj         # d/dmu of the disc gap
         step = np.maximum(np.maximum(F, 0.0) * S[_ILD], _taylor_root(F, g1, S[_KAP]))
-        binding = np.flatnonzero(mu < S[_TSJ])            # the ellipse can bind before t*
+        binding = np.flatnonzero(tau < S[_TSJ])           # the ellipse can bind before t* (at tau)
         idx: np.ndarray | slice
         if binding.size == mu.size:
             idx = slice(None)                             # all of them: views, not copies
@@ -804,7 +860,9 @@ def _robot_evaluator(horizon: float, plan: bool = False) -> _Evaluator:
         ke = S[_KAP, idx]
         ve = vj[idx]
         we = S[_WJ, idx]
-        a, b, ap0, bp0, t0 = _ellipse_axes_and_rates(me, ve, we)
+        # the axes and their rates at j's time tau (t0 = w_max[j] tau < T_STAR by `binding`),
+        # so the window [t0, t0 + w_max[j] win] below is in j's (shifted) time too
+        a, b, ap0, bp0, t0 = _ellipse_axes_and_rates(me if shift_row is None else tau[idx], ve, we)
         gap, nx, ny = _ellipse_gap(ux[idx], uy[idx], a, b)
         fE = gap - S[_RHO, idx]
         gp = S[_V, idx] * (nx * ex[idx] + ny * ey[idx])  # d/dmu of n.u (path term)
@@ -831,20 +889,28 @@ def _robot_evaluator(horizon: float, plan: bool = False) -> _Evaluator:
 def _certified_robots(poses: np.ndarray, commands: np.ndarray, radii: np.ndarray, v_max: np.ndarray,
                       w_max: np.ndarray, own_margin: np.ndarray, horizon: float, margin: float, tol: float,
                       max_iter: int, best: np.ndarray, detailed: bool = True, arcs: _Arcs | None = None,
-                      ) -> tuple[np.ndarray, np.ndarray, int, int]:
+                      own_time_shift: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, int, int]:
     """Pairwise safe times for robots; updates ``best`` (N,) in place. Returns
     ``(robot_best, limiter, n_pairs, n_iter)``: per robot the least certified pair value
     (``inf`` if none) and the smallest neighbour index attaining it (only if ``detailed``),
     the pairs examined and the most lock-step iterations of a chunk. ``arcs``: the robots
     run these plans (``commands`` is then unused). ``own_margin`` (N,): robot i's pairs use
-    ``rho_ij = r_i + r_j + margin + own_margin[i]``."""
+    ``rho_ij = r_i + r_j + margin + own_margin[i]``; ``own_time_shift`` (N,) or ``None`` (no
+    shift): robot i's pairs take j's set at ``mu + own_time_shift[i]``."""
     n = poses.shape[0]
     speed = np.abs(commands[:, 0]) if arcs is None else arcs.speed
     # a pair closer than its disc bound's reach (|v_i| + v_max[j]) L + rho_ij is within this
     reach = (speed.max() + v_max.max()) * horizon + 2.0 * radii.max() + margin + own_margin.max()
+    cols = [poses[:, 0], poses[:, 1], poses[:, 2], radii, speed, np.abs(poses[:, :2]).max(axis=1), v_max, w_max,
+            own_margin]
+    if own_time_shift is not None:
+        # Own time shift: a pair is kept while d0 - rho_ij - v_max[j] T_i < (|v_i| + v_max[j]) L
+        # (the shifted disc bound below), so d0 < (max |v| + max v_max) L + max rho + max v_max
+        # max T: the search radius grows by v_max.max() * max(own_time_shift)
+        reach = reach + v_max.max() * own_time_shift.max()
+        cols.append(own_time_shift)
     # per-robot columns gathered once for i and once for j (fewer numpy calls at small N)
-    rob = np.stack((poses[:, 0], poses[:, 1], poses[:, 2], radii, speed,
-                    np.abs(poses[:, :2]).max(axis=1), v_max, w_max, own_margin))
+    rob = np.stack(cols)
     robot_best = np.full(n, np.inf)
     limiter = np.full(n, np.iinfo(np.intp).max, dtype=np.intp)
     n_pairs = it = 0
@@ -879,7 +945,8 @@ def _march_robot_pairs(I: np.ndarray, J: np.ndarray, rob: np.ndarray, commands: 
     ``val`` = final certified value per pair (``inf`` where dropped). Robot i runs its
     command (or its plan, ``arcs``: ``rob[4]`` is then the plan's speed); the set is j's,
     from j's limits ``rob[6:8, J]``; the contact distance grows by i's own margin ``rob[8, I]``
-    (one-sided: the pair (j, i) uses j's)."""
+    (one-sided: the pair (j, i) uses j's), and j's set is taken at ``mu + rob[9, I]``, i's own
+    time shift, if ``rob`` has that row (one-sided likewise)."""
     if I.size == 0:
         return I, J, np.zeros(0), 0
     ri = rob[:, I]
@@ -888,7 +955,15 @@ def _march_robot_pairs(I: np.ndarray, J: np.ndarray, rob: np.ndarray, commands: 
     dy = ri[1] - rj[1]
     rho = ri[3] + rj[3] + margin + ri[8]  # + own_margin[i] (0 adds nothing, bit for bit)
     d0 = np.sqrt(dx * dx + dy * dy)
-    keep = d0 - rho < (ri[4] + rj[6]) * horizon  # disc bound T0 < horizon
+    shifted = rob.shape[0] > 9  # robot i's own time shift T (rows only when some T > 0)
+    if shifted:
+        # Own time shift: j's disc at mu + T has radius v_max[j] (mu + T), so contact needs
+        # length(mu) + v_max[j] mu >= d0 - rho - v_max[j] T; the pair is out if that gap is
+        # not crossed before L (the shifted disc bound T0 >= L)
+        lag = rj[6] * ri[9]
+        keep = d0 - rho - lag < (ri[4] + rj[6]) * horizon
+    else:
+        keep = d0 - rho < (ri[4] + rj[6]) * horizon  # disc bound T0 < horizon
     if np.count_nonzero(keep) < keep.size:
         I, J, dx, dy, rho, d0 = I[keep], J[keep], dx[keep], dy[keep], rho[keep], d0[keep]
         ri = ri[:, keep]
@@ -909,7 +984,12 @@ def _march_robot_pairs(I: np.ndarray, J: np.ndarray, rob: np.ndarray, commands: 
         w = arcs.plans[I, 0, 1]
         sp = np.abs(v)
     vj = rj[6]
-    S = np.empty((16 if arcs is None else 20, P))
+    base = 16 if arcs is None else 20
+    S = np.empty((base + 1 if shifted else base, P))
+    shift_row = None
+    if shifted:  # the last row: robot i's own time shift
+        shift_row = base
+        S[base] = ri[9]
     # j's frame: u(mu) = R(-phi_j) (z_i - z_j) + chord(phi_i - phi_j, v_i, omega_i, mu)
     S[_UX] = cj * dx + sj * dy
     S[_UY] = -sj * dx + cj * dy
@@ -933,15 +1013,25 @@ def _march_robot_pairs(I: np.ndarray, J: np.ndarray, rob: np.ndarray, commands: 
     # |c| - R cancels and the bound is useless anyway).
     # (for a plan: the disc bound along its path length, the circle bound while its first
     # arc runs)
-    t0 = (d0 - S[_RHO]) * S[_ILD] if arcs is None else _first_reach(arcs, I, vj, d0 - S[_RHO], divide=False)
+    # Own time shift T: j's disc radius at mu is v_max[j] (mu + T), i.e. both bounds hold with
+    # the gap lowered by v_max[j] T: T0 = (d0 - rho - v_max[j] T) / (|v_i| + v_max[j]), t_circ =
+    # (|c| - R - rho - v_max[j] T) / v_max[j]. Negative (the start already within rho of j's
+    # set at T, which is not the point z_j when T > 0): the clip below starts the march at
+    # mu = 0, where it finds f(0) <= 0 and stops with the value 0 (no step is taken at a gap
+    # <= 0): the robot's safe time is 0.
+    gap = d0 - S[_RHO] if not shifted else d0 - S[_RHO] - vj * S[base]
+    t0 = gap * S[_ILD] if arcs is None else _first_reach(arcs, I, vj, gap, divide=False)
     R = v / w
     cx = S[_UX] - R * S[_SPSI]
     cy = S[_UY] + R * S[_CPSI]
-    t_circ = np.where(np.abs(R) <= MAX_CIRCLE,
-                      (np.sqrt(cx * cx + cy * cy) - np.abs(R) - S[_RHO]) / vj, 0.0)
+    circle_gap = np.sqrt(cx * cx + cy * cy) - np.abs(R) - S[_RHO]
+    if shifted:
+        circle_gap = circle_gap - vj * S[base]
+    t_circ = np.where(np.abs(R) <= MAX_CIRCLE, circle_gap / vj, 0.0)
     if arcs is None:
         S[_MU] = np.clip(np.maximum(t0, t_circ), 0.0, horizon)
-        it = _march(S, (_MU, _OWN, _PID), _robot_evaluator(horizon), tol, horizon, max_iter, val, best)
+        it = _march(S, (_MU, _OWN, _PID), _robot_evaluator(horizon, shift_row=shift_row), tol, horizon, max_iter,
+                    val, best)
         return I, J, val, it
     S[_TS] = 0.0
     S[_TE] = arcs.times[I, 1]
@@ -952,8 +1042,8 @@ def _march_robot_pairs(I: np.ndarray, J: np.ndarray, rob: np.ndarray, commands: 
     later = np.flatnonzero(S[_MU] >= S[_TE])  # starts past its first arc
     if later.size:
         switch(S, later)
-    it = _march_plan(S, (_MU, _OWN, _PID, _TE, _SW), _robot_evaluator(horizon, plan=True), switch, tol, horizon,
-                     max_iter, val, best)
+    it = _march_plan(S, (_MU, _OWN, _PID, _TE, _SW), _robot_evaluator(horizon, plan=True, shift_row=shift_row),
+                     switch, tol, horizon, max_iter, val, best)
     return I, J, val, it
 
 
@@ -1168,24 +1258,28 @@ def _argmin_index(n: int, owner: np.ndarray, other: np.ndarray, val: np.ndarray,
 
 
 def _certified(poses: np.ndarray, commands: np.ndarray, radii: np.ndarray, v_max: np.ndarray, w_max: np.ndarray,
-               own_margin: np.ndarray, own_wall_margin: np.ndarray, horizon: float, walls: np.ndarray,
-               margin: float, wall_margin: float, tol: float, max_iter: int,
+               own_margin: np.ndarray, own_wall_margin: np.ndarray, own_time_shift: np.ndarray, horizon: float,
+               walls: np.ndarray, margin: float, wall_margin: float, tol: float, max_iter: int,
                detailed: bool = True) -> SafeTimeReport | np.ndarray:
     # inf / nan from 0-divisions are handled explicitly (np.where / comparisons)
     with np.errstate(all="ignore"):
-        return _certified_impl(poses, commands, radii, v_max, w_max, own_margin, own_wall_margin, horizon, walls,
-                               margin, wall_margin, tol, max_iter, detailed)
+        return _certified_impl(poses, commands, radii, v_max, w_max, own_margin, own_wall_margin, own_time_shift,
+                               horizon, walls, margin, wall_margin, tol, max_iter, detailed)
 
 
 def _certified_impl(poses: np.ndarray, commands: np.ndarray, radii: np.ndarray, v_max: np.ndarray,
-                    w_max: np.ndarray, own_margin: np.ndarray, own_wall_margin: np.ndarray, horizon: float,
-                    walls: np.ndarray, margin: float, wall_margin: float, tol: float, max_iter: int,
-                    detailed: bool) -> SafeTimeReport | np.ndarray:
+                    w_max: np.ndarray, own_margin: np.ndarray, own_wall_margin: np.ndarray,
+                    own_time_shift: np.ndarray, horizon: float, walls: np.ndarray, margin: float,
+                    wall_margin: float, tol: float, max_iter: int, detailed: bool) -> SafeTimeReport | np.ndarray:
     n = poses.shape[0]
     best = np.full(n, horizon)   # Eq 48, updated as pairs finish
     arcs = _plan_arcs(poses, commands, horizon) if commands.ndim == 3 else None
+    # all-zero shifts: the march without the shift row (the default's code, bit for bit)
+    shift = own_time_shift if np.any(own_time_shift != 0.0) else None
     robot_best, jr, n_robot_pairs, it_r = _certified_robots(
-        poses, commands, radii, v_max, w_max, own_margin, horizon, margin, tol, max_iter, best, detailed, arcs)
+        poses, commands, radii, v_max, w_max, own_margin, horizon, margin, tol, max_iter, best, detailed, arcs,
+        shift)
+    # the walls do not move: the own time shift plays no part there
     IW, W, wval, it_w = _certified_walls(poses, commands, radii, own_wall_margin, horizon, walls, wall_margin, tol,
                                          max_iter, best, arcs)
     if not detailed:
@@ -1206,10 +1300,12 @@ def _certified_impl(poses: np.ndarray, commands: np.ndarray, radii: np.ndarray, 
     disc = np.full(n, np.nan)
     if np.any(by_robot):
         j = jr[by_robot]  # the limiting neighbour's set, from its own limits
-        a, b = reachable_ellipse(times[by_robot], v_max[j], w_max[j])
+        # at j's time: times + own_time_shift (+ 0.0 is the unshifted value, bit for bit)
+        at = times[by_robot] + own_time_shift[by_robot]
+        a, b = reachable_ellipse(at, v_max[j], w_max[j])
         axes[by_robot, 0] = a
         axes[by_robot, 1] = b
-        disc[by_robot] = v_max[j] * times[by_robot]
+        disc[by_robot] = v_max[j] * at
     return SafeTimeReport(times, limiter, wall, axes, disc, "certified", int(n_robot_pairs + IW.size),
                           int(max(it_r, it_w)))
 
@@ -1315,9 +1411,10 @@ def _thesis_pairs(I: np.ndarray, J: np.ndarray, poses: np.ndarray, commands: np.
 
 
 def _certified_jit(poses: np.ndarray, commands: np.ndarray, radii: np.ndarray, v_max: np.ndarray,
-                   w_max: np.ndarray, own_margin: np.ndarray, own_wall_margin: np.ndarray, horizon: float,
-                   walls: np.ndarray, margin: float, wall_margin: float, tol: float, max_iter: int,
-                   detailed: bool = True, scene_size: int | None = None) -> SafeTimeReport | np.ndarray:
+                   w_max: np.ndarray, own_margin: np.ndarray, own_wall_margin: np.ndarray,
+                   own_time_shift: np.ndarray, horizon: float, walls: np.ndarray, margin: float,
+                   wall_margin: float, tol: float, max_iter: int, detailed: bool = True,
+                   scene_size: int | None = None) -> SafeTimeReport | np.ndarray:
     jit = kernel_backend.compiled_kernel()
     n = poses.shape[0]
     if commands.ndim == 3:
@@ -1339,18 +1436,22 @@ def _certified_jit(poses: np.ndarray, commands: np.ndarray, radii: np.ndarray, v
     reach = 0.0
     if size > BRUTE_FORCE_N:
         reach = (arcs.speed.max() + v_max.max()) * horizon + 2.0 * radii.max() + margin + own_margin.max()
+        # own time shift: the shifted disc bound keeps d0 < ... + v_max[j] T_i (_certified_robots)
+        reach = reach + v_max.max() * own_time_shift.max()
     pairs, lo, hi = scene_pairs(poses[:, :2], reach, size)
     # C-contiguous float64 and plain scalars: one compiled signature for every caller
     c = np.ascontiguousarray
     times, limiter, wall, axes, n_pairs, n_iter = jit._kernel(
         c(poses, dtype=float), c(arcs.plans, dtype=float), c(arcs.times, dtype=float),
         c(arcs.length, dtype=float), c(arc_poses, dtype=float), c(arcs.speed, dtype=float), c(radii, dtype=float),
-        c(own_margin, dtype=float), c(own_wall_margin, dtype=float), c(v_max, dtype=float),
+        c(own_margin, dtype=float), c(own_wall_margin, dtype=float), c(own_time_shift, dtype=float),
+        c(v_max, dtype=float),
         c(w_max, dtype=float), float(horizon), c(walls, dtype=float).reshape(-1, 2, 2), float(margin),
         float(wall_margin), float(tol), int(max_iter), T_STAR, c(pairs, dtype=np.intp), lo, hi)
     if not detailed:
         return times
-    disc = np.where(limiter >= 0, v_max[np.maximum(limiter, 0)] * times, np.nan)
+    # the limiting set's disc at j's time, times + own_time_shift (+ 0.0: bit for bit)
+    disc = np.where(limiter >= 0, v_max[np.maximum(limiter, 0)] * (times + own_time_shift), np.nan)
     return SafeTimeReport(times, limiter, wall, axes, disc, "certified", int(n_pairs), int(n_iter))
 
 
@@ -1375,7 +1476,7 @@ def _by_scene(kernel: Callable[..., Any], per_robot: tuple[np.ndarray, ...], *ar
 def _run(poses: Any, commands: Any, v_max: Any, w_max: Any, radius: Any, horizon: Any, walls: Any, margin: Any,
          wall_radius: Any, method: Any, tol: Any, max_iter: Any, backend: str | None, detailed: bool,
          scene_size: int | None = None, check: bool = True, own_margin: Any = 0.0,
-         own_wall_margin: Any = None) -> SafeTimeReport | np.ndarray:
+         own_wall_margin: Any = None, own_time_shift: Any = 0.0) -> SafeTimeReport | np.ndarray:
     # Any: checked here (check=True) or valid by the caller's construction (check=False)
     if check:
         (poses, commands, v_max, w_max, radii, horizon, walls, margin, method, tol,
@@ -1385,6 +1486,9 @@ def _run(poses: Any, commands: Any, v_max: Any, w_max: Any, radius: Any, horizon
         own = _per_robot("own_margin", own_margin, poses.shape[0], positive=False)
         own_wall = (own if own_wall_margin is None
                     else _per_robot("own_wall_margin", own_wall_margin, poses.shape[0], positive=False))
+        # (the default, the float 0.0, is valid: no checks, ~1.4 us at small N)
+        shift = (np.zeros(poses.shape[0]) if type(own_time_shift) is float and own_time_shift == 0.0
+                 else _per_robot("own_time_shift", own_time_shift, poses.shape[0], positive=False))
         scene_size = check_scene_size(scene_size, poses.shape[0])
         if backend is None:
             backend = default_backend()
@@ -1402,6 +1506,8 @@ def _run(poses: Any, commands: Any, v_max: Any, w_max: Any, radius: Any, horizon
         v_max, w_max = _unchecked_per_robot(v_max, n), _unchecked_per_robot(w_max, n)
         own = _unchecked_per_robot(own_margin, n)
         own_wall = own if own_wall_margin is None else _unchecked_per_robot(own_wall_margin, n)
+        shift = (np.zeros(n) if type(own_time_shift) is float and own_time_shift == 0.0
+                 else _unchecked_per_robot(own_time_shift, n))
         scene_size = n if scene_size is None else scene_size
         backend = default_backend() if backend is None else backend
     n = poses.shape[0]
@@ -1413,6 +1519,9 @@ def _run(poses: Any, commands: Any, v_max: Any, w_max: Any, radius: Any, horizon
         if np.any(own != 0.0) or np.any(own_wall != 0.0):
             raise ValueError("method='thesis' takes no own_margin or own_wall_margin (the printed method has "
                              "point robots: no radii, no margins); got a nonzero one")
+        if np.any(shift != 0.0):
+            raise ValueError("method='thesis' takes no own_time_shift (the printed method certifies the "
+                             "neighbours' sets at mu); got a nonzero one")
     if n == 0 or horizon == 0.0:
         return SafeTimeReport(np.full(n, horizon), np.full(n, -1, dtype=np.intp),
                               np.full(n, -1, dtype=np.intp), np.full((n, 2), np.nan),
@@ -1423,14 +1532,14 @@ def _run(poses: Any, commands: Any, v_max: Any, w_max: Any, radius: Any, horizon
                 return _by_scene(_thesis, (poses, commands), v_max, w_max, horizon, scene_size=scene_size)
             return _thesis(poses, commands, v_max, w_max, horizon)
     if backend == "numba":
-        return _certified_jit(poses, commands, radii, v_max, w_max, own, own_wall, horizon, walls, margin,
+        return _certified_jit(poses, commands, radii, v_max, w_max, own, own_wall, shift, horizon, walls, margin,
                               wall_margin, tol, max_iter, detailed, scene_size)
     if scene_size < n:
-        report = _by_scene(_certified, (poses, commands, radii, v_max, w_max, own, own_wall), horizon, walls, margin,
-                           wall_margin, tol, max_iter, True, scene_size=scene_size)
+        report = _by_scene(_certified, (poses, commands, radii, v_max, w_max, own, own_wall, shift), horizon, walls,
+                           margin, wall_margin, tol, max_iter, True, scene_size=scene_size)
         return report if detailed else report.times
-    return _certified(poses, commands, radii, v_max, w_max, own, own_wall, horizon, walls, margin, wall_margin,
-                      tol, max_iter, detailed)
+    return _certified(poses, commands, radii, v_max, w_max, own, own_wall, shift, horizon, walls, margin,
+                      wall_margin, tol, max_iter, detailed)
 
 
 def safe_times_detailed(poses: ArrayLike, commands: ArrayLike, *, v_max: float | np.ndarray,
@@ -1439,7 +1548,8 @@ def safe_times_detailed(poses: ArrayLike, commands: ArrayLike, *, v_max: float |
                         method: str = "certified", tol: float = TOL, max_iter: int = MAX_ITER,
                         backend: str | None = None, scene_size: int | None = None,
                         check: bool = True, own_margin: float | np.ndarray = 0.0,
-                        own_wall_margin: float | np.ndarray | None = None) -> SafeTimeReport:
+                        own_wall_margin: float | np.ndarray | None = None,
+                        own_time_shift: float | np.ndarray = 0.0) -> SafeTimeReport:
     """Safe times and what limits them, as a :class:`SafeTimeReport`.
 
     Same arguments as :func:`safe_times` (see the module docstring). ``times`` equals
@@ -1448,10 +1558,12 @@ def safe_times_detailed(poses: ArrayLike, commands: ArrayLike, *, v_max: float |
     commands: float (N, 3) poses, (N, 2) commands, (N,) radii, (M, 2, 2) walls, finite
     scalars; ``v_max`` / ``w_max`` finite positive scalars or float (N,) arrays); anything
     else is then undefined behaviour (``own_margin`` must then be a finite float >= 0 or a
-    float (N,) array of them; ``own_wall_margin`` likewise, or None).
+    float (N,) array of them; ``own_wall_margin`` likewise, or None; ``own_time_shift`` a finite
+    float >= 0 or a float (N,) array of them). With ``own_time_shift``, ``limiter_axes`` and
+    ``limiter_disc`` are the limiting set's at j's time ``times[i] + own_time_shift[i]``.
     """
     report = _run(poses, commands, v_max, w_max, radius, horizon, walls, margin, wall_radius, method,
-                  tol, max_iter, backend, True, scene_size, check, own_margin, own_wall_margin)
+                  tol, max_iter, backend, True, scene_size, check, own_margin, own_wall_margin, own_time_shift)
     return cast(SafeTimeReport, report)  # detailed=True: always the report
 
 
@@ -1460,7 +1572,8 @@ def safe_times(poses: ArrayLike, commands: ArrayLike, *, v_max: float | np.ndarr
                wall_radius: float = 0.0, method: str = "certified", tol: float = TOL, max_iter: int = MAX_ITER,
                backend: str | None = None, scene_size: int | None = None,
                own_margin: float | np.ndarray = 0.0,
-               own_wall_margin: float | np.ndarray | None = None) -> np.ndarray:
+               own_wall_margin: float | np.ndarray | None = None,
+               own_time_shift: float | np.ndarray = 0.0) -> np.ndarray:
     """Safe time of every robot (Eq 48), ``(N,)`` seconds in ``[0, horizon]``.
 
     ``method="certified"`` (default) returns a certified lower bound of the first time robot
@@ -1476,8 +1589,11 @@ def safe_times(poses: ArrayLike, commands: ArrayLike, *, v_max: float | np.ndarr
     ``(N,)``, default 0): extra clearance around robot i's own path for robot i's safe time
     only (its contact distances above grow by ``own_margin[i]``; module docstring, *Own
     margin*); ``own_wall_margin`` (None: the same) the clearance it adds to the walls' instead.
+    ``own_time_shift`` (scalar or ``(N,)`` seconds >= 0, default 0): robot i's safe time
+    checks its path at ``mu`` against each neighbour's set at ``mu + own_time_shift[i]``
+    (module docstring, *Own time shift*; walls are unaffected).
     See the module docstring.
     """
     out = _run(poses, commands, v_max, w_max, radius, horizon, walls, margin, wall_radius, method,
-               tol, max_iter, backend, False, scene_size, True, own_margin, own_wall_margin)
+               tol, max_iter, backend, False, scene_size, True, own_margin, own_wall_margin, own_time_shift)
     return out.times if isinstance(out, SafeTimeReport) else out

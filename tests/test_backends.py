@@ -347,6 +347,54 @@ def test_scenes_with_own_margins_equal_each_scene_alone(backend):
         assert np.any(batch.limiter >= 0)
 
 
+@pytest.mark.parametrize("n,side,n_walls", [(1, 1.0, 4), (2, 0.3, 2), (6, 1.0, 4), (86, 6.56, 4), (300, 12.0, 10)])
+def test_backends_compute_the_same_safe_times_with_own_time_shifts(n, side, n_walls):
+    """Per-robot own time shifts in [0, 0.25] or [0, 1] s (some zero, and a scalar), with and without own
+    margins, commands and plans, mixed limits, the all-pairs and the tree paths, budgets
+    64 and 3: the same times (1e-12 s), limiters and limiting sets; the shifts do bind."""
+    rng = np.random.default_rng(800 + n)
+    changed = 0
+    for rep in range(4):
+        poses, cmds, radii, walls = _scene(rng, n, side, n_walls)
+        commands = _plans(rng, cmds, int(rng.integers(1, 9))) if rep % 2 else cmds
+        # (rep 0: shifts below t* / w_max, where the shifted sets are still thin ellipses)
+        shift = rng.uniform(0.0, 0.25 if rep == 0 else 1.0, n) * (rng.random(n) < 0.7) if rep < 3 else 0.4
+        limits = dict(own_time_shift=shift, own_margin=rng.uniform(0.0, 0.05, n) if rep == 1 else 0.0)
+        if rep >= 2:
+            limits.update(v_max=rng.uniform(0.15, 0.3, n), w_max=rng.uniform(3.5, 7.0, n))
+        for margin, max_iter in ((0.0, kernel.MAX_ITER), (0.02, 3)):
+            got = _compare(poses, commands, radii, walls, margin, max_iter=max_iter, limits=limits)
+            default = safe_times(poses, commands, radius=radii, walls=walls, margin=margin, max_iter=max_iter,
+                                 backend="numpy", **{**KW, **limits, "own_time_shift": 0.0})
+            if max_iter == kernel.MAX_ITER:
+                assert np.all(got.times <= default)
+            changed += int(np.sum(got.times < default))
+    assert n < 2 or changed > 0
+
+
+@pytest.mark.parametrize("backend", ["numba", "numpy"])
+def test_scenes_with_own_time_shifts_equal_each_scene_alone(backend):
+    """scene_size with per-robot own time shifts (each scene its slice; the neighbour radius
+    of the batch uses the largest shift of all): each scene gets what it gets alone."""
+    rng = np.random.default_rng(79)
+    n, copies = 70, 2  # above both backends' all-pairs sizes: the trees' paths
+    poses, cmds, radii, walls = _scene(rng, n * copies, np.sqrt(n / 2), 3)
+    shift = rng.uniform(0.0, 1.0, n * copies)
+    shift[:n] *= 0.2  # the scenes' largest shifts differ
+    for commands in (cmds, _plans(rng, cmds, 4)):
+        kw = dict(walls=walls, margin=0.01, backend=backend, **KW)
+        batch = safe_times_detailed(poses, commands, radius=radii, own_time_shift=shift, scene_size=n, **kw)
+        for k in range(copies):
+            part = slice(k * n, (k + 1) * n)
+            alone = safe_times_detailed(poses[part], commands[part], radius=radii[part], own_time_shift=shift[part],
+                                        **kw)
+            assert np.array_equal(batch.times[part], alone.times)
+            assert np.array_equal(batch.limiter[part],
+                                  np.where(alone.limiter >= 0, alone.limiter + k * n, alone.limiter))
+            assert np.array_equal(batch.limiter_disc[part], alone.limiter_disc, equal_nan=True)
+        assert np.any(batch.limiter >= 0)
+
+
 @pytest.mark.parametrize("backend", ["numba", "numpy"])
 def test_one_infinite_arc_is_the_command_bit_for_bit(backend):
     """(N, 1, 3) plans with duration inf give the (N, 2) result bit for bit, report and all

@@ -872,6 +872,21 @@ def test_budget_and_tolerance_only_make_it_earlier():
     (dict(own_margin=["0", "0", "0"]), "own_margin"),
     (dict(own_margin=0.01, method="thesis", radius=0.0), "own_margin"),  # the printed method: no radii
     (dict(own_margin=[0.0, 0.0, 0.01], method="thesis", radius=0.0), "own_margin"),
+    (dict(own_time_shift=np.nan), "own_time_shift"),
+    (dict(own_time_shift=np.inf), "own_time_shift"),
+    (dict(own_time_shift=-0.1), "own_time_shift"),
+    (dict(own_time_shift=True), "own_time_shift"),
+    (dict(own_time_shift="0.5"), "own_time_shift"),
+    (dict(own_time_shift=1j), "own_time_shift"),
+    (dict(own_time_shift=np.array([0.1, 0.1])), "own_time_shift"),      # one per robot: 3 here
+    (dict(own_time_shift=np.zeros((3, 1))), "own_time_shift"),
+    (dict(own_time_shift=[0.0, np.nan, 0.0]), "own_time_shift"),
+    (dict(own_time_shift=np.array([0.0, np.inf, 0.0])), "own_time_shift"),
+    (dict(own_time_shift=[0.0, -1e-3, 0.0]), "own_time_shift"),
+    (dict(own_time_shift=np.array([True, False, True])), "own_time_shift"),
+    (dict(own_time_shift=["0", "0", "0"]), "own_time_shift"),
+    (dict(own_time_shift=0.2, method="thesis", radius=0.0), "own_time_shift"),  # the printed method: sets at mu
+    (dict(own_time_shift=[0.0, 0.3, 0.0], method="thesis", radius=0.0), "own_time_shift"),
     (dict(method="gradient"), "method"),
     (dict(tol=0.0), "tol"),
     (dict(max_iter=0), "max_iter"),
@@ -1056,3 +1071,88 @@ def test_own_wall_margin_replaces_own_margin_for_the_walls_only(backend):
                               safe_times(poses, commands, walls=walls, own_margin=own, own_wall_margin=own, **kw))
     with pytest.raises(ValueError, match="own_wall_margin"):
         safe_times(poses, commands, walls=walls, own_wall_margin=-1.0, **kw)
+
+
+# ---------------------------------------------------------------------- own time shift
+
+
+def test_zero_own_time_shift_gives_the_default_results_bit_for_bit():
+    """own_time_shift=0 (float, int, all-zero array, the unchecked path), also next to own
+    margins: every output of the default call, exactly, report included, with walls, plans,
+    mixed limits, scenes, the all-pairs and the tree paths (on each backend: the fixture)."""
+    rng = np.random.default_rng(61)
+    limited = 0
+    for poses, commands, kw in _own_margin_scenes(rng):
+        n = len(poses)
+        if rng.random() < 0.5:
+            kw = {**kw, "own_margin": rng.uniform(0.0, 0.05, n)}
+        default = safe_times_detailed(poses, commands, **kw)
+        limited += int(np.sum(default.limiter != -1))
+        for zero in (0.0, 0, np.zeros(n), [0.0] * n):
+            _assert_same_report_bits(default, safe_times_detailed(poses, commands, own_time_shift=zero, **kw))
+            assert np.array_equal(safe_times(poses, commands, own_time_shift=zero, **kw), default.times)
+        if commands.ndim == 2:  # the shield's unchecked path
+            _assert_same_report_bits(default, safe_times_detailed(poses, commands, own_time_shift=np.zeros(n),
+                                                                  check=False, **kw))
+    assert limited > 100  # the scenes do bind (robots and walls)
+
+
+def test_own_time_shift_is_one_sided_and_only_makes_a_robot_earlier():
+    """own_time_shift takes the neighbours' sets later for robot i's safe time only: the
+    others' safe times and limiters are exactly the default ones; robot i's is not later
+    (the sets grow with time), and earlier where a robot limits it."""
+    rng = np.random.default_rng(62)
+    earlier = 0
+    for poses, commands, kw in _own_margin_scenes(rng):
+        n = len(poses)
+        default = safe_times_detailed(poses, commands, **kw)
+        i = int(rng.integers(n))
+        shift = np.zeros(n)
+        shift[i] = rng.uniform(0.05, 0.6)
+        got = safe_times_detailed(poses, commands, own_time_shift=shift, **kw)
+        others = np.arange(n) != i
+        assert np.array_equal(got.times[others], default.times[others])
+        assert np.array_equal(got.limiter[others], default.limiter[others])
+        assert got.times[i] <= default.times[i]
+        earlier += bool(got.times[i] < default.times[i])
+        scalar = safe_times(poses, commands, own_time_shift=float(shift[i]), **kw)
+        assert np.all(scalar <= default.times) and scalar[i] == got.times[i]
+    assert earlier > 20
+
+
+def test_own_time_shift_of_a_stationary_pair_is_the_disc_bound_moved_by_the_shift(backend):
+    """Two stationary robots d apart: robot 0's safe time with shift T is the time robot 1's
+    disc, at mu + T, needs to reach it, (d - 2r) / v_max - T (to the march's tolerance), and
+    exactly 0 once the shifted disc covers it at the start (T >= (d - 2r) / v_max); robot 1's
+    is unchanged (one-sided); the report's disc is the limiting set's at times + T, i.e.
+    about d - 2r; walls are unaffected."""
+    d, r = 0.6, 0.05
+    poses = np.array([[0.0, 0.0, 0.0], [d, 0.0, np.pi / 2]])
+    reach = (d - 2 * r) / VM
+    base = safe_times(poses, np.zeros((2, 2)), radius=r, **KW)
+    for T in (0.0, 0.1, 0.5, 1.2, reach - 1e-3, reach, reach + 1e-3, 2.5, 10.0):
+        rep = safe_times_detailed(poses, np.zeros((2, 2)), radius=r, own_time_shift=[T, 0.0], **KW)
+        want = max(reach - T, 0.0)
+        assert rep.times[0] <= want + 1e-12
+        assert rep.times[0] == pytest.approx(min(want, H), abs=1e-5)
+        if want == 0.0:
+            assert rep.times[0] == 0.0 and rep.limiter[0] == 1
+            assert rep.limiter_disc[0] == pytest.approx(VM * T)
+        elif want < H:
+            assert rep.limiter[0] == 1 and rep.limiter_disc[0] == pytest.approx(d - 2 * r, abs=1e-5)
+        assert rep.times[1] == base[1]
+    walls = np.array([[[-0.3, -1.0], [-0.3, 1.0]]])
+    one = dict(radius=r, walls=walls, **KW)
+    cmd = np.array([[-0.2, 0.3]])
+    alone = safe_times_detailed(poses[:1], cmd, **one)
+    assert alone.limiter[0] == -2
+    _assert_same_report_bits(alone, safe_times_detailed(poses[:1], cmd, own_time_shift=0.7, **one))
+
+
+def test_thesis_method_takes_a_zero_own_time_shift():
+    rng = np.random.default_rng(63)
+    poses, cmds, _, _ = random_scene(rng, 6)
+    kw = dict(radius=0.0, horizon=H, method="thesis", v_max=VM, w_max=WM)
+    base = safe_times_detailed(poses, cmds, **kw)
+    for zero in (0.0, np.zeros(6)):
+        _assert_same_report_bits(base, safe_times_detailed(poses, cmds, own_time_shift=zero, **kw))

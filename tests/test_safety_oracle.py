@@ -50,13 +50,15 @@ def _mixed_scene(rng, n, with_walls=True):
     return poses, commands, walls, vm, wm, radii
 
 
-def _first_entry(poses, commands, walls, margin, mu, vm=None, wm=None, radii=None, path=None, own_margin=None):
+def _first_entry(poses, commands, walls, margin, mu, vm=None, wm=None, radii=None, path=None, own_margin=None,
+                 own_time_shift=None):
     """Brute force on the grid ``mu``: the first grid time at which robot i's open-loop
     centre is within rho_ij = r_i + r_j + margin (+ own_margin[i]) of a neighbour j's
     (corrected ellipse ∩ disc) set, built from j's own limits ``vm[j]``, ``wm[j]`` (default:
     V, W, R for all, no own margin), or within r_i + margin (+ own_margin[i]) of a wall;
     ``inf`` if none on the grid. ``path`` (N, K, 2): the robots' centres on the grid
-    (default: the arcs of ``commands``)."""
+    (default: the arcs of ``commands``). ``own_time_shift`` (N,) or scalar: robot i's centre
+    at ``mu`` against j's set at ``mu + own_time_shift[i]`` (walls as they are)."""
     n = len(poses)
     vm = np.full(n, V) if vm is None else vm
     wm = np.full(n, W) if wm is None else wm
@@ -66,7 +68,9 @@ def _first_entry(poses, commands, walls, margin, mu, vm=None, wm=None, radii=Non
     hit = np.zeros((n, len(mu)), dtype=bool)
     for j in range(n):
         others = np.arange(n) != j
-        hit[others] |= in_reachable_set(path[others], mu[None, :], vm[j], wm[j], pose=poses[j][None, None, :],
+        at = mu[None, :] if own_time_shift is None else (
+            mu[None, :] + np.broadcast_to(own_time_shift, (n,))[others][:, None])  # j's set at robot i's time
+        hit[others] |= in_reachable_set(path[others], at, vm[j], wm[j], pose=poses[j][None, None, :],
                                         inflate=(radii[others] + own[others] + radii[j] + margin)[:, None])
     if walls is not None:
         hit |= segment_distance(path, walls).min(-1) <= (radii + own + margin)[:, None]
@@ -401,4 +405,48 @@ def test_own_margins_are_never_later_than_the_dense_first_entry_and_tight(seed):
     assert late == 0
     assert late_without >= 10, late_without
     assert np.mean(best < L) > 0.5
+    assert got.mean() >= 0.95 * best.mean(), (got.mean(), best.mean())
+
+
+# ---------------------------------------------------------------------- own time shift
+
+
+@pytest.mark.parametrize("seed,top", [(0, 1.0), (1, 1.0), (2, 1.0), (3, 0.25), (4, 0.25)])
+def test_own_time_shifts_are_never_later_than_the_dense_first_entry_and_tight(seed, top):
+    """Mixed teams of 2-6 with walls, commands or plans of 1-8 arcs, random per-robot own time
+    shifts T_i in [0, 1] s (some zero; or in [0, 0.25] s, where the shifted sets are still the
+    thin ellipses of small times, below t* / w_max) and own margins (half of the scenes): no grid time
+    before a safe time is a hit, robot i's centre at mu against each neighbour's set at mu +
+    T_i (walls unshifted), and the mean safe time is >= 0.95 of the mean brute-force first
+    entry (measured on both backends: 0.9997 per seed; the brute-force first entry is 0, the
+    start already in a shifted set, for 9-42 % of the robots, and the kernel's is then 0
+    too). The safe times that ignore the shift are late on the same scenes (measured: 34-45
+    robots per seed): the test can fail."""
+    rng = np.random.default_rng(7000 + seed)
+    mu = np.linspace(0.0, L, 4001)
+    late = late_unshifted = 0
+    got, best = [], []
+    for rep in range(16):
+        n = int(rng.integers(2, 7))
+        poses, commands, walls, vm, wm, radii = _mixed_scene(rng, n)
+        path = None
+        if rep % 2:
+            commands = _random_plans(rng, n, vm, wm)
+            path = _plan_path(poses, commands, mu)
+        shift = rng.uniform(0.0, top, n) * (rng.random(n) < 0.8)
+        own = rng.uniform(0.0, 0.04, n) if rep % 4 >= 2 else np.zeros(n)
+        margin = float(rng.choice([0.0, 0.005, 0.02]))
+        kw = dict(v_max=vm, w_max=wm, radius=radii, horizon=L, walls=walls, margin=margin, own_margin=own)
+        s = safe_times(poses, commands, own_time_shift=shift, **kw)
+        first = _first_entry(poses, commands, walls, margin, mu, vm, wm, radii, path=path, own_margin=own,
+                             own_time_shift=shift)
+        late += int(np.sum(s > first + 1e-9))
+        late_unshifted += int(np.sum(safe_times(poses, commands, **kw) > first + 1e-9))
+        got.append(s)
+        best.append(np.minimum(first, L))
+    got, best = np.concatenate(got), np.concatenate(best)
+    assert late == 0
+    assert late_unshifted >= 10, late_unshifted
+    assert np.mean(best < L) > 0.5  # the scenes do limit the robots
+    assert np.mean(best > 0) > 0.5  # ... and not only at their start
     assert got.mean() >= 0.95 * best.mean(), (got.mean(), best.mean())
