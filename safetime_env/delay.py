@@ -63,12 +63,13 @@ held: an earlier packet's arcs, or nothing. Two things make every motion safe:
    * *braking*: "stop" (the deadline, a plan's end, a zero packet) brakes from a speed ``v
      <= V'`` (the box's and the plan's largest): the robot stays within ``V'^2 / (2 a)`` of
      where braking began and stops within ``t_b = V' / a + h``. So the safe time means *the
-     time by which braking must start*: robot i's own margin grows by ``V'^2 / (2 a) +
-     v_max t_b`` against robots (what the fastest neighbour does meanwhile: its set at
-     ``mu + t_b`` lies within ``v_max t_b`` of its set at ``mu``) and by ``V'^2 / (2 a)``
-     against walls (``own_wall_margin``); a certificate at ``mu`` then covers braking from
-     any earlier point of the path. The host remembers a packet's velocities for ``t_b``
-     past its window (:class:`SentPackets`). Neighbours' reachable sets stay the kinematic
+     time by which braking must start*: robot i's own margin grows by ``V'^2 / (2 a)``
+     (robots and walls), and each neighbour's set is taken ``t_b`` later (the kernel's
+     ``own_time_shift``: where the neighbour can be by the time the robot has stopped; the
+     sets grow with time, so it covers every moment of the braking; walls stand still); a
+     certificate at ``mu`` then covers braking from any earlier point of the path. The host
+     remembers a packet's velocities for ``t_b`` past its deadline (:class:`SentPackets`).
+     Neighbours' reachable sets stay the kinematic
      ones (a sound superset: inertia only removes motions).
 
 Version history: v0 (initial, issue 14).

@@ -98,13 +98,14 @@ class _KernelFallback(FallbackRule):
     method = "certified"
 
     def _report(self, host: HostView, commands: np.ndarray, margin: float, scene_size: int | None,
-                own_margin: float | np.ndarray = 0.0, own_wall_margin: np.ndarray | None = None) -> SafeTimeReport:
+                own_margin: float | np.ndarray = 0.0, own_wall_margin: np.ndarray | None = None,
+                own_time_shift: float | np.ndarray = 0.0) -> SafeTimeReport:
         # the host view and the shield's validated commands are valid by construction
         return safe_times_detailed(
             host.poses, commands, v_max=host.v_max, w_max=host.w_max, radius=host.radii,
             horizon=host.horizon, walls=host.walls, margin=margin, wall_radius=host.wall_radius,
             method=self.method, check=self.method == "thesis", scene_size=scene_size, own_margin=own_margin,
-            own_wall_margin=own_wall_margin)
+            own_wall_margin=own_wall_margin, own_time_shift=own_time_shift)
 
     def _tube_report(self, host: HostView, commands: np.ndarray, margin: float, scene_size: int | None,
                      tube: Tube) -> SafeTimeReport:
@@ -114,15 +115,12 @@ class _KernelFallback(FallbackRule):
         levels = tube_levels(host.dt + host.effect_delay, host.horizon)
         if not tube.growth.any():
             levels = levels[-1:]
-        # braking (point 3 of safetime_env.delay): the stop's disc, and against a robot what
-        # the fastest neighbour can do while it lasts (walls stand still)
-        v_fast = float(np.max(host.v_max))
-        brake_robots = tube.brake_distance + v_fast * tube.brake_time
+        # braking (point 3 of safetime_env.delay): the stop's disc, against each neighbour's
+        # set t_b later (what it can do while the robot brakes; walls stand still)
         best: SafeTimeReport | None = None
         for level in levels:
-            width = tube.offset + tube.growth * level
-            report = self._report(host, commands, margin, scene_size, width + brake_robots,
-                                  width + tube.brake_distance)
+            width = tube.offset + tube.growth * level + tube.brake_distance
+            report = self._report(host, commands, margin, scene_size, width, width, tube.brake_time)
             capped = report.times > level
             times = np.minimum(report.times, level)
             report = replace(report, times=times, limiter=np.where(capped, -1, report.limiter),

@@ -331,7 +331,7 @@ class SafeTimeShield(BaseParallelWrapper):
         base = self.env.unwrapped
         full = {agent: np.asarray(actions[agent], dtype=np.float32) for agent in host.agents}
         best_scale = np.ones(host.n_robots)
-        best_ground = np.minimum(sent.times, window)
+        best_ground = np.zeros(host.n_robots)  # (the command itself, cut short, only if nothing better)
         options = []
         for factor in GUARD_SCALES:
             scaled = {agent: (full[agent] * np.float32(factor)).astype(np.float32) if short[i] else full[agent]
@@ -343,11 +343,21 @@ class SafeTimeShield(BaseParallelWrapper):
                 trial_plans[short, :, :2] *= factor
                 trial_plans[:, 0, :2] = trial_commands
             tried = self._certify(host, trial_commands, trial_plans)
-            ground = factor * np.minimum(tried.times, window)
+            # the fastest option certified for the window; failing that, the slowest that moves
+            # (a fast command cut short would leave the host assuming a fast robot, E7)
+            whole = tried.times >= window
+            ground = np.where(whole, 1.0 + factor, factor * np.minimum(tried.times, window) / window)
+            ground = np.where(whole | (factor <= GUARD_SCALES[-1]), ground, 0.0)
             better = short & (ground > best_ground)
             best_scale = np.where(better, factor, best_scale)
             best_ground = np.where(better, ground, best_ground)
             options.append((factor, trial_commands, trial_plans, tried))
+        # nothing moves (every option's safe time is 0): send v = omega = 0, which is what the
+        # robot does anyway, so that the host stops assuming it may be running that command
+        still = short & (best_ground == 0.0) & (sent.times == 0.0)
+        best_scale = np.where(still, 0.0, best_scale)
+        options.append((0.0, np.zeros_like(commands), None if plans is None else plans * [0.0, 0.0, 1.0],
+                        replace(sent, times=np.zeros_like(sent.times))))
         changed = best_scale != 1.0
         if not changed.any():
             return actions, commands, plans, sent, changed
