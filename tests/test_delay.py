@@ -236,9 +236,10 @@ def test_braking_safe_times_are_never_late_against_the_brute_force_braking_path(
     -0.97 over 40 scenes at 0.3-1.0 m/s^2), and the 5th percentile is 0: robots turning fast
     next to a neighbour, whose braking disc is checked against the set at the end of braking
     while the path has curled up near its start."""
-    from geometry import segment_distance
     from safetime_env.reachability import in_reachable_set
     from safetime_env.safetime import safe_times
+
+    from geometry import segment_distance
 
     rng = np.random.default_rng(11)
     v_max, radius, horizon, alpha, h = 0.254, 0.05, 2.0, 8.0, 0.02
