@@ -1011,27 +1011,28 @@ def test_zero_own_margin_gives_the_default_results_bit_for_bit():
     assert limited > 100  # the scenes do bind (robots and walls)
 
 
-def test_own_margin_is_one_sided_and_only_makes_a_robot_earlier():
-    """own_margin grows robot i's contact distances for robot i's safe time only: the others'
-    safe times (and limiters) are exactly the default ones; robot i's is not later, and
-    earlier where something limits it."""
-    rng = np.random.default_rng(52)
+@pytest.mark.parametrize("name,seed,span", [("own_margin", 52, (0.005, 0.05)), ("own_time_shift", 62, (0.05, 0.6))])
+def test_own_margin_and_time_shift_are_one_sided_and_only_make_a_robot_earlier(name, seed, span):
+    """own_margin (robot i's contact distances grow) and own_time_shift (the neighbours'
+    sets are taken later) act on robot i's safe time only: the others' safe times and
+    limiters are exactly the default ones; robot i's is not later, and earlier where
+    something limits it; a scalar is every robot's value, no later than the default."""
+    rng = np.random.default_rng(seed)
     earlier = 0
     for poses, commands, kw in _own_margin_scenes(rng):
         n = len(poses)
         default = safe_times_detailed(poses, commands, **kw)
         i = int(rng.integers(n))
         own = np.zeros(n)
-        own[i] = rng.uniform(0.005, 0.05)
-        got = safe_times_detailed(poses, commands, own_margin=own, **kw)
+        own[i] = rng.uniform(*span)
+        got = safe_times_detailed(poses, commands, **{name: own}, **kw)
         others = np.arange(n) != i
         assert np.array_equal(got.times[others], default.times[others])
         assert np.array_equal(got.limiter[others], default.limiter[others])
         assert got.times[i] <= default.times[i]
         earlier += bool(got.times[i] < default.times[i])
-        # a scalar is every robot's own margin: no later than the default anywhere
-        grown = safe_times(poses, commands, own_margin=float(own[i]), **kw)
-        assert np.all(grown <= default.times) and grown[i] == got.times[i]
+        scalar = safe_times(poses, commands, **{name: float(own[i])}, **kw)
+        assert np.all(scalar <= default.times) and scalar[i] == got.times[i]
     assert earlier > 20
 
 
@@ -1096,28 +1097,6 @@ def test_zero_own_time_shift_gives_the_default_results_bit_for_bit():
                                                                   check=False, **kw))
     assert limited > 100  # the scenes do bind (robots and walls)
 
-
-def test_own_time_shift_is_one_sided_and_only_makes_a_robot_earlier():
-    """own_time_shift takes the neighbours' sets later for robot i's safe time only: the
-    others' safe times and limiters are exactly the default ones; robot i's is not later
-    (the sets grow with time), and earlier where a robot limits it."""
-    rng = np.random.default_rng(62)
-    earlier = 0
-    for poses, commands, kw in _own_margin_scenes(rng):
-        n = len(poses)
-        default = safe_times_detailed(poses, commands, **kw)
-        i = int(rng.integers(n))
-        shift = np.zeros(n)
-        shift[i] = rng.uniform(0.05, 0.6)
-        got = safe_times_detailed(poses, commands, own_time_shift=shift, **kw)
-        others = np.arange(n) != i
-        assert np.array_equal(got.times[others], default.times[others])
-        assert np.array_equal(got.limiter[others], default.limiter[others])
-        assert got.times[i] <= default.times[i]
-        earlier += bool(got.times[i] < default.times[i])
-        scalar = safe_times(poses, commands, own_time_shift=float(shift[i]), **kw)
-        assert np.all(scalar <= default.times) and scalar[i] == got.times[i]
-    assert earlier > 20
 
 
 def test_own_time_shift_of_a_stationary_pair_is_the_disc_bound_moved_by_the_shift(backend):
