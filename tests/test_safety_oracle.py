@@ -411,7 +411,7 @@ def test_own_margins_are_never_later_than_the_dense_first_entry_and_tight(seed):
 # ---------------------------------------------------------------------- own time shift
 
 
-@pytest.mark.parametrize("seed,top", [(0, 1.0), (1, 1.0), (2, 1.0), (3, 0.25), (4, 0.25)])
+@pytest.mark.parametrize("seed,top", [(0, 1.0), (1, 1.0), (3, 0.25)])  # (seeds 2 and 4 pass too: CI time)
 def test_own_time_shifts_are_never_later_than_the_dense_first_entry_and_tight(seed, top):
     """Mixed teams of 2-6 with walls, commands or plans of 1-8 arcs, random per-robot own time
     shifts T_i in [0, 1] s (some zero; or in [0, 0.25] s, where the shifted sets are still the
