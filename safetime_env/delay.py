@@ -134,13 +134,21 @@ class SentPackets:
                 out = np.maximum(out, np.maximum(-box[:, lo], box[:, hi]) / rate)
         return np.where(out > 0, out + self.h, 0.0)
 
-    def reset(self) -> None:
-        self.window_end[:] = -np.inf
-        self.box[:] = 0.0
-        self._next = 0
+    def reset(self, rows: np.ndarray | None = None) -> None:
+        """Forget everything sent (``rows``: only to those robots, e.g. one copy of the
+        vector env starting a new episode; :meth:`box_at` takes min and max over the
+        memory, so the slots' order does not matter)."""
+        if rows is None:
+            self.window_end[:] = -np.inf
+            self.box[:] = 0.0
+            self._next = 0
+            return
+        self.window_end[:, rows] = -np.inf
+        self.box[:, rows] = 0.0
 
-    def record(self, stamp: float, plans: np.ndarray, safe_times: np.ndarray) -> None:
-        """Remember the packets sent at ``stamp``: plans (N, K, 3) (single commands as
+    def record(self, stamp: float | np.ndarray, plans: np.ndarray, safe_times: np.ndarray) -> None:
+        """Remember the packets sent at ``stamp`` (s, or (N,) per robot: the vector env's
+        copies have their own times): plans (N, K, 3) (single commands as
         :func:`~safetime_env.plans.single_arc`), their safe times (N,)."""
         row = self._next % self.depth
         box = command_box(plans)
@@ -149,9 +157,10 @@ class SentPackets:
         self.box[row] = box
         self._next += 1
 
-    def box_at(self, t: float) -> np.ndarray:
+    def box_at(self, t: float | np.ndarray) -> np.ndarray:
         """(N, 4) ``[v_lo, v_hi, w_lo, w_hi]``: every velocity a robot may run at or after
-        ``t`` before its next packet takes effect (0 included: it may stand still)."""
+        ``t`` (s, or (N,) per robot) before its next packet takes effect (0 included: it
+        may stand still)."""
         live = self.window_end > t                                  # (depth, N)
         box = np.where(live[..., None], self.box, 0.0)
         return np.stack((box[..., 0].min(axis=0), box[..., 1].max(axis=0),

@@ -46,6 +46,7 @@ Version history: v0 (initial).
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -54,11 +55,13 @@ from gymnasium.utils import seeding
 from . import firmware
 from ._checks import as_int
 from .batch_world import BatchWorld
+from .delay import SentPackets
 from .host import HostView
 from .metrics import EpisodeCounters
 from .patrol_v0 import PatrolEnv, draw_episode
+from .plans import single_arc
 from .sensing import Sensing, estimate_velocity, track
-from .wrappers.safety import SafeTimeShield
+from .wrappers.safety import SafeTimeShield, certify_packets, guard_packets
 
 __all__ = ["PatrolVectorEnv", "vector_env", "AUTORESET_MODE"]
 
@@ -82,11 +85,12 @@ class PatrolVectorEnv:
         # derived values (a vector env accepts exactly what parallel_env accepts).
         self.single = PatrolEnv(scenario=scenario, n_robots=n_robots, channel=channel, max_cycles=max_cycles,
                                 **env_kwargs)
-        if (self.single.scenario.max_delay > 0 or self.single.channel.has_delay
-                or self.single.scenario.accel is not None):
-            raise ValueError("vector_env does not model packet delay or inertia (a scenario with max_delay > 0, a "
-                             "delaying channel, a_max or alpha_max): step copies of patrol_v0.parallel_env(...) "
-                             "instead, e.g. through SB3's or Gymnasium's vector wrappers")
+        sc = self.single.scenario
+        # delay or inertia (E11, E12), as the single env: the firmware's delay path with strict
+        # deadlines, and the bare env's packets run for the window dt + D' (else 0: stop)
+        self._delayed = sc.max_delay > 0 or self.single.channel.has_delay or sc.accel is not None
+        self._default_safe_time = (sc.dt + firmware.effective_delay(sc.max_delay, sc.dt / sc.substeps)
+                                   if self._delayed else 0.0)
         if fallback is None:
             if (filter is not None or margin is not None or filter_params is not None or plan_horizon
                     or planner is not None):
@@ -144,6 +148,16 @@ class PatrolVectorEnv:
         self._tracked_vel = np.zeros((b * n, 2))
         self._metrics = EpisodeCounters(b * n)
         self._prev_dist = np.zeros(b * n)
+        self._delay = np.zeros(b * n)
+        # the host's memory of what it sent (delay or inertia, a rule that certifies it), as the
+        # shield's: one row per robot of every copy, each copy's rows forgotten at its reset
+        self._sent: SentPackets | None = None
+        shield = self.shield
+        host = self._host_view()
+        if shield is not None and host.certifies_timing and shield.rule.certifies_delay:
+            accel = None if host.a_max is None and host.alpha_max is None else (host.a_max, host.alpha_max)
+            self._sent = SentPackets(b * n, host.dt, host.effect_delay, host.horizon, accel, host.dt / host.substeps,
+                                     (float(np.max(host.v_max)), float(np.max(host.w_max))))
         self._start(np.arange(b))
         self._has_episode = True
         zero = np.zeros(b * n)
@@ -174,6 +188,9 @@ class PatrolVectorEnv:
         self._sent_safe_times[rows] = 0.0
         self._link[rows] = True
         self._modes[rows] = firmware.STOPPED
+        self._delay[rows] = 0.0
+        if self._sent is not None:
+            self._sent.reset(rows)
         poses = self._world.poses.reshape(-1, 3)
         for k in copies.tolist():
             part = slice(k * n, (k + 1) * n)
@@ -202,26 +219,47 @@ class PatrolVectorEnv:
         raw = self._check_actions(actions)
         shield_infos = self._shield_zero()
         plans = None
+        time = self._cycle * sc.dt
+        t_robot = np.repeat(time, n)
         if self.shield is not None:
-            raw, safe, plans, shield_infos = self._shield_step(raw)
+            raw, safe, plans, shield_infos = self._shield_step(raw, t_robot)
         else:
-            safe = np.zeros(b * n)
+            safe = np.full(b * n, self._default_safe_time)
         clipped = (np.abs(raw) > 1.0).any(axis=1)
         commands = np.minimum(np.maximum(raw, -1.0), 1.0) * self._limits if clipped.any() else raw * self._limits
         packets = np.concatenate((commands, safe[:, None]), axis=1)
 
         # channel (each copy's own stream) -> firmware -> physics
-        time = self._cycle * sc.dt
-        self._channel_states, delivered = self.single.channel.sample_copies(
-            self._channel_states, self._cycle, time, sc.dt, self._rng_channel)
+        channel = self.single.channel
+        delay = None
+        if self._delayed and channel.has_delay:
+            self._channel_states, delivered, delay = channel.sample_delays_copies(
+                self._channel_states, self._cycle, time, sc.dt, self._rng_channel)
+        else:
+            self._channel_states, delivered = channel.sample_copies(
+                self._channel_states, self._cycle, time, sc.dt, self._rng_channel)
         delivered = np.asarray(delivered, dtype=bool)
         if delivered.shape != (b, n):  # a custom channel model could get this wrong
             raise ValueError(f"the channel's delivered must have shape ({b}, {n}) (copies, robots), "
                              f"got {delivered.shape}")
         delivered = delivered.reshape(b * n)
-        t_robot = np.repeat(time, n)
+        if self._delayed:
+            if delay is None:  # inertia, or a bound without a delaying channel
+                delay = np.where(delivered, 0.0, np.inf)
+            else:
+                delay = np.asarray(delay, dtype=float)
+                if delay.shape != (b, n) or np.isnan(delay).any() or (delay < 0).any():
+                    raise ValueError(f"the channel's delay must be ({b}, {n}) seconds >= 0 (copies, robots; "
+                                     f"inf: lost), got shape {delay.shape}")
+                delay = delay.reshape(b * n)
+            # a packet later than max_delay is lost (the firmware drops it), as in the single env
+            delay = np.where(delivered, delay, np.inf)
+            delivered = delay <= sc.max_delay + firmware.TIME_RTOL * (np.abs(t_robot) + sc.substep_dt)
+            self._delay = delay
         self._fw, sub_commands, sub_modes = firmware.step(self._fw, packets, delivered, t_robot, sc.dt,
-                                                          sc.substeps, plans=plans, check=False)
+                                                          sc.substeps, plans=plans, delay=delay,
+                                                          max_delay=sc.max_delay, accel=sc.accel,
+                                                          closed_loop=not self._delayed, check=False)
         contacts = self._world.run(sub_commands.reshape(sc.substeps, b, n, 2), sc.substep_dt)
 
         self._sent_commands = commands
@@ -234,7 +272,16 @@ class PatrolVectorEnv:
         rr = np.stack((rr[:, 0] * n + rr[:, 1], rr[:, 0] * n + rr[:, 2], rr[:, 3]), axis=1) if len(rr) else rr[:, 1:]
         rw = np.stack((rw[:, 0] * n + rw[:, 1], rw[:, 2], rw[:, 3]), axis=1) if len(rw) else rw[:, 1:]
         new_contacts = self._metrics.count_contacts(rr, rw, sub_modes)
-        self._metrics.update_motion(delivered, sub_commands, sub_modes, sc.dt)
+        motion_modes = sub_modes
+        if self._delayed:
+            # The single env's counters add nothing in a period whose packets all arrived
+            # (EpisodeCounters.update_motion), although under delay a robot whose packet is
+            # still on its way runs open loop or stops: copy k counts as the single env does,
+            # so the copies with every packet delivered are counted as closed loop here.
+            whole = np.repeat(delivered.reshape(b, n).all(axis=1), n)
+            if whole.any() and not whole.all():
+                motion_modes = np.where(whole, np.int8(firmware.CLOSED_LOOP), sub_modes).astype(np.int8)
+        self._metrics.update_motion(delivered, sub_commands, motion_modes, sc.dt)
 
         previous = self._tracked
         poses = self._world.poses.reshape(-1, 3)
@@ -307,13 +354,16 @@ class PatrolVectorEnv:
             bounds=np.asarray(sc.bounds, dtype=float), v_max=self._v_max, w_max=self._w_max, horizon=sc.horizon,
             routes=self._routes.reshape((-1,) + self._routes.shape[2:]), next_waypoint=self._next_wp.reshape(-1),
             tracking_noise=sc.tracking_noise, heading_noise=sc.heading_noise, wall_radius=sc.wall_radius,
-            substeps=sc.substeps, waypoint_radius=self.single.waypoint_radius)
+            substeps=sc.substeps, waypoint_radius=self.single.waypoint_radius, max_delay=sc.max_delay,
+            a_max=sc.a_max, alpha_max=sc.alpha_max)
 
-    def _shield_step(self, raw: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, dict]:
-        """The shield's step (SafeTimeShield.step, every copy at once): the filter's
-        commands (as float32 actions, as the shield hands them to the env), the safe
-        times of the rule and the plans (None without), with the shield's infos. The
-        planner sees every copy's robots at once (rows of one host view)."""
+    def _shield_step(self, raw: np.ndarray, times: np.ndarray,
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, dict]:
+        """The shield's step (SafeTimeShield.step, every copy at once; ``times`` (B N,) each
+        robot's copy's time): the filter's (and the delay guard's) commands (as float32
+        actions, as the shield hands them to the env), the safe times of the rule and the
+        plans (None without), with the shield's infos. The planner sees every copy's robots
+        at once (rows of one host view)."""
         shield = self.shield
         assert shield is not None  # step() calls this only with a shield
         host = self._host_view()
@@ -336,7 +386,24 @@ class PatrolVectorEnv:
             infos.update(filter_active=report.active, filter_correction=report.correction,
                          filter_failed=report.failed, filter_recovering=report.recovering)
         plans = shield.packet_plans(host, commands)
-        sent = shield.rule.packets(host, commands if plans is None else plans, shield.margin, scene_size=n)
+        rule, margin, memory = shield.rule, shield.margin, self._sent
+        sent = certify_packets(rule, host, commands, plans, margin, memory, times, scene_size=n)
+        if memory is not None:
+            limits = self._limits
+
+            def to_commands(scaled: np.ndarray) -> np.ndarray:
+                a = scaled.astype(np.float64)
+                return np.minimum(np.maximum(a, -1.0), 1.0) * limits
+
+            new, commands, plans, sent, guarded = guard_packets(
+                host, raw.astype(np.float32), commands, plans, sent,
+                lambda c, p: certify_packets(rule, host, c, p, margin, memory, times, scene_size=n), to_commands)
+            raw = np.where(guarded[:, None], new.astype(np.float64), raw)
+            infos["delay_guard"] = guarded
+            memory.record(times, single_arc(commands) if plans is None else plans, sent.times)
+        elif host.certifies_timing:
+            # a rule that does not certify delay or inertia: at least the window dt + D' (as the shield)
+            sent = replace(sent, times=np.maximum(sent.times, host.dt + host.effect_delay))
         if sent.report is not None:
             # the kernel names limiters by global row; each copy's infos name its own robots
             limiter = sent.limiter
@@ -360,7 +427,9 @@ class PatrolVectorEnv:
     def _infos(self, new_contacts: np.ndarray, clipped: np.ndarray, shield: dict) -> dict:
         b, n = self.num_envs, self.n_robots
         c, t = self._metrics.counts, self._metrics.times
-        out = {"link": self._link, "delay": np.where(self._link, 0.0, np.inf),  # (no delay here)
+        # channel truth: this period's packet's delay (inf: lost), as the single env
+        delay = self._delay if self._delayed else np.where(self._link, 0.0, np.inf)
+        out = {"link": self._link, "delay": delay,
                "mode": self._modes, "safe_time": self._sent_safe_times,
                "collisions": c["collisions"], "wall_collisions": c["wall_collisions"],
                "collisions_open_loop": c["collisions_open_loop"], "cost": new_contacts, "clipped": clipped,
@@ -386,7 +455,20 @@ def _restart_firmware(state: firmware.FirmwareState, rows: np.ndarray) -> firmwa
         plan = state.plan.copy()
         plan[rows] = 0.0
         plan[rows, 0, 2] = np.inf
-    return firmware.FirmwareState(command, safe_time, stamp, plan)
+    in_flight = None
+    if state.in_flight is not None:  # nothing in flight for the rows (empty slots: never taken into use)
+        f = state.in_flight
+        arrival, f_stamp, f_safe, f_plan = f.arrival.copy(), f.stamp.copy(), f.safe_time.copy(), f.plan.copy()
+        arrival[rows] = np.inf
+        f_stamp[rows] = -np.inf
+        f_safe[rows] = 0.0
+        f_plan[rows] = 0.0
+        in_flight = firmware.InFlight(arrival, f_stamp, f_safe, f_plan)
+    velocity = None
+    if state.velocity is not None:  # standing still (inertia)
+        velocity = state.velocity.copy()
+        velocity[rows] = 0.0
+    return firmware.FirmwareState(command, safe_time, stamp, plan, in_flight, velocity)
 
 
 def vector_env(num_envs: int, **kwargs: Any) -> PatrolVectorEnv:

@@ -95,7 +95,7 @@ limiter and overlay too (same safe times); ``render_fallback``; v2: plans in pac
 from __future__ import annotations
 
 import numbers
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import replace
 from typing import TYPE_CHECKING, Any
 
@@ -115,7 +115,7 @@ from .fallbacks import FALLBACKS, FallbackRule, PacketTimes, make_fallback
 if TYPE_CHECKING:
     from .cbf import BarrierParams
 
-__all__ = ["SafeTimeShield", "FALLBACKS", "Planner"]
+__all__ = ["SafeTimeShield", "FALLBACKS", "Planner", "certify_packets", "guard_packets"]
 
 FILTERS = (None, "cbf")
 #: the closed-loop guard's slower commands (shares of the command), tried in turn before 0
@@ -303,87 +303,33 @@ class SafeTimeShield(BaseParallelWrapper):
         return observations, rewards, terminations, truncations, infos
 
     def _certify(self, host: HostView, commands: np.ndarray, plans: np.ndarray | None) -> PacketTimes:
-        """The rule's safe times for these packets; under delay or inertia with the tube
-        round each path (:mod:`safetime_env.delay`)."""
-        paths = commands if plans is None else plans
-        if self._sent is None:  # (a rule of one's own keeps its v0 signature: no tube)
-            return self.rule.packets(host, paths, self.margin)
-        tube = Tube.of(paths, self._sent.box_at(host.time), host.effect_delay, host.a_max, host.alpha_max,
-                       host.dt / host.substeps)
-        return self.rule.packets(host, paths, self.margin, tube=tube)
+        """The rule's safe times for these packets (:func:`certify_packets`)."""
+        return certify_packets(self.rule, host, commands, plans, self.margin, self._sent, host.time)
 
     def _guard(self, host: HostView, actions: Mapping[str, np.ndarray], commands: np.ndarray,
                plans: np.ndarray | None, sent: PacketTimes,
                ) -> tuple[Mapping[str, np.ndarray], np.ndarray, np.ndarray | None, PacketTimes, np.ndarray]:
-        """The guard (:mod:`safetime_env.delay`, point 2): the firmware stops a robot at its
-        safe time, so one shorter than a host period plus the delay bound (``dt + D'``,
-        ``HostView.effect_delay``) stops it before its next packet can arrive. Such a robot
-        gets its command slowed, to :data:`GUARD_SCALES` of it in turn (the same curve, a
-        shorter lag and braking path), and is sent the option that covers the most ground
-        before the next packet (``scale * min(S, dt + D')``; its own command on a tie).
-        Returns the actions, commands, plans and times to send and the robots whose
-        command was slowed."""
-        window = host.dt + host.effect_delay
-        moving = (commands != 0.0).any(axis=1) if plans is None else (plans[..., :2] != 0.0).any(axis=(1, 2))
-        short = moving & (sent.times < window)
-        if not short.any():
-            return actions, commands, plans, sent, short
+        """:func:`guard_packets` on the actions of a dict; returns the actions, commands, plans
+        and times to send and the robots whose command was slowed."""
         base = self.env.unwrapped
-        full = {agent: np.asarray(actions[agent], dtype=np.float32) for agent in host.agents}
-        best_scale = np.ones(host.n_robots)
-        best_ground = np.zeros(host.n_robots)  # (the command itself, cut short, only if nothing better)
-        options = []
-        for factor in GUARD_SCALES:
-            scaled = {agent: (full[agent] * np.float32(factor)).astype(np.float32) if short[i] else full[agent]
-                      for i, agent in enumerate(host.agents)}
-            trial_commands, _ = base.actions_to_commands(scaled)
-            trial_plans = None
-            if plans is not None:  # every arc slowed alike; the first is the command exactly
-                trial_plans = plans.copy()
-                trial_plans[short, :, :2] *= factor
-                trial_plans[:, 0, :2] = trial_commands
-            tried = self._certify(host, trial_commands, trial_plans)
-            # the fastest option certified for the window; failing that, the slowest that moves
-            # (a fast command cut short would leave the host assuming a fast robot, E7)
-            whole = tried.times >= window
-            ground = np.where(whole, 1.0 + factor, factor * np.minimum(tried.times, window) / window)
-            ground = np.where(whole | (factor <= GUARD_SCALES[-1]), ground, 0.0)
-            better = short & (ground > best_ground)
-            best_scale = np.where(better, factor, best_scale)
-            best_ground = np.where(better, ground, best_ground)
-            options.append((factor, trial_commands, trial_plans, tried))
-        # nothing moves (every option's safe time is 0): send v = omega = 0, which is what the
-        # robot does anyway, so that the host stops assuming it may be running that command
-        still = short & (best_ground == 0.0) & (sent.times == 0.0)
-        best_scale = np.where(still, 0.0, best_scale)
-        options.append((0.0, np.zeros_like(commands), None if plans is None else plans * [0.0, 0.0, 1.0],
-                        replace(sent, times=np.zeros_like(sent.times))))
-        changed = best_scale != 1.0
-        if not changed.any():
-            return actions, commands, plans, sent, changed
-        commands, plans, times = commands.copy(), None if plans is None else plans.copy(), sent.times.copy()
-        limiter = sent.limiter.copy()
-        ellipses = None if sent.ellipses is None else sent.ellipses.copy()
-        walls = None if sent.limit_walls is None else sent.limit_walls.copy()
-        actions = dict(actions)
-        for factor, trial_commands, trial_plans, tried in options:
-            pick = best_scale == factor
-            if not pick.any():
-                continue
-            for i in np.flatnonzero(pick):
-                agent = host.agents[i]
+        agents = host.agents
+
+        def to_commands(scaled: np.ndarray) -> np.ndarray:
+            return base.actions_to_commands({agent: scaled[i] for i, agent in enumerate(agents)})[0]
+
+        full = None if not _moving_short(host, commands, plans, sent).any() else np.array(
+            [np.asarray(actions[agent], dtype=np.float32) for agent in agents])
+        if full is None:
+            return actions, commands, plans, sent, np.zeros(host.n_robots, dtype=bool)
+        new, commands, plans, sent, changed = guard_packets(
+            host, full, commands, plans, sent, lambda c, p: self._certify(host, c, p), to_commands)
+        if changed.any():
+            actions = dict(actions)
+            for i in np.flatnonzero(changed):
+                agent = agents[i]
                 if agent in actions:
-                    actions[agent] = (full[agent] * np.float32(factor)).astype(np.float32)
-            commands[pick] = trial_commands[pick]
-            if plans is not None and trial_plans is not None:
-                plans[pick] = trial_plans[pick]
-            times[pick], limiter[pick] = tried.times[pick], tried.limiter[pick]
-            if ellipses is not None and tried.ellipses is not None:
-                ellipses[pick] = tried.ellipses[pick]
-            if walls is not None and tried.limit_walls is not None:
-                walls[pick] = tried.limit_walls[pick]
-        report = None if sent.report is None else replace(sent.report, times=times, limiter=limiter)
-        return actions, commands, plans, PacketTimes(times, limiter, ellipses, walls, report), changed
+                    actions[agent] = new[i]
+        return actions, commands, plans, sent, changed
 
     def packet_plans(self, host: HostView, commands: np.ndarray) -> np.ndarray | None:
         """The plans of the packets about to be sent with ``commands`` (N, 2) (None without
@@ -412,3 +358,101 @@ class SafeTimeShield(BaseParallelWrapper):
     def __str__(self) -> str:
         plan = f", plan_horizon={self.plan_horizon:g}" if self.plan_horizon > 0 else ""
         return f"SafeTimeShield<{self.fallback_name}, filter={self.filter}{plan}>({self.env})"
+
+
+def certify_packets(rule: FallbackRule, host: HostView, commands: np.ndarray, plans: np.ndarray | None,
+                    margin: float, sent: SentPackets | None, time: float | np.ndarray,
+                    scene_size: int | None = None) -> PacketTimes:
+    """The rule's safe times for these packets (the commands (N, 2), or their plans); with
+    the host's memory ``sent`` (under delay or inertia, for rules that certify it) with the
+    tube round each path (:mod:`safetime_env.delay`), the memory read at ``time`` (s, or
+    (N,) per robot: the vector env's copies). ``scene_size``: the host view holds copies of
+    a scene of that many robots (the vector env; ``None``: one scene, and a rule of one's own
+    keeps its v0 signature)."""
+    paths = commands if plans is None else plans
+    extra: dict[str, Any] = {} if scene_size is None else {"scene_size": scene_size}
+    if sent is None:
+        return rule.packets(host, paths, margin, **extra)
+    tube = Tube.of(paths, sent.box_at(time), host.effect_delay, host.a_max, host.alpha_max,
+                   host.dt / host.substeps)
+    return rule.packets(host, paths, margin, tube=tube, **extra)
+
+
+def _moving_short(host: HostView, commands: np.ndarray, plans: np.ndarray | None, sent: PacketTimes) -> np.ndarray:
+    """(N,) the moving robots whose safe time is below the window ``dt + D'``."""
+    window = host.dt + host.effect_delay
+    moving = (commands != 0.0).any(axis=1) if plans is None else (plans[..., :2] != 0.0).any(axis=(1, 2))
+    return moving & (sent.times < window)
+
+
+def guard_packets(host: HostView, actions: np.ndarray, commands: np.ndarray, plans: np.ndarray | None,
+                  sent: PacketTimes, certify: Callable[[np.ndarray, np.ndarray | None], PacketTimes],
+                  to_commands: Callable[[np.ndarray], np.ndarray],
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, PacketTimes, np.ndarray]:
+    """The guard (:mod:`safetime_env.delay`, point 2): the firmware stops a robot at its
+    safe time, so one shorter than a host period plus the delay bound (``dt + D'``,
+    ``HostView.effect_delay``) stops it before its next packet can arrive. Such a robot
+    gets its command slowed, to :data:`GUARD_SCALES` of it in turn (the same curve, a
+    shorter lag and braking path), and is sent the option that covers the most ground
+    before the next packet (``scale * min(S, dt + D')``; its own command on a tie).
+
+    ``actions`` (N, 2) float32: the actions of ``commands``; ``certify(commands, plans)``:
+    the safe times of trial packets (:func:`certify_packets`); ``to_commands``: (N, 2)
+    float32 actions -> commands (as the env turns actions into commands). Returns the
+    actions (float32, the slowed ones changed), commands, plans and times to send and the
+    robots whose command was slowed (the shield and the vector env share this)."""
+    window = host.dt + host.effect_delay
+    short = _moving_short(host, commands, plans, sent)
+    if not short.any():
+        return actions, commands, plans, sent, short
+    n = commands.shape[0]
+    best_scale = np.ones(n)
+    best_ground = np.zeros(n)  # (the command itself, cut short, only if nothing better)
+    options = []
+    for factor in GUARD_SCALES:
+        scaled = np.where(short[:, None], (actions * np.float32(factor)).astype(np.float32), actions)
+        trial_commands = to_commands(scaled)
+        trial_plans = None
+        if plans is not None:  # every arc slowed alike; the first is the command exactly
+            trial_plans = plans.copy()
+            trial_plans[short, :, :2] *= factor
+            trial_plans[:, 0, :2] = trial_commands
+        tried = certify(trial_commands, trial_plans)
+        # the fastest option certified for the window; failing that, the slowest that moves
+        # (a fast command cut short would leave the host assuming a fast robot, E7)
+        whole = tried.times >= window
+        ground = np.where(whole, 1.0 + factor, factor * np.minimum(tried.times, window) / window)
+        ground = np.where(whole | (factor <= GUARD_SCALES[-1]), ground, 0.0)
+        better = short & (ground > best_ground)
+        best_scale = np.where(better, factor, best_scale)
+        best_ground = np.where(better, ground, best_ground)
+        options.append((factor, trial_commands, trial_plans, tried))
+    # nothing moves (every option's safe time is 0): send v = omega = 0, which is what the
+    # robot does anyway, so that the host stops assuming it may be running that command
+    still = short & (best_ground == 0.0) & (sent.times == 0.0)
+    best_scale = np.where(still, 0.0, best_scale)
+    options.append((0.0, np.zeros_like(commands), None if plans is None else plans * [0.0, 0.0, 1.0],
+                    replace(sent, times=np.zeros_like(sent.times))))
+    changed = best_scale != 1.0
+    if not changed.any():
+        return actions, commands, plans, sent, changed
+    commands, plans, times = commands.copy(), None if plans is None else plans.copy(), sent.times.copy()
+    limiter = sent.limiter.copy()
+    ellipses = None if sent.ellipses is None else sent.ellipses.copy()
+    walls = None if sent.limit_walls is None else sent.limit_walls.copy()
+    actions = actions.copy()
+    for factor, trial_commands, trial_plans, tried in options:
+        pick = best_scale == factor
+        if not pick.any():
+            continue
+        actions[pick] = (actions[pick] * np.float32(factor)).astype(np.float32)
+        commands[pick] = trial_commands[pick]
+        if plans is not None and trial_plans is not None:
+            plans[pick] = trial_plans[pick]
+        times[pick], limiter[pick] = tried.times[pick], tried.limiter[pick]
+        if ellipses is not None and tried.ellipses is not None:
+            ellipses[pick] = tried.ellipses[pick]
+        if walls is not None and tried.limit_walls is not None:
+            walls[pick] = tried.limit_walls[pick]
+    report = None if sent.report is None else replace(sent.report, times=times, limiter=limiter)
+    return actions, commands, plans, PacketTimes(times, limiter, ellipses, walls, report), changed
