@@ -41,7 +41,20 @@ extra) for the physics.
 
 Mixed teams (``team=``, as ``parallel_env``): every copy has the same team.
 
-Version history: v0 (initial).
+Packet delay and inertia (a scenario with ``max_delay > 0``, a delaying channel, ``a_max`` or
+``alpha_max``; :mod:`safetime_env.delay`), as the single env: each copy's channel draws its
+delays (``sample_delays_copies``), a packet later than ``max_delay`` is lost, ``infos["delay"]``
+is the channel's truth (``inf``: lost), the firmware runs with strict deadlines and per-robot
+times, and the bare env's packets carry the window ``dt + D'``. The shield's side per copy:
+the host's memory of what it sent (:class:`~safetime_env.delay.SentPackets`, read at each
+copy's own time, a copy's rows forgotten at its reset), the tube, the guard
+(:func:`~safetime_env.wrappers.safety.guard_packets`, ``infos["delay_guard"]``) and, for
+rules that do not certify delay, at least ``dt + D'``. Copy ``k`` is the single env bit for
+bit here too (tests/test_vector_delay.py). (The single env's motion counters skip a period
+whose packets all arrived, although a robot waiting for a delayed packet may run open loop
+then: copy ``k`` counts as its single env does.)
+
+Version history: v0 (initial); v1: packet delay and inertia.
 """
 
 from __future__ import annotations

@@ -176,5 +176,5 @@ def test_a_delaying_channel_needs_max_delay() -> None:
         patrol_v0.parallel_env(channel={"kind": "delay", "mean": 0.05})
     with pytest.raises(ValueError, match="max_delay must be a finite number >= 0"):
         patrol_v0.parallel_env(max_delay=-0.1)
-    with pytest.raises(ValueError, match="vector_env does not model packet delay"):
-        patrol_v0.vector_env(2, max_delay=0.1)
+    with pytest.raises(ValueError, match="max_delay"):  # the vector env checks alike
+        patrol_v0.vector_env(2, channel={"kind": "delay", "mean": 0.05})
