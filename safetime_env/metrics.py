@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .firmware import OPEN_LOOP, STOPPED
+from .firmware import CLOSED_LOOP, OPEN_LOOP, STOPPED
 
 __all__ = ["EpisodeCounters", "COUNTS", "TIMES"]
 
@@ -77,9 +77,11 @@ class EpisodeCounters:
         h = dt / sub_modes.shape[0]
         moving_sub = (sub_commands != 0.0).any(axis=2)  # (S, N)
         was_moving, self.was_moving = self.was_moving, moving_sub[-1]
-        if delivered.all():
-            # Nothing lost: no outage, no open-loop or stopped robot (both need a loss), so
-            # every increment below is 0 (and the times, >= 0, are unchanged by + 0.0).
+        if delivered.all() and not (sub_modes != CLOSED_LOOP).any():
+            # Nothing lost and every robot in closed loop (always so without delay: open loop
+            # and stopping need a loss), so every increment below is 0 (and the times, >= 0,
+            # are unchanged by + 0.0). Under delay a robot whose packet is still on its way may
+            # run open loop or stop in a period whose packets all arrived: counted below.
             return
         lost = ~delivered
         times = self.times

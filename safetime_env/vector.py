@@ -285,16 +285,7 @@ class PatrolVectorEnv:
         rr = np.stack((rr[:, 0] * n + rr[:, 1], rr[:, 0] * n + rr[:, 2], rr[:, 3]), axis=1) if len(rr) else rr[:, 1:]
         rw = np.stack((rw[:, 0] * n + rw[:, 1], rw[:, 2], rw[:, 3]), axis=1) if len(rw) else rw[:, 1:]
         new_contacts = self._metrics.count_contacts(rr, rw, sub_modes)
-        motion_modes = sub_modes
-        if self._delayed:
-            # The single env's counters add nothing in a period whose packets all arrived
-            # (EpisodeCounters.update_motion), although under delay a robot whose packet is
-            # still on its way runs open loop or stops: copy k counts as the single env does,
-            # so the copies with every packet delivered are counted as closed loop here.
-            whole = np.repeat(delivered.reshape(b, n).all(axis=1), n)
-            if whole.any() and not whole.all():
-                motion_modes = np.where(whole, np.int8(firmware.CLOSED_LOOP), sub_modes).astype(np.int8)
-        self._metrics.update_motion(delivered, sub_commands, motion_modes, sc.dt)
+        self._metrics.update_motion(delivered, sub_commands, sub_modes, sc.dt)
 
         previous = self._tracked
         poses = self._world.poses.reshape(-1, 3)

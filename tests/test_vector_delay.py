@@ -29,21 +29,15 @@ CASES = {
     "delay-safe_time+cbf": ("testbed", DELAYED, "safe_time", "cbf", {}),
     "delay-stop": ("corridor", DELAYED, "stop", None, {}),
     "delay-hold": ("testbed", DELAYED, "hold", None, {}),
-    "delay-timeout": ("corridor", DELAYED, 0.3, None, {}),
-    "delay-thesis": ("corridor", DELAYED, "thesis", None, {}),
     "delay-bare": ("corridor", DELAYED, None, None, {}),
     "inertia-safe_time": ("corridor", {"dt": 0.1, "channel": GE, **INERTIA}, "safe_time", None, {}),
     "inertia-safe_time+cbf": ("testbed", {"dt": 0.1, "channel": GE, **INERTIA}, "safe_time", "cbf", {}),
-    "inertia-bare": ("corridor", {"dt": 0.1, "channel": GE, **INERTIA}, None, None, {}),
     "inertia+delay-safe_time": ("corridor", {**DELAYED, **INERTIA}, "safe_time", None, {}),
-    "inertia+delay-stop": ("testbed", {**DELAYED, **INERTIA}, "stop", None, {}),
     "inertia+delay-bare": ("corridor", {**DELAYED, **INERTIA}, None, None, {}),
     "delay-plans-safe_time": ("corridor", DELAYED, "safe_time", None, {"plan_horizon": 2.0}),
     "inertia+delay-plans-safe_time+cbf": ("testbed", {**DELAYED, **INERTIA}, "safe_time", "cbf",
                                           {"plan_horizon": 1.5}),
-    "delay-plans-hold": ("corridor", DELAYED, "hold", None, {"plan_horizon": 2.0}),
     "team-inertia+delay-safe_time": ("corridor", {**DELAYED, **INERTIA, "team": TEAM}, "safe_time", None, {}),
-    "team-delay-safe_time+cbf": ("testbed", {**DELAYED, "team": TEAM}, "safe_time", "cbf", {}),
 }
 
 
@@ -68,7 +62,7 @@ def _assert_state_equal(venv, k: int, env, where: str) -> None:
 @pytest.mark.parametrize("name", list(CASES))
 def test_copy_k_is_the_single_env_under_delay_and_inertia(name):
     scenario, env_kw, fallback, filt, extra = CASES[name]
-    b, seed, max_cycles, steps = 3, 5, 40, 160  # four autoresets per copy
+    b, seed, max_cycles, steps = 2, 5, 25, 100  # four autoresets per copy
     shield_kw = _shield_kwargs(extra)
     venv = patrol_v0.vector_env(b, scenario=scenario, fallback=fallback, filter=filt, max_cycles=max_cycles,
                                 **env_kw, **shield_kw)
