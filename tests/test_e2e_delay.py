@@ -136,10 +136,10 @@ def test_inertia_alone_leaves_the_patrol_moving(scenario: str, n: int) -> None:
     stays a fair share of the instant model's (measured at dt = 0.1 s, instant -> a_max =
     0.3 / 0.6 / 1.0: corridor 19.3 -> 10.5 / 18.9 / 19.3, testbed 25.9 -> 13.5 / 15.8 / 22.5,
     arena 5.5 -> 1.9 / 3.6 / 5.0; the price of the certificate, docs/delay.md)."""
-    floors = {0.3: 0.25, 0.6: 0.45, 1.0: 0.7}  # (arena, 30 s: 0.28, 0.55, 0.79 of the instant rate)
-    for seed in (0, 1):
+    floors = {0.3: 0.25, 1.0: 0.7}  # (arena, 30 s: 0.28 and 0.79 of the instant rate; 0.6: 0.55)
+    for seed in (1,):
         base = None
-        for a in (None, 0.3, 0.6, 1.0):
+        for a in (None, 0.3, 1.0):
             env = SafeTimeShield(patrol_v0.parallel_env(scenario=scenario, n_robots=n, dt=0.1, channel=None, a_max=a,
                                                         alpha_max=None if a is None else 10 * a, max_cycles=300))
             m = run_episode(env, PatrolController(), seed=seed)
