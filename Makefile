@@ -69,7 +69,7 @@ test: $(STAMP)
 	$(VENV)/bin/ruff check .
 	$(PY) tests/compile_kernels.py & compiling=$$!; $(VENV)/bin/mypy; status=$$?; \
 		wait $$compiling || status=1; exit $$status
-	$(PY) -m pytest -q -n 2 --durations=15
+	$(PY) -m pytest -q -n 2 --dist worksteal --durations=15
 
 demo: $(STAMP)
 	$(VENV)/bin/safetime demo

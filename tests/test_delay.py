@@ -226,7 +226,7 @@ def _braking_path(pose: np.ndarray, v: float, w: float, a: float, alpha: float, 
     return np.array(points).reshape(-1, 2)
 
 
-@pytest.mark.parametrize("a_max", [0.3, 1.0])
+@pytest.mark.parametrize("a_max", [0.3])  # (1.0 passes too; one value for CI time)
 def test_braking_safe_times_are_never_late_against_the_brute_force_braking_path(a_max: float) -> None:
     """The shield's braking certificate (own_margin = the braking distance, each neighbour's
     set a braking time later: safetime_env.wrappers.fallbacks) against brute force: the

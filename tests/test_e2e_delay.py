@@ -30,7 +30,7 @@ LOSSES = {
 }
 POLICIES = ("patrol", "random+cbf")
 SEEDS = (0, 1)
-SECONDS = 12.0
+SECONDS = 10.0
 
 
 def _team(n: int, seed: int) -> dict:

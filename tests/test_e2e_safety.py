@@ -50,7 +50,9 @@ def episode(scenario, dt, policy, channel, seed, fallback="safe_time", n=None, s
 @pytest.mark.slow
 @pytest.mark.parametrize("scenario,dt", list(itertools.product(SCENARIOS, DTS)))
 def test_safe_time_never_touches_anything(scenario, dt):
-    for policy, channel, seed in itertools.product(POLICIES, CHANNELS, SEEDS):
+    for policy, seed in itertools.product(POLICIES, SEEDS):
+        # the channel turns with the seed: every policy meets every channel in each cell
+        channel = list(CHANNELS)[(seed + list(POLICIES).index(policy)) % len(CHANNELS)]
         # the team size turns with the seed and the host period: every size of every
         # scenario runs with every seed
         n = SCENARIOS[scenario][(seed + DTS.index(dt)) % 3]

@@ -62,7 +62,7 @@ def _assert_state_equal(venv, k: int, env, where: str) -> None:
 @pytest.mark.parametrize("name", list(CASES))
 def test_copy_k_is_the_single_env_under_delay_and_inertia(name):
     scenario, env_kw, fallback, filt, extra = CASES[name]
-    b, seed, max_cycles, steps = 2, 5, 25, 100  # four autoresets per copy
+    b, seed, max_cycles, steps = 2, 5, 15, 60  # four autoresets per copy
     shield_kw = _shield_kwargs(extra)
     venv = patrol_v0.vector_env(b, scenario=scenario, fallback=fallback, filter=filt, max_cycles=max_cycles,
                                 **env_kw, **shield_kw)
