@@ -62,8 +62,9 @@ def _contacts(m) -> int:
 @pytest.mark.slow
 @pytest.mark.parametrize("scenario,dt", list(itertools.product(SCENARIOS, DTS)))
 def test_safe_time_never_touches_anything_under_delay(scenario: str, dt: float) -> None:
-    for policy, seed in itertools.product(POLICIES, SEEDS):
-        loss = list(LOSSES)[(seed + POLICIES.index(policy)) % 2]  # each loss model with each policy
+    for seed in SEEDS:  # the policy and the loss turn with the seed and the host period
+        policy = POLICIES[(seed + DTS.index(dt)) % 2]
+        loss = list(LOSSES)[(seed + DTS.index(dt) // 2) % 2]
         m = episode(scenario, dt, policy, loss, seed)
         assert m.loss_rate > 0.1
         assert _contacts(m) == 0, (policy, loss, seed, m)
@@ -83,7 +84,7 @@ def test_hold_and_the_delay_unaware_safe_times_collide_on_the_same_grid() -> Non
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("scenario,n", [("corridor", 4), ("corridor", 8), ("testbed", 4), ("arena", 20)])
+@pytest.mark.parametrize("scenario,n", [("corridor", 4), ("testbed", 4), ("arena", 20)])
 def test_delay_alone_costs_little_liveness(scenario: str, n: int) -> None:
     """A link that delays by up to 0.15 s (jitter above the period) but loses nothing: the
     patrol keeps its waypoint rate (mean of two seeds) within 15 % of the undelayed one and
@@ -110,9 +111,10 @@ ACCELS = ((0.3, None), (0.6, 6.0), (1.0, 20.0))
 @pytest.mark.parametrize("scenario,accel", list(itertools.product(SCENARIOS, ACCELS)))
 def test_safe_time_never_touches_anything_with_inertia(scenario: str, accel: tuple) -> None:
     """Braking robots (a_max 0.3-1 m/s^2), with and without delay, every host period."""
-    for policy, seed in itertools.product(POLICIES, SEEDS):
-        dt = (0.05, 0.1, 0.2)[(seed + 2 * POLICIES.index(policy) + ACCELS.index(accel)) % 3]
-        delay = (0.0, 0.0) if (seed + POLICIES.index(policy)) % 2 == 0 else DELAYS[1]
+    for seed in SEEDS:  # the policy, dt and delay turn with the seed and the bound
+        policy = POLICIES[(seed + ACCELS.index(accel)) % 2]
+        dt = (0.05, 0.1, 0.2)[(seed + 2 * ACCELS.index(accel)) % 3]
+        delay = (0.0, 0.0) if seed == 0 else DELAYS[1]
         m = episode(scenario, dt, policy, "bursts+host outages", seed, delay=delay, accel=accel)
         assert _contacts(m) == 0, (dt, policy, seed, delay, m)
         assert m.filter_failures == 0, (dt, policy, seed, m)

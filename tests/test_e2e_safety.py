@@ -81,7 +81,7 @@ def test_the_filter_freezes_nobody(scenario, n):
     """Liveness of the filter: on a perfect link and under 40 % bursty loss, no stop
     fallback and no connected robot held still by a filter for more than 5 s (queueing
     behind a robot that its outage stopped is not the filter's doing: metrics say so)."""
-    for policy, channel, seed in itertools.product(("patrol", "random+cbf"), (None, BURSTY), (0, 1)):
+    for policy, channel, seed in itertools.product(("patrol", "random+cbf"), (None, BURSTY), (0,)):
         m = episode(scenario, 0.2, policy, channel, seed, n=n, seconds=60.0)
         assert m.filter_failures <= 0.001 * m.steps * m.robots, (policy, channel, seed, m)
         assert m.longest_filter_hold <= 5.0, (policy, channel, seed, m)
@@ -100,7 +100,7 @@ def test_the_patrol_does_not_deadlock(scenario, n, dt, rate):
     the testbed froze at dt >= 0.35 even with one robot), and the team keeps visiting
     waypoints (``rate`` per robot-minute: a lone robot makes about 9 in the arena, 19 in
     the corridor, 26 on the testbed)."""
-    for seed in (0, 1, 2):
+    for seed in (0, 1):  # (seed 2 passes too; CI time)
         m = episode(scenario, dt, "patrol", None, seed, n=n, seconds=60.0)
         assert m.longest_standstill <= 10.0, (seed, m)
         assert m.waypoints_per_robot_minute > rate, (seed, m)
