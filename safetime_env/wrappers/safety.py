@@ -393,8 +393,10 @@ def guard_packets(host: HostView, actions: np.ndarray, commands: np.ndarray, pla
     safe time, so one shorter than a host period plus the delay bound (``dt + D'``,
     ``HostView.effect_delay``) stops it before its next packet can arrive. Such a robot
     gets its command slowed, to :data:`GUARD_SCALES` of it in turn (the same curve, a
-    shorter lag and braking path), and is sent the option that covers the most ground
-    before the next packet (``scale * min(S, dt + D')``; its own command on a tie).
+    shorter lag and braking path), and is sent the fastest one certified for ``dt + D'``;
+    failing that the slowest one if it moves at all; failing that ``v = omega = 0`` if its
+    own command would not move either (a fast command cut short would leave the host
+    assuming a fast robot), else its own command.
 
     ``actions`` (N, 2) float32: the actions of ``commands``; ``certify(commands, plans)``:
     the safe times of trial packets (:func:`certify_packets`); ``to_commands``: (N, 2)
