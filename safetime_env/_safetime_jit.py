@@ -424,18 +424,21 @@ def _kernel(poses, plans, arc_times, arc_length, arc_poses, speed, radii, own_ma
     for i in range(n):
         cphis[i] = math.cos(poses[i, 2])
         sphis[i] = math.sin(poses[i, 2])
-        sizes[i] = max(abs(poses[i, 0]), abs(poses[i, 1]))
+        # (robot i's own path starts at arc_poses[i, 0]: its pose, or the point own_offset
+        # ahead of it; the rounding slack covers both)
+        sizes[i] = max(max(abs(poses[i, 0]), abs(poses[i, 1])),
+                       max(abs(arc_poses[i, 0, 0]), abs(arc_poses[i, 0, 1])))
     cap = n + m
     start = np.empty(cap)
     kind = np.empty(cap, dtype=np.intp)   # j >= 0: robot j; -1 - k: wall k
     order = np.empty(cap, dtype=np.intp)
     cand = np.empty((cap, 5))             # per candidate: the march's inputs
     for i in range(n):
-        xi = poses[i, 0]
-        yi = poses[i, 1]
-        phi = poses[i, 2]
-        cphi = cphis[i]
-        sphi = sphis[i]
+        xi = arc_poses[i, 0, 0]  # robot i's own path (== poses[i] without an own offset)
+        yi = arc_poses[i, 0, 1]
+        phi = arc_poses[i, 0, 2]
+        cphi = math.cos(phi)
+        sphi = math.sin(phi)
         v = plans[i, 0, 0]  # the first arc; the disc bounds with the plan's speed
         w = plans[i, 0, 1]
         sp = abs(v)

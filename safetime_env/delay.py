@@ -82,6 +82,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .braking import BrakingStages, cone_stage, known_stages
 from .plans import arc_start_times, as_plans
 
 __all__ = ["SentPackets", "Tube", "tube_levels", "command_box"]
@@ -178,6 +179,14 @@ class Tube:
     growth: np.ndarray
     brake_distance: np.ndarray
     brake_time: np.ndarray
+    #: the discs of braking from any velocity the robot may run (None: no braking, the
+    #: instant model; :func:`safetime_env.braking.cone_stage`)
+    braking: BrakingStages | None = None
+    #: the discs of braking from the nominal command exactly (single commands;
+    #: :func:`safetime_env.braking.known_stages`), which hold once braking starts at or
+    #: after ``settle`` (N,) s after the stamp (inf: never known, e.g. a plan)
+    known_braking: BrakingStages | None = None
+    settle: np.ndarray | None = None
 
     @classmethod
     def of(cls, plans: np.ndarray, held: np.ndarray, max_delay: float | np.ndarray,
@@ -208,6 +217,9 @@ class Tube:
         heading = d * dw
         zero = np.zeros(n)
         brake_distance, brake_time = zero, zero
+        braking: BrakingStages | None = None
+        known: BrakingStages | None = None
+        settle: np.ndarray | None = None
         if a_max is not None or alpha_max is not None:
             # the velocity lags the nominal's after the switch and at every arc boundary: the
             # lag's integral is at most (sum of the jumps)^2 / (2 a) (point 3)
@@ -222,8 +234,25 @@ class Tube:
                 brake_time = np.where(speed > 0, speed / a_max + h, 0.0)
             if alpha_max is not None:
                 heading = heading + jumps_w ** 2 / (2.0 * alpha_max)
+            if a_max is not None:
+                # every velocity it may run: the hull of the box and the nominal's arcs
+                v_range = np.stack((np.minimum(held[:, 0], np.where(runs, v, np.inf).min(axis=1)),
+                                    np.maximum(held[:, 1], np.where(runs, v, -np.inf).max(axis=1))), axis=1)
+                w_range = np.stack((np.minimum(held[:, 2], np.where(runs, w, np.inf).min(axis=1)),
+                                    np.maximum(held[:, 3], np.where(runs, w, -np.inf).max(axis=1))), axis=1)
+                braking = cone_stage(brake_distance, brake_time, v_range, w_range, heading, alpha_max, h)
+                # a single command: its velocity is the command once the ramp from the box
+                # is over (the gap shrinks by a h per sub-step, exactly, from the switch)
+                single = runs.sum(axis=1) <= 1
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    ramp = np.ceil(dv / (a_max * h) * (1.0 + 1e-12)) + 1.0
+                    if alpha_max is not None:
+                        ramp = np.maximum(ramp, np.ceil(dw / (alpha_max * h) * (1.0 + 1e-12)) + 1.0)
+                settle = np.where(single, d + ramp * h, np.inf)
+                if h > 0.0 and single.any():  # (h = 0: no sub-steps to follow)
+                    known = known_stages(plans[:, 0, :2], a_max, alpha_max, h, heading)
         growth = 2.0 * np.sin(np.minimum(heading, math.pi) / 2.0) * v_top
-        return cls(offset, growth, brake_distance, brake_time)
+        return cls(offset, growth, brake_distance, brake_time, braking, known, settle)
 
     @property
     def any(self) -> bool:

@@ -58,6 +58,9 @@ argument        shape / type                meaning
 ``own_time_shift`` float or ``(N,)`` >= 0  for robot i's safe time, every neighbour's set is
                                             taken at ``mu + own_time_shift[i]`` (s), default 0
                                             (see *Own time shift*; walls unaffected)
+``own_offset``  ``None`` or ``(N, 2)``      robot i's own path is that of the point
+                                            ``[forward, left]`` (m, body frame) ahead of
+                                            it, for its safe time only (see *Own offset*)
 ``wall_radius`` float >= 0                  half thickness of the walls (m): a wall is the
                                             capsule of this radius around its segment
 ``method``      ``"certified"``/``"thesis"``  this module's kernel, or Def 17 as printed (baseline)
@@ -189,6 +192,26 @@ without the shift (the default's code), the compiled one adds ``0.0`` (``x + 0.0
 ``x``). ``method="thesis"`` refuses a nonzero ``own_time_shift`` (ValueError: the printed
 method has the sets at ``mu``).
 
+Own offset (the path of a point ahead of the robot)
+===================================================
+
+``own_offset`` (None, default, or an ``(N, 2)`` array of finite metres ``o_i = [forward,
+left]`` in robot i's body frame) makes robot i's own path, for its safe time only, that of
+the point ``q_i = p_i + R(theta_i) o_i`` (robots and walls); its set, for every other
+robot's safe time, stays round its centre ``p_i``. It is for braking: the braking path lies
+in a cone ahead of the robot, whose enclosing disc is centred ahead of ``p_i``
+(:mod:`safetime_env.braking`). On an arc ``(v, omega)`` the point moves at ``q' = R(theta)
+(v - omega o_y, omega o_x)``: a unicycle of speed ``|(v - omega o_y, omega o_x)|``, the
+same ``omega``, and heading ``theta + atan2(omega o_x, v - omega o_y)``, on the circle of
+the robot's own centre of rotation. So the march runs unchanged on those arcs: each arc's
+start pose is moved (from the robot's own start pose of that arc: the heading of ``q``
+jumps where ``v / omega`` changes, the point does not), its speed replaced; the path
+lengths, the plan's speed and the disc bounds follow from the new speeds. The neighbour
+search runs on the poses, so its radius grows by ``max |o_i|``; the rounding slack's scale
+covers both points. Rows of zero offset keep their arcs bit for bit, and with ``own_offset``
+None or all zero every output is the one without it (tested); ``method="thesis"`` refuses
+a nonzero one.
+
 Per-robot limits (mixed teams)
 ==============================
 
@@ -302,7 +325,8 @@ Version history: v0 (initial); v1: the compiled backend (numba), ``backend=``;
 per-robot limits (``v_max``, ``w_max`` scalar or ``(N,)``: each neighbour's set from its
 own limits); v4: plans, ``commands`` ``(N, K, 3)`` (piecewise-arc paths; issue 15); v5:
 ``own_margin=`` (per-robot, one-sided clearance around a robot's own path, e.g. packet delay);
-v6: ``own_time_shift=`` (per-robot, one-sided: the neighbours' sets at ``mu + T_i``, e.g. braking).
+v6: ``own_time_shift=`` (per-robot, one-sided: the neighbours' sets at ``mu + T_i``, e.g. braking);
+v7: ``own_offset=`` (per-robot: a point ahead of the robot runs its path, e.g. braking's disc).
 """
 
 from __future__ import annotations
@@ -741,6 +765,45 @@ def _plan_arcs(poses: np.ndarray, plans: np.ndarray, horizon: float, with_poses:
     return _Arcs(plans, times, starts, length, speed)
 
 
+def _offset_start(start: np.ndarray, v: np.ndarray, w: np.ndarray, offset: np.ndarray,
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """The arcs of the point ``offset`` (N, 2), ``[forward, left]`` in the body frame, of
+    robots whose arcs start at ``start`` (N, K, 3) and run ``v``, ``w`` (N, K): that point is
+    itself a unicycle on each arc (module docstring, *Own offset*), from the start pose
+    ``(p + R(theta) o, theta + atan2(w o_x, v - w o_y))`` at speed ``|(v - w o_y, w o_x)|``
+    with the same ``w``. Rows of zero offset are returned as they are (bit for bit)."""
+    ox = offset[:, 0:1]
+    oy = offset[:, 1:2]
+    th = start[..., 2]
+    c, s = np.cos(th), np.sin(th)
+    bx = v - w * oy  # the point's velocity in the body frame
+    by = w * ox
+    speed = np.hypot(bx, by)
+    moved = np.empty_like(start)
+    moved[..., 0] = start[..., 0] + c * ox - s * oy
+    moved[..., 1] = start[..., 1] + s * ox + c * oy
+    moved[..., 2] = th + np.where(speed > 0.0, np.arctan2(by, bx), 0.0)
+    keep = ~np.any(offset != 0.0, axis=1)
+    moved[keep] = start[keep]
+    return moved, np.where(keep[:, None], v, speed)
+
+
+def _offset_arcs(arcs: _Arcs, start: np.ndarray, offset: np.ndarray, horizon: float,
+                 ) -> tuple[_Arcs, np.ndarray]:
+    """``arcs`` (start poses ``start`` (N, K, 3)) for the point ``offset`` ahead of each robot
+    (:func:`_offset_start`): the arcs with the point's speeds, and its start poses."""
+    moved, speed = _offset_start(start, arcs.plans[:, :, 0], arcs.plans[:, :, 1], offset)
+    plans = arcs.plans.copy()
+    plans[:, :, 0] = speed
+    k = plans.shape[1]
+    length = np.zeros((plans.shape[0], k + 1))
+    with np.errstate(invalid="ignore"):  # 0 * inf: after an inf arc, never used
+        np.cumsum(np.abs(speed) * plans[:, :, 2], axis=1, out=length[:, 1:])
+    runs = (plans[:, :, 2] > 0.0) & (arcs.times[:, :k] < horizon)
+    top = np.max(np.where(runs, np.abs(speed), 0.0), axis=1)
+    return _Arcs(plans, arcs.times, moved if arcs.poses is not None else None, length, top), moved
+
+
 def _first_reach(arcs: _Arcs, own: np.ndarray, vj: np.ndarray | float, gap: np.ndarray, divide: bool,
                  ) -> np.ndarray:
     """Certified start of pairs on plans: the first ``mu`` with ``length(mu) + vj mu >=
@@ -889,7 +952,8 @@ def _robot_evaluator(horizon: float, plan: bool = False, shift_row: int | None =
 def _certified_robots(poses: np.ndarray, commands: np.ndarray, radii: np.ndarray, v_max: np.ndarray,
                       w_max: np.ndarray, own_margin: np.ndarray, horizon: float, margin: float, tol: float,
                       max_iter: int, best: np.ndarray, detailed: bool = True, arcs: _Arcs | None = None,
-                      own_time_shift: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, int, int]:
+                      own_time_shift: np.ndarray | None = None, own_poses: np.ndarray | None = None,
+                      ) -> tuple[np.ndarray, np.ndarray, int, int]:
     """Pairwise safe times for robots; updates ``best`` (N,) in place. Returns
     ``(robot_best, limiter, n_pairs, n_iter)``: per robot the least certified pair value
     (``inf`` if none) and the smallest neighbour index attaining it (only if ``detailed``),
@@ -911,11 +975,20 @@ def _certified_robots(poses: np.ndarray, commands: np.ndarray, radii: np.ndarray
         cols.append(own_time_shift)
     # per-robot columns gathered once for i and once for j (fewer numpy calls at small N)
     rob = np.stack(cols)
+    rob_own = rob
+    if own_poses is not None and own_poses is not poses:
+        # own offset: robot i's path from its offset point (rows 0-2 of i's side); the search
+        # runs on the poses, so it reaches |o| further; the rounding scale covers both points
+        reach = reach + float(np.hypot(own_poses[:, 0] - poses[:, 0], own_poses[:, 1] - poses[:, 1]).max())
+        rob[5] = np.maximum(rob[5], np.abs(own_poses[:, :2]).max(axis=1))
+        rob_own = rob.copy()
+        rob_own[0:3] = own_poses.T
     robot_best = np.full(n, np.inf)
     limiter = np.full(n, np.iinfo(np.intp).max, dtype=np.intp)
     n_pairs = it = 0
     for I, J in _pair_chunks(poses[:, :2], reach, _PAIR_CHUNK):
-        I, J, val, it_c = _march_robot_pairs(I, J, rob, commands, horizon, margin, tol, max_iter, best, arcs)
+        I, J, val, it_c = _march_robot_pairs(I, J, rob, commands, horizon, margin, tol, max_iter, best, arcs,
+                                             rob_own)
         n_pairs += I.size
         it = max(it, it_c)
         if detailed and I.size:
@@ -940,7 +1013,7 @@ def _merge_minimum(best_val: np.ndarray, best_arg: np.ndarray, owner: np.ndarray
 
 def _march_robot_pairs(I: np.ndarray, J: np.ndarray, rob: np.ndarray, commands: np.ndarray, horizon: float,
                        margin: float, tol: float, max_iter: int, best: np.ndarray, arcs: _Arcs | None = None,
-                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+                       rob_own: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
     """One chunk of ordered pairs: ``(I, J, val, n_iter)`` after the disc-bound filter,
     ``val`` = final certified value per pair (``inf`` where dropped). Robot i runs its
     command (or its plan, ``arcs``: ``rob[4]`` is then the plan's speed); the set is j's,
@@ -949,7 +1022,7 @@ def _march_robot_pairs(I: np.ndarray, J: np.ndarray, rob: np.ndarray, commands: 
     time shift, if ``rob`` has that row (one-sided likewise)."""
     if I.size == 0:
         return I, J, np.zeros(0), 0
-    ri = rob[:, I]
+    ri = (rob if rob_own is None else rob_own)[:, I]  # (rob_own: robot i's own offset path)
     rj = rob[:, J]
     dx = ri[0] - rj[0]
     dy = ri[1] - rj[1]
@@ -1260,28 +1333,38 @@ def _argmin_index(n: int, owner: np.ndarray, other: np.ndarray, val: np.ndarray,
 def _certified(poses: np.ndarray, commands: np.ndarray, radii: np.ndarray, v_max: np.ndarray, w_max: np.ndarray,
                own_margin: np.ndarray, own_wall_margin: np.ndarray, own_time_shift: np.ndarray, horizon: float,
                walls: np.ndarray, margin: float, wall_margin: float, tol: float, max_iter: int,
-               detailed: bool = True) -> SafeTimeReport | np.ndarray:
+               detailed: bool = True, own_offset: np.ndarray | None = None) -> SafeTimeReport | np.ndarray:
     # inf / nan from 0-divisions are handled explicitly (np.where / comparisons)
     with np.errstate(all="ignore"):
         return _certified_impl(poses, commands, radii, v_max, w_max, own_margin, own_wall_margin, own_time_shift,
-                               horizon, walls, margin, wall_margin, tol, max_iter, detailed)
+                               horizon, walls, margin, wall_margin, tol, max_iter, detailed, own_offset)
 
 
 def _certified_impl(poses: np.ndarray, commands: np.ndarray, radii: np.ndarray, v_max: np.ndarray,
                     w_max: np.ndarray, own_margin: np.ndarray, own_wall_margin: np.ndarray,
                     own_time_shift: np.ndarray, horizon: float, walls: np.ndarray, margin: float,
-                    wall_margin: float, tol: float, max_iter: int, detailed: bool) -> SafeTimeReport | np.ndarray:
+                    wall_margin: float, tol: float, max_iter: int, detailed: bool,
+                    own_offset: np.ndarray | None = None) -> SafeTimeReport | np.ndarray:
     n = poses.shape[0]
     best = np.full(n, horizon)   # Eq 48, updated as pairs finish
     arcs = _plan_arcs(poses, commands, horizon) if commands.ndim == 3 else None
+    own_poses = poses
+    if own_offset is not None:  # robot i's own path is its offset point's; its set stays at its pose
+        if arcs is None:
+            moved, speed = _offset_start(poses[:, None, :], commands[:, None, 0], commands[:, None, 1], own_offset)
+            own_poses = moved[:, 0]
+            commands = np.stack((speed[:, 0], commands[:, 1]), axis=1)
+        else:
+            arcs, moved = _offset_arcs(arcs, cast(np.ndarray, arcs.poses), own_offset, horizon)
+            own_poses = moved[:, 0]
     # all-zero shifts: the march without the shift row (the default's code, bit for bit)
     shift = own_time_shift if np.any(own_time_shift != 0.0) else None
     robot_best, jr, n_robot_pairs, it_r = _certified_robots(
         poses, commands, radii, v_max, w_max, own_margin, horizon, margin, tol, max_iter, best, detailed, arcs,
-        shift)
+        shift, own_poses)
     # the walls do not move: the own time shift plays no part there
-    IW, W, wval, it_w = _certified_walls(poses, commands, radii, own_wall_margin, horizon, walls, wall_margin, tol,
-                                         max_iter, best, arcs)
+    IW, W, wval, it_w = _certified_walls(own_poses, commands, radii, own_wall_margin, horizon, walls, wall_margin,
+                                         tol, max_iter, best, arcs)
     if not detailed:
         return best
     wall_best = np.full(n, np.inf)
@@ -1414,7 +1497,8 @@ def _certified_jit(poses: np.ndarray, commands: np.ndarray, radii: np.ndarray, v
                    w_max: np.ndarray, own_margin: np.ndarray, own_wall_margin: np.ndarray,
                    own_time_shift: np.ndarray, horizon: float, walls: np.ndarray, margin: float,
                    wall_margin: float, tol: float, max_iter: int, detailed: bool = True,
-                   scene_size: int | None = None) -> SafeTimeReport | np.ndarray:
+                   scene_size: int | None = None, own_offset: np.ndarray | None = None,
+                   ) -> SafeTimeReport | np.ndarray:
     jit = kernel_backend.compiled_kernel()
     n = poses.shape[0]
     if commands.ndim == 3:
@@ -1430,6 +1514,10 @@ def _certified_jit(poses: np.ndarray, commands: np.ndarray, radii: np.ndarray, v
         arc_poses = jit._start_poses(np.ascontiguousarray(poses, dtype=float), arcs.plans, arcs.times)
     else:
         arc_poses = poses[:, None, :]
+    offset_reach = 0.0
+    if own_offset is not None:  # robot i's own path is its offset point's (the kernel reads arc_poses)
+        arcs, arc_poses = _offset_arcs(arcs, np.asarray(arc_poses, dtype=float), own_offset, horizon)
+        offset_reach = float(np.hypot(own_offset[:, 0], own_offset[:, 1]).max())
     # Def 12's neighbour radius, grown by the radii and the own margins; scenes of at most
     # BRUTE_FORCE_N robots test all their pairs and do not use it (not computed: 4 reductions)
     size = n if scene_size is None else scene_size
@@ -1438,6 +1526,8 @@ def _certified_jit(poses: np.ndarray, commands: np.ndarray, radii: np.ndarray, v
         reach = (arcs.speed.max() + v_max.max()) * horizon + 2.0 * radii.max() + margin + own_margin.max()
         # own time shift: the shifted disc bound keeps d0 < ... + v_max[j] T_i (_certified_robots)
         reach = reach + v_max.max() * own_time_shift.max()
+        # own offset: the search runs on the robots' poses, each own path's point within |o| of them
+        reach = reach + offset_reach
     pairs, lo, hi = scene_pairs(poses[:, :2], reach, size)
     # C-contiguous float64 and plain scalars: one compiled signature for every caller
     c = np.ascontiguousarray
@@ -1476,7 +1566,8 @@ def _by_scene(kernel: Callable[..., Any], per_robot: tuple[np.ndarray, ...], *ar
 def _run(poses: Any, commands: Any, v_max: Any, w_max: Any, radius: Any, horizon: Any, walls: Any, margin: Any,
          wall_radius: Any, method: Any, tol: Any, max_iter: Any, backend: str | None, detailed: bool,
          scene_size: int | None = None, check: bool = True, own_margin: Any = 0.0,
-         own_wall_margin: Any = None, own_time_shift: Any = 0.0) -> SafeTimeReport | np.ndarray:
+         own_wall_margin: Any = None, own_time_shift: Any = 0.0,
+         own_offset: Any = None) -> SafeTimeReport | np.ndarray:
     # Any: checked here (check=True) or valid by the caller's construction (check=False)
     if check:
         (poses, commands, v_max, w_max, radii, horizon, walls, margin, method, tol,
@@ -1489,6 +1580,7 @@ def _run(poses: Any, commands: Any, v_max: Any, w_max: Any, radius: Any, horizon
         # (the default, the float 0.0, is valid: no checks, ~1.4 us at small N)
         shift = (np.zeros(poses.shape[0]) if type(own_time_shift) is float and own_time_shift == 0.0
                  else _per_robot("own_time_shift", own_time_shift, poses.shape[0], positive=False))
+        offset = _own_offset(own_offset, poses.shape[0])
         scene_size = check_scene_size(scene_size, poses.shape[0])
         if backend is None:
             backend = default_backend()
@@ -1508,6 +1600,7 @@ def _run(poses: Any, commands: Any, v_max: Any, w_max: Any, radius: Any, horizon
         own_wall = own if own_wall_margin is None else _unchecked_per_robot(own_wall_margin, n)
         shift = (np.zeros(n) if type(own_time_shift) is float and own_time_shift == 0.0
                  else _unchecked_per_robot(own_time_shift, n))
+        offset = None if own_offset is None or not np.any(own_offset) else own_offset
         scene_size = n if scene_size is None else scene_size
         backend = default_backend() if backend is None else backend
     n = poses.shape[0]
@@ -1522,6 +1615,9 @@ def _run(poses: Any, commands: Any, v_max: Any, w_max: Any, radius: Any, horizon
         if np.any(shift != 0.0):
             raise ValueError("method='thesis' takes no own_time_shift (the printed method certifies the "
                              "neighbours' sets at mu); got a nonzero one")
+        if offset is not None:
+            raise ValueError("method='thesis' takes no own_offset (the printed method certifies the robot's "
+                             "own arc); got a nonzero one")
     if n == 0 or horizon == 0.0:
         return SafeTimeReport(np.full(n, horizon), np.full(n, -1, dtype=np.intp),
                               np.full(n, -1, dtype=np.intp), np.full((n, 2), np.nan),
@@ -1533,13 +1629,43 @@ def _run(poses: Any, commands: Any, v_max: Any, w_max: Any, radius: Any, horizon
             return _thesis(poses, commands, v_max, w_max, horizon)
     if backend == "numba":
         return _certified_jit(poses, commands, radii, v_max, w_max, own, own_wall, shift, horizon, walls, margin,
-                              wall_margin, tol, max_iter, detailed, scene_size)
+                              wall_margin, tol, max_iter, detailed, scene_size, offset)
     if scene_size < n:
-        report = _by_scene(_certified, (poses, commands, radii, v_max, w_max, own, own_wall, shift), horizon, walls,
-                           margin, wall_margin, tol, max_iter, True, scene_size=scene_size)
+        if offset is None:
+            report = _by_scene(_certified, (poses, commands, radii, v_max, w_max, own, own_wall, shift), horizon,
+                               walls, margin, wall_margin, tol, max_iter, True, scene_size=scene_size)
+        else:  # (the offset last, as a per-robot array: each scene gets its rows)
+            report = _by_scene(_certified_offset, (poses, commands, radii, v_max, w_max, own, own_wall, shift,
+                                                   offset), horizon, walls, margin, wall_margin, tol, max_iter,
+                               scene_size=scene_size)
         return report if detailed else report.times
     return _certified(poses, commands, radii, v_max, w_max, own, own_wall, shift, horizon, walls, margin,
-                      wall_margin, tol, max_iter, detailed)
+                      wall_margin, tol, max_iter, detailed, offset)
+
+
+def _certified_offset(poses: np.ndarray, commands: np.ndarray, radii: np.ndarray, v_max: np.ndarray,
+                      w_max: np.ndarray, own_margin: np.ndarray, own_wall_margin: np.ndarray,
+                      own_time_shift: np.ndarray, own_offset: np.ndarray, horizon: float, walls: np.ndarray,
+                      margin: float, wall_margin: float, tol: float, max_iter: int) -> SafeTimeReport:
+    """:func:`_certified` of one scene with its rows of the own offset (for :func:`_by_scene`)."""
+    report = _certified(poses, commands, radii, v_max, w_max, own_margin, own_wall_margin, own_time_shift,
+                        horizon, walls, margin, wall_margin, tol, max_iter, True,
+                        own_offset if np.any(own_offset) else None)
+    return cast(SafeTimeReport, report)
+
+
+def _own_offset(x: object, n: int) -> np.ndarray | None:
+    """None or an ``(n, 2)`` array of finite numbers -> None if it is all zero (the default
+    path, bit for bit), else a float ``(n, 2)`` array; ValueError naming ``own_offset``."""
+    if x is None:
+        return None
+    a = as_real_array("own_offset", x)
+    if a.shape != (n, 2):
+        raise ValueError(f"own_offset must be None or have shape ({n}, 2) (per robot, [forward, left] in "
+                         f"metres in its body frame), got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError("own_offset must be finite")
+    return a if np.any(a) else None
 
 
 def safe_times_detailed(poses: ArrayLike, commands: ArrayLike, *, v_max: float | np.ndarray,
@@ -1549,7 +1675,8 @@ def safe_times_detailed(poses: ArrayLike, commands: ArrayLike, *, v_max: float |
                         backend: str | None = None, scene_size: int | None = None,
                         check: bool = True, own_margin: float | np.ndarray = 0.0,
                         own_wall_margin: float | np.ndarray | None = None,
-                        own_time_shift: float | np.ndarray = 0.0) -> SafeTimeReport:
+                        own_time_shift: float | np.ndarray = 0.0,
+                        own_offset: np.ndarray | None = None) -> SafeTimeReport:
     """Safe times and what limits them, as a :class:`SafeTimeReport`.
 
     Same arguments as :func:`safe_times` (see the module docstring). ``times`` equals
@@ -1563,7 +1690,8 @@ def safe_times_detailed(poses: ArrayLike, commands: ArrayLike, *, v_max: float |
     ``limiter_disc`` are the limiting set's at j's time ``times[i] + own_time_shift[i]``.
     """
     report = _run(poses, commands, v_max, w_max, radius, horizon, walls, margin, wall_radius, method,
-                  tol, max_iter, backend, True, scene_size, check, own_margin, own_wall_margin, own_time_shift)
+                  tol, max_iter, backend, True, scene_size, check, own_margin, own_wall_margin, own_time_shift,
+                  own_offset)
     return cast(SafeTimeReport, report)  # detailed=True: always the report
 
 
@@ -1573,7 +1701,8 @@ def safe_times(poses: ArrayLike, commands: ArrayLike, *, v_max: float | np.ndarr
                backend: str | None = None, scene_size: int | None = None,
                own_margin: float | np.ndarray = 0.0,
                own_wall_margin: float | np.ndarray | None = None,
-               own_time_shift: float | np.ndarray = 0.0) -> np.ndarray:
+               own_time_shift: float | np.ndarray = 0.0,
+               own_offset: ArrayLike | None = None) -> np.ndarray:
     """Safe time of every robot (Eq 48), ``(N,)`` seconds in ``[0, horizon]``.
 
     ``method="certified"`` (default) returns a certified lower bound of the first time robot
@@ -1591,9 +1720,13 @@ def safe_times(poses: ArrayLike, commands: ArrayLike, *, v_max: float | np.ndarr
     margin*); ``own_wall_margin`` (None: the same) the clearance it adds to the walls' instead.
     ``own_time_shift`` (scalar or ``(N,)`` seconds >= 0, default 0): robot i's safe time
     checks its path at ``mu`` against each neighbour's set at ``mu + own_time_shift[i]``
-    (module docstring, *Own time shift*; walls are unaffected).
+    (module docstring, *Own time shift*; walls are unaffected). ``own_offset`` (None or
+    ``(N, 2)`` metres ``[forward, left]`` in robot i's body frame): robot i's own path, for
+    its safe time only (robots and walls), is that of the point so far ahead of its centre;
+    its set, for the other robots, stays round its centre (module docstring, *Own offset*).
     See the module docstring.
     """
     out = _run(poses, commands, v_max, w_max, radius, horizon, walls, margin, wall_radius, method,
-               tol, max_iter, backend, False, scene_size, True, own_margin, own_wall_margin, own_time_shift)
+               tol, max_iter, backend, False, scene_size, True, own_margin, own_wall_margin, own_time_shift,
+               own_offset)
     return out.times if isinstance(out, SafeTimeReport) else out

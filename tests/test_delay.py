@@ -112,7 +112,7 @@ def test_command_box_and_levels() -> None:
     assert tube_levels(3.0, 2.0).tolist() == [2.0]
 
 
-def _firmware_paths(seed: int, max_delay: float, accel: tuple | None, plans: bool) -> tuple:
+def firmware_paths(seed: int, max_delay: float, accel: tuple | None, plans: bool) -> tuple:
     """N robots through the real firmware: m earlier packets (random commands, safe times,
     deliveries and delays), then packet k (the nominal, safe time L) and nothing after.
     Returns the gaps |X - N| at every sub-step end after t_k, the tube, mu, and the braking
@@ -180,14 +180,18 @@ def _firmware_paths(seed: int, max_delay: float, accel: tuple | None, plans: boo
     reach = np.hypot(*(track[after, :, :2] - at_deadline[None, :, :2]).transpose(2, 0, 1)).max(axis=0)
     velocity = np.concatenate(subs)[:, :, 0]
     moving_after = (np.abs(velocity) > 0) & (mu[:, None] > horizon + tube.brake_time[None, :] + 1e-9)
-    return gap, tube, mu[run], reach, moving_after
+    # the braking from the deadline: where it runs, in time since the deadline, and the pose
+    # the host certifies it from (the nominal's at L, the tube's width there)
+    braking = (track[after], mu[after] - horizon, poses_along(start, nominal_plan, np.array(horizon)),
+               tube.offset + tube.growth * horizon)
+    return gap, tube, mu[run], reach, moving_after, braking
 
 
 @pytest.mark.parametrize("max_delay,accel,plans", [
     (0.05, None, False), (0.15, None, True), (0.0, (0.3, None), False), (0.0, (1.0, 10.0), True),
     (0.1, (0.5, 5.0), False), (0.15, (0.3, 3.0), True)])
 def test_the_firmware_s_paths_stay_in_the_tube_and_brake_within_its_bounds(max_delay, accel, plans) -> None:
-    gap, tube, mu, reach, moving_after = _firmware_paths(7, max_delay, accel, plans)
+    gap, tube, mu, reach, moving_after, _ = firmware_paths(7, max_delay, accel, plans)
     width = tube.offset[None, :] + tube.growth[None, :] * mu[:, None]
     assert (gap <= width + 1e-9).all(), float((gap - width).max())
     if accel is not None and accel[0] is not None:
@@ -198,74 +202,5 @@ def test_the_firmware_s_paths_stay_in_the_tube_and_brake_within_its_bounds(max_d
 
 
 def test_a_tube_without_the_inertia_terms_misses_the_lagging_paths() -> None:
-    gap, tube, mu, _, _ = _firmware_paths(7, 0.0, (0.3, 3.0), False)
+    gap, tube, mu, _, _, _ = firmware_paths(7, 0.0, (0.3, 3.0), False)
     assert (gap > 1e-6).any()  # without the lag terms the tube of zero delay is empty
-
-
-def _braking_scene(rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    side = 1.2
-    poses = np.c_[rng.uniform(0.1, side - 0.1, (n, 2)), rng.uniform(-np.pi, np.pi, n)]
-    commands = np.c_[rng.uniform(-0.254, 0.254, n), rng.choice([0.0, 1.0], n, p=[0.2, 0.8]) * rng.uniform(-W, W, n)]
-    walls = np.array([[[0, 0], [side, 0]], [[side, 0], [side, side]], [[side, side], [0, side]], [[0, side], [0, 0]]],
-                     dtype=float)
-    return poses, commands, walls
-
-
-def _braking_path(pose: np.ndarray, v: float, w: float, a: float, alpha: float, h: float) -> np.ndarray:
-    """The firmware's braking from ``pose`` at ``(v, w)``: positions at each sub-step end until
-    v is 0 (turning in place after that leaves the centre where it is)."""
-    from safetime_env.unicycle import chord
-
-    points, (x, y, th) = [], pose
-    while v != 0:
-        v = np.sign(v) * max(abs(v) - a * h, 0.0)
-        w = np.sign(w) * max(abs(w) - alpha * h, 0.0)
-        dx, dy, dth = chord(th, v, w, h)
-        x, y, th = x + dx, y + dy, th + dth
-        points.append((x, y))
-    return np.array(points).reshape(-1, 2)
-
-
-@pytest.mark.parametrize("a_max", [0.3])  # (1.0 passes too; one value for CI time)
-def test_braking_safe_times_are_never_late_against_the_brute_force_braking_path(a_max: float) -> None:
-    """The shield's braking certificate (own_margin = the braking distance, each neighbour's
-    set a braking time later: safetime_env.wrappers.fallbacks) against brute force: the
-    latest start on a 20 ms grid from which the firmware's braking path stays clear of every
-    neighbour's set at each of its instants and of the walls. Never later (the grid's step).
-    Not tight enough for issue 14's 0.95: the median ratio is 0.80 here at a_max = 0.3 (0.93
-    -0.97 over 40 scenes at 0.3-1.0 m/s^2), and the 5th percentile is 0: robots turning fast
-    next to a neighbour, whose braking disc is checked against the set at the end of braking
-    while the path has curled up near its start."""
-    from safetime_env.reachability import in_reachable_set
-    from safetime_env.safetime import safe_times
-
-    from geometry import segment_distance
-
-    rng = np.random.default_rng(11)
-    v_max, radius, horizon, alpha, h = 0.254, 0.05, 2.0, 8.0, 0.02
-    ratios, late = [], 0
-    for _ in range(14):
-        n = int(rng.integers(2, 5))
-        poses, commands, walls = _braking_scene(rng, n)
-        speed = np.abs(commands[:, 0])
-        d_b = speed ** 2 / (2 * a_max)
-        t_b = np.where(speed > 0, speed / a_max + h, 0.0)
-        certified = safe_times(poses, commands, v_max=v_max, w_max=W, radius=radius, horizon=horizon, walls=walls,
-                               own_margin=d_b, own_time_shift=t_b)
-        for i in range(n):
-            latest = horizon
-            for s in np.arange(0.0, horizon + 1e-9, h):
-                start = poses_along(poses[i:i + 1], single_arc(commands[i:i + 1]), np.array(s))[0]
-                path = np.vstack([start[None, :2], _braking_path(start, *commands[i], a_max, alpha, h)])
-                tau = s + np.arange(len(path)) * h
-                hit = segment_distance(path[None], walls).min() <= radius or any(
-                    in_reachable_set(path, tau, v_max, W, pose=poses[j], inflate=2 * radius).any()
-                    for j in range(n) if j != i)
-                if hit:
-                    latest = s
-                    break
-            late += certified[i] > latest + h
-            if latest > h:
-                ratios.append(certified[i] / latest)
-    assert late == 0
-    assert np.median(ratios) >= 0.75, np.median(ratios)

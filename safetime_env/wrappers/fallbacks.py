@@ -35,6 +35,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from safetime_env._checks import as_real
+from safetime_env.braking import BrakingStages
 from safetime_env.delay import Tube, tube_levels
 from safetime_env.host import HostView
 from safetime_env.render import Fallback as PictureFallback
@@ -99,13 +100,29 @@ class _KernelFallback(FallbackRule):
 
     def _report(self, host: HostView, commands: np.ndarray, margin: float, scene_size: int | None,
                 own_margin: float | np.ndarray = 0.0, own_wall_margin: np.ndarray | None = None,
-                own_time_shift: float | np.ndarray = 0.0) -> SafeTimeReport:
+                own_time_shift: float | np.ndarray = 0.0, own_offset: np.ndarray | None = None,
+                ) -> SafeTimeReport:
         # the host view and the shield's validated commands are valid by construction
         return safe_times_detailed(
             host.poses, commands, v_max=host.v_max, w_max=host.w_max, radius=host.radii,
             horizon=host.horizon, walls=host.walls, margin=margin, wall_radius=host.wall_radius,
             method=self.method, check=self.method == "thesis", scene_size=scene_size, own_margin=own_margin,
-            own_wall_margin=own_wall_margin, own_time_shift=own_time_shift)
+            own_wall_margin=own_wall_margin, own_time_shift=own_time_shift, own_offset=own_offset)
+
+    def _braking_report(self, host: HostView, commands: np.ndarray, margin: float, scene_size: int | None,
+                        width: np.ndarray, stages: BrakingStages) -> SafeTimeReport:
+        """The least over the braking stages (:mod:`safetime_env.braking`) of the safe time
+        with each stage's disc round the tube (width ``width`` (N,)), its offset and its time
+        shift; the limiter is the binding stage's."""
+        best: SafeTimeReport | None = None
+        for s in range(stages.n_stages):
+            radius = width + stages.radius[:, s]
+            offset = stages.offset[:, s]
+            report = self._report(host, commands, margin, scene_size, radius, radius, stages.time[:, s],
+                                  offset if offset.any() else None)
+            best = report if best is None else _least(best, report)
+        assert best is not None  # (a stage at least)
+        return best
 
     def _tube_report(self, host: HostView, commands: np.ndarray, margin: float, scene_size: int | None,
                      tube: Tube) -> SafeTimeReport:
@@ -115,12 +132,25 @@ class _KernelFallback(FallbackRule):
         levels = tube_levels(host.dt + host.effect_delay, host.horizon)
         if not tube.growth.any():
             levels = levels[-1:]
-        # braking (point 3 of safetime_env.delay): the stop's disc, against each neighbour's
-        # set t_b later (what it can do while the robot brakes; walls stand still)
+        # braking (point 3 of safetime_env.delay; safetime_env.braking): the discs that hold
+        # the braking path, each against each neighbour's set at the end of its stage (what it
+        # can do while the robot brakes; walls stand still); from the nominal command once its
+        # velocity is known (a single command after its ramp, ``settle``)
         best: SafeTimeReport | None = None
         for level in levels:
-            width = tube.offset + tube.growth * level + tube.brake_distance
-            report = self._report(host, commands, margin, scene_size, width, width, tube.brake_time)
+            width = tube.offset + tube.growth * level
+            if tube.braking is None:
+                report = self._report(host, commands, margin, scene_size, width, width)
+            else:
+                report = self._braking_report(host, commands, margin, scene_size, width, tube.braking)
+                if (tube.known_braking is not None and tube.settle is not None
+                        and np.any((report.times >= tube.settle) & (report.times < level))):
+                    known = self._braking_report(host, commands, margin, scene_size, width, tube.known_braking)
+                    # braking from any mu before S_any is certified for any velocity, from any
+                    # mu in [settle, S_known] for the command's: together from any mu before
+                    # the larger when S_any reaches settle (the host may cut a packet short)
+                    report = _greatest(report, known, (report.times >= tube.settle)
+                                       & (known.times >= tube.settle))
             capped = report.times > level
             times = np.minimum(report.times, level)
             report = replace(report, times=times, limiter=np.where(capped, -1, report.limiter),
@@ -130,13 +160,7 @@ class _KernelFallback(FallbackRule):
             if best is None:
                 best = report
                 continue
-            better = report.times > best.times
-            best = SafeTimeReport(
-                np.where(better, report.times, best.times), np.where(better, report.limiter, best.limiter),
-                np.where(better, report.wall, best.wall),
-                np.where(better[:, None], report.limiter_axes, best.limiter_axes),
-                np.where(better, report.limiter_disc, best.limiter_disc), best.method,
-                best.n_pairs + report.n_pairs, max(best.n_iterations, report.n_iterations))
+            best = _greatest(best, report, np.ones(report.times.shape, dtype=bool))
         assert best is not None  # (there is always the horizon's level)
         return best
 
@@ -155,6 +179,26 @@ class _KernelFallback(FallbackRule):
         ellipses[:, 4] = host.poses[j, 2]
         ellipses[limiter < 0] = np.nan
         return PacketTimes(report.times, limiter, ellipses, report.wall, report)
+
+
+def _pick(a: SafeTimeReport, b: SafeTimeReport, take_b: np.ndarray) -> SafeTimeReport:
+    """Per robot ``b``'s row where ``take_b``, else ``a``'s (the pairs counted in both)."""
+    return SafeTimeReport(
+        np.where(take_b, b.times, a.times), np.where(take_b, b.limiter, a.limiter),
+        np.where(take_b, b.wall, a.wall), np.where(take_b[:, None], b.limiter_axes, a.limiter_axes),
+        np.where(take_b, b.limiter_disc, a.limiter_disc), a.method, a.n_pairs + b.n_pairs,
+        max(a.n_iterations, b.n_iterations))
+
+
+def _least(a: SafeTimeReport, b: SafeTimeReport) -> SafeTimeReport:
+    """Per robot the smaller safe time of two certificates that must both hold."""
+    return _pick(a, b, b.times < a.times)
+
+
+def _greatest(a: SafeTimeReport, b: SafeTimeReport, valid_b: np.ndarray) -> SafeTimeReport:
+    """Per robot the larger safe time of two certificates either of which suffices (``b``
+    only where ``valid_b``)."""
+    return _pick(a, b, valid_b & (b.times > a.times))
 
 
 class CertifiedFallback(_KernelFallback):
