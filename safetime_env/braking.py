@@ -105,10 +105,10 @@ def cone_stage(brake_distance: np.ndarray, brake_time: np.ndarray, v_range: np.n
     return BrakingStages(offset[:, None, :], radius[:, None], brake_time[:, None].copy())
 
 
-def known_stages(commands: np.ndarray, a_max: float, alpha_max: float | None, h: float, heading: np.ndarray,
+def known_stages(commands: np.ndarray, a_max: float, alpha_max: float | None, h: float, heading_error: np.ndarray,
                  stages: int = STAGES) -> BrakingStages:
     """``stages`` stages of the firmware's braking from the velocities ``commands`` (N, 2)
-    exactly (module docstring), with the heading error bound ``heading`` (N,) rad; ``a_max``
+    exactly (module docstring), with the heading error bound ``heading_error`` (N,) rad; ``a_max``
     > 0, ``alpha_max`` (None: omega drops to 0 at once), ``h`` the sub-step (s). A robot
     that does not move (v = 0) has zero stages (it stays where it is)."""
     n = commands.shape[0]
@@ -116,23 +116,23 @@ def known_stages(commands: np.ndarray, a_max: float, alpha_max: float | None, h:
     w = commands[:, 1].astype(float)
     speed = np.abs(v)
     n_sub = int(math.ceil(float(speed.max(initial=0.0)) / (a_max * h) * (1.0 + 1e-12))) + 1
-    # the braking path in the body frame: sub-step ends, as the firmware runs them
+    # the braking path in the body frame at the sub-step ends, as the firmware runs it: the
+    # k-th braking sub-step at |v| - k a h (and |omega| - k alpha h, or 0), on its chord arc
+    k = np.arange(1, n_sub + 1)[None, :]
+    vk = np.sign(v)[:, None] * np.maximum(speed[:, None] - k * (a_max * h), 0.0)              # (N, M)
+    if alpha_max is None:
+        wk = np.zeros_like(vk)
+    else:
+        wk = np.sign(w)[:, None] * np.maximum(np.abs(w)[:, None] - k * (alpha_max * h), 0.0)
+    half = 0.5 * wk * h
+    chord = vk * h * np.sinc(half / math.pi)
+    heading = np.cumsum(wk * h, axis=1) - wk * h                                                # before each
     x = np.zeros((n, n_sub + 1))
     y = np.zeros((n, n_sub + 1))
-    steps = np.zeros(n, dtype=np.intp)  # braking sub-steps until v = 0
-    px, py, th = np.zeros(n), np.zeros(n), np.zeros(n)
-    vk, wk = v.copy(), w.copy()
-    for k in range(1, n_sub + 1):  # (a recurrence over sub-steps, vectorised over robots)
-        moving = vk != 0.0
-        vk = np.sign(vk) * np.maximum(np.abs(vk) - a_max * h, 0.0)
-        wk = np.zeros(n) if alpha_max is None else np.sign(wk) * np.maximum(np.abs(wk) - alpha_max * h, 0.0)
-        half = 0.5 * wk * h
-        chord = vk * h * np.sinc(half / math.pi)
-        px = px + chord * np.cos(th + half)
-        py = py + chord * np.sin(th + half)
-        th = th + wk * h
-        x[:, k], y[:, k] = px, py
-        steps = np.where(moving, k, steps)
+    x[:, 1:] = np.cumsum(chord * np.cos(heading + half), axis=1)
+    y[:, 1:] = np.cumsum(chord * np.sin(heading + half), axis=1)
+    # braking sub-steps until v = 0 (the last one runs at 0: it ends where the one before did)
+    steps = np.where(speed > 0.0, np.count_nonzero(vk != 0.0, axis=1) + 1, 0)
     offset = np.zeros((n, stages, 2))
     radius = np.zeros((n, stages))
     time = np.zeros((n, stages))
@@ -148,7 +148,7 @@ def known_stages(commands: np.ndarray, a_max: float, alpha_max: float | None, h:
         y_hi = np.where(inside, y, -np.inf).max(axis=1)
         cx, cy = 0.5 * (x_lo + x_hi), 0.5 * (y_lo + y_hi)
         far = np.where(inside, np.hypot(x - cx[:, None], y - cy[:, None]), 0.0).max(axis=1)
-        turned = 2.0 * np.hypot(cx, cy) * np.sin(np.minimum(heading, math.pi) / 2.0)
+        turned = 2.0 * np.hypot(cx, cy) * np.sin(np.minimum(heading_error, math.pi) / 2.0)
         moves = steps > 0
         offset[:, s, 0] = np.where(moves, cx, 0.0)
         offset[:, s, 1] = np.where(moves, cy, 0.0)

@@ -35,7 +35,6 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from safetime_env._checks import as_real
-from safetime_env.braking import BrakingStages
 from safetime_env.delay import Tube, tube_levels
 from safetime_env.host import HostView
 from safetime_env.render import Fallback as PictureFallback
@@ -109,20 +108,30 @@ class _KernelFallback(FallbackRule):
             method=self.method, check=self.method == "thesis", scene_size=scene_size, own_margin=own_margin,
             own_wall_margin=own_wall_margin, own_time_shift=own_time_shift, own_offset=own_offset)
 
-    def _braking_report(self, host: HostView, commands: np.ndarray, margin: float, scene_size: int | None,
-                        width: np.ndarray, stages: BrakingStages) -> SafeTimeReport:
-        """The least over the braking stages (:mod:`safetime_env.braking`) of the safe time
-        with each stage's disc round the tube (width ``width`` (N,)), its offset and its time
-        shift; the limiter is the binding stage's."""
-        best: SafeTimeReport | None = None
-        for s in range(stages.n_stages):
-            radius = width + stages.radius[:, s]
-            offset = stages.offset[:, s]
-            report = self._report(host, commands, margin, scene_size, radius, radius, stages.time[:, s],
-                                  offset if offset.any() else None)
-            best = report if best is None else _least(best, report)
-        assert best is not None  # (a stage at least)
-        return best
+    def _variants_report(self, host: HostView, commands: np.ndarray, margin: float, scene_size: int | None,
+                         own_margin: np.ndarray, own_time_shift: np.ndarray, own_offset: np.ndarray,
+                         ) -> SafeTimeReport:
+        """The kernel on ``V`` variants of the scene at once (rows ``(V, N)`` of the own
+        margins and time shifts, ``(V, N, 2)`` of the offsets): the copies are independent
+        scenes of one kernel call (``scene_size``), each getting exactly what it would get
+        alone, for the price of one call's overhead. The report's rows are variant by
+        variant, ``V N`` of them; limiters are this scene's indices."""
+        n = host.n_robots
+        size = n if scene_size is None else scene_size
+        copies = own_margin.shape[0]
+
+        def tile(x: float | np.ndarray) -> float | np.ndarray:
+            return np.tile(x, copies) if isinstance(x, np.ndarray) else x
+
+        offset = own_offset.reshape(-1, 2)
+        report = safe_times_detailed(  # (commands (N, 2) or plans (N, K, 3))
+            np.tile(host.poses, (copies, 1)), np.tile(commands, (copies,) + (1,) * (commands.ndim - 1)),
+            v_max=tile(host.v_max), w_max=tile(host.w_max), radius=np.tile(host.radii, copies),
+            horizon=host.horizon, walls=host.walls, margin=margin, wall_radius=host.wall_radius,
+            method=self.method, check=False, scene_size=size, own_margin=own_margin.reshape(-1),
+            own_time_shift=own_time_shift.reshape(-1), own_offset=offset if offset.any() else None)
+        shift = np.repeat(np.arange(copies) * n, n)
+        return replace(report, limiter=np.where(report.limiter >= 0, report.limiter - shift, report.limiter))
 
     def _tube_report(self, host: HostView, commands: np.ndarray, margin: float, scene_size: int | None,
                      tube: Tube) -> SafeTimeReport:
@@ -135,34 +144,48 @@ class _KernelFallback(FallbackRule):
         # braking (point 3 of safetime_env.delay; safetime_env.braking): the discs that hold
         # the braking path, each against each neighbour's set at the end of its stage (what it
         # can do while the robot brakes; walls stand still); from the nominal command once its
-        # velocity is known (a single command after its ramp, ``settle``)
-        best: SafeTimeReport | None = None
-        for level in levels:
-            width = tube.offset + tube.growth * level
-            if tube.braking is None:
-                report = self._report(host, commands, margin, scene_size, width, width)
-            else:
-                report = self._braking_report(host, commands, margin, scene_size, width, tube.braking)
-                if (tube.known_braking is not None and tube.settle is not None
-                        and np.any((report.times >= tube.settle) & (report.times < level))):
-                    known = self._braking_report(host, commands, margin, scene_size, width, tube.known_braking)
-                    # braking from any mu before S_any is certified for any velocity, from any
-                    # mu in [settle, S_known] for the command's: together from any mu before
-                    # the larger when S_any reaches settle (the host may cut a packet short)
-                    report = _greatest(report, known, (report.times >= tube.settle)
-                                       & (known.times >= tube.settle))
-            capped = report.times > level
-            times = np.minimum(report.times, level)
-            report = replace(report, times=times, limiter=np.where(capped, -1, report.limiter),
-                             wall=np.where(capped, -1, report.wall),
-                             limiter_axes=np.where(capped[:, None], np.nan, report.limiter_axes),
-                             limiter_disc=np.where(capped, np.nan, report.limiter_disc))
-            if best is None:
-                best = report
-                continue
-            best = _greatest(best, report, np.ones(report.times.shape, dtype=bool))
-        assert best is not None  # (there is always the horizon's level)
-        return best
+        # velocity is known (a single command after its ramp, ``settle``). Every level and
+        # stage is a variant of one kernel call.
+        n = host.n_robots
+        stages = [] if tube.braking is None else [tube.braking]
+        if tube.known_braking is not None and tube.settle is not None and np.isfinite(tube.settle).any():
+            stages.append(tube.known_braking)
+        if stages:
+            radius = np.concatenate([st.radius for st in stages], axis=1).T           # (m, N)
+            shift = np.concatenate([st.time for st in stages], axis=1).T
+            offset = np.concatenate([st.offset for st in stages], axis=1).transpose(1, 0, 2)
+        else:
+            radius, shift, offset = np.zeros((1, n)), np.zeros((1, n)), np.zeros((1, n, 2))
+        m, n_levels = radius.shape[0], len(levels)
+        widths = tube.offset[None, :] + tube.growth[None, :] * levels[:, None]          # (L, N)
+        report = self._variants_report(
+            host, commands, margin, scene_size, (widths[:, None, :] + radius[None]).reshape(-1, n),
+            np.broadcast_to(shift[None], (n_levels, m, n)).reshape(-1, n),
+            np.broadcast_to(offset[None], (n_levels, m, n, 2)).reshape(-1, n, 2))
+        times = report.times.reshape(n_levels, m, n)
+        first = stages[0].n_stages if stages else 1
+        # every stage of a bound must hold: its least time (the first such stage on ties)
+        pick = np.argmin(times[:, :first], axis=1)                                        # (L, N)
+        chosen = np.take_along_axis(times[:, :first], pick[:, None], axis=1)[:, 0]
+        if len(stages) == 2:
+            assert tube.settle is not None
+            pick_known = first + np.argmin(times[:, first:], axis=1)
+            known = np.take_along_axis(times, pick_known[:, None], axis=1)[:, 0]
+            # braking from any mu before S_any is certified for any velocity, from any mu in
+            # [settle, S_known] for the command's: together from any mu before the larger
+            # when S_any reaches settle (the host may cut a packet short)
+            take = (chosen >= tube.settle) & (known >= tube.settle) & (known > chosen)
+            pick = np.where(take, pick_known, pick)
+            chosen = np.where(take, known, chosen)
+        capped_times = np.minimum(chosen, levels[:, None])
+        level = np.argmax(capped_times, axis=0)                     # the best level (the first on ties)
+        robots = np.arange(n)
+        row = (level * m + pick[level, robots]) * n + robots       # the variant's row in the report
+        capped = chosen[level, robots] > levels[level]
+        return SafeTimeReport(
+            capped_times[level, robots], np.where(capped, -1, report.limiter[row]),
+            np.where(capped, -1, report.wall[row]), np.where(capped[:, None], np.nan, report.limiter_axes[row]),
+            np.where(capped, np.nan, report.limiter_disc[row]), report.method, report.n_pairs, report.n_iterations)
 
     def packets(self, host: HostView, commands: np.ndarray, margin: float,
                 scene_size: int | None = None, tube: Tube | None = None) -> PacketTimes:
@@ -179,26 +202,6 @@ class _KernelFallback(FallbackRule):
         ellipses[:, 4] = host.poses[j, 2]
         ellipses[limiter < 0] = np.nan
         return PacketTimes(report.times, limiter, ellipses, report.wall, report)
-
-
-def _pick(a: SafeTimeReport, b: SafeTimeReport, take_b: np.ndarray) -> SafeTimeReport:
-    """Per robot ``b``'s row where ``take_b``, else ``a``'s (the pairs counted in both)."""
-    return SafeTimeReport(
-        np.where(take_b, b.times, a.times), np.where(take_b, b.limiter, a.limiter),
-        np.where(take_b, b.wall, a.wall), np.where(take_b[:, None], b.limiter_axes, a.limiter_axes),
-        np.where(take_b, b.limiter_disc, a.limiter_disc), a.method, a.n_pairs + b.n_pairs,
-        max(a.n_iterations, b.n_iterations))
-
-
-def _least(a: SafeTimeReport, b: SafeTimeReport) -> SafeTimeReport:
-    """Per robot the smaller safe time of two certificates that must both hold."""
-    return _pick(a, b, b.times < a.times)
-
-
-def _greatest(a: SafeTimeReport, b: SafeTimeReport, valid_b: np.ndarray) -> SafeTimeReport:
-    """Per robot the larger safe time of two certificates either of which suffices (``b``
-    only where ``valid_b``)."""
-    return _pick(a, b, valid_b & (b.times > a.times))
 
 
 class CertifiedFallback(_KernelFallback):
