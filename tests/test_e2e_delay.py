@@ -135,9 +135,10 @@ def test_braking_unaware_safe_times_collide() -> None:
 @pytest.mark.parametrize("scenario,n", [("corridor", 4), ("testbed", 4), ("arena", 20)])
 def test_inertia_alone_leaves_the_patrol_moving(scenario: str, n: int) -> None:
     """A perfect link, braking robots: nobody stands still for long and the waypoint rate
-    stays a fair share of the instant model's (measured at dt = 0.1 s, instant -> a_max =
-    0.3 / 0.6 / 1.0: corridor 19.3 -> 10.5 / 18.9 / 19.3, testbed 25.9 -> 13.5 / 15.8 / 22.5,
-    arena 5.5 -> 1.9 / 3.6 / 5.0; the price of the certificate, docs/delay.md)."""
+    stays a fair share of the instant model's (benchmarks/bench_inertia.py, dt = 0.1 s, two
+    seeds, instant -> a_max = 0.3 / 0.6 / 1.0: corridor 19.5 -> 14.2 / 19.5 / 19.5, testbed
+    26.0 -> 14.0 / 19.5 / 26.0, arena 4.9 -> 2.0 / 3.5 / 4.4; the price of the certificate,
+    docs/delay.md)."""
     floors = {0.3: 0.25, 1.0: 0.7}  # (arena, 30 s: 0.28 and 0.79 of the instant rate; 0.6: 0.55)
     for seed in (1,):
         base = None
