@@ -54,9 +54,10 @@ Field                 Default     Meaning
 ``waypoint_spacing``  0.9         ring: longest gap between consecutive waypoints, m
 ``density``           2.0         box: robots per m^2 (sets the box side)
 ``n_waypoints``       8           box: waypoints per robot route
-``clearance``         0.02        gap kept at placement: centres >= 2 r + clearance apart,
-                                  >= r + wall_radius + clearance from every wall; route
-                                  waypoints keep the same wall margin
+``clearance``         0.02        gap kept at placement: centres >= 2 r + g apart,
+                                  >= r + wall_radius + g from every wall, g = clearance +
+                                  shield_margin (``start_gap``); route waypoints keep
+                                  the same wall margin
 ``wall_radius``       0.0         half thickness of the wall segments (as in the World)
 ``lookahead``         0.05        look-ahead distance (m) of the barrier filter whose
                                   safe set the starts are placed in (the default of
@@ -77,8 +78,12 @@ Derived (properties): ``accel`` (``(a_max, alpha_max)`` or None), ``bounds``, ``
 (M, 2, 2), ``waypoints`` (W, 2) (ring) and
 ``routes`` (N, W, 2) (ring: the same loop for every robot; box: None, see
 ``initial_conditions``), ``loop_length``, ``corridor_width``, ``max_robots``,
-``substep_dt`` (h = dt / substeps), ``wall_margin`` (r + wall_radius + clearance),
-``box_side``, ``lookahead_clearance``, ``lookahead_spacing``.
+``substep_dt`` (h = dt / substeps), ``shield_margin`` (a shield's default margin, ``8
+tracking_noise + 8 heading_noise v_max L``: 0 with exact tracking), ``start_gap``
+(``clearance + shield_margin``), ``wall_margin`` (r + wall_radius + start_gap),
+``box_side``, ``lookahead_clearance``, ``lookahead_spacing``. (With tracking noise the
+starts keep the shield's margin: a robot placed within it of a wall or a robot would have
+safe time 0 for every command and never move.)
 
 How many robots fit a ring: robots start on the centreline at least
 ``d = sqrt(2) * (2 r + clearance)`` apart along it, since two points at arc distance d
@@ -90,7 +95,7 @@ using only ``rng``. Ring: evenly spaced along the loop from a random phase, with
 jitter along and across the corridor, heading along the patrol direction, the next
 waypoint ahead of each robot; box: uniform random positions (random sequential
 adsorption), uniform random headings, uniform random routes, next waypoint 0. Both are
-rejection-checked: no two robots closer than ``2 r + clearance``, none closer than
+rejection-checked: no two robots closer than ``2 r + start_gap``, none closer than
 ``wall_margin`` to a wall. Starts also lie in the safe set of a barrier filter with
 look-ahead ``l = lookahead`` (E10 in docs/errata.md: no robot starts where its filter must recover):
 look-ahead points ``z + l e(phi)`` at least ``2 r + 2 l + g`` apart and ``r + l +
@@ -101,7 +106,8 @@ error on each robot). A ring keeps that when its robots are at least
 denser ring, or a box too dense for it, starts with bodies apart only (the filter then
 starts those robots recovering).
 
-Version history: v0 (initial); v1: starts in the barrier filter's safe set (``lookahead``).
+Version history: v0 (initial); v1: starts in the barrier filter's safe set (``lookahead``); v2:
+starts keep the shield's margin (``shield_margin``, ``start_gap``; unchanged with exact tracking).
 """
 
 from __future__ import annotations
@@ -241,7 +247,7 @@ class Scenario:
         if not (outer[0] < inner[0] and outer[1] < inner[1]
                 and inner[2] < outer[2] and inner[3] < outer[3]):
             raise ValueError(f"inner {inner} must lie strictly inside outer {outer}")
-        need = 2.0 * self.wall_margin
+        need = 2.0 * (self.radius + self.wall_radius + self.clearance)
         if self._ring_corridor_width() < need:
             raise ValueError(
                 f"inner: the corridor is {self._ring_corridor_width():.4g} m wide at its narrowest, "
@@ -259,11 +265,11 @@ class Scenario:
                     f"{k} is only for layout 'ring'; a 'box' is sized by density, got {k}="
                     f"{getattr(self, k)!r}")
         usable = self._box_side() - 2.0 * self.wall_margin
-        if usable <= 2.0 * self.radius + self.clearance:
+        if usable <= 2.0 * self.radius + self.start_gap:
             raise ValueError(
                 f"density={self.density} makes the box ({self.box_side:.4g} m) too small for "
                 f"n_robots={self.n_robots} of radius {self.radius}")
-        frac = self.n_robots * math.pi * (self.radius + 0.5 * self.clearance) ** 2 / usable ** 2
+        frac = self.n_robots * math.pi * (self.radius + 0.5 * self.start_gap) ** 2 / usable ** 2
         if frac > _MAX_PACKING:
             raise ValueError(
                 f"density={self.density} is too high for radius={self.radius}: the robots "
@@ -283,9 +289,29 @@ class Scenario:
         return self.dt / self.substeps
 
     @property
+    def shield_margin(self) -> float:
+        """The default margin of a shield (m): ``8 tracking_noise + 8 heading_noise v_max L``,
+        4 sigma of tracking error on each of two robots (a heading off by ``d`` moves an
+        open-loop path, and a neighbour's set, by at most ``d`` times their length); 0 with
+        exact tracking."""
+        return 2.0 * TRACKING_SIGMAS * (self.tracking_noise + self.heading_noise * self.v_max * self.horizon)
+
+    @property
+    def start_gap(self) -> float:
+        """Gap (m) kept at placement between bodies, and between a body and a wall:
+        ``clearance + shield_margin`` (a robot placed within a shield's margin of a wall or
+        a robot has safe time 0 for every command, and would never move); in a ring
+        corridor too narrow for that, as much of the margin as its centreline leaves."""
+        margin = self.shield_margin
+        if margin > 0.0 and self.layout == "ring" and self.outer is not None and self.inner is not None:
+            room = 0.5 * self._ring_corridor_width() - self.radius - self.wall_radius - self.clearance - 1e-6
+            margin = min(margin, max(room, 0.0))
+        return self.clearance + margin
+
+    @property
     def wall_margin(self) -> float:
-        """Least centre-to-wall distance kept at placement: r + wall_radius + clearance."""
-        return self.radius + self.wall_radius + self.clearance
+        """Least centre-to-wall distance kept at placement: r + wall_radius + start_gap."""
+        return self.radius + self.wall_radius + self.start_gap
 
     @property
     def box_side(self) -> float | None:
@@ -374,7 +400,7 @@ class Scenario:
 
     @property
     def _arc_spacing(self) -> float:
-        return math.sqrt(2.0) * (2.0 * self.radius + self.clearance)
+        return math.sqrt(2.0) * (2.0 * self.radius + self.start_gap)
 
     @property
     def max_robots(self) -> int | None:
@@ -397,7 +423,7 @@ class Scenario:
         return self._box_initial(rng)
 
     def _placement_ok(self, pos: np.ndarray) -> bool:
-        if len(pos) > 1 and cKDTree(pos).query_pairs(2.0 * self.radius + self.clearance):
+        if len(pos) > 1 and cKDTree(pos).query_pairs(2.0 * self.radius + self.start_gap):
             return False
         return bool(np.all(_point_segment_distance(pos, self.walls) >= self.wall_margin))
 
@@ -474,7 +500,7 @@ class Scenario:
         lo, hi = np.array([x0 + m, y0 + m]), np.array([x1 - m, y1 - m])
         pos = rng.uniform(lo, hi, size=(n, 2))
         phi = rng.uniform(-math.pi, math.pi, size=n)
-        d_min = 2.0 * self.radius + self.clearance
+        d_min = 2.0 * self.radius + self.start_gap
         # Random sequential adsorption of the bodies and, for the first half of the rounds,
         # of the look-ahead points too (a box too dense for those keeps bodies apart only):
         # each round redraws one robot of every offending pair, and those near a wall.

@@ -105,7 +105,7 @@ from pettingzoo.utils.wrappers import BaseParallelWrapper
 
 from safetime_env._checks import as_real
 from safetime_env.delay import SentPackets, Tube
-from safetime_env.host import TRACKING_SIGMAS, HostedEnv, HostView
+from safetime_env.host import HostedEnv, HostView
 from safetime_env.planning import Planner, build_plans
 from safetime_env.plans import single_arc
 from safetime_env.safetime import SafeTimeReport
@@ -230,8 +230,7 @@ class SafeTimeShield(BaseParallelWrapper):
     def margin(self) -> float:
         if self._margin is not None:
             return self._margin
-        sc = self.env.unwrapped.scenario
-        return 2.0 * TRACKING_SIGMAS * (float(sc.tracking_noise) + float(sc.heading_noise) * sc.v_max * sc.horizon)
+        return float(self.env.unwrapped.scenario.shield_margin)
 
     def reset(self, seed: int | None = None, options: dict[str, Any] | None = None,
               ) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]]]:
