@@ -27,8 +27,9 @@ Two bounds:
   ``b`` (the tube's) the cone's half-angle is ``gamma = Phi / 2 + b`` (``Phi + b`` round
   ``theta`` if ``omega``'s sign is unknown); the disc of centre ``delta = d_b / (2 cos
   gamma)`` along its axis and radius ``delta`` holds the cone's sector of radius ``d_b``
-  (its apex and both ends of its arc are ``delta`` away) for ``gamma < 60 deg``; beyond,
-  the disc of radius ``d_b`` round the apex. Backwards, the same behind. One stage, until
+  (its apex and both ends of its arc are ``delta`` away) for ``gamma < 90 deg``; from
+  ``gamma = 60 deg`` on it is no smaller than the disc of radius ``d_b`` round the apex,
+  which is used instead. Backwards, the same behind. One stage, until
   ``t_b = V / a + h``; no tighter than the apex disc of radius ``d_b`` for a robot moving
   away from a neighbour (a slow robot brakes near its apex, while the neighbour's set grows
   for ``t_b``).

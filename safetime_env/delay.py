@@ -61,18 +61,25 @@ held: an earlier packet's arcs, or nothing. Two things make every motion safe:
      (from the box to the first arc, then between arcs): added to the offset (``v``) and to
      the heading bound ``b`` (``omega``, with ``alpha_max``);
    * *braking*: "stop" (the deadline, a plan's end, a zero packet) brakes from a speed ``v
-     <= V'`` (the box's and the plan's largest): the robot stays within ``V'^2 / (2 a)`` of
-     where braking began and stops within ``t_b = V' / a + h``. So the safe time means *the
-     time by which braking must start*: robot i's own margin grows by ``V'^2 / (2 a)``
-     (robots and walls), and each neighbour's set is taken ``t_b`` later (the kernel's
-     ``own_time_shift``: where the neighbour can be by the time the robot has stopped; the
-     sets grow with time, so it covers every moment of the braking; walls stand still); a
-     certificate at ``mu`` then covers braking from any earlier point of the path. The host
-     remembers a packet's velocities for ``t_b`` past its deadline (:class:`SentPackets`).
-     Neighbours' reachable sets stay the kinematic
-     ones (a sound superset: inertia only removes motions).
+     <= V'`` (the box's and the plan's largest): the robot runs at most ``d_b = V'^2 / (2
+     a)`` and stops within ``t_b = V' / a + h``. So the safe time means *the time by which
+     braking must start*, and the kernel certifies, at each level, discs that hold the
+     braking path (:mod:`safetime_env.braking`), each the point ``own_offset`` ahead of the
+     path inflated by its radius (added to the tube's width; robots and walls) against each
+     neighbour's set at the end of its stage (``own_time_shift``: the sets grow with time,
+     walls stand still): :attr:`Tube.braking`, one disc ahead of the robot for any velocity
+     it may run (a cone round its heading), and :attr:`Tube.known_braking`, the firmware's
+     braking path in four staged discs from a single command's own velocity, which it runs
+     exactly once the ramp from the box is over (:attr:`Tube.settle`: the gap shrinks by
+     ``a h`` per sub-step from the switch). The shield takes the second only where both
+     safe times reach ``settle``: then braking from any ``mu`` before the larger is
+     certified, which a packet cut short needs. Every level and stage is a variant of one
+     kernel call (independent copies of the scene). The host remembers a packet's
+     velocities for ``t_b`` past its deadline (:class:`SentPackets`). Neighbours' reachable
+     sets stay the kinematic ones (a sound superset: inertia only removes motions).
 
-Version history: v0 (initial, issue 14).
+Version history: v0 (initial, issue 14); v1: braking as discs ahead of the robot
+(``Tube.braking``, ``known_braking``, ``settle``; :mod:`safetime_env.braking`).
 """
 
 from __future__ import annotations
@@ -250,7 +257,11 @@ class Tube:
                         ramp = np.maximum(ramp, np.ceil(dw / (alpha_max * h) * (1.0 + 1e-12)) + 1.0)
                 settle = np.where(single, d + ramp * h, np.inf)
                 if h > 0.0 and single.any():  # (h = 0: no sub-steps to follow)
-                    known = known_stages(plans[:, 0, :2], a_max, alpha_max, h, heading)
+                    # the command of the arc that runs (a first arc of 0 s never does)
+                    running = np.take_along_axis(plans[..., :2], np.argmax(runs, axis=1)[:, None, None],
+                                                 axis=1)[:, 0]
+                    known = known_stages(np.where(runs.any(axis=1, keepdims=True), running, 0.0), a_max, alpha_max,
+                                         h, heading)
         growth = 2.0 * np.sin(np.minimum(heading, math.pi) / 2.0) * v_top
         return cls(offset, growth, brake_distance, brake_time, braking, known, settle)
 

@@ -47,7 +47,8 @@ Field                 Default     Meaning
                                   shield's default margin grows by ``8 heading_noise
                                   v_max horizon`` (a heading off by d moves an open-loop
                                   path, and a neighbour's set, by at most d times their
-                                  length)
+                                  length; with ``a_max``, braking included:
+                                  ``shield_margin``)
 ``max_cycles``        500         default episode length, host steps
 ``outer``             None        ring: outer walls (xmin, ymin, xmax, ymax), m
 ``inner``             None        ring: inner block (xmin, ymin, xmax, ymax), m
@@ -292,9 +293,16 @@ class Scenario:
     def shield_margin(self) -> float:
         """The default margin of a shield (m): ``8 tracking_noise + 8 heading_noise v_max L``,
         4 sigma of tracking error on each of two robots (a heading off by ``d`` moves an
-        open-loop path, and a neighbour's set, by at most ``d`` times their length); 0 with
-        exact tracking."""
-        return 2.0 * TRACKING_SIGMAS * (self.tracking_noise + self.heading_noise * self.v_max * self.horizon)
+        open-loop path, and a neighbour's set, by at most ``d`` times their length); with
+        ``a_max`` the lengths grow by the braking: the robot's by ``d_b = v_max^2 / (2
+        a_max)``, the neighbour's set, taken ``t_b = v_max / a_max + h`` later, by ``v_max
+        t_b``. 0 with exact tracking."""
+        reach = self.v_max * self.horizon
+        if self.a_max is None:
+            return 2.0 * TRACKING_SIGMAS * (self.tracking_noise + self.heading_noise * reach)
+        braking = self.v_max ** 2 / (2.0 * self.a_max) + self.v_max * (self.v_max / self.a_max + self.substep_dt)
+        return 2.0 * TRACKING_SIGMAS * self.tracking_noise + TRACKING_SIGMAS * self.heading_noise * (2.0 * reach
+                                                                                                     + braking)
 
     @property
     def start_gap(self) -> float:

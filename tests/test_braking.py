@@ -253,3 +253,21 @@ def test_braking_safe_times_are_never_late_and_tight_against_brute_force() -> No
     median = {name: float(np.median(r)) for name, r in ratios.items()}
     assert median["known"] >= 0.95, median
     assert median["known"] > median["cone"] >= median["disc"], median
+
+
+def test_the_known_braking_is_that_of_the_arc_that_runs() -> None:
+    """A plan whose first arc lasts 0 s runs its second arc (the firmware skips empty arcs):
+    the known-velocity stages are braking from that arc's command (a review found them taken
+    from the empty first arc, which claimed no braking at all)."""
+    from safetime_env.delay import Tube
+
+    plans = np.array([[[0.0, 0.0, 0.0], [0.1, 0.5, np.inf]], [[0.1, 0.5, np.inf], [0.0, 0.0, 0.0]]])
+    tube = Tube.of(plans, np.zeros((2, 4)), 0.0, 0.3, 3.0, 0.02)
+    known = tube.known_braking
+    assert known is not None
+    direct = known_stages(np.array([[0.1, 0.5]]), 0.3, 3.0, 0.02, tube.growth[:1] * 0.0)
+    for robot in (0, 1):  # (the same path; the radius grown by the tube's heading error)
+        np.testing.assert_allclose(known.offset[robot], direct.offset[0])
+        np.testing.assert_allclose(known.time[robot], direct.time[0])
+        assert (known.radius[robot] >= direct.radius[0]).all()
+    assert known.time[0, -1] > 0.3  # braking from 0.1 m/s at 0.3 m/s^2 takes about 0.35 s
