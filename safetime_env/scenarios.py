@@ -40,7 +40,7 @@ Field                 Default     Meaning
 ``dt``                0.2         host period, s (5 Hz)
 ``substeps``          5           physics sub-steps per host period
 ``tracking_noise``    0.0         std of the tracked position noise, m (0 = exact);
-                                  the error is Gaussian truncated at
+                                  the error is Gaussian, its length truncated at
                                   ``TRACKING_SIGMAS`` = 4 sigma (a bounded error, which
                                   every margin covering it assumes)
 ``heading_noise``     0.0         std of the tracked heading noise, rad (0 = exact); the

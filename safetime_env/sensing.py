@@ -16,7 +16,9 @@ Tracking: Gaussian position and heading errors truncated at ``TRACKING_SIGMAS`` 
 (:func:`estimate_velocity`).
 
 Version history: v0 (initial: out of ``patrol_v0``); v1: per-robot limits (mixed teams), the
-compiled ray casting (:mod:`safetime_env.rays_jit`, the same bits).
+compiled ray casting (:mod:`safetime_env.rays_jit`, the same bits); v2: the position error
+is truncated by its length, not per axis (a per-axis clip let it reach ``sqrt(2)`` times the
+bound the margins assume; the same draws, changed only where the length exceeds the bound).
 """
 
 from __future__ import annotations
@@ -74,14 +76,22 @@ class ObservationLayout:
 
 def track(poses: np.ndarray, position_std: float, heading_std: float, rng: np.random.Generator) -> np.ndarray:
     """Tracked poses (N, 3) of true ``poses`` (a fresh array, used as is without noise):
-    Gaussian errors truncated at ``TRACKING_SIGMAS`` (the bound every margin assumes),
-    positions drawn first, then headings (so position-only runs draw the same numbers)."""
+    Gaussian errors truncated at ``TRACKING_SIGMAS`` (the bound every margin assumes: the
+    position error's *length*, so a margin of ``TRACKING_SIGMAS * position_std`` per robot
+    holds in every direction), positions drawn first, then headings (so position-only runs
+    draw the same numbers)."""
     if position_std <= 0 and heading_std <= 0:
         return poses
     tracked = poses.copy()
     if position_std > 0:
         bound = TRACKING_SIGMAS * position_std
-        tracked[:, :2] += np.clip(rng.normal(0.0, position_std, size=(len(poses), 2)), -bound, bound)
+        error = rng.normal(0.0, position_std, size=(len(poses), 2))
+        # v1 clipped each axis at the bound: an error of up to sqrt(2) bound, beyond the margins
+        length = np.hypot(error[:, 0], error[:, 1])
+        over = length > bound
+        if over.any():
+            error[over] *= (bound / length[over])[:, None]
+        tracked[:, :2] += error
     if heading_std > 0:
         bound = TRACKING_SIGMAS * heading_std
         tracked[:, 2] += np.clip(rng.normal(0.0, heading_std, size=len(poses)), -bound, bound)

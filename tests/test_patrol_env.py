@@ -13,6 +13,7 @@ from pettingzoo.test.state_test import state_test
 
 from safetime_env import comms, firmware, patrol_v0, sensing
 from safetime_env.host import HostView
+from safetime_env.scenarios import TRACKING_SIGMAS
 from safetime_env.unicycle import sinc
 
 
@@ -122,6 +123,20 @@ def test_tracking_noise_has_the_configured_statistics(sigma, sigma_heading):
         else:
             assert abs(errs[:, k].std() / want - 1.0) < 0.1 and abs(errs[:, k].mean()) < 0.1 * want
     assert env.host_view().heading_noise == sigma_heading
+
+
+def test_tracked_position_errors_stay_within_the_bound_every_margin_assumes():
+    """The margins assume a position error of at most TRACKING_SIGMAS sigma per robot in any
+    direction; a per-axis clip (sensing v1) lets the error's length reach sqrt(2) times that."""
+    sigma, n = 0.01, 400_000
+    poses = np.zeros((n, 3))
+    tracked = sensing.track(poses, sigma, 0.0, np.random.default_rng(3))
+    bound = TRACKING_SIGMAS * sigma
+    assert np.hypot(tracked[:, 0], tracked[:, 1]).max() <= bound * (1.0 + 1e-12)
+    per_axis = np.clip(np.random.default_rng(3).normal(0.0, sigma, size=(n, 2)), -bound, bound)
+    assert (np.hypot(per_axis[:, 0], per_axis[:, 1]) > bound).sum() > 10  # the v1 clip breaks it
+    inside = np.hypot(per_axis[:, 0], per_axis[:, 1]) <= bound  # the same draws where within it
+    assert np.array_equal(tracked[inside, :2], per_axis[inside])
 
 
 def test_cloudpickle_round_trip_continues_identically():
