@@ -79,18 +79,24 @@ held: an earlier packet's arcs, or nothing. Two things make every motion safe:
      sets stay the kinematic ones (a sound superset: inertia only removes motions).
 
 Version history: v0 (initial, issue 14); v1: braking as discs ahead of the robot
-(``Tube.braking``, ``known_braking``, ``settle``; :mod:`safetime_env.braking`).
+(``Tube.braking``, ``known_braking``, ``settle``; :mod:`safetime_env.braking`); v2: tracking
+error as tube widths (``Tube.with_tracking``, ``exact``, ``widths``; the shield's default
+margin, :mod:`safetime_env.tracking_margin`).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .braking import BrakingStages, cone_stage, known_stages
 from .plans import arc_start_times, as_plans
+
+if TYPE_CHECKING:
+    from .tracking_margin import TrackingMargin
 
 __all__ = ["SentPackets", "Tube", "tube_levels", "command_box"]
 
@@ -180,7 +186,9 @@ class Tube:
     """Robot i's path is within ``offset[i] + growth[i] * mu`` (m) of its nominal path at
     ``mu`` seconds after the stamp (module docstring, point 1), and from any point of it the
     robot stops within ``brake_distance[i]`` (m) and ``brake_time[i]`` (s) (point 3; 0 in
-    the instant model)."""
+    the instant model); the neighbours' sets are within ``set_offset[i] + set_growth[i] *
+    mu`` of those computed (tracking error, :meth:`with_tracking`; in robot i's pairs, not
+    at walls)."""
 
     offset: np.ndarray
     growth: np.ndarray
@@ -194,6 +202,39 @@ class Tube:
     #: after ``settle`` (N,) s after the stamp (inf: never known, e.g. a plan)
     known_braking: BrakingStages | None = None
     settle: np.ndarray | None = None
+    set_offset: np.ndarray | None = None
+    set_growth: np.ndarray | None = None
+
+    @classmethod
+    def exact(cls, n: int) -> Tube:
+        """The tube of ``n`` robots that run their nominal paths exactly, in the instant model."""
+        zero = np.zeros(n)
+        return cls(zero, zero, zero, zero)
+
+    def with_tracking(self, margin: TrackingMargin) -> Tube:
+        """This tube widened by the clearances that cover tracking error
+        (:mod:`safetime_env.tracking_margin`): the robot's own path by ``own_offset +
+        own_growth mu``, the neighbours' sets by ``set_offset + set_growth mu``."""
+        n = len(self.offset)
+        set_offset = np.broadcast_to(margin.set_offset, (n,))
+        set_growth = np.broadcast_to(np.asarray(margin.set_growth, dtype=float), (n,))
+        if self.set_offset is not None and self.set_growth is not None:
+            set_offset, set_growth = self.set_offset + set_offset, self.set_growth + set_growth
+        return replace(self, offset=self.offset + margin.own_offset, growth=self.growth + margin.own_growth,
+                       set_offset=set_offset, set_growth=set_growth)
+
+    def widths(self, levels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(len(levels), N) the tube's widths at each level ``T``: round the robot's pairs
+        (its path's and its neighbours' sets') and from walls (its path's)."""
+        walls = self.offset[None, :] + self.growth[None, :] * levels[:, None]
+        if self.set_offset is None or self.set_growth is None:
+            return walls, walls
+        return walls + self.set_offset[None, :] + self.set_growth[None, :] * levels[:, None], walls
+
+    @property
+    def grows(self) -> bool:
+        """Some width grows along the path (the kernel then certifies it by levels)."""
+        return bool(self.growth.any() or (self.set_growth is not None and self.set_growth.any()))
 
     @classmethod
     def of(cls, plans: np.ndarray, held: np.ndarray, max_delay: float | np.ndarray,
@@ -268,7 +309,8 @@ class Tube:
     @property
     def any(self) -> bool:
         """Some robot's path is uncertain or it brakes (else the kernel's plain times hold)."""
-        return bool(self.offset.any() or self.growth.any() or self.brake_distance.any())
+        return bool(self.offset.any() or self.growth.any() or self.brake_distance.any()
+                    or (self.set_offset is not None and self.set_offset.any()) or self.grows)
 
 
 def tube_levels(first: float, horizon: float) -> np.ndarray:

@@ -390,8 +390,8 @@ class PatrolVectorEnv:
             infos.update(filter_active=report.active, filter_correction=report.correction,
                          filter_failed=report.failed, filter_recovering=report.recovering)
         plans = shield.packet_plans(host, commands)
-        rule, margin, memory = shield.rule, shield.margin, self._sent
-        sent = certify_packets(rule, host, commands, plans, margin, memory, times, scene_size=n)
+        rule, margin, memory, tracking = shield.rule, shield.margin, self._sent, shield.tracking_for(host)
+        sent = certify_packets(rule, host, commands, plans, margin, memory, times, scene_size=n, tracking=tracking)
         if memory is not None:
             limits = self._limits
 
@@ -401,7 +401,8 @@ class PatrolVectorEnv:
 
             new, commands, plans, sent, guarded = guard_packets(
                 host, raw.astype(np.float32), commands, plans, sent,
-                lambda c, p: certify_packets(rule, host, c, p, margin, memory, times, scene_size=n), to_commands)
+                lambda c, p: certify_packets(rule, host, c, p, margin, memory, times, scene_size=n,
+                                             tracking=tracking), to_commands)
             raw = np.where(guarded[:, None], new.astype(np.float64), raw)
             infos["delay_guard"] = guarded
             memory.record(times, single_arc(commands) if plans is None else plans, sent.times)

@@ -110,9 +110,10 @@ class _KernelFallback(FallbackRule):
 
     def _variants_report(self, host: HostView, commands: np.ndarray, margin: float, scene_size: int | None,
                          own_margin: np.ndarray, own_time_shift: np.ndarray, own_offset: np.ndarray,
-                         ) -> SafeTimeReport:
+                         own_wall_margin: np.ndarray | None = None) -> SafeTimeReport:
         """The kernel on ``V`` variants of the scene at once (rows ``(V, N)`` of the own
-        margins and time shifts, ``(V, N, 2)`` of the offsets): the copies are independent
+        margins (``own_wall_margin``: at walls, None: the same) and time shifts, ``(V, N,
+        2)`` of the offsets): the copies are independent
         scenes of one kernel call (``scene_size``), each getting exactly what it would get
         alone, for the price of one call's overhead. The report's rows are variant by
         variant, ``V N`` of them; limiters are this scene's indices."""
@@ -129,6 +130,7 @@ class _KernelFallback(FallbackRule):
             v_max=tile(host.v_max), w_max=tile(host.w_max), radius=np.tile(host.radii, copies),
             horizon=host.horizon, walls=host.walls, margin=margin, wall_radius=host.wall_radius,
             method=self.method, check=False, scene_size=size, own_margin=own_margin.reshape(-1),
+            own_wall_margin=None if own_wall_margin is None else own_wall_margin.reshape(-1),
             own_time_shift=own_time_shift.reshape(-1), own_offset=offset if offset.any() else None)
         shift = np.repeat(np.arange(copies) * n, n)
         return replace(report, limiter=np.where(report.limiter >= 0, report.limiter - shift, report.limiter))
@@ -139,7 +141,7 @@ class _KernelFallback(FallbackRule):
         best level ``max_l min(S_l, T_l)``, with that level's limiter (-1 if the level's
         own bound ``T_l`` is what limits)."""
         levels = tube_levels(host.dt + host.effect_delay, host.horizon)
-        if not tube.growth.any():
+        if not tube.grows:
             levels = levels[-1:]
         # braking (point 3 of safetime_env.delay; safetime_env.braking): the discs that hold
         # the braking path, each against each neighbour's set at the end of its stage (what it
@@ -157,11 +159,12 @@ class _KernelFallback(FallbackRule):
         else:
             radius, shift, offset = np.zeros((1, n)), np.zeros((1, n)), np.zeros((1, n, 2))
         m, n_levels = radius.shape[0], len(levels)
-        widths = tube.offset[None, :] + tube.growth[None, :] * levels[:, None]          # (L, N)
+        widths, wall_widths = tube.widths(levels)                                          # (L, N)
         report = self._variants_report(
             host, commands, margin, scene_size, (widths[:, None, :] + radius[None]).reshape(-1, n),
             np.broadcast_to(shift[None], (n_levels, m, n)).reshape(-1, n),
-            np.broadcast_to(offset[None], (n_levels, m, n, 2)).reshape(-1, n, 2))
+            np.broadcast_to(offset[None], (n_levels, m, n, 2)).reshape(-1, n, 2),
+            None if wall_widths is widths else (wall_widths[:, None, :] + radius[None]).reshape(-1, n))
         times = report.times.reshape(n_levels, m, n)
         first = stages[0].n_stages if stages else 1
         # every stage of a bound must hold: its least time (the first such stage on ties)

@@ -109,6 +109,7 @@ from safetime_env.host import HostedEnv, HostView
 from safetime_env.planning import Planner, build_plans
 from safetime_env.plans import single_arc
 from safetime_env.safetime import SafeTimeReport
+from safetime_env.tracking_margin import TrackingMargin
 
 from .fallbacks import FALLBACKS, FallbackRule, PacketTimes, make_fallback
 
@@ -203,6 +204,8 @@ class SafeTimeShield(BaseParallelWrapper):
         self.filter = filter
         self.filter_params = filter_params
         self._margin = margin
+        #: with the default margin and tracking noise (set at reset, from the host view)
+        self._tracking: TrackingMargin | None = None
         self.last_report: SafeTimeReport | None = None
         #: the plans of the last packets sent (None without plans)
         self.last_plans: np.ndarray | None = None
@@ -228,9 +231,24 @@ class SafeTimeShield(BaseParallelWrapper):
 
     @property
     def margin(self) -> float:
+        """The margin (m) of the safe-time sets: the caller's, else ``Scenario.shield_margin``
+        (with tracking noise, rules that certify the tube use :attr:`tracking_margin`
+        instead: the same clearance at the horizon, less along shorter paths)."""
         if self._margin is not None:
             return self._margin
         return float(self.env.unwrapped.scenario.shield_margin)
+
+    @property
+    def tracking_margin(self) -> TrackingMargin | None:
+        """With the default margin and tracking noise, the clearances that cover the tracking
+        error as they grow along the path (:mod:`safetime_env.tracking_margin`), from the last
+        reset; else None."""
+        return self._tracking
+
+    def tracking_for(self, host: HostView) -> TrackingMargin | None:
+        """:attr:`tracking_margin` for this host view (the vector env's copies): None if the
+        caller set ``margin`` (it is then the whole margin) or tracking is exact."""
+        return None if self._margin is not None else TrackingMargin.of(host)
 
     def reset(self, seed: int | None = None, options: dict[str, Any] | None = None,
               ) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]]]:
@@ -240,6 +258,7 @@ class SafeTimeShield(BaseParallelWrapper):
         self.last_guarded = self._all_false
         host = self.env.unwrapped.host_view()
         accel = None if host.a_max is None and host.alpha_max is None else (host.a_max, host.alpha_max)
+        self._tracking = self.tracking_for(host)
         self._sent = (SentPackets(host.n_robots, host.dt, host.effect_delay, host.horizon, accel,
                                   host.dt / host.substeps, (float(np.max(host.v_max)), float(np.max(host.w_max))))
                       if host.certifies_timing and self.rule.certifies_delay else None)
@@ -303,7 +322,8 @@ class SafeTimeShield(BaseParallelWrapper):
 
     def _certify(self, host: HostView, commands: np.ndarray, plans: np.ndarray | None) -> PacketTimes:
         """The rule's safe times for these packets (:func:`certify_packets`)."""
-        return certify_packets(self.rule, host, commands, plans, self.margin, self._sent, host.time)
+        return certify_packets(self.rule, host, commands, plans, self.margin, self._sent, host.time,
+                               tracking=self._tracking)
 
     def _guard(self, host: HostView, actions: Mapping[str, np.ndarray], commands: np.ndarray,
                plans: np.ndarray | None, sent: PacketTimes,
@@ -361,19 +381,28 @@ class SafeTimeShield(BaseParallelWrapper):
 
 def certify_packets(rule: FallbackRule, host: HostView, commands: np.ndarray, plans: np.ndarray | None,
                     margin: float, sent: SentPackets | None, time: float | np.ndarray,
-                    scene_size: int | None = None) -> PacketTimes:
+                    scene_size: int | None = None, tracking: TrackingMargin | None = None) -> PacketTimes:
     """The rule's safe times for these packets (the commands (N, 2), or their plans); with
     the host's memory ``sent`` (under delay or inertia, for rules that certify it) with the
     tube round each path (:mod:`safetime_env.delay`), the memory read at ``time`` (s, or
     (N,) per robot: the vector env's copies). ``scene_size``: the host view holds copies of
     a scene of that many robots (the vector env; ``None``: one scene, and a rule of one's own
-    keeps its v0 signature)."""
+    keeps its v0 signature). ``tracking``: the shield's default margin as clearances that grow
+    along the path (:mod:`safetime_env.tracking_margin`): a rule that certifies the tube
+    (``certifies_delay``) gets them as tube widths in place of ``margin``, any other rule
+    ``margin`` (which must then cover the tracking error at the horizon)."""
     paths = commands if plans is None else plans
     extra: dict[str, Any] = {} if scene_size is None else {"scene_size": scene_size}
-    if sent is None:
+    grown = tracking is not None and rule.certifies_delay
+    if grown:
+        margin = 0.0
+    if sent is None and not grown:
         return rule.packets(host, paths, margin, **extra)
-    tube = Tube.of(paths, sent.box_at(time), host.effect_delay, host.a_max, host.alpha_max,
-                   host.dt / host.substeps)
+    tube = Tube.exact(host.n_robots) if sent is None else Tube.of(
+        paths, sent.box_at(time), host.effect_delay, host.a_max, host.alpha_max, host.dt / host.substeps)
+    if grown:
+        assert tracking is not None
+        tube = tube.with_tracking(tracking)
     return rule.packets(host, paths, margin, tube=tube, **extra)
 
 
