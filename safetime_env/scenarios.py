@@ -44,11 +44,12 @@ Field                 Default     Meaning
                                   ``TRACKING_SIGMAS`` = 4 sigma (a bounded error, which
                                   every margin covering it assumes)
 ``heading_noise``     0.0         std of the tracked heading noise, rad (0 = exact); the
-                                  shield's default margin grows by ``8 heading_noise
-                                  v_max horizon`` (a heading off by d moves an open-loop
-                                  path, and a neighbour's set, by at most d times their
-                                  length; with ``a_max``, braking included:
-                                  ``shield_margin``)
+                                  shield's default margin grows with it along the path,
+                                  up to ``8 heading_noise v_max horizon`` (a heading off
+                                  by d moves an open-loop path, and a neighbour's set, by
+                                  at most d times their length; with ``a_max``, braking
+                                  included: ``shield_margin``,
+                                  :mod:`safetime_env.tracking_margin`)
 ``max_cycles``        500         default episode length, host steps
 ``outer``             None        ring: outer walls (xmin, ymin, xmax, ymax), m
 ``inner``             None        ring: inner block (xmin, ymin, xmax, ymax), m
@@ -291,7 +292,9 @@ class Scenario:
 
     @property
     def shield_margin(self) -> float:
-        """The default margin of a shield (m): ``8 tracking_noise + 8 heading_noise v_max L``,
+        """The most a shield's default margin takes (m), at the horizon (the shield certifies
+        it growing along the path, :mod:`safetime_env.tracking_margin`; rules that do not
+        certify the tube use this): ``8 tracking_noise + 8 heading_noise v_max L``,
         4 sigma of tracking error on each of two robots (a heading off by ``d`` moves an
         open-loop path, and a neighbour's set, by at most ``d`` times their length); with
         ``a_max`` the lengths grow by the braking: the robot's by ``d_b = v_max^2 / (2

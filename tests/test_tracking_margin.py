@@ -116,6 +116,22 @@ def test_certified_from_tracked_poses_never_later_than_the_true_first_contact(ba
     assert late_no_growth > 0 and late_none > late_no_growth, (late_no_growth, late_none)
 
 
+def test_never_shorter_than_the_constant_margins_safe_time(backend):
+    """The last level is the horizon, where the growing clearance from robots equals the
+    constant margin (and the one from walls is smaller): every safe time is at least the
+    constant margin's, and most are longer."""
+    rng = np.random.default_rng(5)
+    gains = []
+    for _ in range(100):
+        n = int(rng.integers(2, 8))
+        _, commands, tracked, sigma, sigma_h = _scene(rng, n)
+        constant = 2 * TRACKING_SIGMAS * (sigma + sigma_h * V * L)
+        old = CertifiedFallback().packets(_host(tracked, sigma, sigma_h), commands, constant).times
+        gains.append(_safe_times(tracked, commands, sigma, sigma_h) - old)
+    gains = np.concatenate(gains)
+    assert gains.min() >= -1e-12 and np.median(gains) > 0.05, (gains.min(), np.median(gains))
+
+
 def test_the_growing_margin_equals_the_constant_one_at_the_horizon_and_is_smaller_before():
     for name, kw in (("testbed", {}), ("corridor", {"a_max": 0.5}), ("arena", {"n_robots": 6, "a_max": 0.3})):
         env = patrol_v0.parallel_env(scenario=name, tracking_noise=0.002, heading_noise=0.015, **kw)

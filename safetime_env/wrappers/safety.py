@@ -34,12 +34,16 @@ argument            default      meaning
 ``fallback``        safe_time    see above
 ``filter``          ``None``     ``None`` or ``"cbf"`` (barrier certificates on the
                                  commands, :mod:`safetime_env.wrappers.cbf`)
-``margin``          derived      extra distance (m) in the safe-time sets; default
-                                 ``8 * tracking_noise + 8 * heading_noise * v_max * L``:
-                                 4 sigma on each robot's position, and a heading off by d
-                                 moves an open-loop path (length <= v_max L) and a
-                                 neighbour's set (radius <= v_max L) by at most d times
-                                 that (tracked pose errors are bounded at 4 sigma)
+``margin``          derived      extra distance (m) in the safe-time sets, the same for
+                                 every path; default (None): the tracking error's
+                                 clearance as it grows along the path
+                                 (:mod:`safetime_env.tracking_margin`: 4 sigma on each
+                                 robot's position, and a heading off by d moves a path
+                                 run for mu s, and a neighbour's set, by at most d times
+                                 their radius ``v_max mu``; walls only the path's), at
+                                 most ``Scenario.shield_margin`` = ``8 * tracking_noise + 8
+                                 * heading_noise * v_max * L`` (what :attr:`margin` reports,
+                                 and what rules that do not certify the tube use)
 ``filter_params``   ``None``     :class:`~safetime_env.wrappers.cbf.BarrierParams` (or
                                  a dict of its fields); its margins grow for tracking
                                  noise each step (``with_tracking_noise``, 4 sigma);
@@ -89,7 +93,9 @@ says what the fallback does.
 Version history: v0 (initial); v1: refuses AEC and shielded envs, non-number margins, stray
 ``filter_params``; ``filter_params`` may be a dict; the ``thesis`` fallback reports its
 limiter and overlay too (same safe times); ``render_fallback``; v2: plans in packets
-(``plan_horizon``, ``planner``).
+(``plan_horizon``, ``planner``); v3: the default margin grows along the path
+(``tracking_margin``, ``tracking_for``; a constant 8 sigma heading margin froze robots
+next to walls).
 """
 
 from __future__ import annotations
