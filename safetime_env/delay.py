@@ -208,8 +208,7 @@ class Tube:
     @classmethod
     def exact(cls, n: int) -> Tube:
         """The tube of ``n`` robots that run their nominal paths exactly, in the instant model."""
-        zero = np.zeros(n)
-        return cls(zero, zero, zero, zero)
+        return cls(np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n))
 
     def with_tracking(self, margin: TrackingMargin) -> Tube:
         """This tube widened by the clearances that cover tracking error
@@ -309,8 +308,8 @@ class Tube:
     @property
     def any(self) -> bool:
         """Some robot's path is uncertain or it brakes (else the kernel's plain times hold)."""
-        return bool(self.offset.any() or self.growth.any() or self.brake_distance.any()
-                    or (self.set_offset is not None and self.set_offset.any()) or self.grows)
+        return bool(self.offset.any() or self.brake_distance.any() or self.grows
+                    or (self.set_offset is not None and self.set_offset.any()))
 
 
 def tube_levels(first: float, horizon: float) -> np.ndarray:

@@ -14,7 +14,9 @@ So at ``mu`` seconds into the path the clearances
 * from a robot:  ``2 e_p + e_h (v_i mu + d_b) + e_h v_j (mu + t_b)``
 * from a wall:   ``e_p + e_h (v_i mu + d_b)``  (walls are where the map says)
 
-cover the error. :attr:`safetime_env.scenarios.Scenario.shield_margin` (v0 of the default
+cover the error; the kernel takes one clearance per robot for all its neighbours, so ``v_j``
+is the team's fastest ``v_max`` (a mixed team's slower neighbours get the same).
+:attr:`safetime_env.scenarios.Scenario.shield_margin` (v0 of the default
 margin) is the first at ``mu = L`` for the fastest robot, used for every ``mu`` and for walls
 too. The shield's default certifies it instead by levels ``T`` (the tube's of
 :mod:`safetime_env.delay`, point 1: ``S = max_T min(S_T, T)``, each ``S_T`` with the

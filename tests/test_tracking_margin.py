@@ -95,7 +95,7 @@ def test_certified_from_tracked_poses_never_later_than_the_true_first_contact(ba
     late: the growth is what covers a turned path."""
     rng = np.random.default_rng(0)
     mu = np.linspace(0.0, L, 2001)
-    late = late_no_growth = late_none = 0
+    late = late_no_growth = late_none = robots = 0
     scenes = 0
     while scenes < 60:
         n = int(rng.integers(2, 5))
@@ -104,6 +104,7 @@ def test_certified_from_tracked_poses_never_later_than_the_true_first_contact(ba
         if np.any(first == 0.0):
             continue  # touching at the start: not a scene (safe time 0, tested elsewhere)
         scenes += 1
+        robots += n
         s = _safe_times(tracked, commands, sigma, sigma_h)
         late += int(np.sum(s > first + 1e-9))
         full = tracking_margin.TrackingMargin.of(_host(tracked, sigma, sigma_h))
@@ -113,7 +114,8 @@ def test_certified_from_tracked_poses_never_later_than_the_true_first_contact(ba
         nothing = dataclasses.replace(frozen, own_offset=np.zeros(n), set_offset=np.zeros(n))
         late_none += int(np.sum(_safe_times(tracked, commands, sigma, sigma_h, nothing) > first + 1e-9))
     assert late == 0
-    assert late_no_growth > 0 and late_none > late_no_growth, (late_no_growth, late_none)
+    # (the counts docs/safety.md cites; the same on both backends)
+    assert (late_no_growth, late_none, robots) == (31, 65, 177)
 
 
 def test_never_shorter_than_the_constant_margins_safe_time(backend):
@@ -174,3 +176,29 @@ def test_the_testbed_with_heading_noise_and_delay_moves_and_touches_nothing(poli
     assert sum(m.collisions + m.wall_collisions for m in runs) == 0
     if policy == "patrol":
         assert min(m.waypoints_per_robot_minute for m in runs) > 15.0
+
+
+def test_a_rule_of_ones_own_keeps_the_constant_margin():
+    """A rule written against the v1 tube (it reads offset and growth only) would lose the
+    clearance round the neighbours' sets if handed the tracking as tube widths: it gets the
+    constant margin instead, even when it certifies delay."""
+    from safetime_env.wrappers.fallbacks import FallbackRule, PacketTimes
+
+    class Recording(FallbackRule):
+        name = "recording"
+        certifies_delay = True
+
+        def __init__(self) -> None:
+            self.margins: list[float] = []
+
+        def packets(self, host, commands, margin, scene_size=None, tube=None):
+            self.margins.append(margin)
+            return PacketTimes(np.zeros(host.n_robots), np.full(host.n_robots, -1))
+
+    rule = Recording()
+    env = SafeTimeShield(patrol_v0.parallel_env(scenario="testbed", heading_noise=0.02, max_delay=0.05,
+                                                channel={"kind": "delay", "mean": 0.02, "jitter": 0.02}),
+                         fallback=rule)
+    env.reset(seed=0)
+    env.step({agent: np.zeros(2, dtype=np.float32) for agent in env.agents})
+    assert rule.margins and rule.margins == pytest.approx([env.unwrapped.scenario.shield_margin] * len(rule.margins))

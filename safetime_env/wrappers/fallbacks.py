@@ -24,7 +24,8 @@ as ``CertifiedFallback(delay_aware=False)``, which sends the safe times of the p
 they took effect at their stamp).
 
 Version history: v0 (initial: the shield's if/elif chain as strategies); v1: ``tube=``
-(delay), ``certifies_delay``, ``CertifiedFallback(delay_aware=...)``.
+(delay), ``certifies_delay``, ``CertifiedFallback(delay_aware=...)``; v2: ``certifies_tracking``
+(the certified rule takes tracking error as tube widths, :mod:`safetime_env.tracking_margin`).
 """
 
 from __future__ import annotations
@@ -77,6 +78,12 @@ class FallbackRule:
     #: the rule's safe times hold under delay when given the tube (the shield then guards
     #: the closed-loop window, :mod:`safetime_env.delay`)
     certifies_delay: bool = False
+
+    #: the rule covers tracking error when handed it as tube widths (``margin = 0`` and
+    #: :meth:`safetime_env.delay.Tube.with_tracking`: it reads ``Tube.widths``, the clearance
+    #: round the neighbours' sets included); other rules get the constant margin
+    #: (``Scenario.shield_margin``), so a rule of one's own stays as sound as it was
+    certifies_tracking: bool = False
 
     def packets(self, host: HostView, commands: np.ndarray, margin: float,
                 scene_size: int | None = None, tube: Tube | None = None) -> PacketTimes:
@@ -225,6 +232,10 @@ class CertifiedFallback(_KernelFallback):
     @property
     def certifies_delay(self) -> bool:  # type: ignore[override]
         return self.delay_aware
+
+    @property
+    def certifies_tracking(self) -> bool:  # type: ignore[override]
+        return self.delay_aware  # (the tube's levels are what certify the growing clearance)
 
     @property
     def picture(self) -> PictureFallback:

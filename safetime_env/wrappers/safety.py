@@ -395,11 +395,11 @@ def certify_packets(rule: FallbackRule, host: HostView, commands: np.ndarray, pl
     a scene of that many robots (the vector env; ``None``: one scene, and a rule of one's own
     keeps its v0 signature). ``tracking``: the shield's default margin as clearances that grow
     along the path (:mod:`safetime_env.tracking_margin`): a rule that certifies the tube
-    (``certifies_delay``) gets them as tube widths in place of ``margin``, any other rule
+    (``certifies_tracking``) gets them as tube widths in place of ``margin``, any other rule
     ``margin`` (which must then cover the tracking error at the horizon)."""
     paths = commands if plans is None else plans
     extra: dict[str, Any] = {} if scene_size is None else {"scene_size": scene_size}
-    grown = tracking is not None and rule.certifies_delay
+    grown = tracking is not None and rule.certifies_tracking
     if grown:
         margin = 0.0
     if sent is None and not grown:
