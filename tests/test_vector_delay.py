@@ -4,7 +4,7 @@ observations, rewards, infos (``delay`` and ``delay_guard`` included), the true 
 the firmware's velocities; for delay with jitter above the host period composed with bursty
 loss (late packets lost), inertia with and without delay, every kind of fallback (the
 certified one with and without the filter, ``stop``, ``hold``, a timeout, ``thesis``, the
-bare env), plans in packets and a mixed team."""
+bare env), plans in packets, a mixed team and tracking noise."""
 
 from __future__ import annotations
 
@@ -23,6 +23,7 @@ DELAY = {"kind": "compose", "models": [GE, {"kind": "delay", "mean": 0.06, "jitt
 DELAYED = {"dt": 0.1, "channel": DELAY, "max_delay": 0.15}
 INERTIA = {"a_max": 0.5, "alpha_max": 5.0}
 TEAM = {"radius": [0.05, 0.06, 0.045, 0.07], "v_max": [0.2, 0.25, 0.15, 0.3]}
+NOISE = {"tracking_noise": 0.001, "heading_noise": 0.015}
 
 CASES = {
     "delay-safe_time": ("corridor", DELAYED, "safe_time", None, {}),
@@ -38,6 +39,10 @@ CASES = {
     "inertia+delay-plans-safe_time+cbf": ("testbed", {**DELAYED, **INERTIA}, "safe_time", "cbf",
                                           {"plan_horizon": 1.5}),
     "team-inertia+delay-safe_time": ("corridor", {**DELAYED, **INERTIA, "team": TEAM}, "safe_time", None, {}),
+    # tracking noise: the growing margin as tube widths (safetime_env.tracking_margin)
+    "noise+delay-plans-safe_time": ("testbed", {**DELAYED, **NOISE}, "safe_time", None, {"plan_horizon": 1.5}),
+    "noise+team-inertia-safe_time+cbf": ("corridor", {"dt": 0.1, "channel": GE, **INERTIA, **NOISE, "team": TEAM},
+                                         "safe_time", "cbf", {}),
 }
 
 
