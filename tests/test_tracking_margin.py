@@ -145,6 +145,10 @@ def test_the_growing_margin_equals_the_constant_one_at_the_horizon_and_is_smalle
         assert np.all(margin.pairs(0.5 * sc.horizon) < sc.shield_margin)
         assert np.all(margin.walls(sc.horizon) < margin.pairs(sc.horizon))  # walls do not move
     assert make_scenario("testbed").shield_margin == 0.0
+    # the README's figure: at 0.02 rad the constant margin is 0.144 m of the testbed's 0.16 m
+    noisy = make_scenario("testbed", heading_noise=0.02)
+    assert noisy.shield_margin == pytest.approx(0.144)
+    assert noisy.corridor_width / 2 - noisy.radius - noisy.wall_radius == pytest.approx(0.16)
 
 
 def test_a_margin_given_by_the_caller_is_the_whole_margin():
