@@ -293,8 +293,8 @@ class Scenario:
     @property
     def shield_margin(self) -> float:
         """The most a shield's default margin takes (m), at the horizon (the shield certifies
-        it growing along the path, :mod:`safetime_env.tracking_margin`; rules that do not
-        certify the tube use this): ``8 tracking_noise + 8 heading_noise v_max L``,
+        it growing along the path, :mod:`safetime_env.tracking_margin`; rules without
+        ``certifies_tracking`` use this): ``8 tracking_noise + 8 heading_noise v_max L``,
         4 sigma of tracking error on each of two robots (a heading off by ``d`` moves an
         open-loop path, and a neighbour's set, by at most ``d`` times their length); with
         ``a_max`` the lengths grow by the braking: the robot's by ``d_b = v_max^2 / (2

@@ -43,7 +43,7 @@ argument            default      meaning
                                  their radius ``v_max mu``; walls only the path's), at
                                  most ``Scenario.shield_margin`` = ``8 * tracking_noise + 8
                                  * heading_noise * v_max * L`` (what :attr:`margin` reports,
-                                 and what rules that do not certify the tube use)
+                                 and what rules without ``certifies_tracking`` use)
 ``filter_params``   ``None``     :class:`~safetime_env.wrappers.cbf.BarrierParams` (or
                                  a dict of its fields); its margins grow for tracking
                                  noise each step (``with_tracking_noise``, 4 sigma);
@@ -238,7 +238,7 @@ class SafeTimeShield(BaseParallelWrapper):
     @property
     def margin(self) -> float:
         """The margin (m) of the safe-time sets: the caller's, else ``Scenario.shield_margin``
-        (with tracking noise, rules that certify the tube use :attr:`tracking_margin`
+        (with tracking noise, rules with ``certifies_tracking`` use :attr:`tracking_margin`
         instead: the same clearance at the horizon, less along shorter paths)."""
         if self._margin is not None:
             return self._margin
@@ -394,7 +394,7 @@ def certify_packets(rule: FallbackRule, host: HostView, commands: np.ndarray, pl
     (N,) per robot: the vector env's copies). ``scene_size``: the host view holds copies of
     a scene of that many robots (the vector env; ``None``: one scene, and a rule of one's own
     keeps its v0 signature). ``tracking``: the shield's default margin as clearances that grow
-    along the path (:mod:`safetime_env.tracking_margin`): a rule that certifies the tube
+    along the path (:mod:`safetime_env.tracking_margin`): a rule that certifies them
     (``certifies_tracking``) gets them as tube widths in place of ``margin``, any other rule
     ``margin`` (which must then cover the tracking error at the horizon)."""
     paths = commands if plans is None else plans
