@@ -10,7 +10,8 @@ delay of 0.05 +- 0.04 s (the firmware's strict deadlines). Two margins in the sa
 the same seeds (the same starts and losses):
 
 * ``constant``: ``Scenario.shield_margin`` for every path and at walls too (passed as
-  ``margin=``: what the shield did before the tracking margin, bit for bit);
+  ``margin=``: the shield's margin before the tracking margin, from this version's starts,
+  ``Scenario.start_gap`` v3);
 * ``growing``: the default, the clearance at each level of the path
   (:class:`safetime_env.tracking_margin.TrackingMargin`).
 

@@ -58,7 +58,8 @@ Field                 Default     Meaning
 ``n_waypoints``       8           box: waypoints per robot route
 ``clearance``         0.02        gap kept at placement: centres >= 2 r + g apart,
                                   >= r + wall_radius + g from every wall, g = clearance +
-                                  shield_margin (``start_gap``); route waypoints keep
+                                  the shield's clearance a host period into a path
+                                  (``start_gap``); route waypoints keep
                                   the same wall margin
 ``wall_radius``       0.0         half thickness of the wall segments (as in the World)
 ``lookahead``         0.05        look-ahead distance (m) of the barrier filter whose
@@ -80,12 +81,14 @@ Derived (properties): ``accel`` (``(a_max, alpha_max)`` or None), ``bounds``, ``
 (M, 2, 2), ``waypoints`` (W, 2) (ring) and
 ``routes`` (N, W, 2) (ring: the same loop for every robot; box: None, see
 ``initial_conditions``), ``loop_length``, ``corridor_width``, ``max_robots``,
-``substep_dt`` (h = dt / substeps), ``shield_margin`` (a shield's default margin, ``8
-tracking_noise + 8 heading_noise v_max L``: 0 with exact tracking), ``start_gap``
-(``clearance + shield_margin``), ``wall_margin`` (r + wall_radius + start_gap),
+``substep_dt`` (h = dt / substeps), ``shield_margin`` (the most a shield's default margin
+takes, ``8 tracking_noise + 8 heading_noise v_max L``: 0 with exact tracking),
+``tracking_clearance(mu)`` (that margin ``mu`` s into a path), ``start_gap`` (``clearance +
+tracking_clearance(dt + D')``), ``wall_margin`` (r + wall_radius + start_gap),
 ``box_side``, ``lookahead_clearance``, ``lookahead_spacing``. (With tracking noise the
-starts keep the shield's margin: a robot placed within it of a wall or a robot would have
-safe time 0 for every command and never move.)
+starts keep the shield's margin for the first host period: a robot placed within it of a
+wall or a robot could not be certified until its next packet, and under strict deadlines
+would not move.)
 
 How many robots fit a ring: robots start on the centreline at least
 ``d = sqrt(2) * (2 r + clearance)`` apart along it, since two points at arc distance d
@@ -109,7 +112,9 @@ denser ring, or a box too dense for it, starts with bodies apart only (the filte
 starts those robots recovering).
 
 Version history: v0 (initial); v1: starts in the barrier filter's safe set (``lookahead``); v2:
-starts keep the shield's margin (``shield_margin``, ``start_gap``; unchanged with exact tracking).
+starts keep the shield's margin (``shield_margin``, ``start_gap``; unchanged with exact tracking);
+v3: the starts keep the shield's clearance one host period into a path (``tracking_clearance``;
+the shield's margin grows along the path, :mod:`safetime_env.tracking_margin`).
 """
 
 from __future__ import annotations
@@ -300,7 +305,13 @@ class Scenario:
         ``a_max`` the lengths grow by the braking: the robot's by ``d_b = v_max^2 / (2
         a_max)``, the neighbour's set, taken ``t_b = v_max / a_max + h`` later, by ``v_max
         t_b``. 0 with exact tracking."""
-        reach = self.v_max * self.horizon
+        return self.tracking_clearance(self.horizon)
+
+    def tracking_clearance(self, mu: float) -> float:
+        """The shield's default clearance between two robots ``mu`` s into a path (m),
+        :mod:`safetime_env.tracking_margin` for the fastest robot: ``8 tracking_noise + 4
+        heading_noise (2 v_max mu + d_b + v_max t_b)`` (braking terms with ``a_max``)."""
+        reach = self.v_max * mu
         if self.a_max is None:
             return 2.0 * TRACKING_SIGMAS * (self.tracking_noise + self.heading_noise * reach)
         braking = self.v_max ** 2 / (2.0 * self.a_max) + self.v_max * (self.v_max / self.a_max + self.substep_dt)
@@ -310,10 +321,14 @@ class Scenario:
     @property
     def start_gap(self) -> float:
         """Gap (m) kept at placement between bodies, and between a body and a wall:
-        ``clearance + shield_margin`` (a robot placed within a shield's margin of a wall or
-        a robot has safe time 0 for every command, and would never move); in a ring
-        corridor too narrow for that, as much of the margin as its centreline leaves."""
-        margin = self.shield_margin
+        ``clearance`` plus the shield's default clearance one host period (and the delay
+        bound, rounded up a sub-step) into a path, ``tracking_clearance(dt + D')`` (a robot
+        placed within it could not be certified for the period before its next packet, and
+        under strict deadlines would not move; v1 kept the whole ``shield_margin``, which
+        refused dense noisy arenas); in a ring corridor too narrow for that, as much as its
+        centreline leaves."""
+        window = self.dt + (self.max_delay + self.substep_dt if self.max_delay > 0 else 0.0)
+        margin = self.tracking_clearance(window)
         if margin > 0.0 and self.layout == "ring" and self.outer is not None and self.inner is not None:
             room = 0.5 * self._ring_corridor_width() - self.radius - self.wall_radius - self.clearance - 1e-6
             margin = min(margin, max(room, 0.0))

@@ -297,14 +297,18 @@ def test_starts_lie_in_the_barrier_filters_safe_set(name, sizes, noise):
 
 @pytest.mark.parametrize("name", ["corridor", "testbed", "arena"])
 def test_starts_keep_the_shield_s_margin_under_tracking_noise(name):
-    """A robot placed within the shield's margin of a wall or a robot has safe time 0 for
-    every command and never moves (a sweep found testbed robots frozen for whole episodes
-    at heading noise 0.014 rad): with noise the starts keep ``clearance + shield_margin``;
+    """A robot placed within the shield's clearance of a wall or a robot cannot be certified
+    for the period before its next packet (a sweep found testbed robots frozen for whole
+    episodes at heading noise 0.014 rad, with the constant margin): with noise the starts
+    keep ``clearance`` plus the clearance one host period (and the delay bound) into a path;
     with exact tracking nothing changes."""
     exact = make_scenario(name)
     assert exact.shield_margin == 0.0 and exact.start_gap == exact.clearance
-    noisy = make_scenario(name, tracking_noise=0.002, heading_noise=0.015)
+    noisy = make_scenario(name, tracking_noise=0.002, heading_noise=0.015, max_delay=0.05)
     assert noisy.shield_margin == pytest.approx(8 * (0.002 + 0.015 * noisy.v_max * noisy.horizon))
+    assert noisy.tracking_clearance(noisy.horizon) == noisy.shield_margin
+    window = noisy.dt + 0.05 + noisy.substep_dt
+    assert noisy.start_gap == pytest.approx(noisy.clearance + 8 * (0.002 + 0.015 * noisy.v_max * window))
     for seed in range(20):
         poses, _, _ = noisy.initial_conditions(np.random.default_rng(seed))
         check_placement(noisy, poses)
@@ -312,6 +316,6 @@ def test_starts_keep_the_shield_s_margin_under_tracking_noise(name):
         if len(poses) > 1:
             assert pdist(poses[:, :2]).min() >= 2 * noisy.radius + noisy.start_gap
     # a corridor too narrow for the whole margin keeps what its centreline leaves
-    narrow = make_scenario("testbed", heading_noise=0.05)
+    narrow = make_scenario("testbed", tracking_noise=0.02)
     assert narrow.start_gap == pytest.approx(0.5 * narrow.corridor_width - narrow.radius - narrow.wall_radius, abs=1e-5)
     check_placement(narrow, narrow.initial_conditions(np.random.default_rng(0))[0])
