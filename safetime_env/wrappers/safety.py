@@ -399,15 +399,14 @@ def certify_packets(rule: FallbackRule, host: HostView, commands: np.ndarray, pl
     ``margin`` (which must then cover the tracking error at the horizon)."""
     paths = commands if plans is None else plans
     extra: dict[str, Any] = {} if scene_size is None else {"scene_size": scene_size}
-    grown = tracking is not None and rule.certifies_tracking
-    if grown:
-        margin = 0.0
-    if sent is None and not grown:
+    if not rule.certifies_tracking:
+        tracking = None  # (``margin`` covers it)
+    if sent is None and tracking is None:
         return rule.packets(host, paths, margin, **extra)
     tube = Tube.exact(host.n_robots) if sent is None else Tube.of(
         paths, sent.box_at(time), host.effect_delay, host.a_max, host.alpha_max, host.dt / host.substeps)
-    if grown:
-        assert tracking is not None
+    if tracking is not None:
+        margin = 0.0  # (the tube's widths carry the tracking error)
         tube = tube.with_tracking(tracking)
     return rule.packets(host, paths, margin, tube=tube, **extra)
 
