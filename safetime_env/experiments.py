@@ -69,7 +69,7 @@ from .wrappers import SafeTimeShield
 from .wrappers.fallbacks import CertifiedFallback
 from .wrappers.safety import FALLBACKS
 
-__all__ = ["EpisodeMetrics", "ChannelSpec", "Env", "POLICIES", "PLAN_FALLBACK", "PLAN_HORIZON", "SHIELD_SETTINGS",
+__all__ = ["EpisodeMetrics", "ChannelSpec", "Env", "POLICIES", "PLAN_FALLBACK", "PLAN_HORIZON", "SENT_FALLBACK", "SHIELD_SETTINGS",
            "DELAY_UNAWARE",
            "channel_model", "make_env", "make_policy", "patrol_env", "run_episode", "torch_threads"]
 
@@ -83,11 +83,14 @@ PLAN_FALLBACK = "safe_time+plan"
 #: gain from L = 2 to 4 s and are flat beyond (long outages: 14.2, 14.7, 14.75, 14.65
 #: waypoints/robot-min at L = 3, 4, 5, 6 s), while single commands gain nothing from it.
 PLAN_HORIZON = 4.0
+#: ``safe_time+plan`` whose safe times are certified against the plans the host sent the
+#: other robots (their commitments, :mod:`safetime_env.commitments`), not their reachable sets.
+SENT_FALLBACK = "safe_time+plan+sent"
 #: ``safe_time`` certified as if every packet took effect at its stamp and robots stopped at
 #: once (``CertifiedFallback(delay_aware=False)``): the control for delay and inertia (E11, E12).
 DELAY_UNAWARE = "safe_time_delay_unaware"
 #: Every shield setting an experiment can name: the fallbacks, the plans, the control.
-SHIELD_SETTINGS = (*FALLBACKS, PLAN_FALLBACK, DELAY_UNAWARE)
+SHIELD_SETTINGS = (*FALLBACKS, PLAN_FALLBACK, SENT_FALLBACK, DELAY_UNAWARE)
 
 #: What a ``channel=`` argument takes (:data:`safetime_env.comms.ChannelSpec`): ``None`` (a
 #: perfect link), ``"default"`` (the env's default dropout, ``comms.DEFAULT_CHANNEL``), a spec
@@ -137,7 +140,7 @@ def make_env(scenario: str = "corridor", *, fallback: str | float | None = "safe
     that carry the route ahead, with ``horizon`` :data:`PLAN_HORIZON` unless given;
     ``fallback="safe_time_delay_unaware"`` (:data:`DELAY_UNAWARE`): the control for delay
     and inertia."""
-    if fallback == PLAN_FALLBACK:
+    if fallback in (PLAN_FALLBACK, SENT_FALLBACK):
         env_kwargs.setdefault("horizon", PLAN_HORIZON)
     env = parallel_env(scenario=scenario, render_mode=render_mode, **env_kwargs)
     if fallback is None:
@@ -147,6 +150,9 @@ def make_env(scenario: str = "corridor", *, fallback: str | float | None = "safe
     if fallback == PLAN_FALLBACK:
         return SafeTimeShield(env, fallback="safe_time", filter=filter, margin=margin,
                               plan_horizon=env.scenario.horizon, planner=PatrolController().plan)
+    if fallback == SENT_FALLBACK:
+        return SafeTimeShield(env, fallback="safe_time", filter=filter, margin=margin,
+                              plan_horizon=env.scenario.horizon, planner=PatrolController().plan, neighbours="sent")
     if fallback == DELAY_UNAWARE:
         return SafeTimeShield(env, fallback=CertifiedFallback(delay_aware=False), filter=filter, margin=margin)
     return SafeTimeShield(env, fallback=fallback, filter=filter, margin=margin)

@@ -110,6 +110,7 @@ from pettingzoo import AECEnv, ParallelEnv
 from pettingzoo.utils.wrappers import BaseParallelWrapper
 
 from safetime_env._checks import as_real
+from safetime_env.commitments import Commitments
 from safetime_env.delay import SentPackets, Tube
 from safetime_env.host import HostedEnv, HostView
 from safetime_env.planning import Planner, build_plans
@@ -118,6 +119,7 @@ from safetime_env.safetime import SafeTimeReport
 from safetime_env.tracking_margin import TrackingMargin
 
 from .fallbacks import FALLBACKS, FallbackRule, PacketTimes, make_fallback
+from .sent import NEIGHBOURS, certify_against_sent, check_sent_setting, make_commitments
 
 if TYPE_CHECKING:
     from .cbf import BarrierParams
@@ -157,7 +159,8 @@ class SafeTimeShield(BaseParallelWrapper):
 
     def __init__(self, env: ParallelEnv, fallback: str | float | FallbackRule = "safe_time", filter: str | None = None,
                  margin: float | None = None, filter_params: BarrierParams | Mapping[str, Any] | None = None,
-                 plan_horizon: float = 0.0, planner: Planner | None = None) -> None:
+                 plan_horizon: float = 0.0, planner: Planner | None = None,
+                 neighbours: str = "reachable") -> None:
         _check_env(env)
         if isinstance(fallback, FallbackRule):
             pass  # a rule of the caller's own (safetime_env.wrappers.fallbacks)
@@ -201,8 +204,15 @@ class SafeTimeShield(BaseParallelWrapper):
         elif planner is not None:
             raise ValueError("planner is only used with plan_horizon > 0 (seconds of plan per packet); "
                              "pass plan_horizon or drop planner")
+        if neighbours not in NEIGHBOURS:
+            raise ValueError(f"neighbours must be one of {NEIGHBOURS}, got {neighbours!r}")
+        if neighbours == "sent":
+            check_sent_setting(env.unwrapped, rule.name)
         super().__init__(env)
         base = env.unwrapped
+        self.neighbours = neighbours
+        #: with ``neighbours="sent"``: the host's record of what each robot may be running
+        self.commitments: Commitments | None = None
         self.plan_horizon = plan_horizon
         self.planner = planner
         self.fallback = fallback
@@ -265,6 +275,9 @@ class SafeTimeShield(BaseParallelWrapper):
         host = self.env.unwrapped.host_view()
         accel = None if host.a_max is None and host.alpha_max is None else (host.a_max, host.alpha_max)
         self._tracking = self.tracking_for(host)
+        if self.neighbours == "sent":
+            self.commitments = make_commitments(host, self.margin)
+            self.commitments.reset(host.time, host.poses)
         self._sent = (SentPackets(host.n_robots, host.dt, host.effect_delay, host.horizon, accel,
                                   host.dt / host.substeps, (float(np.max(host.v_max)), float(np.max(host.w_max))))
                       if host.certifies_timing and self.rule.certifies_delay else None)
@@ -305,8 +318,21 @@ class SafeTimeShield(BaseParallelWrapper):
             commands, _ = base.actions_to_commands(actions)
 
         plans = self.packet_plans(host, commands)
-        sent = self._certify(host, commands, plans)
         guarded = self._all_false
+        if self.commitments is not None:
+            full = np.array([np.asarray(actions[agent], dtype=np.float32) for agent in host.agents])
+            choice = certify_against_sent(self.commitments, host, full, commands, plans, self.margin,
+                                          lambda a: base.actions_to_commands(
+                                              {agent: a[i] for i, agent in enumerate(host.agents)})[0])
+            guarded = choice.changed
+            if guarded.any():
+                actions = dict(actions)
+                for i in np.flatnonzero(guarded):
+                    actions[host.agents[i]] = choice.actions[i]
+            commands, plans = choice.commands, choice.plans
+            sent = PacketTimes(choice.times, choice.limiter)
+        else:
+            sent = self._certify(host, commands, plans)
         if self._sent is not None:
             actions, commands, plans, sent, guarded = self._guard(host, actions, commands, plans, sent)
             self._sent.record(host.time, single_arc(commands) if plans is None else plans, sent.times)
@@ -323,7 +349,8 @@ class SafeTimeShield(BaseParallelWrapper):
 
         observations, rewards, terminations, truncations, infos = self.env.step(actions)
         self._add_infos(infos, active, correction, failed, recovering,
-                        self._no_limiter if sent.report is None else sent.limiter, guarded)
+                        self._no_limiter if sent.report is None and self.commitments is None else sent.limiter,
+                        guarded)
         return observations, rewards, terminations, truncations, infos
 
     def _certify(self, host: HostView, commands: np.ndarray, plans: np.ndarray | None) -> PacketTimes:

@@ -1,0 +1,323 @@
+"""Commitments: certify a packet against the plans the host sent, not the neighbours' reachable sets.
+
+The reachable-set certificate (:mod:`safetime_env.safetime`) assumes a neighbour may be
+anywhere its limits allow. The host knows more: it sent every packet, so a robot can only be
+running one of the packets sent to it (and then standing where that packet's plan stops it),
+or standing where it started. This module keeps that record and certifies new packets
+against it (issue 15; ``SafeTimeShield(..., neighbours="sent")``).
+
+The invariant
+=============
+
+For every robot ``i`` the host keeps its *commitments* ``C_i``: the motions, in absolute
+time, that robot ``i`` may be executing. A commitment is a packet's plan from the robot's
+tracked pose at the packet's stamp ``t_k``, run until ``t_k + S`` (its safe time), after
+which the robot stands still for ever; at reset each robot's one commitment is to stand
+where it is. The invariant: **for every pair of robots, every commitment of one and every
+commitment of the other keep the two discs apart at every time** (``r_i + r_j + margin``).
+The robots then never touch, in open loop or closed loop, whatever the channel does:
+
+* a robot runs the last packet it received (:mod:`safetime_env.firmware`), whose motion is
+  in ``C_i`` (with zero delay a packet takes effect at its stamp or never);
+* a new packet ``p`` for robot i is sent only if its motion keeps clear of every
+  commitment of every other robot (the old ones) and of every other robot's *new* packet of
+  the same period (see below); then ``p`` joins ``C_i``. So every pair is covered by the
+  newer of its two packets;
+* two packets of the same period are certified against each other's *swept prefix*: at
+  time ``tau`` after the stamp robot j is somewhere on its new plan's path ``P_j([0,
+  tau])``, whatever safe time it gets, and after its stop at a point of ``P_j`` (so the
+  two may be certified at once, in parallel, without an order);
+* stopping is no longer free: a commitment ends with the robot standing at ``P_i(S)`` for
+  ever, and another robot's older commitment may cross that point later. So the safe time
+  ``S`` must keep the *standing tail* clear too; that condition is not monotone in ``S``,
+  so it is searched on the sub-step grid;
+* a robot for which no new packet can be certified is sent its *continuation*: the rest of
+  a commitment it may be executing, cut at that commitment's deadline. Its motion is that
+  commitment's, so nothing new joins ``C_i`` and the invariant holds. Every robot has one
+  (a robot always executes some commitment), so the host can always send something safe.
+
+``C_i`` shrinks by observation: with exact tracking the host sees where robot i is, and a
+commitment whose motion puts the robot elsewhere now (by more than ``tolerance``) is not
+the one it runs (and can never become it: packets only take effect at their stamps), so it
+is dropped. A robot at no commitment's pose is a RuntimeError: the host lost track of it.
+
+Checking continuous time on a grid
+==================================
+
+Every motion is sampled at ``g = dt / substeps`` (the firmware's sub-steps; all stamps and
+arc boundaries lie on that grid). Between two samples each robot moves at most ``|v| g /
+2`` from the nearer one (its speed is at most ``v_max``), so a distance ``d`` between
+samples at the same grid time keeps the discs apart in between if ``d >= r_i + r_j +
+margin + 2 tolerance + (v_i + v_j) g / 2``; a standing robot adds nothing of its own. The
+``2 tolerance`` covers how far each robot may be from its commitment's prediction (the
+physics' integration error, float32 actions), and is what the pruning allows.
+
+Scope: exact tracking, no delay, no inertia (each would let the robot leave the predicted
+motion; :class:`Commitments` refuses them with a ValueError naming the setting). Mixed
+teams: per-robot radii and limits.
+
+Version history: v0 (initial, issue 15).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .plans import poses_along_each
+
+__all__ = ["Commitments", "Certificate", "DEFAULT_TOLERANCE"]
+
+#: Distance (m) a robot may be from its commitment's prediction (and the pruning's slack);
+#: pymunk follows a plan to about 1e-6 m over 3 s (tests/test_planning.py).
+DEFAULT_TOLERANCE = 1e-3
+#: The check grid's step (s), rounded down to whole sub-steps (at least one).
+GRID_STEP = 0.04
+#: The same for headings (rad), for the pruning only.
+HEADING_TOLERANCE = 1e-3
+#: Pairs per distance block: the standing tails compare every sample with every later one.
+_PAIR_CHUNK = 64
+
+
+@dataclass(frozen=True)
+class Certificate:
+    """What :meth:`Commitments.certify` found for each option: ``times`` (O, N) the largest
+    certified safe time (s, on the grid, ``-1`` none at all), ``limiter`` (O, N) the robot
+    that limits it (-1: the horizon or the walls, -2: the walls)."""
+
+    times: np.ndarray
+    limiter: np.ndarray
+
+
+def _cut(plans: np.ndarray, total: np.ndarray) -> np.ndarray:
+    """``plans`` (C, K, 3) ending at ``total`` (C,) seconds at the latest."""
+    ends = np.minimum(np.cumsum(plans[:, :, 2], axis=1), total[:, None])
+    starts = np.concatenate((np.zeros((plans.shape[0], 1)), ends[:, :-1]), axis=1)
+    out = plans.copy()
+    out[:, :, 2] = np.maximum(ends - starts, 0.0)
+    return out
+
+
+def _pad(plans: np.ndarray, width: int) -> np.ndarray:
+    if plans.shape[1] >= width:
+        return plans
+    out = np.zeros((plans.shape[0], width, 3))
+    out[:, :plans.shape[1]] = plans
+    return out
+
+
+class Commitments:
+    """The host's record of what each robot may be running, and the certificate against it.
+
+    ``n`` robots, host period ``dt`` with ``substeps`` sub-steps (the grid ``g``),
+    ``horizon`` L (s): the longest safe time; ``radii`` and ``v_max`` (N,); ``margin`` (m)
+    added to every pair's clearance; ``tolerance`` (m) as in the module docstring.
+
+    Example::
+
+        >>> import numpy as np
+        >>> from safetime_env.commitments import Commitments
+        >>> c = Commitments(2, dt=0.2, substeps=5, horizon=2.0, radii=np.full(2, 0.05), v_max=np.full(2, 0.3))
+        >>> c.reset(0.0, np.array([[0.0, 0.0, 0.0], [1.0, 0.0, np.pi]]))
+        >>> plans = np.array([[[0.3, 0.0, 2.0]], [[0.0, 0.0, 2.0]]])   # robot 0 drives at robot 1
+        >>> cert = c.certify(0.0, np.array([[0.0, 0.0, 0.0], [1.0, 0.0, np.pi]]), plans[None])
+        >>> float(cert.times[0, 0]) < 3.0, float(cert.times[0, 1])   # 0 stops short; 1 stands: L
+        (True, 2.0)
+    """
+
+    def __init__(self, n: int, *, dt: float, substeps: int, horizon: float, radii: np.ndarray,
+                 v_max: np.ndarray, margin: float = 0.0, tolerance: float = DEFAULT_TOLERANCE,
+                 grid_step: float = GRID_STEP) -> None:
+        self.n = int(n)
+        self.dt = float(dt)
+        h = float(dt) / int(substeps)
+        # the check grid: whole sub-steps (safe times land on the firmware's grid), about
+        # grid_step apart (the clearance pays (v_i + v_j) g / 2 for the time between samples)
+        self.g = h * max(1, int(np.floor(grid_step / h + 1e-9)))
+        self.steps = int(np.floor(float(horizon) / self.g + 1e-9))  # samples 0 .. steps
+        self.horizon = self.steps * self.g
+        self.radii = np.broadcast_to(np.asarray(radii, dtype=float), (self.n,)).copy()
+        self.v_max = np.broadcast_to(np.asarray(v_max, dtype=float), (self.n,)).copy()
+        self.margin = float(margin)
+        self.tolerance = float(tolerance)
+        self._grid = np.arange(self.steps + 1) * self.g
+        self.owner = np.zeros(0, dtype=np.intp)
+        self.stamp = np.zeros(0)
+        self.start = np.zeros((0, 3))
+        self.plans = np.zeros((0, 1, 3))
+
+    # -- the record ---------------------------------------------------------------------
+
+    def reset(self, time: float, poses: np.ndarray) -> None:
+        """Every robot's one commitment: stand at ``poses`` (N, 3) from ``time`` on."""
+        self.owner = np.arange(self.n)
+        self.stamp = np.full(self.n, float(time))
+        self.start = np.array(poses, dtype=float)
+        self.plans = np.zeros((self.n, 1, 3))
+
+    @property
+    def count(self) -> np.ndarray:
+        """(N,) commitments per robot."""
+        return np.bincount(self.owner, minlength=self.n)
+
+    def predicted(self, time: float) -> np.ndarray:
+        """(C, 3) where each commitment puts its robot at ``time``."""
+        return self.positions(time, np.zeros(1))[:, 0]
+
+    def positions(self, time: float, offsets: np.ndarray) -> np.ndarray:
+        """(C, T, 3) each commitment's poses at ``time + offsets`` (T,)."""
+        t = np.maximum(float(time) + offsets[None, :] - self.stamp[:, None], 0.0)
+        return poses_along_each(self.start, self.plans, t)
+
+    def observe(self, time: float, poses: np.ndarray) -> np.ndarray:
+        """Drop the commitments that disagree with the tracked ``poses`` (N, 3) at ``time``;
+        returns (N,) the index (into the record) of each robot's newest remaining one."""
+        pred = self.predicted(time)
+        actual = poses[self.owner]
+        off = np.hypot(pred[:, 0] - actual[:, 0], pred[:, 1] - actual[:, 1])
+        turn = np.abs(np.angle(np.exp(1j * (pred[:, 2] - actual[:, 2]))))
+        keep = (off <= self.tolerance) & (turn <= HEADING_TOLERANCE)
+        lost = np.setdiff1d(np.arange(self.n), self.owner[keep])
+        if lost.size:
+            i = int(lost[0])
+            mine = self.owner == i
+            raise RuntimeError(
+                f"robot {i} is at {poses[i].round(4).tolist()}, where no packet the host sent it puts it "
+                f"(nearest commitment {float(off[mine].min()):.2e} m off, tolerance {self.tolerance:g} m): "
+                "the host lost track of it (a contact, tracking noise, delay or inertia?)")
+        self._keep(keep)
+        newest = np.full(self.n, -1)
+        # records are appended in time order: the last index per robot is the newest
+        newest[self.owner] = np.arange(self.owner.size)
+        return newest
+
+    def _keep(self, keep: np.ndarray) -> None:
+        self.owner, self.stamp = self.owner[keep], self.stamp[keep]
+        self.start, self.plans = self.start[keep], self.plans[keep]
+
+    def record(self, time: float, poses: np.ndarray, plans: np.ndarray, times: np.ndarray,
+               new: np.ndarray) -> None:
+        """Add the packets of robots ``new`` (N,) bool sent at ``time`` from ``poses`` with
+        ``plans`` (N, K, 3) and safe ``times`` (N,) (the robots not in ``new`` were sent
+        continuations: nothing new)."""
+        if not new.any():
+            return
+        rows = np.flatnonzero(new)
+        cut = _cut(np.asarray(plans, dtype=float)[rows], np.minimum(times[rows], self.horizon))
+        width = max(cut.shape[1], self.plans.shape[1])
+        self.owner = np.concatenate((self.owner, rows))
+        self.stamp = np.concatenate((self.stamp, np.full(rows.size, float(time))))
+        self.start = np.concatenate((self.start, np.asarray(poses, dtype=float)[rows]))
+        self.plans = np.concatenate((_pad(self.plans, width), _pad(cut, width)))
+
+    def continuation(self, time: float, index: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The continuation of the commitments ``index`` (N,): plans (N, K, 3), the rest of
+        each from ``time`` (finished arcs dropped; the first arc is the one running), and
+        their safe times (s): the time left to each one's stop (0: it stands)."""
+        plans = self.plans[index]
+        ends = np.cumsum(plans[:, :, 2], axis=1) - (float(time) - self.stamp[index])[:, None]
+        ends = np.maximum(ends, 0.0)
+        # finished arcs to the back (a stable sort keeps the running order), durations anew
+        order = np.argsort(ends <= 0.0, axis=1, kind="stable")
+        ends = np.take_along_axis(ends, order, axis=1)
+        arcs = np.take_along_axis(plans, order[:, :, None], axis=1)
+        ends = np.maximum.accumulate(ends, axis=1)
+        starts = np.concatenate((np.zeros((plans.shape[0], 1)), ends[:, :-1]), axis=1)
+        arcs[:, :, 2] = ends - starts
+        standing = ends[:, -1] <= 0.0
+        arcs[standing] = 0.0
+        return arcs, ends[:, -1]
+
+    # -- the certificate ----------------------------------------------------------------
+
+    def certify(self, time: float, poses: np.ndarray, options: np.ndarray, walls: np.ndarray | None = None,
+                robots: np.ndarray | None = None) -> Certificate:
+        """The largest safe time of each option's plan (``options`` (O, N, K, 3), each from
+        ``poses`` (N, 3) at ``time``) against every other robot's commitments, capped by
+        ``walls`` (O, N) (the walls' safe times, s; None: no walls) and the horizon; on the
+        grid, -1 where not even standing still is safe. ``robots`` (N,) bool: certify only
+        these (the others' rows are -1)."""
+        opts = np.asarray(options, dtype=float)
+        n_opt = opts.shape[0]
+        grid = self._grid
+        steps = self.steps
+        path = poses_along_each(np.tile(poses, (n_opt, 1)), opts.reshape(n_opt * self.n, *opts.shape[2:]),
+                                np.broadcast_to(grid, (n_opt * self.n, steps + 1)))[..., :2]
+        path = path.reshape(n_opt, self.n, steps + 1, 2)                       # (O, N, T, 2)
+        old = self.positions(time, grid)[..., :2]                                # (C, T, 2)
+        ok = np.ones((n_opt, self.n, steps + 1), dtype=bool)
+        limiter = np.full((n_opt, self.n, steps + 1), -1)
+        mask = np.ones(self.n, dtype=bool) if robots is None else np.asarray(robots, dtype=bool)
+
+        base = self.radii + self.margin + self.tolerance  # per robot: its radius and its slack
+        half = 0.5 * self.g * self.v_max
+        for o, i, c in self._near_pairs(path, old, self.owner, mask):
+            j = self.owner[c]
+            moving = base[i] + base[j] + half[i] + half[j]
+            standing = base[i] + base[j] + half[j]
+            a, b = path[o, i], old[c]                                                  # (P, T, 2)
+            same = np.hypot(a[..., 0] - b[..., 0], a[..., 1] - b[..., 1])             # (P, T)
+            run = np.logical_and.accumulate(same >= moving[:, None], axis=1)
+            self._combine(ok, limiter, o, i, j, run & self._tail_clear(a, b, standing))
+
+        times = np.where(ok, grid, -1.0)
+        if walls is not None:
+            times = np.where(grid[None, None, :] <= np.asarray(walls)[..., None] + 1e-9, times, -1.0)
+        best = np.argmax(times, axis=2)
+        out = np.take_along_axis(times, best[..., None], axis=2)[..., 0]
+        # the limiter: what forbids the grid time after the best one
+        after = np.minimum(best + 1, steps)
+        lim = np.take_along_axis(limiter, after[..., None], axis=2)[..., 0]
+        if walls is not None:
+            lim = np.where((lim < 0) & (out < self.horizon), -2, lim)
+        lim = np.where(out >= self.horizon, -1, lim)
+        out[:, ~mask] = -1.0
+        return Certificate(out, lim)
+
+    def interacting(self, poses: np.ndarray, plans: np.ndarray) -> np.ndarray:
+        """(N, N) bool: the robots whose paths (``plans`` (N, K, 3) from ``poses``, and any
+        path along the same curves) come within reach of each other's within the horizon:
+        packets of robots that do not interact need no check against each other."""
+        path = poses_along_each(poses, plans, np.broadcast_to(self._grid, (self.n, self.steps + 1)))[..., :2]
+        lo, hi = path.min(axis=1), path.max(axis=1)
+        gap = np.maximum(lo[None, :] - hi[:, None], lo[:, None] - hi[None, :])   # (N, N, 2)
+        near = np.all(gap < self._reach, axis=-1)
+        np.fill_diagonal(near, False)
+        return near
+
+    @property
+    def _reach(self) -> float:
+        """A pair's largest clearance plus a sub-step of motion each (and float slack)."""
+        return float(2 * (self.radii.max() + self.margin + self.tolerance) + self.g * self.v_max.max() + 1e-6)
+
+    @staticmethod
+    def _combine(ok: np.ndarray, limiter: np.ndarray, o: np.ndarray, i: np.ndarray, j: np.ndarray,
+                 clear: np.ndarray) -> None:
+        bad = ~clear
+        rows, cols = np.nonzero(bad)
+        ok[o[rows], i[rows], cols] = False
+        limiter[o[rows], i[rows], cols] = j[rows]
+
+    def _near_pairs(self, path: np.ndarray, other: np.ndarray, owner: np.ndarray, mask: np.ndarray,
+                    ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """Chunks of (option, robot in ``mask``, commitment of another robot) whose bounding
+        boxes come within reach (the rest cannot meet)."""
+        lo, hi = path.min(axis=2), path.max(axis=2)                     # (O, N, 2)
+        olo, ohi = other.min(axis=1), other.max(axis=1)                  # (C, 2)
+        gap = np.maximum(olo[None, None] - hi[:, :, None], lo[:, :, None] - ohi[None, None])  # (O, N, C, 2)
+        near = np.all(gap < self._reach, axis=-1)
+        near &= owner[None, None, :] != np.arange(self.n)[None, :, None]
+        near &= mask[None, :, None]
+        o, i, c = np.nonzero(near)
+        return [(o[k:k + _PAIR_CHUNK], i[k:k + _PAIR_CHUNK], c[k:k + _PAIR_CHUNK])
+                for k in range(0, o.size, _PAIR_CHUNK)]
+
+    @staticmethod
+    def _tail_clear(a: np.ndarray, b: np.ndarray, clearance: np.ndarray) -> np.ndarray:
+        """(P, T) standing at ``a[:, s]`` from sample s on keeps clear of ``b[:, k]`` for
+        every ``k >= s`` (``b``'s last sample stands for ever)."""
+        d = np.hypot(a[:, :, None, 0] - b[:, None, :, 0], a[:, :, None, 1] - b[:, None, :, 1])  # (P, s, k)
+        t = d.shape[1]
+        d = np.where(np.tri(t, t, -1, dtype=bool)[None], np.inf, d)  # only k >= s
+        return d.min(axis=2) >= clearance[:, None]
