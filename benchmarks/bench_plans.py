@@ -5,7 +5,8 @@
 The ablation's corridor (4 robots, patrol controller, 30 s episodes, the same seeds and
 loss patterns for every row): single commands (``safe_time``) against plans
 (``safe_time+plan``: the route ahead, :meth:`PatrolController.plan`) at horizons L = 2,
-3, 4, 6 s, under long outages (30 % loss in bursts of 25 packets, 5 s) and heavy loss
+3, 4, 6 s, and the same plans certified against what the host sent the other robots
+(``safe_time+plan+sent``, :mod:`safetime_env.commitments`) at L = 3, 4, 5, 6, 8 s, under long outages (30 % loss in bursts of 25 packets, 5 s) and heavy loss
 (50 %, bursts of 10), with ``stop`` and a perfect link for scale. Columns: waypoints per
 robot-minute, the share of outage time the robots moved, the mean safe time sent.
 
@@ -33,6 +34,10 @@ from safetime_env.report import markdown_table
 
 SETTINGS = ("ge_loss0.3_burst25", "ge_loss0.5_burst10")
 HORIZONS = (2.0, 3.0, 4.0, 6.0)
+SENT_HORIZONS = (3.0, 4.0, 5.0, 6.0, 8.0)
+#: every row's fallback and its horizons
+ROWS = (("stop", (2.0,)), ("safe_time", HORIZONS), ("safe_time+plan", HORIZONS),
+        ("safe_time+plan+sent", SENT_HORIZONS))
 PERFECT = Dropout("perfect", {"kind": "perfect"}, 0.0, 0.0)
 
 
@@ -52,8 +57,8 @@ def _tasks(seeds: int, steps: int) -> list[Task]:
         dropout = DROPOUTS[setting]
         for seed in range(seeds):
             tasks.append(Task("stop", None, dropout, "patrol", seed, max_cycles=steps))
-            for horizon in HORIZONS:
-                for fallback in ("safe_time", "safe_time+plan"):
+            for fallback, horizons in ROWS[1:]:
+                for horizon in horizons:
                     tasks.append(Task(fallback, None, dropout, "patrol", seed, max_cycles=steps,
                                       env_options={"horizon": horizon}))
     tasks += [Task("stop", None, PERFECT, "patrol", seed, max_cycles=steps) for seed in range(seeds)]
@@ -67,10 +72,10 @@ def _mean(records: list[dict[str, Any]], key: str) -> float:
 
 def limiter_rows(seeds: int, steps: int, horizon: float = 4.0) -> list[dict[str, Any]]:
     """What limits the safe times sent under long outages: the share of packets whose safe
-    time is the horizon L, a wall, or another robot's reachable set, and the median
-    distance to that robot."""
+    time is the horizon L, a wall, or another robot (its reachable set, or with ``sent``
+    its commitments), and the median distance to that robot."""
     rows = []
-    for fallback in ("safe_time", "safe_time+plan"):
+    for fallback in ("safe_time", "safe_time+plan", "safe_time+plan+sent"):
         limiters, distances = [], []
         for seed in range(seeds):
             env = make_env("corridor", fallback=fallback, channel=DROPOUTS["ge_loss0.3_burst25"].spec,
@@ -79,12 +84,11 @@ def limiter_rows(seeds: int, steps: int, horizon: float = 4.0) -> list[dict[str,
             observations, _ = env.reset(seed=seed)
             while env.agents:
                 host = env.unwrapped.host_view()
-                observations, *_ = env.step(policy.act(observations, host))
-                report = env.last_report
-                assert report is not None  # safe_time fallbacks report every step
-                limiters.append(report.limiter.copy())
-                robots = np.flatnonzero(report.limiter >= 0)
-                gap = host.poses[robots, :2] - host.poses[report.limiter[robots], :2]
+                observations, *_, infos = env.step(policy.act(observations, host))
+                limiter = np.array([infos[agent]["safe_time_limiter"] for agent in host.agents])
+                limiters.append(limiter)
+                robots = np.flatnonzero(limiter >= 0)
+                gap = host.poses[robots, :2] - host.poses[limiter[robots], :2]
                 distances.extend(np.hypot(gap[:, 0], gap[:, 1]).tolist())
             env.close()
         lim = np.concatenate(limiters)
@@ -114,7 +118,7 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
     rows = []
     dt = 0.2  # the corridor's host period
     for setting in (*SETTINGS, "perfect"):
-        for fallback, horizons in (("stop", (2.0,)), ("safe_time", HORIZONS), ("safe_time+plan", HORIZONS)):
+        for fallback, horizons in ROWS:
             for horizon in horizons:
                 sel = [r for r in records if r["dropout"] == setting and r["fallback"] == fallback
                        and r["horizon"] == horizon]

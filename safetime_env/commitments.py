@@ -20,13 +20,15 @@ The robots then never touch, in open loop or closed loop, whatever the channel d
 * a robot runs the last packet it received (:mod:`safetime_env.firmware`), whose motion is
   in ``C_i`` (with zero delay a packet takes effect at its stamp or never);
 * a new packet ``p`` for robot i is sent only if its motion keeps clear of every
-  commitment of every other robot (the old ones) and of every other robot's *new* packet of
-  the same period (see below); then ``p`` joins ``C_i``. So every pair is covered by the
-  newer of its two packets;
-* two packets of the same period are certified against each other's *swept prefix*: at
-  time ``tau`` after the stamp robot j is somewhere on its new plan's path ``P_j([0,
-  tau])``, whatever safe time it gets, and after its stop at a point of ``P_j`` (so the
-  two may be certified at once, in parallel, without an order);
+  commitment of every other robot; then ``p`` joins ``C_i``. So every pair of commitments
+  is covered by the newer of the two packets;
+* the packets of one period are certified in *rounds*: a robot's round is one more than
+  that of every robot of lower index whose path may come within reach of its own
+  (:meth:`Commitments.interacting`, bounding boxes of the paths), and each round is
+  certified against the record that holds the earlier rounds' new packets. Two robots of
+  one round cannot meet; of two that can, the later one's packet is the newer. (A first
+  version certified one period's packets against each other's *swept prefix*, all at once:
+  two robots queueing one behind the other then blocked each other for ever.)
 * stopping is no longer free: a commitment ends with the robot standing at ``P_i(S)`` for
   ever, and another robot's older commitment may cross that point later. So the safe time
   ``S`` must keep the *standing tail* clear too; that condition is not monotone in ``S``,
@@ -65,6 +67,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .backend import default_backend
 from .plans import poses_along_each
 
 __all__ = ["Commitments", "Certificate", "DEFAULT_TOLERANCE"]
@@ -146,11 +149,13 @@ class Commitments:
         self.stamp = np.zeros(0)
         self.start = np.zeros((0, 3))
         self.plans = np.zeros((0, 1, 3))
+        self._cache: tuple[float, np.ndarray] | None = None
 
     # -- the record ---------------------------------------------------------------------
 
     def reset(self, time: float, poses: np.ndarray) -> None:
         """Every robot's one commitment: stand at ``poses`` (N, 3) from ``time`` on."""
+        self._cache = None
         self.owner = np.arange(self.n)
         self.stamp = np.full(self.n, float(time))
         self.start = np.array(poses, dtype=float)
@@ -169,6 +174,19 @@ class Commitments:
         """(C, T, 3) each commitment's poses at ``time + offsets`` (T,)."""
         t = np.maximum(float(time) + offsets[None, :] - self.stamp[:, None], 0.0)
         return poses_along_each(self.start, self.plans, t)
+
+    def _old_positions(self, time: float) -> np.ndarray:
+        """(C, T, 2) every commitment's positions on the grid from ``time``, kept for the
+        step (the record only grows within one: :meth:`record` appends)."""
+        cached = self._cache
+        if cached is None or cached[0] != time or cached[1].shape[0] > self.owner.size:
+            cached = (time, self.positions(time, self._grid)[..., :2])
+        elif cached[1].shape[0] < self.owner.size:
+            t = np.maximum(float(time) + self._grid[None, :] - self.stamp[cached[1].shape[0]:, None], 0.0)
+            extra = poses_along_each(self.start[cached[1].shape[0]:], self.plans[cached[1].shape[0]:], t)[..., :2]
+            cached = (time, np.concatenate((cached[1], extra)))
+        self._cache = cached
+        return cached[1]
 
     def observe(self, time: float, poses: np.ndarray) -> np.ndarray:
         """Drop the commitments that disagree with the tracked ``poses`` (N, 3) at ``time``;
@@ -193,6 +211,7 @@ class Commitments:
         return newest
 
     def _keep(self, keep: np.ndarray) -> None:
+        self._cache = None
         self.owner, self.stamp = self.owner[keep], self.stamp[keep]
         self.start, self.plans = self.start[keep], self.plans[keep]
 
@@ -242,13 +261,16 @@ class Commitments:
         n_opt = opts.shape[0]
         grid = self._grid
         steps = self.steps
-        path = poses_along_each(np.tile(poses, (n_opt, 1)), opts.reshape(n_opt * self.n, *opts.shape[2:]),
-                                np.broadcast_to(grid, (n_opt * self.n, steps + 1)))[..., :2]
-        path = path.reshape(n_opt, self.n, steps + 1, 2)                       # (O, N, T, 2)
-        old = self.positions(time, grid)[..., :2]                                # (C, T, 2)
+        mask = np.ones(self.n, dtype=bool) if robots is None else np.asarray(robots, dtype=bool)
+        rows = np.flatnonzero(mask)
+        path = np.full((n_opt, self.n, steps + 1, 2), np.nan)                   # (O, N, T, 2)
+        if rows.size:
+            sub = opts[:, rows].reshape(n_opt * rows.size, *opts.shape[2:])
+            path[:, rows] = poses_along_each(np.tile(poses[rows], (n_opt, 1)), sub, np.broadcast_to(
+                grid, (n_opt * rows.size, steps + 1)))[..., :2].reshape(n_opt, rows.size, steps + 1, 2)
+        old = self._old_positions(time)                                          # (C, T, 2)
         ok = np.ones((n_opt, self.n, steps + 1), dtype=bool)
         limiter = np.full((n_opt, self.n, steps + 1), -1)
-        mask = np.ones(self.n, dtype=bool) if robots is None else np.asarray(robots, dtype=bool)
 
         base = self.radii + self.margin + self.tolerance  # per robot: its radius and its slack
         half = 0.5 * self.g * self.v_max
@@ -259,7 +281,8 @@ class Commitments:
             a, b = path[o, i], old[c]                                                  # (P, T, 2)
             same = np.hypot(a[..., 0] - b[..., 0], a[..., 1] - b[..., 1])             # (P, T)
             run = np.logical_and.accumulate(same >= moving[:, None], axis=1)
-            self._combine(ok, limiter, o, i, j, run & self._tail_clear(a, b, standing))
+            upto = run.sum(axis=1)  # (the run holds for the first upto samples)
+            self._combine(ok, limiter, o, i, j, run & self._tail_clear(a, b, standing, upto))
 
         times = np.where(ok, grid, -1.0)
         if walls is not None:
@@ -303,21 +326,33 @@ class Commitments:
                     ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
         """Chunks of (option, robot in ``mask``, commitment of another robot) whose bounding
         boxes come within reach (the rest cannot meet)."""
-        lo, hi = path.min(axis=2), path.max(axis=2)                     # (O, N, 2)
+        rows = np.flatnonzero(mask)
+        lo, hi = path[:, rows].min(axis=2), path[:, rows].max(axis=2)   # (O, M, 2)
         olo, ohi = other.min(axis=1), other.max(axis=1)                  # (C, 2)
-        gap = np.maximum(olo[None, None] - hi[:, :, None], lo[:, :, None] - ohi[None, None])  # (O, N, C, 2)
+        gap = np.maximum(olo[None, None] - hi[:, :, None], lo[:, :, None] - ohi[None, None])  # (O, M, C, 2)
         near = np.all(gap < self._reach, axis=-1)
-        near &= owner[None, None, :] != np.arange(self.n)[None, :, None]
-        near &= mask[None, :, None]
-        o, i, c = np.nonzero(near)
+        near &= owner[None, None, :] != rows[None, :, None]
+        o, m, c = np.nonzero(near)
+        i = rows[m]
         return [(o[k:k + _PAIR_CHUNK], i[k:k + _PAIR_CHUNK], c[k:k + _PAIR_CHUNK])
                 for k in range(0, o.size, _PAIR_CHUNK)]
 
     @staticmethod
-    def _tail_clear(a: np.ndarray, b: np.ndarray, clearance: np.ndarray) -> np.ndarray:
+    def _tail_clear(a: np.ndarray, b: np.ndarray, clearance: np.ndarray, upto: np.ndarray) -> np.ndarray:
         """(P, T) standing at ``a[:, s]`` from sample s on keeps clear of ``b[:, k]`` for
-        every ``k >= s`` (``b``'s last sample stands for ever)."""
-        d = np.hypot(a[:, :, None, 0] - b[:, None, :, 0], a[:, :, None, 1] - b[:, None, :, 1])  # (P, s, k)
-        t = d.shape[1]
-        d = np.where(np.tri(t, t, -1, dtype=bool)[None], np.inf, d)  # only k >= s
-        return d.min(axis=2) >= clearance[:, None]
+        every ``k >= s`` (``b``'s last sample stands for ever); for ``s < upto`` only (the
+        samples the run reaches; False beyond)."""
+        if default_backend() == "numba":
+            from .commitments_jit import tail_clear
+
+            return tail_clear(np.ascontiguousarray(a), np.ascontiguousarray(b), np.ascontiguousarray(clearance),
+                              upto.astype(np.intp))
+        t = a.shape[1]
+        reach = int(upto.max(initial=0))
+        out = np.zeros(a.shape[:2], dtype=bool)
+        if reach == 0:
+            return out
+        d = np.hypot(a[:, :reach, None, 0] - b[:, None, :, 0], a[:, :reach, None, 1] - b[:, None, :, 1])
+        d = np.where(np.tri(reach, t, -1, dtype=bool)[None], np.inf, d)  # only k >= s
+        out[:, :reach] = (d.min(axis=2) >= clearance[:, None]) & (np.arange(reach)[None] < upto[:, None])
+        return out

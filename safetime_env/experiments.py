@@ -69,7 +69,7 @@ from .wrappers import SafeTimeShield
 from .wrappers.fallbacks import CertifiedFallback
 from .wrappers.safety import FALLBACKS
 
-__all__ = ["EpisodeMetrics", "ChannelSpec", "Env", "POLICIES", "PLAN_FALLBACK", "PLAN_HORIZON", "SENT_FALLBACK", "SHIELD_SETTINGS",
+__all__ = ["EpisodeMetrics", "ChannelSpec", "Env", "POLICIES", "PLAN_FALLBACK", "PLAN_HORIZON", "SENT_FALLBACK", "SENT_HORIZON", "SHIELD_SETTINGS",
            "DELAY_UNAWARE",
            "channel_model", "make_env", "make_policy", "patrol_env", "run_episode", "torch_threads"]
 
@@ -84,8 +84,13 @@ PLAN_FALLBACK = "safe_time+plan"
 #: waypoints/robot-min at L = 3, 4, 5, 6 s), while single commands gain nothing from it.
 PLAN_HORIZON = 4.0
 #: ``safe_time+plan`` whose safe times are certified against the plans the host sent the
-#: other robots (their commitments, :mod:`safetime_env.commitments`), not their reachable sets.
+#: other robots (their commitments, :mod:`safetime_env.commitments`), not their reachable
+#: sets, with ``horizon`` :data:`SENT_HORIZON` unless given.
 SENT_FALLBACK = "safe_time+plan+sent"
+#: L (s) of ``safe_time+plan+sent``. Against commitments a longer plan pays: in the
+#: corridor's long outages (4 robots, 10 seeds of 30 s) L = 3, 4, 5, 6, 8 s give 14.45,
+#: 15.25, 15.75, 16.05, 16.65 waypoints/robot-min (``benchmarks/bench_plans.py``).
+SENT_HORIZON = 8.0
 #: ``safe_time`` certified as if every packet took effect at its stamp and robots stopped at
 #: once (``CertifiedFallback(delay_aware=False)``): the control for delay and inertia (E11, E12).
 DELAY_UNAWARE = "safe_time_delay_unaware"
@@ -138,10 +143,14 @@ def make_env(scenario: str = "corridor", *, fallback: str | float | None = "safe
     """A ``patrol_v0`` parallel env, wrapped in :class:`SafeTimeShield` unless ``fallback`` is
     None; ``fallback="safe_time+plan"`` (:data:`PLAN_FALLBACK`): ``safe_time`` with packets
     that carry the route ahead, with ``horizon`` :data:`PLAN_HORIZON` unless given;
-    ``fallback="safe_time_delay_unaware"`` (:data:`DELAY_UNAWARE`): the control for delay
-    and inertia."""
-    if fallback in (PLAN_FALLBACK, SENT_FALLBACK):
+    ``fallback="safe_time+plan+sent"`` (:data:`SENT_FALLBACK`): the same plans certified
+    against what the host sent the other robots, with ``horizon`` :data:`SENT_HORIZON`
+    unless given; ``fallback="safe_time_delay_unaware"`` (:data:`DELAY_UNAWARE`): the
+    control for delay and inertia."""
+    if fallback == PLAN_FALLBACK:
         env_kwargs.setdefault("horizon", PLAN_HORIZON)
+    elif fallback == SENT_FALLBACK:
+        env_kwargs.setdefault("horizon", SENT_HORIZON)
     env = parallel_env(scenario=scenario, render_mode=render_mode, **env_kwargs)
     if fallback is None:
         if filter is not None:

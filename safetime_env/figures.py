@@ -52,8 +52,9 @@ FALLBACK_STYLE = {
     "thesis": ("#CC79A7", "D"),
     "safe_time": ("#009E73", "o"),
     "safe_time+plan": ("#000000", "*"),
+    "safe_time+plan+sent": ("#56B4E9", "P"),
 }
-_EXTRA_STYLES = [("#56B4E9", "P"), ("#F0E442", "X"), ("#999999", "h")]
+_EXTRA_STYLES = [("#F0E442", "X"), ("#999999", "h"), ("#882255", "d")]
 FILTER_STYLE: dict[str, LineStyleType] = {"none": "-", "cbf": "--"}
 _OTHER_FILTER: LineStyleType = ":"
 

@@ -111,7 +111,7 @@ class Task:
 def default_grid() -> dict[str, list[Any]]:
     """Every axis's values in the full grid (the module docstring of :mod:`safetime_env.ablation`)."""
     return {
-        "fallback": ["stop", "hold", 0.5, "thesis", "safe_time", "safe_time+plan"],
+        "fallback": ["stop", "hold", 0.5, "thesis", "safe_time", "safe_time+plan", "safe_time+plan+sent"],
         "filter": [None, "cbf"],
         "dropout": list(DROPOUTS),
         "policy": ["patrol", "random"],
