@@ -6,7 +6,8 @@ The ablation's corridor (4 robots, patrol controller, 30 s episodes, the same se
 loss patterns for every row): single commands (``safe_time``) against plans
 (``safe_time+plan``: the route ahead, :meth:`PatrolController.plan`) at horizons L = 2,
 3, 4, 6 s, and the same plans certified against what the host sent the other robots
-(``safe_time+plan+sent``, :mod:`safetime_env.commitments`) at L = 3, 4, 5, 6, 8 s, under long outages (30 % loss in bursts of 25 packets, 5 s) and heavy loss
+(``safe_time+plan+sent``, :mod:`safetime_env.commitments`) at L = 3, 4, 5, 6, 8 s,
+under long outages (30 % loss in bursts of 25 packets, 5 s) and heavy loss
 (50 %, bursts of 10), with ``stop`` and a perfect link for scale. Columns: waypoints per
 robot-minute, the share of outage time the robots moved, the mean safe time sent.
 
@@ -23,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import time
 from typing import Any
 
 import numpy as np
@@ -98,6 +100,46 @@ def limiter_rows(seeds: int, steps: int, horizon: float = 4.0) -> list[dict[str,
     return rows
 
 
+def cost_rows(steps: int, repeats: int = 3) -> list[dict[str, Any]]:
+    """The shield's own time per step (ms, min of ``repeats`` episodes of ``steps`` steps:
+    the time outside the env's step), with plans against reachable sets and against what
+    was sent, in the same run: the corridor (4 robots) and the arena (20), both at L = 4 s
+    and the sent setting's L."""
+    rows = []
+    for scenario, n in (("corridor", 4), ("arena", 20)):
+        for fallback, horizon in (("safe_time+plan", 4.0), ("safe_time+plan+sent", 4.0),
+                                  ("safe_time+plan+sent", SENT_HORIZONS[-1])):
+            best = math.inf
+            for seed in range(repeats):
+                env = make_env(scenario, fallback=fallback, n_robots=n, channel=DROPOUTS["ge_loss0.3_burst25"].spec,
+                               max_cycles=steps, horizon=horizon)
+                inner = env.env.step
+                spent = [0.0]
+
+                def timed(actions: Any, inner: Any = inner, spent: list[float] = spent) -> Any:
+                    start = time.perf_counter()
+                    out = inner(actions)
+                    spent[0] += time.perf_counter() - start
+                    return out
+
+                env.env.step = timed  # type: ignore[method-assign]
+                policy = make_policy("patrol")
+                observations, _ = env.reset(seed=seed)
+                start = time.perf_counter()
+                k = 0
+                while env.agents:
+                    observations, *_ = env.step(policy.act(observations, env.unwrapped.host_view()))
+                    k += 1
+                best = min(best, (time.perf_counter() - start - spent[0]) / k * 1e3)
+                env.close()
+            rows.append({"scenario": scenario, "robots": n, "fallback": fallback, "L (s)": horizon,
+                         "shield ms / step": round(best, 2)})
+    for row in rows:
+        peer = next(r for r in rows if r["scenario"] == row["scenario"] and r["fallback"] == "safe_time+plan")
+        row["vs safe_time+plan"] = f"{row['shield ms / step'] / peer['shield ms / step']:.2f}x"
+    return rows
+
+
 def _print(rows: list[dict[str, Any]]) -> None:
     headers = list(rows[0])
     print(markdown_table(headers, [[str(row[h]) for h in headers] for row in rows]))
@@ -140,7 +182,12 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
     limits = limiter_rows(min(seeds, 3), steps)
     print(f"\nwhat limits the safe times sent (long outages, {min(seeds, 3)} seeds, every packet)")
     _print(limits)
-    return rows + limits
+    repeats = 1 if args.quick else 3
+    costs = cost_rows(steps, repeats)
+    print(f"\nthe shield's own time per step (the policy's and the env's excluded; min of {repeats} episodes of {steps} "
+          "steps, the patrol, long outages)")
+    _print(costs)
+    return rows + limits + costs
 
 
 if __name__ == "__main__":

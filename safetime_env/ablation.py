@@ -12,7 +12,9 @@ grid axis           values (defaults of :func:`default_grid`)
 ==================  ================================================================
 ``fallback``        ``stop``, ``hold``, ``0.5`` (fixed timeout, s), ``thesis``, ``safe_time``,
                     ``safe_time+plan`` (packets carry the route ahead, L = 4 s:
-                    :data:`safetime_env.experiments.PLAN_HORIZON`)
+                    :data:`safetime_env.experiments.PLAN_HORIZON`), ``safe_time+plan+sent``
+                    (the same, certified against what the host sent, L = 8 s:
+                    :data:`safetime_env.experiments.SENT_HORIZON`)
 ``filter``          ``none``, ``cbf``
 ``dropout``         Gilbert-Elliott mean loss 0.1 / 0.3 / 0.5 at bursts of 10 packets;
                     bursts of 1 (short: 0.2 s) and 25 packets (long: 5 s) at 30 % loss;
@@ -60,7 +62,7 @@ import numpy as np
 from . import figures
 from ._checks import as_int
 from .distributed import ray_map
-from .experiments import PLAN_FALLBACK
+from .experiments import PLAN_FALLBACK, SENT_FALLBACK
 from .grid import (
     ALL_DROPOUTS,
     DELAY_DROPOUTS,
@@ -83,7 +85,7 @@ __all__ = [
     "Dropout", "Task", "DROPOUTS", "DELAY_DROPOUTS", "ALL_DROPOUTS",
     "default_grid", "make_tasks", "check_tasks", "run_task", "run_ablation",
     "summarize", "check_claims", "write_outputs", "format_table", "METRICS", "FIGURE_LOSSES", "FIGURE_BURST",
-    "figure_tasks",
+    "figure_tasks", "SENT_TARGETS",
 ]
 
 #: The per-cell metrics of :func:`summarize` (the counts of :data:`COUNTS` summed, the rest averaged).
@@ -198,6 +200,7 @@ def check_claims(rows: Sequence[Record]) -> list[Record]:
                 f"vs {long_st['moving_outage_fraction']:.0%}, "
                 f"waypoints/robot-min {long_pl['waypoints_per_robot_minute']:.2f} "
                 f"vs {long_st['waypoints_per_robot_minute']:.2f}")
+        _add_sent_claims(rows, flt, add)
     for fallback in ("safe_time", PLAN_FALLBACK):
         safe = [r for r in rows if r["fallback"] == fallback and (r["policy"] == "patrol" or r["filter"] == "cbf")]
         if safe:
@@ -208,6 +211,13 @@ def check_claims(rows: Sequence[Record]) -> list[Record]:
             open_loop = sum(r["collisions_open_loop"] for r in rows if r["fallback"] == fallback)
             add(f"Theorem 3: no contact while a robot runs open-loop under {fallback}", open_loop == 0,
                 f"{open_loop} open-loop contacts")
+    sent = [r for r in rows if r["fallback"] == SENT_FALLBACK]
+    if sent:
+        total = sum(r["collisions"] + r["wall_collisions"] for r in sent)
+        add(f"(6) no collisions with {SENT_FALLBACK}, whatever the policy, filter or not", total == 0,
+            f"{total} contacts in {sum(r['seeds'] for r in sent)} episodes "
+            f"({sum(r['seeds'] for r in sent if r['policy'] != 'patrol' and r['filter'] == 'none')} "
+            "of them a random policy without a filter)")
     # The hazards are claims that something happens somewhere in the grid: every policy's
     # cells are evidence (the random policy's open-loop contacts as much as the patrol's).
     for fallback, claim in (("hold", "hazard: hold (no timeout) collides open-loop"),
@@ -221,6 +231,35 @@ def check_claims(rows: Sequence[Record]) -> list[Record]:
             add(claim, total > 0, f"{total} open-loop contacts ("
                 + ", ".join(f"{p} {c}" for p, c in sorted(by_policy.items())) + ")")
     return claims
+
+
+#: Issue 15's targets for plans (``safe_time+plan+sent`` in the ablation's corridor).
+SENT_TARGETS = {"long_waypoints": 15.5, "long_moving": 0.45, "heavy_gain": 1.15}
+
+
+def _add_sent_claims(rows: Sequence[Record], flt: str, add: Callable[[str, bool, str], None]) -> None:
+    """Claim (5): issue 15's targets for ``safe_time+plan+sent`` against ``safe_time`` (the
+    patrol; filter ``flt``): long outages at least :data:`SENT_TARGETS` waypoints/robot-min
+    and share of outage time moving, heavy loss that gain in waypoints, short outages no
+    fewer waypoints."""
+    def cell(fallback: str, dropout: str) -> Record | None:
+        return _find(rows, fallback=fallback, filter=flt, dropout=dropout, policy="patrol")
+
+    long_se, long_st = cell(SENT_FALLBACK, "ge_loss0.3_burst25"), cell("safe_time", "ge_loss0.3_burst25")
+    heavy_se, heavy_st = cell(SENT_FALLBACK, "ge_loss0.5_burst10"), cell("safe_time", "ge_loss0.5_burst10")
+    short_se, short_st = cell(SENT_FALLBACK, "ge_loss0.3_burst1"), cell("safe_time", "ge_loss0.3_burst1")
+    if not (long_se and long_st and heavy_se and heavy_st and short_se and short_st):
+        return
+    wpm = "waypoints_per_robot_minute"
+    gain = heavy_se[wpm] / max(heavy_st[wpm], 1e-12)
+    add(f"(5) plans certified against what was sent meet issue 15's targets (filter={flt})",
+        long_se[wpm] >= SENT_TARGETS["long_waypoints"]
+        and long_se["moving_outage_fraction"] >= SENT_TARGETS["long_moving"]
+        and gain >= SENT_TARGETS["heavy_gain"] and short_se[wpm] >= short_st[wpm],
+        f"long outages {long_se[wpm]:.2f} waypoints/robot-min (target {SENT_TARGETS['long_waypoints']:g}), "
+        f"{long_se['moving_outage_fraction']:.0%} of outage time moving (target {SENT_TARGETS['long_moving']:.0%}); "
+        f"heavy loss {gain:.2f}x safe_time (target {SENT_TARGETS['heavy_gain']:g}x); "
+        f"short outages {short_se[wpm]:.2f} vs {short_st[wpm]:.2f}")
 
 
 def write_outputs(records: Sequence[Record], out_dir: str | os.PathLike[str], plots: bool = True,

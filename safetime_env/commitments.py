@@ -224,6 +224,19 @@ class Commitments:
             return
         rows = np.flatnonzero(new)
         cut = _cut(np.asarray(plans, dtype=float)[rows], np.minimum(times[rows], self.horizon))
+        # a robot told to stand where it already stands for ever commits nothing new (else
+        # a robot standing still would add one commitment per period, never pruned)
+        still = ~np.any((cut[:, :, :2] != 0.0) & (cut[:, :, 2:] > 0.0), axis=(1, 2))
+        if still.any():
+            old_still = ~np.any((self.plans[:, :, :2] != 0.0) & (self.plans[:, :, 2:] > 0.0), axis=(1, 2))
+            here = np.asarray(poses, dtype=float)[rows, :2]
+            same = ((self.owner[None, :] == rows[:, None]) & old_still[None, :]
+                    & np.all(self.start[None, :, :2] == here[:, None, :], axis=2)
+                    & (self.stamp[None, :] <= float(time)))
+            keep = ~(still & same.any(axis=1))
+            rows, cut = rows[keep], cut[keep]
+            if not rows.size:
+                return
         width = max(cut.shape[1], self.plans.shape[1])
         self.owner = np.concatenate((self.owner, rows))
         self.stamp = np.concatenate((self.stamp, np.full(rows.size, float(time))))

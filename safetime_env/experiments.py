@@ -69,7 +69,8 @@ from .wrappers import SafeTimeShield
 from .wrappers.fallbacks import CertifiedFallback
 from .wrappers.safety import FALLBACKS
 
-__all__ = ["EpisodeMetrics", "ChannelSpec", "Env", "POLICIES", "PLAN_FALLBACK", "PLAN_HORIZON", "SENT_FALLBACK", "SENT_HORIZON", "SHIELD_SETTINGS",
+__all__ = ["EpisodeMetrics", "ChannelSpec", "Env", "POLICIES", "PLAN_FALLBACK", "PLAN_HORIZON", "SENT_FALLBACK",
+           "SENT_HORIZON", "SHIELD_SETTINGS",
            "DELAY_UNAWARE",
            "channel_model", "make_env", "make_policy", "patrol_env", "run_episode", "torch_threads"]
 

@@ -3,7 +3,7 @@ the tests run: `make test` runs this on the core that mypy leaves idle, so that 
 test workers load the compiled code instead of both compiling it (about 27 s of CPU each
 on the 2-core test machine). Small real episodes, so that every signature the tests use is
 compiled: the kernel on commands and on plans, walls, the barrier filter, the rays, the
-vector env's scenes. Not a test (pytest collects ``test_*.py`` only)."""
+vector env's scenes, the commitments' standing tails. Not a test (pytest collects ``test_*.py`` only)."""
 
 from __future__ import annotations
 
@@ -26,6 +26,13 @@ def main() -> None:
         policy = RandomPolicy(seed=0)
         while shield.agents:
             observations, *_ = shield.step(policy.act(observations, shield.unwrapped.host_view()))
+    # the commitments' standing tails (neighbours="sent")
+    env = patrol_v0.parallel_env(scenario="corridor", max_cycles=3)
+    shield = SafeTimeShield(env, fallback="safe_time", plan_horizon=2.0, planner=PatrolController().plan,
+                            neighbours="sent")
+    observations, _ = shield.reset(seed=0)
+    while shield.agents:
+        observations, *_ = shield.step(PatrolController().act(observations, shield.unwrapped.host_view()))
     venv = patrol_v0.vector_env(2, scenario="corridor", fallback="safe_time", filter="cbf", max_cycles=3)
     venv.reset(seed=0)
     venv.step(np.zeros((2, venv.n_robots, 2)))

@@ -79,6 +79,10 @@ def _plans(rng: np.random.Generator, poses: np.ndarray, v_max: np.ndarray, horiz
     return plans
 
 
+def _pad(plans: np.ndarray, width: int) -> np.ndarray:
+    return np.concatenate((plans, np.zeros((plans.shape[0], width - plans.shape[1], 3))), axis=1)
+
+
 def _positions(start: np.ndarray, plans: np.ndarray, stamps: np.ndarray, times: np.ndarray) -> np.ndarray:
     t = np.maximum(times[None, :] - stamps[:, None], 0.0)
     return poses_along_each(start, plans, t)[..., :2]
@@ -120,12 +124,11 @@ def _history(cls: type[Commitments], seed: int, n: int, steps: int, horizon: flo
         delivered = rng.random(n) < rng.uniform(0.2, 0.9)
         cont_plans, _ = record.continuation(time, newest)
         width = max(run_plan.shape[1], plans.shape[1], cont_plans.shape[1])
-        pad = lambda p: np.concatenate((p, np.zeros((p.shape[0], width - p.shape[1], 3))), axis=1)  # noqa: E731
-        run_plan = pad(run_plan)
-        new_plan = pad(plans)
+        run_plan = _pad(run_plan, width)
+        new_plan = _pad(plans, width)
         ends = np.minimum(np.cumsum(new_plan[:, :, 2], axis=1), times[:, None])
         new_plan[:, :, 2] = np.diff(np.concatenate((np.zeros((n, 1)), ends), axis=1), axis=1)
-        cont = pad(cont_plans)
+        cont = _pad(cont_plans, width)
         take_new = delivered & certified
         take_cont = delivered & ~certified
         run_plan[take_new] = new_plan[take_new]
@@ -212,3 +215,18 @@ def test_a_robot_at_no_commitment_is_an_error_naming_it():
     moved[1, 0] += 0.01
     with pytest.raises(RuntimeError, match="robot 1 .* no packet the host sent it"):
         record.observe(0.2, moved)
+
+
+def test_both_backends_find_the_same_standing_tails(monkeypatch):
+    import safetime_env.commitments as commitments
+
+    rng = np.random.default_rng(7)
+    a = rng.uniform(0.0, 1.0, (40, 60, 2))
+    b = rng.uniform(0.0, 1.0, (40, 60, 2))
+    clearance = rng.uniform(0.01, 0.12, 40)
+    upto = rng.integers(0, 61, 40)
+    compiled = commitments.Commitments._tail_clear(a, b, clearance, upto)
+    monkeypatch.setattr(commitments, "default_backend", lambda: "numpy")
+    reference = commitments.Commitments._tail_clear(a, b, clearance, upto)
+    assert compiled.any() and not compiled.all()
+    assert np.array_equal(compiled, reference)

@@ -61,9 +61,9 @@ def test_sent_never_touches_anything_whatever_the_policy(scenario, dt):
     k = DTS.index(dt)
     for p, policy in enumerate(("random", "patrol")):
         seed = (k + p) % 3
-        least = [np.inf]
+        least: list[float] = [np.inf]
         m = _episode(scenario, dt, policy, seed, SCENARIOS[scenario][seed], CHANNELS[(k + p) % 3],
-                     HORIZONS[(k + 2 * p) % 3], on_step=lambda env: least.append(_least_gap(env)))
+                     HORIZONS[(k + 2 * p) % 3], on_step=lambda env, gaps=least: gaps.append(_least_gap(env)))
         assert m.loss_rate > 0.1
         assert (m.collisions, m.wall_collisions, m.collisions_open_loop) == (0, 0, 0), (policy, seed, m)
         assert min(least) > 0.0, (policy, seed, min(least))

@@ -43,7 +43,7 @@ SLOWER = (0.5, 0.25, 0.1)
 
 def check_sent_setting(env: object, fallback: str) -> None:
     """Refuse what ``neighbours="sent"`` cannot certify (see the module docstring)."""
-    sc = getattr(env, "scenario")
+    sc = env.scenario  # type: ignore[attr-defined]
     if fallback != "safe_time":
         raise ValueError(f"neighbours='sent' certifies safe times itself: it needs fallback='safe_time', "
                          f"got {fallback!r}")
@@ -129,12 +129,13 @@ def certify_against_sent(record: Commitments, host: HostView, actions: np.ndarra
         option_commands.append(first)
     stacked = np.stack(options)                                             # (O, N, K, 3)
     n_opt = stacked.shape[0]
-    # the walls: the certified kernel with each robot alone in its scene (no neighbours)
+    # the walls: the certified kernel with each robot alone in its scene (no neighbours),
+    # the robot's slack from its predicted motion included
     limits = np.broadcast_to(host.limits, (n, 2))
     walls = safe_times_detailed(
         np.tile(host.poses, (n_opt, 1)), stacked.reshape(n_opt * n, *stacked.shape[2:]),
         v_max=np.tile(limits[:, 0], n_opt), w_max=np.tile(limits[:, 1], n_opt),
-        radius=np.tile(host.radii, n_opt), horizon=host.horizon, walls=host.walls, margin=margin,
+        radius=np.tile(host.radii, n_opt), horizon=host.horizon, walls=host.walls, margin=margin + record.tolerance,
         wall_radius=host.wall_radius, check=False, scene_size=1).times.reshape(n_opt, n)
     # in rounds: each robot against every commitment, this step's packets of the robots
     # before it among those it may meet included (lower index first); in each round the
