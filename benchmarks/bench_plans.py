@@ -105,7 +105,7 @@ def cost_rows(steps: int, repeats: int = 3) -> list[dict[str, Any]]:
     the time outside the env's step), with plans against reachable sets and against what
     was sent, in the same run: the corridor (4 robots) and the arena (20), both at L = 4 s
     and the sent setting's L."""
-    rows = []
+    rows: list[dict[str, Any]] = []
     for scenario, n in (("corridor", 4), ("arena", 20)):
         for fallback, horizon in (("safe_time+plan", 4.0), ("safe_time+plan+sent", 4.0),
                                   ("safe_time+plan+sent", SENT_HORIZONS[-1])):
@@ -122,7 +122,7 @@ def cost_rows(steps: int, repeats: int = 3) -> list[dict[str, Any]]:
                     spent[0] += time.perf_counter() - start
                     return out
 
-                env.env.step = timed  # type: ignore[method-assign]
+                env.env.step = timed
                 policy = make_policy("patrol")
                 observations, _ = env.reset(seed=seed)
                 start = time.perf_counter()
@@ -136,7 +136,7 @@ def cost_rows(steps: int, repeats: int = 3) -> list[dict[str, Any]]:
                          "shield ms / step": round(best, 2)})
     for row in rows:
         peer = next(r for r in rows if r["scenario"] == row["scenario"] and r["fallback"] == "safe_time+plan")
-        row["vs safe_time+plan"] = f"{row['shield ms / step'] / peer['shield ms / step']:.2f}x"
+        row["vs safe_time+plan"] = f"{float(row['shield ms / step']) / float(peer['shield ms / step']):.2f}x"
     return rows
 
 

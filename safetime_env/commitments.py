@@ -46,13 +46,19 @@ is dropped. A robot at no commitment's pose is a RuntimeError: the host lost tra
 Checking continuous time on a grid
 ==================================
 
-Every motion is sampled at ``g = dt / substeps`` (the firmware's sub-steps; all stamps and
-arc boundaries lie on that grid). Between two samples each robot moves at most ``|v| g /
-2`` from the nearer one (its speed is at most ``v_max``), so a distance ``d`` between
-samples at the same grid time keeps the discs apart in between if ``d >= r_i + r_j +
-margin + 2 tolerance + (v_i + v_j) g / 2``; a standing robot adds nothing of its own. The
-``2 tolerance`` covers how far each robot may be from its commitment's prediction (the
-physics' integration error, float32 actions), and is what the pruning allows.
+Every motion is sampled on the firmware's sub-step grid ``g = dt / substeps``: every
+stamp and every arc boundary lies on it, so between two samples each robot runs one arc,
+and pymunk moves it along that arc's chord (E9: the chord's velocity lands on the arc's
+end). Two robots on their chords at once move linearly relative to each other, so the
+least distance over the interval is a point's distance to a segment (exact); a standing
+robot's distance to the other's chord likewise. Each robot's arc strays from its chord by
+at most the sagitta ``v_max w_max g^2 / 8`` (0.3 mm in the corridor), which the clearance
+pays, so the check holds for the ideal arcs as well as for pymunk's chords. The clearance
+is ``r_i + r_j + margin + 2 tolerance`` plus the two sagittas (one for a standing robot).
+The ``2 tolerance`` covers how far each robot may be from its commitment's prediction
+(the physics' integration error, float32 actions, a continuation run from where the
+robot truly is): the pruning allows a quarter of it in position and as much again through
+the heading (:attr:`Commitments.heading_tolerance`).
 
 Scope: exact tracking, no delay, no inertia (each would let the robot leave the predicted
 motion; :class:`Commitments` refuses them with a ValueError naming the setting). Mixed
@@ -75,10 +81,6 @@ __all__ = ["Commitments", "Certificate", "DEFAULT_TOLERANCE"]
 #: Distance (m) a robot may be from its commitment's prediction (and the pruning's slack);
 #: pymunk follows a plan to about 1e-6 m over 3 s (tests/test_planning.py).
 DEFAULT_TOLERANCE = 1e-3
-#: The check grid's step (s), rounded down to whole sub-steps (at least one).
-GRID_STEP = 0.04
-#: The same for headings (rad), for the pruning only.
-HEADING_TOLERANCE = 1e-3
 #: Pairs per distance block: the standing tails compare every sample with every later one.
 _PAIR_CHUNK = 64
 
@@ -121,7 +123,8 @@ class Commitments:
 
         >>> import numpy as np
         >>> from safetime_env.commitments import Commitments
-        >>> c = Commitments(2, dt=0.2, substeps=5, horizon=2.0, radii=np.full(2, 0.05), v_max=np.full(2, 0.3))
+        >>> c = Commitments(2, dt=0.2, substeps=5, horizon=2.0, radii=np.full(2, 0.05), v_max=np.full(2, 0.3),
+        ...                 w_max=np.full(2, 6.0))
         >>> c.reset(0.0, np.array([[0.0, 0.0, 0.0], [1.0, 0.0, np.pi]]))
         >>> plans = np.array([[[0.3, 0.0, 2.0]], [[0.0, 0.0, 2.0]]])   # robot 0 drives at robot 1
         >>> cert = c.certify(0.0, np.array([[0.0, 0.0, 0.0], [1.0, 0.0, np.pi]]), plans[None])
@@ -130,18 +133,21 @@ class Commitments:
     """
 
     def __init__(self, n: int, *, dt: float, substeps: int, horizon: float, radii: np.ndarray,
-                 v_max: np.ndarray, margin: float = 0.0, tolerance: float = DEFAULT_TOLERANCE,
-                 grid_step: float = GRID_STEP) -> None:
+                 v_max: np.ndarray, w_max: np.ndarray, margin: float = 0.0,
+                 tolerance: float = DEFAULT_TOLERANCE) -> None:
         self.n = int(n)
         self.dt = float(dt)
-        h = float(dt) / int(substeps)
-        # the check grid: whole sub-steps (safe times land on the firmware's grid), about
-        # grid_step apart (the clearance pays (v_i + v_j) g / 2 for the time between samples)
-        self.g = h * max(1, int(np.floor(grid_step / h + 1e-9)))
+        # the check grid is the firmware's sub-steps: every stamp and arc boundary lies on
+        # it, so between two samples each robot runs one arc (pymunk: its chord)
+        self.g = float(dt) / int(substeps)
         self.steps = int(np.floor(float(horizon) / self.g + 1e-9))  # samples 0 .. steps
         self.horizon = self.steps * self.g
         self.radii = np.broadcast_to(np.asarray(radii, dtype=float), (self.n,)).copy()
         self.v_max = np.broadcast_to(np.asarray(v_max, dtype=float), (self.n,)).copy()
+        self.w_max = np.broadcast_to(np.asarray(w_max, dtype=float), (self.n,)).copy()
+        #: (N,) how far a robot's arc between two samples strays from its chord (the
+        #: sagitta v w g^2 / 8: pymunk runs the chord, the ideal robot the arc)
+        self.sagitta = self.v_max * self.w_max * self.g**2 / 8.0
         self.margin = float(margin)
         self.tolerance = float(tolerance)
         self._grid = np.arange(self.steps + 1) * self.g
@@ -188,27 +194,42 @@ class Commitments:
         self._cache = cached
         return cached[1]
 
+    @property
+    def heading_tolerance(self) -> float:
+        """The pruning's slack on headings (rad): a heading off by this turns a path of the
+        longest length ``v_max L`` by a quarter of ``tolerance`` at its end."""
+        return self.tolerance / (4.0 * max(float(self.v_max.max()) * self.horizon, self.tolerance))
+
     def observe(self, time: float, poses: np.ndarray) -> np.ndarray:
-        """Drop the commitments that disagree with the tracked ``poses`` (N, 3) at ``time``;
-        returns (N,) the index (into the record) of each robot's newest remaining one."""
+        """Drop the commitments that disagree with the tracked ``poses`` (N, 3) at ``time``
+        by more than a quarter of ``tolerance`` (or :attr:`heading_tolerance`); returns
+        (N,) the index (into the record) of each robot's nearest remaining one (the newest
+        on ties). Its continuation, run from the robot's true pose, stays within half the
+        tolerance of it: a quarter from the position, a quarter from the heading."""
         pred = self.predicted(time)
         actual = poses[self.owner]
         off = np.hypot(pred[:, 0] - actual[:, 0], pred[:, 1] - actual[:, 1])
         turn = np.abs(np.angle(np.exp(1j * (pred[:, 2] - actual[:, 2]))))
-        keep = (off <= self.tolerance) & (turn <= HEADING_TOLERANCE)
+        keep = (off <= 0.25 * self.tolerance) & (turn <= self.heading_tolerance)
         lost = np.setdiff1d(np.arange(self.n), self.owner[keep])
         if lost.size:
             i = int(lost[0])
             mine = self.owner == i
             raise RuntimeError(
                 f"robot {i} is at {poses[i].round(4).tolist()}, where no packet the host sent it puts it "
-                f"(nearest commitment {float(off[mine].min()):.2e} m off, tolerance {self.tolerance:g} m): "
+                f"(nearest commitment {float(off[mine].min()):.2e} m, {float(turn[mine].min()):.2e} rad off; "
+                f"allowed {0.25 * self.tolerance:g} m, {self.heading_tolerance:.2e} rad): "
                 "the host lost track of it (a contact, tracking noise, delay or inertia?)")
         self._keep(keep)
-        newest = np.full(self.n, -1)
-        # records are appended in time order: the last index per robot is the newest
-        newest[self.owner] = np.arange(self.owner.size)
-        return newest
+        # the nearest by the distance its motion may end up from the robot's (records are
+        # in time order, so a stable sort by that leaves the newest last among equals)
+        score = (off + turn * float(self.v_max.max()) * self.horizon)[keep]
+        order = np.lexsort((-score, self.owner))  # by robot, then farthest first
+        owners = self.owner[order]
+        last = np.flatnonzero(np.append(owners[1:] != owners[:-1], True))  # each robot's last
+        nearest = np.full(self.n, -1)
+        nearest[owners[last]] = order[last]
+        return nearest
 
     def _keep(self, keep: np.ndarray) -> None:
         self._cache = None
@@ -263,37 +284,40 @@ class Commitments:
 
     # -- the certificate ----------------------------------------------------------------
 
+    def sample(self, poses: np.ndarray, options: np.ndarray) -> np.ndarray:
+        """(O, N, T, 2) the positions on the grid of each option's plan (``options`` (O, N,
+        K, 3), or one (N, K, 3)) from ``poses`` (N, 3)."""
+        opts = np.asarray(options, dtype=float)
+        opts = opts[None] if opts.ndim == 3 else opts
+        n_opt = opts.shape[0]
+        path = poses_along_each(np.tile(poses, (n_opt, 1)), opts.reshape(n_opt * self.n, *opts.shape[2:]),
+                                np.broadcast_to(self._grid, (n_opt * self.n, self.steps + 1)))[..., :2]
+        return path.reshape(n_opt, self.n, self.steps + 1, 2)
+
     def certify(self, time: float, poses: np.ndarray, options: np.ndarray, walls: np.ndarray | None = None,
-                robots: np.ndarray | None = None) -> Certificate:
+                robots: np.ndarray | None = None, path: np.ndarray | None = None) -> Certificate:
         """The largest safe time of each option's plan (``options`` (O, N, K, 3), each from
         ``poses`` (N, 3) at ``time``) against every other robot's commitments, capped by
         ``walls`` (O, N) (the walls' safe times, s; None: no walls) and the horizon; on the
         grid, -1 where not even standing still is safe. ``robots`` (N,) bool: certify only
-        these (the others' rows are -1)."""
-        opts = np.asarray(options, dtype=float)
-        n_opt = opts.shape[0]
+        these (the others' rows are -1). ``path``: :meth:`sample` of the options, if the
+        caller has it."""
         grid = self._grid
         steps = self.steps
+        path = self.sample(poses, options) if path is None else path             # (O, N, T, 2)
+        n_opt = path.shape[0]
         mask = np.ones(self.n, dtype=bool) if robots is None else np.asarray(robots, dtype=bool)
-        rows = np.flatnonzero(mask)
-        path = np.full((n_opt, self.n, steps + 1, 2), np.nan)                   # (O, N, T, 2)
-        if rows.size:
-            sub = opts[:, rows].reshape(n_opt * rows.size, *opts.shape[2:])
-            path[:, rows] = poses_along_each(np.tile(poses[rows], (n_opt, 1)), sub, np.broadcast_to(
-                grid, (n_opt * rows.size, steps + 1)))[..., :2].reshape(n_opt, rows.size, steps + 1, 2)
         old = self._old_positions(time)                                          # (C, T, 2)
         ok = np.ones((n_opt, self.n, steps + 1), dtype=bool)
         limiter = np.full((n_opt, self.n, steps + 1), -1)
 
         base = self.radii + self.margin + self.tolerance  # per robot: its radius and its slack
-        half = 0.5 * self.g * self.v_max
         for o, i, c in self._near_pairs(path, old, self.owner, mask):
             j = self.owner[c]
-            moving = base[i] + base[j] + half[i] + half[j]
-            standing = base[i] + base[j] + half[j]
+            moving = base[i] + base[j] + self.sagitta[i] + self.sagitta[j]
+            standing = base[i] + base[j] + self.sagitta[j]
             a, b = path[o, i], old[c]                                                  # (P, T, 2)
-            same = np.hypot(a[..., 0] - b[..., 0], a[..., 1] - b[..., 1])             # (P, T)
-            run = np.logical_and.accumulate(same >= moving[:, None], axis=1)
+            run = np.logical_and.accumulate(_run_gaps(a, b) >= moving[:, None], axis=1)
             upto = run.sum(axis=1)  # (the run holds for the first upto samples)
             self._combine(ok, limiter, o, i, j, run & self._tail_clear(a, b, standing, upto))
 
@@ -311,12 +335,11 @@ class Commitments:
         out[:, ~mask] = -1.0
         return Certificate(out, lim)
 
-    def interacting(self, poses: np.ndarray, plans: np.ndarray) -> np.ndarray:
-        """(N, N) bool: the robots whose paths (``plans`` (N, K, 3) from ``poses``, and any
-        path along the same curves) come within reach of each other's within the horizon:
-        packets of robots that do not interact need no check against each other."""
-        path = poses_along_each(poses, plans, np.broadcast_to(self._grid, (self.n, self.steps + 1)))[..., :2]
-        lo, hi = path.min(axis=1), path.max(axis=1)
+    def interacting(self, path: np.ndarray) -> np.ndarray:
+        """(N, N) bool: the robots some of whose options' paths (``path`` (O, N, T, 2),
+        :meth:`sample`) come within reach of each other's within the horizon: packets of
+        robots that do not interact need no check against each other."""
+        lo, hi = path.min(axis=(0, 2)), path.max(axis=(0, 2))
         gap = np.maximum(lo[None, :] - hi[:, None], lo[:, None] - hi[None, :])   # (N, N, 2)
         near = np.all(gap < self._reach, axis=-1)
         np.fill_diagonal(near, False)
@@ -325,7 +348,7 @@ class Commitments:
     @property
     def _reach(self) -> float:
         """A pair's largest clearance plus a sub-step of motion each (and float slack)."""
-        return float(2 * (self.radii.max() + self.margin + self.tolerance) + self.g * self.v_max.max() + 1e-6)
+        return float(2 * (self.radii.max() + self.margin + self.tolerance + self.sagitta.max()) + 1e-6)
 
     @staticmethod
     def _combine(ok: np.ndarray, limiter: np.ndarray, o: np.ndarray, i: np.ndarray, j: np.ndarray,
@@ -352,8 +375,9 @@ class Commitments:
 
     @staticmethod
     def _tail_clear(a: np.ndarray, b: np.ndarray, clearance: np.ndarray, upto: np.ndarray) -> np.ndarray:
-        """(P, T) standing at ``a[:, s]`` from sample s on keeps clear of ``b[:, k]`` for
-        every ``k >= s`` (``b``'s last sample stands for ever); for ``s < upto`` only (the
+        """(P, T): standing at ``a[:, s]`` from sample s on keeps ``clearance`` from ``b``
+        at every later time: from each of its chords ``b[:, k] -> b[:, k + 1]``, ``k >=
+        s``, and from its last sample (where it stands for ever); for ``s < upto`` only (the
         samples the run reaches; False beyond)."""
         if default_backend() == "numba":
             from .commitments_jit import tail_clear
@@ -365,7 +389,31 @@ class Commitments:
         out = np.zeros(a.shape[:2], dtype=bool)
         if reach == 0:
             return out
-        d = np.hypot(a[:, :reach, None, 0] - b[:, None, :, 0], a[:, :reach, None, 1] - b[:, None, :, 1])
+        # d[p, s, k]: a[s] to the chord b[k] -> b[k + 1] (k = t - 1: the point b[t - 1])
+        b0, b1 = b, np.concatenate((b[:, 1:], b[:, -1:]), axis=1)
+        d = _point_chord(a[:, :reach, None, :], b0[:, None, :, :], b1[:, None, :, :])
         d = np.where(np.tri(reach, t, -1, dtype=bool)[None], np.inf, d)  # only k >= s
         out[:, :reach] = (d.min(axis=2) >= clearance[:, None]) & (np.arange(reach)[None] < upto[:, None])
         return out
+
+
+def _point_chord(p: np.ndarray, q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
+    """The distance from points ``p`` to the segments ``q0 -> q1`` (``(..., 2)`` each, broadcast)."""
+    d = q1 - q0
+    length2 = d[..., 0] ** 2 + d[..., 1] ** 2
+    w = p - q0
+    with np.errstate(invalid="ignore", divide="ignore"):
+        tau = np.clip((w[..., 0] * d[..., 0] + w[..., 1] * d[..., 1]) / length2, 0.0, 1.0)
+    tau = np.where(length2 > 0.0, tau, 0.0)
+    return np.hypot(w[..., 0] - tau * d[..., 0], w[..., 1] - tau * d[..., 1])
+
+
+def _run_gaps(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(P, T): column 0 the distance of ``a[:, 0]`` and ``b[:, 0]``; column k the least
+    distance while both run their chords from sample k - 1 to sample k at once (the two
+    points move linearly, so their difference does: a point to a segment)."""
+    r = a - b                                                                   # (P, T, 2)
+    out = np.empty(a.shape[:2])
+    out[:, 0] = np.hypot(r[:, 0, 0], r[:, 0, 1])
+    out[:, 1:] = _point_chord(np.zeros(2), r[:, :-1], r[:, 1:])
+    return out

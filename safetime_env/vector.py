@@ -94,6 +94,10 @@ class PatrolVectorEnv:
                  max_cycles: int | None = None, margin: float | None = None, filter_params: Any = None,
                  plan_horizon: float = 0.0, planner: Any = None, **env_kwargs: Any):
         self.num_envs = as_int("num_envs", num_envs, 1)
+        if "neighbours" in env_kwargs:
+            raise ValueError("the vector env's shield certifies against the neighbours' reachable sets only; "
+                             "neighbours='sent' (commitments) needs one env per team: "
+                             "SafeTimeShield(patrol_v0.parallel_env(...), neighbours='sent')")
         # One env of the copies parses and checks every argument: the same checks, the same
         # derived values (a vector env accepts exactly what parallel_env accepts).
         self.single = PatrolEnv(scenario=scenario, n_robots=n_robots, channel=channel, max_cycles=max_cycles,

@@ -24,6 +24,7 @@ from safetime_env.plans import poses_along_each
 from safetime_env.wrappers.sent import _rounds  # noqa: PLC2701 (the rounds under test)
 
 DT, SUBSTEPS = 0.2, 5
+W_MAX = 3.0  # (the random plans' turn rates stay within it)
 FINE = 1e-3
 
 
@@ -93,7 +94,7 @@ def _history(cls: type[Commitments], seed: int, n: int, steps: int, horizon: flo
     """Play one random history; returns (least true gap, least gap between commitments)."""
     rng = np.random.default_rng(seed)
     poses, radii, v_max = _scene(rng, n)
-    record = cls(n, dt=DT, substeps=SUBSTEPS, horizon=horizon, radii=radii, v_max=v_max)
+    record = cls(n, dt=DT, substeps=SUBSTEPS, horizon=horizon, radii=radii, v_max=v_max, w_max=W_MAX)
     record.reset(0.0, poses)
     # what each robot truly runs: start pose, stamp, plan cut at its safe time
     run_start, run_stamp = poses.copy(), np.zeros(n)
@@ -107,9 +108,9 @@ def _history(cls: type[Commitments], seed: int, n: int, steps: int, horizon: flo
         now = _positions(run_start, run_plan, run_stamp, np.array([time]))[:, 0]
         heading = poses_along_each(run_start, run_plan, np.maximum(time - run_stamp, 0.0)[:, None])[:, 0, 2]
         tracked = np.column_stack((now, heading))
-        newest = record.observe(time, tracked)
+        running = record.observe(time, tracked)
         plans = _plans(rng, tracked, v_max, horizon)
-        layer = _rounds(record.interacting(tracked, plans)) if rounds else np.zeros(n, dtype=np.intp)
+        layer = _rounds(record.interacting(record.sample(tracked, plans))) if rounds else np.zeros(n, dtype=np.intp)
         times = np.zeros(n)
         certified = np.zeros(n, dtype=bool)
         for r in range(int(layer.max()) + 1):
@@ -120,9 +121,9 @@ def _history(cls: type[Commitments], seed: int, n: int, steps: int, horizon: flo
             certified |= ok
             record.record(time, tracked, plans, times, ok)
         # the channel: each packet arrives or not; a continuation makes the robot run the
-        # commitment it continues (the newest the host holds), from where it is
+        # commitment it continues (the nearest the host holds), from where it is
         delivered = rng.random(n) < rng.uniform(0.2, 0.9)
-        cont_plans, _ = record.continuation(time, newest)
+        cont_plans, _ = record.continuation(time, running)
         width = max(run_plan.shape[1], plans.shape[1], cont_plans.shape[1])
         run_plan = _pad(run_plan, width)
         new_plan = _pad(plans, width)
@@ -180,7 +181,7 @@ def test_the_certificate_is_not_trivially_short():
     full = short = 0
     for _ in range(30):
         poses, radii, v_max = _scene(rng, 4)
-        record = Commitments(4, dt=DT, substeps=SUBSTEPS, horizon=4.0, radii=radii, v_max=v_max)
+        record = Commitments(4, dt=DT, substeps=SUBSTEPS, horizon=4.0, radii=radii, v_max=v_max, w_max=W_MAX)
         record.reset(0.0, poses)
         cert = record.certify(0.0, poses, _plans(rng, poses, v_max, 4.0)[None])
         full += int(np.sum(cert.times >= 4.0 - 1e-9))
@@ -191,7 +192,7 @@ def test_the_certificate_is_not_trivially_short():
 def test_a_continuation_runs_the_commitment_it_continues():
     rng = np.random.default_rng(1)
     poses, radii, v_max = _scene(rng, 3)
-    record = Commitments(3, dt=DT, substeps=SUBSTEPS, horizon=4.0, radii=radii, v_max=v_max)
+    record = Commitments(3, dt=DT, substeps=SUBSTEPS, horizon=4.0, radii=radii, v_max=v_max, w_max=W_MAX)
     record.reset(0.0, poses)
     plans = _plans(rng, poses, v_max, 4.0)
     record.record(0.0, poses, plans, np.array([4.0, 1.0, 0.6]), np.ones(3, dtype=bool))
@@ -208,7 +209,8 @@ def test_a_continuation_runs_the_commitment_it_continues():
 
 
 def test_a_robot_at_no_commitment_is_an_error_naming_it():
-    record = Commitments(2, dt=DT, substeps=SUBSTEPS, horizon=2.0, radii=np.full(2, 0.05), v_max=np.full(2, 0.3))
+    record = Commitments(2, dt=DT, substeps=SUBSTEPS, horizon=2.0, radii=np.full(2, 0.05), v_max=np.full(2, 0.3),
+                         w_max=np.full(2, W_MAX))
     poses = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]])
     record.reset(0.0, poses)
     moved = poses.copy()

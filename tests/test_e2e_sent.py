@@ -169,3 +169,28 @@ def test_bad_neighbours_and_fallbacks_are_refused():
         SafeTimeShield(parallel_env(scenario="corridor"), neighbours="all")
     with pytest.raises(ValueError, match="needs fallback='safe_time'"):
         SafeTimeShield(parallel_env(scenario="corridor"), fallback="stop", neighbours="sent")
+
+
+def test_the_vector_env_says_it_has_no_commitments():
+    from safetime_env import patrol_v0
+
+    with pytest.raises(ValueError, match="reachable sets only"):
+        patrol_v0.vector_env(2, scenario="corridor", fallback="safe_time", neighbours="sent")
+
+
+def test_actions_out_of_range_are_slowed_along_the_curve_the_env_runs():
+    """Found by a review: the slower options were built from the unclipped action, so for
+    ``[10, 1.2]`` (clipped to ``[1, 1]``) the slowed packet turned on another curve, outside
+    the box that decides which robots share a round, and robots 0 and 1 touched."""
+    env = make_env("arena", fallback="safe_time+plan+sent", channel=None, n_robots=3, dt=0.3, horizon=0.3,
+                   max_cycles=5)
+    poses = np.array([[0.0, 0.0, 0.0], [0.2342, 0.0, np.pi], [0.075, 0.132, 0.0]])
+    env.reset(seed=0, options={"poses": poses})
+    actions = {"robot_0": np.float32([10.0, 1.2]), "robot_1": np.float32([1.0, 0.0]),
+               "robot_2": np.float32([0.0, 0.0])}
+    contacts = 0
+    while env.agents:
+        *_, infos = env.step(actions)
+        contacts += sum(infos[a]["collisions"] + infos[a]["wall_collisions"] for a in infos)
+        assert _least_gap(env) > 0.0
+    assert contacts == 0

@@ -52,6 +52,13 @@ argument            default      meaning
                                  command alone (the thesis's packet)
 ``planner``         ``None``     with ``plan_horizon > 0``: a :data:`Planner`, e.g.
                                  ``PatrolController().plan`` (the route ahead)
+``neighbours``      reachable    what a safe time assumes of the other robots:
+                                 ``"reachable"``, anywhere their limits allow (the
+                                 thesis's sets); ``"sent"``, only what the host sent
+                                 them (:mod:`safetime_env.commitments`,
+                                 :mod:`safetime_env.wrappers.sent`: every motion
+                                 certified, closed loop too; exact tracking, no delay,
+                                 no inertia, ``fallback="safe_time"``)
 ==================  ===========  ======================================================
 
 Plans in packets
@@ -95,7 +102,7 @@ Version history: v0 (initial); v1: refuses AEC and shielded envs, non-number mar
 limiter and overlay too (same safe times); ``render_fallback``; v2: plans in packets
 (``plan_horizon``, ``planner``); v3: the default margin grows along the path
 (``tracking_margin``, ``tracking_for``; a constant 8 sigma heading margin froze robots
-next to walls).
+next to walls); v4: ``neighbours="sent"`` (certified against commitments, issue 15).
 """
 
 from __future__ import annotations
@@ -238,6 +245,8 @@ class SafeTimeShield(BaseParallelWrapper):
         base.render_title = f"shield: {self.fallback_name}" + (f" + {filter}" if filter else "")
         if plan_horizon > 0:
             base.render_title += f", plans of {plan_horizon:g} s"
+        if neighbours == "sent":
+            base.render_title += ", certified against what was sent"
         # the picture states what the fallback does, not the safe time it writes (0, inf)
         base.render_fallback = rule.picture
 
@@ -409,7 +418,8 @@ class SafeTimeShield(BaseParallelWrapper):
 
     def __str__(self) -> str:
         plan = f", plan_horizon={self.plan_horizon:g}" if self.plan_horizon > 0 else ""
-        return f"SafeTimeShield<{self.fallback_name}, filter={self.filter}{plan}>({self.env})"
+        sent = ", neighbours=sent" if self.neighbours == "sent" else ""
+        return f"SafeTimeShield<{self.fallback_name}, filter={self.filter}{plan}{sent}>({self.env})"
 
 
 def certify_packets(rule: FallbackRule, host: HostView, commands: np.ndarray, plans: np.ndarray | None,

@@ -62,7 +62,8 @@ def make_commitments(host: HostView, margin: float) -> Commitments:
     """The record for the host's scene: its grid, horizon, radii and limits."""
     n = host.n_robots
     return Commitments(n, dt=host.dt, substeps=host.substeps, horizon=host.horizon, radii=host.radii,
-                       v_max=np.broadcast_to(np.asarray(host.v_max, dtype=float), (n,)), margin=margin)
+                       v_max=np.broadcast_to(np.asarray(host.v_max, dtype=float), (n,)),
+                       w_max=np.broadcast_to(np.asarray(host.w_max, dtype=float), (n,)), margin=margin)
 
 
 @dataclass(frozen=True)
@@ -118,11 +119,13 @@ def certify_against_sent(record: Commitments, host: HostView, actions: np.ndarra
     into commands."""
     n = host.n_robots
     time = float(host.time)
-    newest = record.observe(time, host.poses)
+    running = record.observe(time, host.poses)
     full = single_arc(commands) if plans is None else plans
     options, option_actions, option_commands = [full], [actions], [commands]
+    # the slower options from the actions as the env clips them (|a| <= 1): the same curve
+    within = np.clip(actions, -1.0, 1.0).astype(np.float32)
     for factor in SLOWER:
-        scaled = (actions * np.float32(factor)).astype(np.float32)
+        scaled = (within * np.float32(factor)).astype(np.float32)
         first = to_commands(scaled)
         options.append(_stretch(full, factor, first))
         option_actions.append(scaled)
@@ -140,7 +143,8 @@ def certify_against_sent(record: Commitments, host: HostView, actions: np.ndarra
     # in rounds: each robot against every commitment, this step's packets of the robots
     # before it among those it may meet included (lower index first); in each round the
     # options in turn, each for the robots that none before it served
-    rounds = _rounds(record.interacting(host.poses, full))
+    path = record.sample(host.poses, stacked)
+    rounds = _rounds(record.interacting(path))
     pick = np.full(n, -1)
     times = np.zeros(n)
     limiter = np.full(n, -1)
@@ -153,7 +157,8 @@ def certify_against_sent(record: Commitments, host: HostView, actions: np.ndarra
         undecided = rounds == r
         first_limiter = None
         for o in range(n_opt):
-            cert = record.certify(time, host.poses, stacked[o:o + 1], walls=walls[o:o + 1], robots=undecided)
+            cert = record.certify(time, host.poses, stacked[o:o + 1], walls=walls[o:o + 1], robots=undecided,
+                                  path=path[o:o + 1])
             if first_limiter is None:
                 first_limiter = cert.limiter[0]
             new = undecided & (cert.times[0] >= host.dt - 1e-9)
@@ -170,7 +175,7 @@ def certify_against_sent(record: Commitments, host: HostView, actions: np.ndarra
         if cont.any():
             assert first_limiter is not None
             continued |= cont
-            arcs, left = record.continuation(time, newest[cont])
+            arcs, left = record.continuation(time, running[cont])
             if arcs.shape[1] > width:
                 width = arcs.shape[1]
                 out_plans = _pad(out_plans, width)
