@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from safetime_env.ablation import run_ablation
-from safetime_env.experiments import make_env, make_policy
+from safetime_env.experiments import make_env, make_policy, run_episode
 from safetime_env.grid import DROPOUTS, Dropout, Task
 from safetime_env.report import markdown_table
 
@@ -97,6 +97,25 @@ def limiter_rows(seeds: int, steps: int, horizon: float = 4.0) -> list[dict[str,
         rows.append({"fallback": fallback, "L (s)": horizon, "limited by L": round(float(np.mean(lim == -1)), 3),
                      "by a wall": round(float(np.mean(lim == -2)), 3), "by a robot": round(float(np.mean(lim >= 0)), 3),
                      "median distance to that robot (m)": round(float(np.median(distances)), 2) if distances else ""})
+    return rows
+
+
+def arena_rows(seeds: int, steps: int) -> list[dict[str, Any]]:
+    """Liveness in a crowded open space: the arena with 20 robots, the patrol, a perfect link
+    and long outages, plans against reachable sets (L = 4 s) and against what was sent (L =
+    4 and 8 s): long commitments keep the others from stopping on their paths."""
+    rows = []
+    for dropout in (PERFECT, DROPOUTS["ge_loss0.3_burst25"]):
+        for fallback, horizon in (("safe_time+plan", 4.0), ("safe_time+plan+sent", 4.0),
+                                  ("safe_time+plan+sent", SENT_HORIZONS[-1])):
+            metrics = [run_episode(make_env("arena", fallback=fallback, n_robots=20, channel=dropout.spec,
+                                            max_cycles=steps, horizon=horizon), make_policy("patrol"), seed=seed)
+                       for seed in range(seeds)]
+            rows.append({"dropout": dropout.name, "fallback": fallback, "L (s)": horizon,
+                         "waypoints / robot-min": round(float(np.mean([m.waypoints_per_robot_minute
+                                                                       for m in metrics])), 2),
+                         "longest standstill (s)": round(max(m.longest_standstill for m in metrics), 1),
+                         "contacts": sum(m.collisions + m.wall_collisions for m in metrics)})
     return rows
 
 
@@ -182,12 +201,15 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
     limits = limiter_rows(min(seeds, 3), steps)
     print(f"\nwhat limits the safe times sent (long outages, {min(seeds, 3)} seeds, every packet)")
     _print(limits)
+    arena = arena_rows(min(seeds, 3), steps)
+    print(f"\nthe arena, 20 robots, patrol ({min(seeds, 3)} seeds x {steps} steps per row)")
+    _print(arena)
     repeats = 1 if args.quick else 3
     costs = cost_rows(steps, repeats)
-    print(f"\nthe shield's own time per step (the policy's and the env's excluded; min of {repeats} episodes of {steps} "
-          "steps, the patrol, long outages)")
+    print(f"\nthe shield's own time per step (the policy's and the env's excluded; min of {repeats} episodes of "
+          f"{steps} steps, the patrol, long outages)")
     _print(costs)
-    return rows + limits + costs
+    return rows + limits + arena + costs
 
 
 if __name__ == "__main__":

@@ -25,11 +25,12 @@ def test_quick_main_fills_every_row(capsys):
     with script("benchmarks/bench_plans.py") as bench:
         rows = bench.main(["--quick", "--workers", "1"])
     printed = capsys.readouterr().out
-    grid, limits, costs = rows[:-9], rows[-9:-6], rows[-6:]
+    grid, limits, arena, costs = rows[:-15], rows[-15:-12], rows[-12:-6], rows[-6:]
     assert len(grid) == 2 * (1 + 2 * len(bench.HORIZONS) + len(bench.SENT_HORIZONS)) + 1
     assert {r["fallback"] for r in grid} == {"stop", "safe_time", "safe_time+plan", "safe_time+plan+sent"}
     assert all(r["contacts"] == 0 for r in grid)
     for r in limits:
         assert math.isclose(r["limited by L"] + r["by a wall"] + r["by a robot"], 1.0, abs_tol=2e-3)
     assert "bound on moving" in printed
+    assert all(r["contacts"] == 0 for r in arena) and len({r["fallback"] for r in arena}) == 2
     assert all(r["shield ms / step"] > 0 for r in costs) and costs[0]["vs safe_time+plan"] == "1.00x"
