@@ -201,8 +201,9 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
     limits = limiter_rows(min(seeds, 3), steps)
     print(f"\nwhat limits the safe times sent (long outages, {min(seeds, 3)} seeds, every packet)")
     _print(limits)
-    arena = arena_rows(min(seeds, 3), steps)
-    print(f"\nthe arena, 20 robots, patrol ({min(seeds, 3)} seeds x {steps} steps per row)")
+    arena_seeds = 1 if args.quick else min(seeds, 3)
+    arena = arena_rows(arena_seeds, steps)
+    print(f"\nthe arena, 20 robots, patrol ({arena_seeds} seeds x {steps} steps per row)")
     _print(arena)
     repeats = 1 if args.quick else 3
     costs = cost_rows(steps, repeats)

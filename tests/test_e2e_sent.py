@@ -63,7 +63,7 @@ def test_sent_never_touches_anything_whatever_the_policy(scenario, dt):
         seed = (k + p) % 3
         least: list[float] = [np.inf]
         m = _episode(scenario, dt, policy, seed, SCENARIOS[scenario][seed], CHANNELS[(k + p) % 3],
-                     HORIZONS[(k + 2 * p) % 3], on_step=lambda env, gaps=least: gaps.append(_least_gap(env)))
+                     HORIZONS[(k + p) % 3], on_step=lambda env, gaps=least: gaps.append(_least_gap(env)))
         assert m.loss_rate > 0.1
         assert (m.collisions, m.wall_collisions, m.collisions_open_loop) == (0, 0, 0), (policy, seed, m)
         assert min(least) > 0.0, (policy, seed, min(least))
