@@ -169,9 +169,9 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
     ap.add_argument("--seeds", type=int, default=10)
     ap.add_argument("--steps", type=int, default=150)
     ap.add_argument("--workers", type=int, default=None)
-    ap.add_argument("--quick", action="store_true", help="2 seeds, 50 steps (a smoke run)")
+    ap.add_argument("--quick", action="store_true", help="1 seed, 50 steps (a smoke run)")
     args = ap.parse_args(argv)
-    seeds, steps = (2, 50) if args.quick else (args.seeds, args.steps)
+    seeds, steps = (1, 50) if args.quick else (args.seeds, args.steps)
     tasks = _tasks(seeds, steps)
     records = run_ablation(tasks, workers=args.workers, progress=False)
     for task, record in zip(tasks, records):

@@ -54,11 +54,13 @@ least distance over the interval is a point's distance to a segment (exact); a s
 robot's distance to the other's chord likewise. Each robot's arc strays from its chord by
 at most the sagitta ``v_max w_max g^2 / 8`` (0.3 mm in the corridor), which the clearance
 pays, so the check holds for the ideal arcs as well as for pymunk's chords. The clearance
-is ``r_i + r_j + margin + 2 tolerance`` plus the two sagittas (one for a standing robot).
+is ``r_i + r_j + margin + 2 tolerance`` plus the two sagittas (one for a standing robot);
+from walls (the certified kernel on each robot alone) ``r_i + wall_radius + margin +
+tolerance``.
 The ``2 tolerance`` covers how far each robot may be from its commitment's prediction
 (the physics' integration error, float32 actions, a continuation run from where the
-robot truly is): the pruning allows a quarter of it in position and as much again through
-the heading (:attr:`Commitments.heading_tolerance`).
+robot truly is): the pruning allows half of it in position and half through the heading
+(:attr:`Commitments.heading_tolerance`).
 
 Scope: exact tracking, no delay, no inertia (each would let the robot leave the predicted
 motion; :class:`Commitments` refuses them with a ValueError naming the setting). Mixed
@@ -159,8 +161,25 @@ class Commitments:
 
     # -- the record ---------------------------------------------------------------------
 
-    def reset(self, time: float, poses: np.ndarray) -> None:
-        """Every robot's one commitment: stand at ``poses`` (N, 3) from ``time`` on."""
+    def reset(self, time: float, poses: np.ndarray, walls: np.ndarray | None = None,
+              wall_radius: float = 0.0) -> None:
+        """Every robot's one commitment: stand at ``poses`` (N, 3) from ``time`` on. Robots
+        that overlap each other or a wall (segments (M, 2, 2), ``wall_radius`` thick) are a
+        ValueError naming them: the physics would push them apart, off every commitment."""
+        xy = np.asarray(poses, dtype=float)[:, :2]
+        gap = np.hypot(*(xy[:, None] - xy[None]).transpose(2, 0, 1)) - (self.radii[:, None] + self.radii[None])
+        np.fill_diagonal(gap, np.inf)
+        if (gap < 0.0).any():
+            i, j = (int(k) for k in np.argwhere(gap < 0.0)[0])
+            raise ValueError(f"robots {i} and {j} overlap at the start ({-gap[i, j]:.3g} m): commitments need a "
+                             "collision-free start")
+        if walls is not None and len(walls):
+            w = np.asarray(walls, dtype=float).reshape(-1, 2, 2)
+            d = _point_chord(xy[:, None, :], w[None, :, 0], w[None, :, 1]) - self.radii[:, None] - wall_radius
+            if (d < 0.0).any():
+                i, m = (int(k) for k in np.argwhere(d < 0.0)[0])
+                raise ValueError(f"robot {i} overlaps wall {m} at the start ({-d[i, m]:.3g} m): commitments need "
+                                 "a collision-free start")
         self._cache = None
         self.owner = np.arange(self.n)
         self.stamp = np.full(self.n, float(time))
@@ -197,20 +216,22 @@ class Commitments:
     @property
     def heading_tolerance(self) -> float:
         """The pruning's slack on headings (rad): a heading off by this turns a path of the
-        longest length ``v_max L`` by a quarter of ``tolerance`` at its end."""
-        return self.tolerance / (4.0 * max(float(self.v_max.max()) * self.horizon, self.tolerance))
+        longest length ``v_max L`` by half of ``tolerance`` at its end."""
+        return self.tolerance / (2.0 * max(float(self.v_max.max()) * self.horizon, self.tolerance))
 
     def observe(self, time: float, poses: np.ndarray) -> np.ndarray:
         """Drop the commitments that disagree with the tracked ``poses`` (N, 3) at ``time``
-        by more than a quarter of ``tolerance`` (or :attr:`heading_tolerance`); returns
-        (N,) the index (into the record) of each robot's nearest remaining one (the newest
-        on ties). Its continuation, run from the robot's true pose, stays within half the
-        tolerance of it: a quarter from the position, a quarter from the heading."""
+        by more than half of ``tolerance`` (or :attr:`heading_tolerance`); returns (N,)
+        the index (into the record) of each robot's nearest remaining one (the newest on
+        ties). Its continuation, run from the robot's true pose, stays within the
+        tolerance of it: half from the position, half from the heading. (A robot that then
+        strays beyond the pruning's slack is a RuntimeError, never a contact: the pair
+        clearances pay the whole tolerance per robot.)"""
         pred = self.predicted(time)
         actual = poses[self.owner]
         off = np.hypot(pred[:, 0] - actual[:, 0], pred[:, 1] - actual[:, 1])
         turn = np.abs(np.angle(np.exp(1j * (pred[:, 2] - actual[:, 2]))))
-        keep = (off <= 0.25 * self.tolerance) & (turn <= self.heading_tolerance)
+        keep = (off <= 0.5 * self.tolerance) & (turn <= self.heading_tolerance)
         lost = np.setdiff1d(np.arange(self.n), self.owner[keep])
         if lost.size:
             i = int(lost[0])
@@ -218,7 +239,7 @@ class Commitments:
             raise RuntimeError(
                 f"robot {i} is at {poses[i].round(4).tolist()}, where no packet the host sent it puts it "
                 f"(nearest commitment {float(off[mine].min()):.2e} m, {float(turn[mine].min()):.2e} rad off; "
-                f"allowed {0.25 * self.tolerance:g} m, {self.heading_tolerance:.2e} rad): "
+                f"allowed {0.5 * self.tolerance:g} m, {self.heading_tolerance:.2e} rad): "
                 "the host lost track of it (a contact, tracking noise, delay or inertia?)")
         self._keep(keep)
         # the nearest by the distance its motion may end up from the robot's (records are
@@ -311,11 +332,11 @@ class Commitments:
         ok = np.ones((n_opt, self.n, steps + 1), dtype=bool)
         limiter = np.full((n_opt, self.n, steps + 1), -1)
 
-        base = self.radii + self.margin + self.tolerance  # per robot: its radius and its slack
+        base = self.radii + self.tolerance  # per robot: its radius and its slack
         for o, i, c in self._near_pairs(path, old, self.owner, mask):
             j = self.owner[c]
-            moving = base[i] + base[j] + self.sagitta[i] + self.sagitta[j]
-            standing = base[i] + base[j] + self.sagitta[j]
+            moving = base[i] + base[j] + self.margin + self.sagitta[i] + self.sagitta[j]
+            standing = base[i] + base[j] + self.margin + self.sagitta[j]
             a, b = path[o, i], old[c]                                                  # (P, T, 2)
             run = np.logical_and.accumulate(_run_gaps(a, b) >= moving[:, None], axis=1)
             upto = run.sum(axis=1)  # (the run holds for the first upto samples)
@@ -348,7 +369,7 @@ class Commitments:
     @property
     def _reach(self) -> float:
         """A pair's largest clearance plus a sub-step of motion each (and float slack)."""
-        return float(2 * (self.radii.max() + self.margin + self.tolerance + self.sagitta.max()) + 1e-6)
+        return float(2 * (self.radii.max() + self.tolerance + self.sagitta.max()) + self.margin + 1e-6)
 
     @staticmethod
     def _combine(ok: np.ndarray, limiter: np.ndarray, o: np.ndarray, i: np.ndarray, j: np.ndarray,
@@ -389,11 +410,14 @@ class Commitments:
         out = np.zeros(a.shape[:2], dtype=bool)
         if reach == 0:
             return out
-        # d[p, s, k]: a[s] to the chord b[k] -> b[k + 1] (k = t - 1: the point b[t - 1])
+        # d[p, s, k]: a[s] to the chord b[k] -> b[k + 1] (k = t - 1: the point b[t - 1]),
+        # in blocks of samples s (the memory of a block: pairs x 32 x t)
         b0, b1 = b, np.concatenate((b[:, 1:], b[:, -1:]), axis=1)
-        d = _point_chord(a[:, :reach, None, :], b0[:, None, :, :], b1[:, None, :, :])
-        d = np.where(np.tri(reach, t, -1, dtype=bool)[None], np.inf, d)  # only k >= s
-        out[:, :reach] = (d.min(axis=2) >= clearance[:, None]) & (np.arange(reach)[None] < upto[:, None])
+        for s0 in range(0, reach, 32):
+            s1 = min(s0 + 32, reach)
+            d = _point_chord(a[:, s0:s1, None, :], b0[:, None, :, :], b1[:, None, :, :])
+            d = np.where(np.arange(t)[None, None, :] < np.arange(s0, s1)[None, :, None], np.inf, d)  # k >= s
+            out[:, s0:s1] = (d.min(axis=2) >= clearance[:, None]) & (np.arange(s0, s1)[None] < upto[:, None])
         return out
 
 

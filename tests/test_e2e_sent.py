@@ -194,3 +194,26 @@ def test_actions_out_of_range_are_slowed_along_the_curve_the_env_runs():
         contacts += sum(infos[a]["collisions"] + infos[a]["wall_collisions"] for a in infos)
         assert _least_gap(env) > 0.0
     assert contacts == 0
+
+
+def test_two_robots_that_meet_head_on_do_not_wait_on_each_other_for_good():
+    """Found by a review: in the arena two robots met head-on, each one's every option ran
+    towards the other, and both stood for 42 s (208 steps) until the episode's end. The
+    command's turn alone is the option that breaks it."""
+    env = make_env("arena", fallback="safe_time+plan+sent", n_robots=8, max_cycles=200,
+                   channel={"kind": "gilbert_elliott", "mean_loss": 0.5, "mean_burst": 10})
+    m = run_episode(env, PatrolController(), seed=1)
+    assert (m.collisions, m.wall_collisions) == (0, 0)
+    assert m.longest_standstill < 15.0, m.longest_standstill
+
+
+@pytest.mark.parametrize("poses, match", [
+    ([[-0.47, 0.0, 0.0], [0.2, 0.0, np.pi]], "robot 0 overlaps wall"),
+    ([[0.0, 0.0, 0.0], [0.09, 0.0, np.pi]], "robots 0 and 1 overlap"),
+])
+def test_a_start_that_overlaps_is_refused_at_reset(poses, match):
+    """Found by a review: pymunk pushed such robots apart in the first step, and the next one
+    said the host had lost track of them."""
+    env = make_env("arena", fallback="safe_time+plan+sent", channel=None, n_robots=2, max_cycles=5)
+    with pytest.raises(ValueError, match=match):
+        env.reset(seed=0, options={"poses": np.array(poses)})

@@ -286,7 +286,7 @@ class SafeTimeShield(BaseParallelWrapper):
         self._tracking = self.tracking_for(host)
         if self.neighbours == "sent":
             self.commitments = make_commitments(host, self.margin)
-            self.commitments.reset(host.time, host.poses)
+            self.commitments.reset(host.time, host.poses, host.walls, host.wall_radius)
         self._sent = (SentPackets(host.n_robots, host.dt, host.effect_delay, host.horizon, accel,
                                   host.dt / host.substeps, (float(np.max(host.v_max)), float(np.max(host.w_max))))
                       if host.certifies_timing and self.rule.certifies_delay else None)

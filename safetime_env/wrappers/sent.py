@@ -3,7 +3,8 @@
 Each step, for every robot, the shield tries the packet of the policy's command (and the
 planner's route after it, with ``plan_horizon``) and the same path driven slower
 (:data:`SLOWER`: speeds times ``f``, durations over ``f``, so the curve is the same and
-only its prefix is reached in the horizon), and sends the fastest whose safe time against
+only its prefix is reached in the horizon), then the command's turn alone (in place for
+one period, then standing), and sends the first whose safe time against
 the commitments (:mod:`safetime_env.commitments`) covers at least the host period ``dt``
 (the firmware runs a delivered packet for its whole period). A robot for which none does
 gets the *continuation* of a commitment it may be running (nothing new is committed: the
@@ -130,6 +131,16 @@ def certify_against_sent(record: Commitments, host: HostView, actions: np.ndarra
         options.append(_stretch(full, factor, first))
         option_actions.append(scaled)
         option_commands.append(first)
+    # last, the command's turn alone for one period, then standing: a robot that may stand
+    # where it is may turn there too, and facing elsewhere its next command may be certified
+    # (two robots that met head-on otherwise wait on each other for good)
+    turn_actions = within * np.float32([0.0, 1.0])
+    turn = np.zeros_like(full)
+    turn[:, 0, :2] = to_commands(turn_actions)
+    turn[:, 0, 2] = host.dt
+    options.append(turn)
+    option_actions.append(turn_actions)
+    option_commands.append(turn[:, 0, :2])
     stacked = np.stack(options)                                             # (O, N, K, 3)
     n_opt = stacked.shape[0]
     # the walls: the certified kernel with each robot alone in its scene (no neighbours),
