@@ -90,7 +90,7 @@ PLAN_HORIZON = 4.0
 SENT_FALLBACK = "safe_time+plan+sent"
 #: L (s) of ``safe_time+plan+sent``. Against commitments a longer plan pays: in the
 #: corridor's long outages (4 robots, 10 seeds of 30 s) L = 3, 4, 5, 6, 8 s give 14.45,
-#: 15.25, 15.75, 16.05, 16.65 waypoints/robot-min (``benchmarks/bench_plans.py``).
+#: 15.25, 15.75, 16.15, 16.7 waypoints/robot-min (``benchmarks/bench_plans.py``).
 SENT_HORIZON = 8.0
 #: ``safe_time`` certified as if every packet took effect at its stamp and robots stopped at
 #: once (``CertifiedFallback(delay_aware=False)``): the control for delay and inertia (E11, E12).
