@@ -134,7 +134,7 @@ def certify_against_sent(record: Commitments, host: HostView, actions: np.ndarra
     # last, the command's turn alone for one period, then standing: a robot that may stand
     # where it is may turn there too, and facing elsewhere its next command may be certified
     # (two robots that met head-on otherwise wait on each other for good)
-    turn_actions = within * np.float32([0.0, 1.0])
+    turn_actions = within * np.array([0.0, 1.0], dtype=np.float32)
     turn = np.zeros_like(full)
     turn[:, 0, :2] = to_commands(turn_actions)
     turn[:, 0, 2] = host.dt
