@@ -242,11 +242,12 @@ class SafeTimeShield(BaseParallelWrapper):
         self._sent: SentPackets | None = None
         #: the robots the closed-loop guard stopped in the last step (delay only)
         self.last_guarded = self._all_false
-        base.render_title = f"shield: {self.fallback_name}" + (f" + {filter}" if filter else "")
+        # (" vs sent": certified against what was sent; short, the panels are narrow)
+        base.render_title = (f"shield: {self.fallback_name}" + (" vs sent" if neighbours == "sent" else "")
+                             + (f" + {filter}" if filter else ""))
         if plan_horizon > 0:
-            base.render_title += f", plans of {plan_horizon:g} s"
-        if neighbours == "sent":
-            base.render_title += ", certified against what was sent"
+            base.render_title += (f", {plan_horizon:g} s plans" if neighbours == "sent"
+                                  else f", plans of {plan_horizon:g} s")
         # the picture states what the fallback does, not the safe time it writes (0, inf)
         base.render_fallback = rule.picture
 
