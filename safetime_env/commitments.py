@@ -76,7 +76,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from .backend import default_backend
-from .plans import poses_along_each
+from .planning import cut_plans, remaining_plan
+from .plans import padded, poses_along_each
 
 __all__ = ["Commitments", "Certificate", "DEFAULT_TOLERANCE"]
 
@@ -95,23 +96,6 @@ class Certificate:
 
     times: np.ndarray
     limiter: np.ndarray
-
-
-def _cut(plans: np.ndarray, total: np.ndarray) -> np.ndarray:
-    """``plans`` (C, K, 3) ending at ``total`` (C,) seconds at the latest."""
-    ends = np.minimum(np.cumsum(plans[:, :, 2], axis=1), total[:, None])
-    starts = np.concatenate((np.zeros((plans.shape[0], 1)), ends[:, :-1]), axis=1)
-    out = plans.copy()
-    out[:, :, 2] = np.maximum(ends - starts, 0.0)
-    return out
-
-
-def _pad(plans: np.ndarray, width: int) -> np.ndarray:
-    if plans.shape[1] >= width:
-        return plans
-    out = np.zeros((plans.shape[0], width, 3))
-    out[:, :plans.shape[1]] = plans
-    return out
 
 
 class Commitments:
@@ -265,7 +249,7 @@ class Commitments:
         if not new.any():
             return
         rows = np.flatnonzero(new)
-        cut = _cut(np.asarray(plans, dtype=float)[rows], np.minimum(times[rows], self.horizon))
+        cut = cut_plans(np.asarray(plans, dtype=float)[rows], np.minimum(times[rows], self.horizon))
         # a robot told to stand where it already stands for ever commits nothing new (else
         # a robot standing still would add one commitment per period, never pruned)
         still = ~np.any((cut[:, :, :2] != 0.0) & (cut[:, :, 2:] > 0.0), axis=(1, 2))
@@ -283,25 +267,20 @@ class Commitments:
         self.owner = np.concatenate((self.owner, rows))
         self.stamp = np.concatenate((self.stamp, np.full(rows.size, float(time))))
         self.start = np.concatenate((self.start, np.asarray(poses, dtype=float)[rows]))
-        self.plans = np.concatenate((_pad(self.plans, width), _pad(cut, width)))
+        self.plans = np.concatenate((padded(self.plans, width), padded(cut, width)))
 
     def continuation(self, time: float, index: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The continuation of the commitments ``index`` (N,): plans (N, K, 3), the rest of
         each from ``time`` (finished arcs dropped; the first arc is the one running), and
         their safe times (s): the time left to each one's stop (0: it stands)."""
-        plans = self.plans[index]
-        ends = np.cumsum(plans[:, :, 2], axis=1) - (float(time) - self.stamp[index])[:, None]
-        ends = np.maximum(ends, 0.0)
-        # finished arcs to the back (a stable sort keeps the running order), durations anew
-        order = np.argsort(ends <= 0.0, axis=1, kind="stable")
-        ends = np.take_along_axis(ends, order, axis=1)
-        arcs = np.take_along_axis(plans, order[:, :, None], axis=1)
-        ends = np.maximum.accumulate(ends, axis=1)
-        starts = np.concatenate((np.zeros((plans.shape[0], 1)), ends[:, :-1]), axis=1)
-        arcs[:, :, 2] = ends - starts
-        standing = ends[:, -1] <= 0.0
-        arcs[standing] = 0.0
-        return arcs, ends[:, -1]
+        rest = remaining_plan(self.plans[index], float(time) - self.stamp[index])
+        # the arcs of duration 0 (finished, or never reached) to the back, in a stable order:
+        # the first arc is the one running
+        order = np.argsort(rest[:, :, 2] <= 0.0, axis=1, kind="stable")
+        arcs = np.take_along_axis(rest, order[:, :, None], axis=1)
+        left = arcs[:, :, 2].sum(axis=1)
+        arcs[left <= 0.0] = 0.0
+        return arcs, left
 
     # -- the certificate ----------------------------------------------------------------
 

@@ -120,7 +120,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ._checks import is_real
-from .plans import as_plans, single_arc
+from .plans import as_plans, padded, single_arc
 
 __all__ = [
     "CLOSED_LOOP",
@@ -487,15 +487,6 @@ def effective_delay(max_delay: float, h: float) -> float:
     return math.ceil(max_delay / h - TIME_RTOL * (1.0 + max_delay / h)) * h
 
 
-def _pad_plans(plans: np.ndarray, width: int) -> np.ndarray:
-    """``(..., K, 3)`` plans padded to ``width`` arcs with zero-duration arcs (never active)."""
-    if plans.shape[-2] == width:
-        return plans
-    out = np.zeros((*plans.shape[:-2], width, 3))
-    out[..., :plans.shape[-2], :] = plans
-    return out
-
-
 def _step_delayed(state: FirmwareState, packets: np.ndarray, delivered: np.ndarray, t: float | np.ndarray,
                   dt: float, substeps: int, plans: np.ndarray | None, delay: np.ndarray | None,
                   max_delay: float, closed_loop: bool = True) -> tuple[FirmwareState, np.ndarray, np.ndarray]:
@@ -515,16 +506,16 @@ def _step_delayed(state: FirmwareState, packets: np.ndarray, delivered: np.ndarr
     new_plan = single_arc(packets[:, :2]) if plans is None else plans
     width = max(held_plan.shape[1], new_plan.shape[1], 1 if fl is None else fl.plan.shape[2])
     # candidates (N, C): 0 the packet in use, then those in flight, then this period's
-    parts_plan = [_pad_plans(held_plan, width)[:, None]]
+    parts_plan = [padded(held_plan, width)[:, None]]
     parts_stamp = [state.stamp[:, None]]
     parts_arrival = [np.full((n, 1), -np.inf)]
     parts_safe = [state.safe_time[:, None]]
     if fl is not None:
-        parts_plan.append(_pad_plans(fl.plan, width))
+        parts_plan.append(padded(fl.plan, width))
         parts_stamp.append(fl.stamp)
         parts_arrival.append(fl.arrival)
         parts_safe.append(fl.safe_time)
-    parts_plan.append(_pad_plans(new_plan, width)[:, None])
+    parts_plan.append(padded(new_plan, width)[:, None])
     parts_stamp.append(np.where(accepted, t_col, -np.inf)[:, None])
     parts_arrival.append(np.where(accepted, t_col + delay, np.inf)[:, None])
     parts_safe.append(packets[:, 2:3])

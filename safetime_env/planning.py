@@ -42,7 +42,7 @@ from .host import HostView
 from .plans import as_plans
 from .unicycle import arc_pose
 
-__all__ = ["Planner", "build_plans", "on_grid", "remaining_plan"]
+__all__ = ["Planner", "build_plans", "cut_plans", "on_grid", "remaining_plan"]
 
 #: ``planner(host, start, horizon) -> (N, K, 3)``: arcs ``[v, omega, duration]`` from the
 #: poses ``start`` (N, 3), about ``horizon`` seconds in all (longer is cut, shorter ends
@@ -70,9 +70,11 @@ def on_grid(plans: np.ndarray, h: float) -> np.ndarray:
     return _with_ends(plans, np.where(finite, np.round(np.where(finite, ends, 0.0) / h) * h, np.inf))
 
 
-def _cut(plans: np.ndarray, total: float) -> np.ndarray:
-    """``plans`` ending at ``total`` seconds at the latest (later arcs get duration 0)."""
-    return _with_ends(plans, np.minimum(np.cumsum(plans[:, :, 2], axis=1), total))
+def cut_plans(plans: np.ndarray, total: float | np.ndarray) -> np.ndarray:
+    """``plans`` (N, K, 3) ending at ``total`` seconds (a number, or (N,) one per plan) at
+    the latest (later arcs get duration 0)."""
+    limit = np.asarray(total, dtype=float)
+    return _with_ends(plans, np.minimum(np.cumsum(plans[:, :, 2], axis=1), limit[:, None] if limit.ndim else limit))
 
 
 def build_plans(host: HostView, commands: np.ndarray, plan_horizon: float, planner: Planner) -> np.ndarray:
@@ -100,7 +102,7 @@ def build_plans(host: HostView, commands: np.ndarray, plan_horizon: float, plann
     limits = np.broadcast_to(host.limits, (n, 2))[:, None, :]
     rest[:, :, :2] = np.clip(rest[:, :, :2], -limits, limits)
     plans = np.concatenate((first, rest), axis=1)
-    return _cut(on_grid(plans, h), total)
+    return cut_plans(on_grid(plans, h), total)
 
 
 def remaining_plan(plans: np.ndarray, elapsed: np.ndarray) -> np.ndarray:

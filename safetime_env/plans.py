@@ -14,6 +14,8 @@ function                                   arguments -> result
 ``as_plans(commands, n=None)``             ``(N, 2)`` or ``(N, K, 3)`` -> checked float
                                            ``(N, K, 3)`` (ValueError naming ``commands``)
 ``single_arc(commands)``                   ``(N, 2)`` -> ``(N, 1, 3)``, duration ``inf``
+``padded(plans, width)``                   ``(..., K, 3)`` -> ``(..., max(K, width), 3)``:
+                                           zero-duration arcs appended
 ``arc_start_times(plans)``                 ``(N, K + 1)``: arc k starts at column k; the
                                            last column is the total duration (maybe inf)
 ``arc_start_poses(poses, plans)``          ``(N, K + 1, 3)``: the pose at the start of each
@@ -48,7 +50,8 @@ from numpy.typing import ArrayLike
 from ._checks import as_real_array
 from .unicycle import chord
 
-__all__ = ["as_plans", "single_arc", "arc_start_times", "arc_start_poses", "poses_along", "poses_along_each"]
+__all__ = ["as_plans", "single_arc", "padded", "arc_start_times", "arc_start_poses", "poses_along",
+           "poses_along_each"]
 
 
 def as_plans(commands: object, n: int | None = None, name: str = "commands") -> np.ndarray:
@@ -84,6 +87,16 @@ def single_arc(commands: ArrayLike) -> np.ndarray:
     out = np.empty((c.shape[0], 1, 3))
     out[:, 0, :2] = c
     out[:, 0, 2] = np.inf
+    return out
+
+
+def padded(plans: np.ndarray, width: int) -> np.ndarray:
+    """``(..., K, 3)`` plans padded to ``width`` arcs with zero-duration arcs (never active,
+    so the same plans); returned as they are when ``K >= width``."""
+    if plans.shape[-2] >= width:
+        return plans
+    out = np.zeros((*plans.shape[:-2], width, 3))
+    out[..., :plans.shape[-2], :] = plans
     return out
 
 

@@ -29,7 +29,7 @@ import numpy as np
 
 from safetime_env.commitments import Commitments
 from safetime_env.host import HostView
-from safetime_env.plans import single_arc
+from safetime_env.plans import padded, single_arc
 from safetime_env.safetime import safe_times_detailed
 
 __all__ = ["NEIGHBOURS", "SLOWER", "SentChoice", "check_sent_setting", "make_commitments", "certify_against_sent"]
@@ -89,12 +89,6 @@ def _stretch(plans: np.ndarray, factor: float, first: np.ndarray) -> np.ndarray:
     out[:, :, :2] *= factor
     out[:, :, 2] /= factor
     out[:, 0, :2] = first
-    return out
-
-
-def _pad(plans: np.ndarray, width: int) -> np.ndarray:
-    out = np.zeros((plans.shape[0], width, 3))
-    out[:, :plans.shape[1]] = plans
     return out
 
 
@@ -189,13 +183,13 @@ def certify_against_sent(record: Commitments, host: HostView, actions: np.ndarra
             arcs, left = record.continuation(time, running[cont])
             if arcs.shape[1] > width:
                 width = arcs.shape[1]
-                out_plans = _pad(out_plans, width)
+                out_plans = padded(out_plans, width)
             trial = out_actions.copy()
             trial[cont] = np.clip(arcs[:, 0, :2] / limits[cont], -1.0, 1.0).astype(np.float32)
             arcs[:, 0, :2] = to_commands(trial)[cont]  # (the command the env makes of the action)
             out_actions = trial
             out_commands[cont] = arcs[:, 0, :2]
-            out_plans[cont] = _pad(arcs, width)
+            out_plans[cont] = padded(arcs, width)
             times[cont] = left
             limiter[cont] = first_limiter[cont]
         record.record(time, host.poses, out_plans, times, (rounds == r) & ~cont)
